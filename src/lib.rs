@@ -1,1 +1,13 @@
+//! planar-offboard: a MAVLink offboard controller for a planar quadrotor,
+//! built on the cascaded CLF-QP controller of the paper in `shared/seed/`
+//! with the corrections of its ERRATA.
+//!
+//! The core ([`control`], [`reference`], [`config`], [`analysis`]) is pure:
+//! no sockets, no clocks.
 
+pub mod analysis;
+pub mod config;
+pub mod control;
+pub mod reference;
+
+pub use planar_sim as sim;

@@ -1,1 +1,138 @@
-fn main(){}
+//! `planar-offboard`: the daemon and its tools (thin CLI over the library).
+
+use anyhow::{Context, Result};
+use clap::{Args, Parser, Subcommand};
+use planar_offboard::analysis::experiment::{self, Options, Scenario};
+use planar_offboard::config::Config;
+use planar_offboard::control::SolverKind;
+use planar_offboard::sim::disturbance::{NoiseStd, Wind};
+use std::path::PathBuf;
+
+#[derive(Parser)]
+#[command(
+    name = "planar-offboard",
+    version,
+    about = "MAVLink offboard CLF-QP controller for a planar quadrotor"
+)]
+struct Cli {
+    #[command(subcommand)]
+    cmd: Cmd,
+}
+
+#[derive(Subcommand)]
+enum Cmd {
+    /// Run one of the paper's experiments and write CSV, plots and metrics.
+    Experiment(ExperimentArgs),
+}
+
+#[derive(Args)]
+struct CommonArgs {
+    /// TOML config (gains, limits, model); defaults documented in docs/PARAMETERS.md.
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// QP solver for both levels.
+    #[arg(long, default_value = "exact")]
+    solver: SolverKind,
+    /// The paper's literal choices (zero-force objective, step reference, no tilt limit).
+    #[arg(long)]
+    paper: bool,
+    /// Constant wind force on the plant, FX,FY in N.
+    #[arg(long, value_parser = parse_pair, allow_hyphen_values = true)]
+    wind: Option<[f64; 2]>,
+    /// Gaussian noise on the measured state: S or P,THETA,V,OMEGA std devs
+    /// (bare --noise: 0.01 m, 0.01 rad, 0.05 m/s, 0.05 rad/s).
+    #[arg(long, num_args = 0..=1, default_missing_value = "0.01,0.01,0.05,0.05", value_parser = NoiseStd::parse)]
+    noise: Option<NoiseStd>,
+    /// Seed of the noise generator.
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// Circle speed (m/s).
+    #[arg(long, default_value_t = 5.0)]
+    speed: f64,
+}
+
+#[derive(Args)]
+struct ExperimentArgs {
+    scenario: Scenario,
+    #[command(flatten)]
+    common: CommonArgs,
+    /// Output directory.
+    #[arg(long, default_value = "out")]
+    out: PathBuf,
+    /// Print the metrics as one JSON object instead of a table.
+    #[arg(long)]
+    json: bool,
+}
+
+fn parse_pair(s: &str) -> Result<[f64; 2], String> {
+    let v: Vec<&str> = s.split(',').collect();
+    if v.len() != 2 {
+        return Err(format!("expected FX,FY, got `{s}`"));
+    }
+    let a: f64 = v[0]
+        .trim()
+        .parse()
+        .map_err(|e| format!("`{}`: {e}", v[0]))?;
+    let b: f64 = v[1]
+        .trim()
+        .parse()
+        .map_err(|e| format!("`{}`: {e}", v[1]))?;
+    if !(a.is_finite() && b.is_finite()) {
+        return Err("wind must be finite".into());
+    }
+    Ok([a, b])
+}
+
+impl CommonArgs {
+    fn options(&self) -> Result<Options> {
+        let config =
+            Config::load_or_default(self.config.as_deref()).context("loading the config")?;
+        anyhow::ensure!(
+            self.speed.is_finite() && self.speed > 0.0,
+            "--speed must be > 0"
+        );
+        Ok(Options {
+            config,
+            solver: self.solver,
+            paper: self.paper,
+            wind: Wind {
+                force: self.wind.unwrap_or([0.0, 0.0]),
+                ..Default::default()
+            },
+            noise: self.noise.unwrap_or_default(),
+            seed: self.seed,
+            circle_speed: self.speed,
+            ..Default::default()
+        })
+    }
+}
+
+fn main() -> Result<()> {
+    tracing_subscriber::fmt()
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "info".into()),
+        )
+        .with_writer(std::io::stderr)
+        .init();
+    let cli = Cli::parse();
+    match cli.cmd {
+        Cmd::Experiment(a) => {
+            let opts = a.common.options()?;
+            let outcome = experiment::run(a.scenario, &opts, |_, _| {});
+            let files = planar_offboard::analysis::report::write_all(&outcome, &a.out)
+                .map_err(|e| anyhow::anyhow!("writing results to {}: {e}", a.out.display()))?;
+            if a.json {
+                println!("{}", serde_json::to_string(&outcome.metrics)?);
+            } else {
+                print!(
+                    "{}",
+                    planar_offboard::analysis::report::table(&outcome.metrics)
+                );
+                for f in files {
+                    println!("  wrote {}", f.display());
+                }
+            }
+        }
+    }
+    Ok(())
+}

@@ -1,0 +1,318 @@
+//! The paper's scenarios and the metrics we judge them by.
+
+use super::sim::{simulate, ClosedLoop, Disturbances, Sample};
+use crate::config::Config;
+use crate::control::{Cascade, SolverKind};
+use crate::reference::{Circle, PathLimits, Reference};
+use nalgebra::Vector2;
+use planar_sim::disturbance::{Noise, NoiseStd, Wind};
+use planar_sim::State;
+use serde::Serialize;
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum, Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Scenario {
+    /// (0,0) → (50,50) in 10 s.
+    P2p,
+    /// Circle of radius 10 m, three laps.
+    Circle,
+    /// Starts (0,0) and (5,5) on the same reference to (50,50).
+    Converge,
+}
+
+/// Everything an experiment run depends on.
+#[derive(Debug, Clone)]
+pub struct Options {
+    pub config: Config,
+    pub solver: SolverKind,
+    /// The paper's literal choices: zero-force objective, step reference, no tilt limit.
+    pub paper: bool,
+    pub wind: Wind,
+    pub noise: NoiseStd,
+    pub seed: u64,
+    pub dt: f64,
+    /// Circle speed (m/s).
+    pub circle_speed: f64,
+}
+
+impl Default for Options {
+    fn default() -> Self {
+        Self {
+            config: Config::default(),
+            solver: SolverKind::Exact,
+            paper: false,
+            wind: Wind::default(),
+            noise: NoiseStd::default(),
+            seed: 1,
+            dt: 0.01,
+            circle_speed: 5.0,
+        }
+    }
+}
+
+pub const P2P_START: Vector2<f64> = Vector2::new(0.0, 0.0);
+pub const P2P_TARGET: Vector2<f64> = Vector2::new(50.0, 50.0);
+pub const P2P_DURATION: f64 = 10.0;
+pub const CONVERGE_SECOND_START: Vector2<f64> = Vector2::new(5.0, 5.0);
+pub const CIRCLE_RADIUS: f64 = 10.0;
+pub const CIRCLE_LAPS: f64 = 3.0;
+
+/// The circle of the experiments: centre (0, 10), starting from rest at its
+/// lowest point (the origin), speed ramped up over 3 s.
+pub fn paper_circle(speed: f64) -> Circle {
+    Circle {
+        center: Vector2::new(0.0, CIRCLE_RADIUS),
+        radius: CIRCLE_RADIUS,
+        speed,
+        phase0: -std::f64::consts::FRAC_PI_2,
+        ramp: 3.0,
+        start: 0.0,
+    }
+}
+
+/// One simulated flight.
+#[derive(Debug, Clone)]
+pub struct Run {
+    pub label: String,
+    pub samples: Vec<Sample>,
+}
+
+#[derive(Debug, Clone, Serialize, Default)]
+pub struct Metrics {
+    pub scenario: String,
+    pub solver: String,
+    pub paper: bool,
+    pub duration_s: f64,
+    pub reference_duration_s: f64,
+    pub final_position_error_m: f64,
+    /// Time after which the tracking error stays below 0.1 m (NaN if never).
+    pub settle_time_0p1m_s: f64,
+    pub max_abs_theta_rad: f64,
+    pub theta_pp_last3s_rad: f64,
+    pub torque_pp_last3s_nm: f64,
+    pub thrust_min_n: f64,
+    pub thrust_max_n: f64,
+    pub torque_max_abs_nm: f64,
+    /// ∫ (F² + M²) dt
+    pub control_energy: f64,
+    pub slack_max: f64,
+    pub qp_fallbacks: usize,
+    pub tilt_limited_steps: usize,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub rms_tracking_error_m: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub max_tracking_error_m: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub torque_pp_last_lap_nm: Option<f64>,
+    /// converge: fitted decay rate of the distance between the two runs (1/s).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub convergence_rate_per_s: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub second_run_final_error_m: Option<f64>,
+}
+
+pub struct Outcome {
+    pub scenario: Scenario,
+    pub runs: Vec<Run>,
+    pub metrics: Metrics,
+    /// converge: (t, distance) between the runs.
+    pub distance: Vec<(f64, f64)>,
+}
+
+fn reference_for(scenario: Scenario, opts: &Options) -> Reference {
+    let lim = PathLimits::from_config(&opts.config);
+    match (scenario, opts.paper) {
+        (Scenario::Circle, _) => Reference::Circle(paper_circle(opts.circle_speed)),
+        (_, true) => Reference::Step(P2P_TARGET),
+        (_, false) => Reference::path(P2P_START, &[P2P_TARGET], 0.0, &lim),
+    }
+}
+
+fn closed_loop(scenario: Scenario, opts: &Options) -> ClosedLoop {
+    let cfg = if opts.paper {
+        opts.config.paper()
+    } else {
+        opts.config
+    };
+    ClosedLoop {
+        params: cfg.model,
+        cascade: Cascade::new(cfg.model, cfg.controller, opts.solver),
+        filter: cfg.estimator,
+        reference: reference_for(scenario, opts),
+        dt: opts.dt,
+        disturbances: Disturbances { wind: opts.wind },
+        position_only_reference: opts.paper,
+    }
+}
+
+/// Number of steps a scenario runs.
+pub fn steps_for(scenario: Scenario, opts: &Options) -> usize {
+    let dur = match scenario {
+        Scenario::Circle => paper_circle(opts.circle_speed).time_of_laps(CIRCLE_LAPS),
+        _ => P2P_DURATION,
+    };
+    (dur / opts.dt).round() as usize
+}
+
+/// The closed loop and start state of a scenario (for Lyapunov analysis).
+pub fn setup(scenario: Scenario, opts: &Options) -> (ClosedLoop, State, usize) {
+    (
+        closed_loop(scenario, opts),
+        State::zeros(),
+        steps_for(scenario, opts),
+    )
+}
+
+/// Run a scenario; `progress(done, total)` is called as it goes.
+pub fn run(scenario: Scenario, opts: &Options, mut progress: impl FnMut(usize, usize)) -> Outcome {
+    let steps = steps_for(scenario, opts);
+    let starts: Vec<(String, Vector2<f64>)> = match scenario {
+        Scenario::Converge => vec![
+            ("start_0_0".into(), P2P_START),
+            ("start_5_5".into(), CONVERGE_SECOND_START),
+        ],
+        Scenario::P2p => vec![("p2p".into(), P2P_START)],
+        Scenario::Circle => vec![("circle".into(), P2P_START)],
+    };
+    let total = steps * starts.len();
+    let mut runs = Vec::new();
+    for (i, (label, p0)) in starts.into_iter().enumerate() {
+        let mut cl = closed_loop(scenario, opts);
+        let mut noise = Noise::new(opts.noise, opts.seed.wrapping_add(i as u64));
+        let x0 = State::new(p0.x, p0.y, 0.0, 0.0, 0.0, 0.0);
+        let samples = simulate(&mut cl, x0, steps, &mut noise, |k| {
+            progress(i * steps + k + 1, total)
+        });
+        runs.push(Run { label, samples });
+    }
+    let reference = reference_for(scenario, opts);
+    let mut metrics = metrics_of(&runs[0].samples, scenario, opts, &reference);
+    let mut distance = Vec::new();
+    if scenario == Scenario::Converge {
+        distance = runs[0]
+            .samples
+            .iter()
+            .zip(&runs[1].samples)
+            .map(|(a, b)| (a.t, (a.x - b.x).norm()))
+            .collect();
+        metrics.convergence_rate_per_s = Some(decay_rate(&distance));
+        let last = runs[1].samples.last().expect("non-empty run");
+        metrics.second_run_final_error_m = Some((last.x.fixed_rows::<2>(0) - P2P_TARGET).norm());
+    }
+    Outcome {
+        scenario,
+        runs,
+        metrics,
+        distance,
+    }
+}
+
+/// Least-squares slope of ln(distance) over the part of the run where the
+/// distance is between 1e-1 and 1e-9 of its initial value (−slope: 1/s).
+pub fn decay_rate(d: &[(f64, f64)]) -> f64 {
+    let d0 = d.first().map(|p| p.1).unwrap_or(0.0);
+    let pts: Vec<(f64, f64)> = d
+        .iter()
+        .filter(|p| p.1 > 0.0 && p.1 < 1e-1 * d0 && p.1 > 1e-9 * d0)
+        .map(|p| (p.0, p.1.ln()))
+        .collect();
+    if pts.len() < 10 {
+        return f64::NAN;
+    }
+    let n = pts.len() as f64;
+    let mx = pts.iter().map(|p| p.0).sum::<f64>() / n;
+    let my = pts.iter().map(|p| p.1).sum::<f64>() / n;
+    let sxy: f64 = pts.iter().map(|p| (p.0 - mx) * (p.1 - my)).sum();
+    let sxx: f64 = pts.iter().map(|p| (p.0 - mx).powi(2)).sum();
+    -sxy / sxx
+}
+
+fn peak_to_peak<'a>(it: impl Iterator<Item = &'a f64>) -> f64 {
+    let (lo, hi) = it.fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), &v| {
+        (lo.min(v), hi.max(v))
+    });
+    if lo.is_finite() {
+        hi - lo
+    } else {
+        0.0
+    }
+}
+
+pub fn metrics_of(
+    s: &[Sample],
+    scenario: Scenario,
+    opts: &Options,
+    reference: &Reference,
+) -> Metrics {
+    let dt = opts.dt;
+    let end = s.last().map(|x| x.t).unwrap_or(0.0);
+    let pos = |x: &Sample| Vector2::new(x.x[0], x.x[1]);
+    // Tracking error against the (true, full) reference.
+    let err: Vec<f64> = s
+        .iter()
+        .map(|x| (pos(x) - reference.at(x.t).p).norm())
+        .collect();
+    let settle = match err.iter().rposition(|&e| e > 0.1) {
+        None => 0.0,
+        Some(i) if i + 1 < s.len() => s[i + 1].t,
+        Some(_) => f64::NAN,
+    };
+    let last3: Vec<&Sample> = s.iter().filter(|x| x.t >= end - 3.0 - 1e-9).collect();
+    let thetas: Vec<f64> = last3.iter().map(|x| x.x[2]).collect();
+    let torques: Vec<f64> = last3.iter().map(|x| x.cmd.input.torque).collect();
+    let inputs = &s[..s.len().saturating_sub(1)]; // the last sample's command is never applied
+    let mut m = Metrics {
+        scenario: format!("{scenario:?}").to_lowercase(),
+        solver: format!("{:?}", opts.solver).to_lowercase(),
+        paper: opts.paper,
+        duration_s: end,
+        reference_duration_s: reference.end_time().min(end),
+        final_position_error_m: *err.last().unwrap_or(&f64::NAN),
+        settle_time_0p1m_s: settle,
+        max_abs_theta_rad: s.iter().map(|x| x.x[2].abs()).fold(0.0, f64::max),
+        theta_pp_last3s_rad: peak_to_peak(thetas.iter()),
+        torque_pp_last3s_nm: peak_to_peak(torques.iter()),
+        thrust_min_n: inputs
+            .iter()
+            .map(|x| x.cmd.input.thrust)
+            .fold(f64::INFINITY, f64::min),
+        thrust_max_n: inputs
+            .iter()
+            .map(|x| x.cmd.input.thrust)
+            .fold(f64::NEG_INFINITY, f64::max),
+        torque_max_abs_nm: inputs
+            .iter()
+            .map(|x| x.cmd.input.torque.abs())
+            .fold(0.0, f64::max),
+        control_energy: inputs
+            .iter()
+            .map(|x| (x.cmd.input.thrust.powi(2) + x.cmd.input.torque.powi(2)) * dt)
+            .sum(),
+        slack_max: inputs.iter().map(|x| x.cmd.slack).fold(0.0, f64::max),
+        qp_fallbacks: inputs.iter().filter(|x| x.cmd.faults.any()).count(),
+        tilt_limited_steps: inputs.iter().filter(|x| x.cmd.limited).count(),
+        ..Default::default()
+    };
+    if let Reference::Circle(c) = reference {
+        let t1 = c.time_of_laps(1.0);
+        let after: Vec<f64> = s
+            .iter()
+            .zip(&err)
+            .filter(|(x, _)| x.t >= t1)
+            .map(|(_, e)| *e)
+            .collect();
+        if !after.is_empty() {
+            m.rms_tracking_error_m =
+                Some((after.iter().map(|e| e * e).sum::<f64>() / after.len() as f64).sqrt());
+            m.max_tracking_error_m = Some(after.iter().cloned().fold(0.0, f64::max));
+        }
+        let tl = c.time_of_laps(CIRCLE_LAPS - 1.0);
+        m.torque_pp_last_lap_nm = Some(peak_to_peak(
+            inputs
+                .iter()
+                .filter(|x| x.t >= tl)
+                .map(|x| &x.cmd.input.torque),
+        ));
+    }
+    m
+}

@@ -1,0 +1,436 @@
+//! Output of the experiments: CSV, PNG plots and metric tables.
+
+use super::experiment::{Metrics, Outcome, Run, Scenario};
+use plotters::prelude::*;
+use std::io::Write;
+use std::path::{Path, PathBuf};
+
+pub const CSV_HEADER: &str =
+    "t,x,y,theta,vx,vy,omega,F,M,u1,u2,x_ref,y_ref,theta_c,omega_c,V_pos,V_att,slack,fx,fy,dist_x,dist_y";
+
+/// Write one run as CSV (SI units, radians).
+pub fn write_csv(run: &Run, path: &Path) -> std::io::Result<()> {
+    let mut w = std::io::BufWriter::new(std::fs::File::create(path)?);
+    writeln!(w, "{CSV_HEADER}")?;
+    for s in &run.samples {
+        let x = &s.x;
+        let c = &s.cmd;
+        writeln!(
+            w,
+            "{:.4},{:.9},{:.9},{:.9},{:.9},{:.9},{:.9},{:.9},{:.9},{:.9},{:.9},{:.9},{:.9},{:.9},{:.9},{:.6e},{:.6e},{:.6e},{:.9},{:.9},{:.9},{:.9}",
+            s.t, x[0], x[1], x[2], x[3], x[4], x[5],
+            c.input.thrust, c.input.torque, c.rotors.u1, c.rotors.u2,
+            s.reference.p.x, s.reference.p.y, c.attitude_c.theta, c.attitude_c.omega,
+            c.v_pos, c.v_att, c.slack, c.force.x, c.force.y, c.disturbance.x, c.disturbance.y
+        )?;
+    }
+    w.flush()
+}
+
+/// Rows of (name, value, unit) for the table.
+pub fn metric_rows(m: &Metrics) -> Vec<(&'static str, String, &'static str)> {
+    let f = |v: f64| {
+        if v.is_nan() {
+            "never".to_string()
+        } else {
+            format!("{v:.6}")
+        }
+    };
+    let mut rows = vec![
+        ("final position error", f(m.final_position_error_m), "m"),
+        ("settle time (0.1 m)", f(m.settle_time_0p1m_s), "s"),
+        ("max |theta|", f(m.max_abs_theta_rad), "rad"),
+        ("theta p-p, last 3 s", f(m.theta_pp_last3s_rad), "rad"),
+        ("torque p-p, last 3 s", f(m.torque_pp_last3s_nm), "N·m"),
+        ("thrust min", f(m.thrust_min_n), "N"),
+        ("thrust max", f(m.thrust_max_n), "N"),
+        ("max |torque|", f(m.torque_max_abs_nm), "N·m"),
+        ("control energy ∫F²+M² dt", f(m.control_energy), "N²·s"),
+        ("max slack", f(m.slack_max), ""),
+        ("QP fallbacks", m.qp_fallbacks.to_string(), "steps"),
+        (
+            "tilt/floor limited",
+            m.tilt_limited_steps.to_string(),
+            "steps",
+        ),
+    ];
+    if let Some(v) = m.rms_tracking_error_m {
+        rows.push(("RMS tracking error after lap 1", f(v), "m"));
+    }
+    if let Some(v) = m.max_tracking_error_m {
+        rows.push(("max tracking error after lap 1", f(v), "m"));
+    }
+    if let Some(v) = m.torque_pp_last_lap_nm {
+        rows.push(("torque p-p, last lap", f(v), "N·m"));
+    }
+    if let Some(v) = m.convergence_rate_per_s {
+        rows.push(("distance decay rate of the two runs", f(v), "1/s"));
+    }
+    if let Some(v) = m.second_run_final_error_m {
+        rows.push(("second run final error", f(v), "m"));
+    }
+    rows
+}
+
+pub fn table(m: &Metrics) -> String {
+    let rows = metric_rows(m);
+    let w = rows.iter().map(|r| r.0.chars().count()).max().unwrap_or(10);
+    let mut s = format!(
+        "{} ({} solver{})\n",
+        m.scenario,
+        m.solver,
+        if m.paper {
+            ", paper's literal choices"
+        } else {
+            ""
+        }
+    );
+    for (name, val, unit) in rows {
+        let pad = w - name.chars().count();
+        s.push_str(&format!("  {name}{}  {val:>14} {unit}\n", " ".repeat(pad)));
+    }
+    s
+}
+
+static FONT: &[u8] = include_bytes!("../../assets/fonts/DejaVuSans.ttf");
+
+fn ensure_font() {
+    static ONCE: std::sync::Once = std::sync::Once::new();
+    ONCE.call_once(|| {
+        let _ = plotters::style::register_font("sans-serif", FontStyle::Normal, FONT);
+    });
+}
+
+type PlotResult<T> = Result<T, Box<dyn std::error::Error>>;
+
+/// A series: label, colour, points.
+pub struct Series<'a> {
+    pub label: &'a str,
+    pub color: RGBColor,
+    pub points: Vec<(f64, f64)>,
+}
+
+fn bounds(series: &[Series], log_y: bool) -> (f64, f64, f64, f64) {
+    let mut b = (
+        f64::INFINITY,
+        f64::NEG_INFINITY,
+        f64::INFINITY,
+        f64::NEG_INFINITY,
+    );
+    for s in series {
+        for &(x, y) in &s.points {
+            if !x.is_finite() || !y.is_finite() || (log_y && y <= 0.0) {
+                continue;
+            }
+            b = (b.0.min(x), b.1.max(x), b.2.min(y), b.3.max(y));
+        }
+    }
+    if !b.0.is_finite() {
+        return (0.0, 1.0, if log_y { 1e-12 } else { 0.0 }, 1.0);
+    }
+    if b.1 - b.0 < 1e-12 {
+        b.1 = b.0 + 1.0;
+    }
+    if log_y {
+        b.2 = b.2.max(1e-16);
+        if b.3 / b.2 < 10.0 {
+            b.3 = b.2 * 10.0;
+        }
+    } else {
+        let pad = ((b.3 - b.2) * 0.05).max(1e-9);
+        b.2 -= pad;
+        b.3 += pad;
+    }
+    b
+}
+
+/// Draw panels stacked vertically (each with its own y axis) into one PNG.
+pub fn plot_panels(
+    path: &Path,
+    title: &str,
+    x_label: &str,
+    panels: &[(&str, bool, Vec<Series>)],
+    equal_axes: bool,
+) -> PlotResult<()> {
+    ensure_font();
+    let h = if equal_axes {
+        800
+    } else {
+        260 * panels.len() as u32 + 60
+    };
+    let root = BitMapBackend::new(path, (1000, h)).into_drawing_area();
+    root.fill(&WHITE)?;
+    let root = root.titled(title, ("sans-serif", 24))?;
+    let areas = root.split_evenly((panels.len(), 1));
+    for (area, (ylabel, log_y, series)) in areas.iter().zip(panels) {
+        let (x0, x1, mut y0, mut y1) = bounds(series, *log_y);
+        let (mut x0, mut x1) = (x0, x1);
+        if equal_axes {
+            let span = (x1 - x0).max(y1 - y0) * 1.05;
+            let (cx, cy) = (0.5 * (x0 + x1), 0.5 * (y0 + y1));
+            x0 = cx - span / 2.0;
+            x1 = cx + span / 2.0;
+            y0 = cy - span / 2.0;
+            y1 = cy + span / 2.0;
+        }
+        let mut b = ChartBuilder::on(area);
+        b.margin(10).x_label_area_size(40).y_label_area_size(80);
+        if *log_y {
+            let mut chart = b.build_cartesian_2d(x0..x1, (y0..y1).log_scale())?;
+            chart
+                .configure_mesh()
+                .x_desc(x_label)
+                .y_desc(*ylabel)
+                .label_style(("sans-serif", 14))
+                .draw()?;
+            for s in series {
+                let pts: Vec<(f64, f64)> = s
+                    .points
+                    .iter()
+                    .cloned()
+                    .filter(|p| p.1 > 0.0 && p.1.is_finite())
+                    .collect();
+                let c = s.color;
+                chart
+                    .draw_series(LineSeries::new(pts, c.stroke_width(2)))?
+                    .label(s.label)
+                    .legend(move |(x, y)| {
+                        PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(2))
+                    });
+            }
+            chart
+                .configure_series_labels()
+                .background_style(WHITE.mix(0.8))
+                .border_style(BLACK)
+                .label_font(("sans-serif", 14))
+                .draw()?;
+        } else {
+            let mut chart = b.build_cartesian_2d(x0..x1, y0..y1)?;
+            chart
+                .configure_mesh()
+                .x_desc(if equal_axes { "x (m)" } else { x_label })
+                .y_desc(*ylabel)
+                .label_style(("sans-serif", 14))
+                .draw()?;
+            for s in series {
+                let c = s.color;
+                chart
+                    .draw_series(LineSeries::new(
+                        s.points.iter().cloned().filter(|p| p.1.is_finite()),
+                        c.stroke_width(2),
+                    ))?
+                    .label(s.label)
+                    .legend(move |(x, y)| {
+                        PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(2))
+                    });
+            }
+            chart
+                .configure_series_labels()
+                .background_style(WHITE.mix(0.8))
+                .border_style(BLACK)
+                .label_font(("sans-serif", 14))
+                .draw()?;
+        }
+    }
+    root.present()?;
+    Ok(())
+}
+
+const BLUE_: RGBColor = RGBColor(31, 119, 180);
+const ORANGE_: RGBColor = RGBColor(255, 127, 14);
+const GREEN_: RGBColor = RGBColor(44, 160, 44);
+const RED_: RGBColor = RGBColor(214, 39, 40);
+
+fn col(run: &Run, f: impl Fn(&super::sim::Sample) -> f64) -> Vec<(f64, f64)> {
+    run.samples.iter().map(|s| (s.t, f(s))).collect()
+}
+
+/// Write the CSV files and the PNG figures of an outcome into `dir`;
+/// returns the files written.
+pub fn write_all(outcome: &Outcome, dir: &Path) -> PlotResult<Vec<PathBuf>> {
+    std::fs::create_dir_all(dir)?;
+    let mut files = Vec::new();
+    let single = outcome.runs.len() == 1;
+    for run in &outcome.runs {
+        let p = if single {
+            dir.join("trajectory.csv")
+        } else {
+            dir.join(format!("trajectory_{}.csv", run.label))
+        };
+        write_csv(run, &p)?;
+        files.push(p);
+    }
+    let scen = format!("{:?}", outcome.scenario).to_lowercase();
+    let r0 = &outcome.runs[0];
+    // Path.
+    let mut path_series = vec![Series {
+        label: "reference",
+        color: BLACK.into(),
+        points: r0
+            .samples
+            .iter()
+            .map(|s| (s.reference.p.x, s.reference.p.y))
+            .collect(),
+    }];
+    let colors = [BLUE_, ORANGE_];
+    for (i, run) in outcome.runs.iter().enumerate() {
+        path_series.push(Series {
+            label: &run.label,
+            color: colors[i % 2],
+            points: run.samples.iter().map(|s| (s.x[0], s.x[1])).collect(),
+        });
+    }
+    let p = dir.join("path.png");
+    plot_panels(
+        &p,
+        &format!("{scen}: path in the vertical plane"),
+        "x (m)",
+        &[("y (m)", false, path_series)],
+        true,
+    )?;
+    files.push(p);
+    // States.
+    let p = dir.join("states.png");
+    plot_panels(
+        &p,
+        &format!("{scen}: states ({})", r0.label),
+        "t (s)",
+        &[
+            (
+                "x (m)",
+                false,
+                vec![
+                    Series {
+                        label: "x",
+                        color: BLUE_,
+                        points: col(r0, |s| s.x[0]),
+                    },
+                    Series {
+                        label: "x_ref",
+                        color: BLACK.into(),
+                        points: col(r0, |s| s.reference.p.x),
+                    },
+                ],
+            ),
+            (
+                "y (m)",
+                false,
+                vec![
+                    Series {
+                        label: "y",
+                        color: BLUE_,
+                        points: col(r0, |s| s.x[1]),
+                    },
+                    Series {
+                        label: "y_ref",
+                        color: BLACK.into(),
+                        points: col(r0, |s| s.reference.p.y),
+                    },
+                ],
+            ),
+            (
+                "theta (rad)",
+                false,
+                vec![
+                    Series {
+                        label: "theta",
+                        color: BLUE_,
+                        points: col(r0, |s| s.x[2]),
+                    },
+                    Series {
+                        label: "theta_c",
+                        color: RED_,
+                        points: col(r0, |s| s.cmd.attitude_c.theta),
+                    },
+                ],
+            ),
+        ],
+        false,
+    )?;
+    files.push(p);
+    // Inputs.
+    let p = dir.join("inputs.png");
+    plot_panels(
+        &p,
+        &format!("{scen}: inputs ({})", r0.label),
+        "t (s)",
+        &[
+            (
+                "F (N)",
+                false,
+                vec![
+                    Series {
+                        label: "F",
+                        color: BLUE_,
+                        points: col(r0, |s| s.cmd.input.thrust),
+                    },
+                    Series {
+                        label: "F_c",
+                        color: RED_,
+                        points: col(r0, |s| s.cmd.thrust_c),
+                    },
+                ],
+            ),
+            (
+                "M (N·m)",
+                false,
+                vec![Series {
+                    label: "M",
+                    color: GREEN_,
+                    points: col(r0, |s| s.cmd.input.torque),
+                }],
+            ),
+        ],
+        false,
+    )?;
+    files.push(p);
+    // Lyapunov functions.
+    let p = dir.join("clf.png");
+    plot_panels(
+        &p,
+        &format!("{scen}: CLF values ({})", r0.label),
+        "t (s)",
+        &[
+            (
+                "V_pos",
+                true,
+                vec![Series {
+                    label: "V_pos",
+                    color: BLUE_,
+                    points: col(r0, |s| s.cmd.v_pos),
+                }],
+            ),
+            (
+                "V_att",
+                true,
+                vec![Series {
+                    label: "V_att",
+                    color: ORANGE_,
+                    points: col(r0, |s| s.cmd.v_att),
+                }],
+            ),
+        ],
+        false,
+    )?;
+    files.push(p);
+    if outcome.scenario == Scenario::Converge {
+        let p = dir.join("distance.png");
+        plot_panels(
+            &p,
+            "converge: distance between the runs from (0,0) and (5,5)",
+            "t (s)",
+            &[(
+                "|x_a − x_b| (state norm)",
+                true,
+                vec![Series {
+                    label: "distance",
+                    color: RED_,
+                    points: outcome.distance.clone(),
+                }],
+            )],
+            false,
+        )?;
+        files.push(p);
+    }
+    Ok(files)
+}

@@ -1,0 +1,123 @@
+//! Closed-loop simulation: controller at every step of the plant, control
+//! held over the step (Dormand–Prince 5(4), dt = 0.01 s by default).
+
+use crate::control::estimator::{estimate, FilterConfig, FilterState};
+use crate::control::{Cascade, Command};
+use crate::reference::{RefPoint, Reference};
+use planar_sim::disturbance::{Noise, Wind};
+use planar_sim::model::Held;
+use planar_sim::{DormandPrince, PlanarParams, State};
+
+/// What the plant is subjected to.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct Disturbances {
+    pub wind: Wind,
+}
+
+/// Everything the controller side remembers between steps (all of it in
+/// the estimator: the cascade itself is memoryless).
+pub type ControllerState = FilterState;
+
+/// The closed-loop step map `(x, controller state) → (x', state')`.
+pub struct ClosedLoop {
+    pub params: PlanarParams,
+    pub cascade: Cascade,
+    pub filter: FilterConfig,
+    pub reference: Reference,
+    pub dt: f64,
+    pub disturbances: Disturbances,
+    /// Feed the controller only positions and derivatives (the paper's step
+    /// targets: velocity, acceleration, jerk, snap of the reference dropped).
+    pub position_only_reference: bool,
+}
+
+impl ClosedLoop {
+    pub fn reference_at(&self, t: f64) -> RefPoint {
+        let r = self.reference.at(t);
+        if self.position_only_reference {
+            RefPoint::still(r.p)
+        } else {
+            r
+        }
+    }
+
+    /// The controller's half of a step: filter the measurement `y`, run the
+    /// cascade; returns the command and the next controller state.
+    pub fn control(
+        &mut self,
+        t: f64,
+        y: &State,
+        cs: &ControllerState,
+    ) -> (Command, ControllerState) {
+        let r = self.reference_at(t);
+        let est = estimate(&self.filter, &self.params, cs, y, self.dt);
+        let cmd = self.cascade.compute(&est.estimate, est.disturbance, &r);
+        let next = est.with_applied(cmd.input);
+        (cmd, next)
+    }
+
+    /// One step from time `t` with measured state `y` (the true state is `x`).
+    pub fn step(
+        &mut self,
+        t: f64,
+        x: &State,
+        y: &State,
+        cs: &ControllerState,
+    ) -> (State, ControllerState, Command) {
+        let (cmd, next) = self.control(t, y, cs);
+        let held = Held {
+            params: &self.params,
+            input: cmd.input,
+            external: self.disturbances.wind.at(t + 0.5 * self.dt),
+        };
+        let x_next = DormandPrince::step(&held, x, self.dt);
+        (x_next, next, cmd)
+    }
+}
+
+/// One recorded step.
+#[derive(Debug, Clone)]
+pub struct Sample {
+    pub t: f64,
+    pub x: State,
+    pub reference: RefPoint,
+    pub cmd: Command,
+}
+
+/// Run the closed loop from `x0` for `steps` steps, recording each.
+pub fn simulate(
+    cl: &mut ClosedLoop,
+    x0: State,
+    steps: usize,
+    noise: &mut Noise,
+    mut progress: impl FnMut(usize),
+) -> Vec<Sample> {
+    let mut out = Vec::with_capacity(steps + 1);
+    let mut x = x0;
+    let mut cs = ControllerState::default();
+    for k in 0..steps {
+        let t = k as f64 * cl.dt;
+        let y = noise.measure(&x);
+        let (xn, next, cmd) = cl.step(t, &x, &y, &cs);
+        out.push(Sample {
+            t,
+            x,
+            reference: cl.reference_at(t),
+            cmd,
+        });
+        x = xn;
+        cs = next;
+        progress(k);
+    }
+    // Final state with the command it would get (for complete tables).
+    let t = steps as f64 * cl.dt;
+    let y = noise.measure(&x);
+    let (cmd, _) = cl.control(t, &y, &cs);
+    out.push(Sample {
+        t,
+        x,
+        reference: cl.reference_at(t),
+        cmd,
+    });
+    out
+}

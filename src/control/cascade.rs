@@ -1,0 +1,433 @@
+//! The cascade: position CLF-QP → thrust vector → (θ_c, θ̇_c, θ̈_c) →
+//! orientation CLF-QP → (F, M).
+//!
+//! [`Cascade::compute`] is a pure function of (state estimate, disturbance
+//! estimate, reference) apart from solver caches: all memory lives in the
+//! estimator ([`super::estimator`]). Allocation-free with the exact solvers.
+
+use super::clf::{AttitudeCommand, OrientationClf, PositionClf};
+use super::qp::clarabel::{ClarabelAttitude, ClarabelPosition};
+use super::qp::exact::{ExactAttitude, ExactPosition};
+use super::qp::{
+    AttitudeQp, AttitudeSolution, AttitudeSolver, Polygon, PositionQp, PositionSolver, QpError,
+};
+use crate::config::ControllerConfig;
+use crate::reference::RefPoint;
+use nalgebra::Vector2;
+use planar_sim::model::idx;
+use planar_sim::{Input, PlanarParams, RotorThrusts, State};
+
+/// Which solver backs both QPs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum SolverKind {
+    #[default]
+    Exact,
+    Clarabel,
+}
+
+impl std::str::FromStr for SolverKind {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s {
+            "exact" => Ok(Self::Exact),
+            "clarabel" => Ok(Self::Clarabel),
+            _ => Err(format!("unknown solver `{s}` (exact | clarabel)")),
+        }
+    }
+}
+
+/// What went wrong in a step, if anything (the step still produced a safe output).
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct Faults {
+    pub position: Option<QpError>,
+    pub attitude: Option<QpError>,
+}
+
+impl Faults {
+    pub fn any(&self) -> bool {
+        self.position.is_some() || self.attitude.is_some()
+    }
+}
+
+/// Output of one control step.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct Command {
+    pub input: Input,
+    pub rotors: RotorThrusts,
+    /// Virtual force of the position QP (N).
+    pub force: Vector2<f64>,
+    /// Commanded thrust vector after the tilt limit and floor (N).
+    pub thrust_vector: Vector2<f64>,
+    pub thrust_c: f64,
+    pub attitude_c: AttitudeCommand,
+    pub v_pos: f64,
+    pub v_att: f64,
+    pub slack: f64,
+    /// Disturbance estimate d̂ (N).
+    pub disturbance: Vector2<f64>,
+    /// The tilt limit or the T_y floor shaped the thrust vector.
+    pub limited: bool,
+    /// A QP result was refused and the fallback law used.
+    pub faults: Faults,
+}
+
+/// The cascaded CLF-QP controller.
+pub struct Cascade {
+    params: PlanarParams,
+    cfg: ControllerConfig,
+    pos_clf: PositionClf,
+    att_clf: OrientationClf,
+    polygon: Polygon,
+    pos_solver: Box<dyn PositionSolver>,
+    att_solver: Box<dyn AttitudeSolver>,
+}
+
+impl Cascade {
+    pub fn new(params: PlanarParams, cfg: ControllerConfig, solver: SolverKind) -> Self {
+        let (pos_solver, att_solver): (Box<dyn PositionSolver>, Box<dyn AttitudeSolver>) =
+            match solver {
+                SolverKind::Exact => (Box::new(ExactPosition), Box::new(ExactAttitude)),
+                SolverKind::Clarabel => (
+                    Box::<ClarabelPosition>::default(),
+                    Box::<ClarabelAttitude>::default(),
+                ),
+            };
+        let mut c = Self {
+            params,
+            cfg,
+            pos_clf: PositionClf {
+                mass: 0.0,
+                k1: 0.0,
+                c: 0.0,
+            },
+            att_clf: OrientationClf {
+                inertia: 0.0,
+                k2: 0.0,
+            },
+            polygon: Polygon::actuator_limits(0.0, 0.0, None),
+            pos_solver,
+            att_solver,
+        };
+        c.set_config(params, cfg);
+        c
+    }
+
+    /// Change gains and limits; takes effect at the next step.
+    pub fn set_config(&mut self, params: PlanarParams, cfg: ControllerConfig) {
+        self.params = params;
+        self.cfg = cfg;
+        self.pos_clf = PositionClf {
+            mass: params.mass,
+            k1: cfg.k1,
+            c: cfg.c,
+        };
+        self.att_clf = OrientationClf {
+            inertia: params.inertia,
+            k2: cfg.k2,
+        };
+        let rotors = cfg
+            .rotor_limits
+            .then_some((params.arm_length, params.rotor_thrust_max));
+        self.polygon = Polygon::actuator_limits(params.thrust_max, params.torque_max, rotors);
+    }
+
+    pub fn config(&self) -> &ControllerConfig {
+        &self.cfg
+    }
+
+    pub fn params(&self) -> &PlanarParams {
+        &self.params
+    }
+
+    pub fn polygon(&self) -> &Polygon {
+        &self.polygon
+    }
+
+    /// The control law at state estimate `x` with disturbance estimate `dist` (N).
+    pub fn compute(&mut self, x: &State, dist: Vector2<f64>, r: &RefPoint) -> Command {
+        let p = Vector2::new(x[idx::X], x[idx::Y]);
+        let v = Vector2::new(x[idx::VX], x[idx::VY]);
+        let (theta, omega) = (x[idx::THETA], x[idx::OMEGA]);
+        let m = self.params.mass;
+        let mg = self.params.hover_thrust();
+        let cfg = self.cfg;
+
+        let dist = if dist.x.is_finite() && dist.y.is_finite() {
+            dist
+        } else {
+            Vector2::zeros()
+        };
+
+        // --- position level -------------------------------------------------
+        let row = self.pos_clf.eval(p, v, r, dist);
+        let f_ff = if cfg.feedforward {
+            r.a * m - dist
+        } else {
+            Vector2::zeros()
+        };
+        let mut qp = PositionQp::new(Vector2::new(cfg.q[0], cfg.q[1]), f_ff);
+        let (a, b) = row.as_row(cfg.eta1);
+        qp.push(a, b);
+        let mut faults = Faults::default();
+        let force = match self.pos_solver.solve(&qp).and_then(|f| qp.check(f)) {
+            Ok(f) => f,
+            Err(e) => {
+                faults.position = Some(e);
+                self.position_fallback(p, v, r, dist)
+            }
+        };
+
+        // --- thrust vector → F_c, θ_c ---------------------------------------
+        let mut t = force + Vector2::new(0.0, mg);
+        let mut limited = false;
+        if t.y < cfg.thrust_y_min {
+            t.y = cfg.thrust_y_min;
+            limited = true;
+        }
+        let tx_max = t.y * cfg.tilt_max.tan();
+        if t.x.abs() > tx_max {
+            t.x = tx_max.copysign(t.x);
+            limited = true;
+        }
+        let theta_c = t.x.atan2(t.y);
+        let (s, c) = theta.sin_cos();
+        let thrust_c = (t.x * s + t.y * c).max(0.0);
+        let attitude_c = if limited || !cfg.feedforward {
+            AttitudeCommand {
+                theta: theta_c,
+                omega: 0.0,
+                alpha: 0.0,
+            }
+        } else {
+            let (w, al) =
+                flat_attitude_rates(r.a * m - dist + Vector2::new(0.0, mg), r.j * m, r.s * m);
+            AttitudeCommand {
+                theta: theta_c,
+                omega: w,
+                alpha: al,
+            }
+        };
+
+        // --- orientation level ----------------------------------------------
+        let arow = self.att_clf.eval(theta, omega, &attitude_c);
+        let (aa, ab) = arow.as_row(cfg.eta2);
+        let torque_ff = if cfg.feedforward {
+            self.params.inertia * attitude_c.alpha
+        } else {
+            0.0
+        };
+        let aqp = AttitudeQp {
+            lambda1: cfg.lambda1,
+            lambda2: cfg.lambda2,
+            thrust_c,
+            torque_ff,
+            clf_a: aa[1],
+            clf_b: ab,
+            polygon: self.polygon,
+        };
+        let sol = match self.att_solver.solve(&aqp).and_then(|s| aqp.check(s)) {
+            Ok(s) => s,
+            Err(e) => {
+                faults.attitude = Some(e);
+                self.attitude_fallback(
+                    &aqp,
+                    arow.v.sqrt() * std::f64::consts::SQRT_2 * (aa[1]).signum(),
+                    omega,
+                    &attitude_c,
+                )
+            }
+        };
+        let input = Input::new(sol.thrust, sol.torque);
+
+        Command {
+            input,
+            rotors: self.params.unmix(input),
+            force,
+            thrust_vector: t,
+            thrust_c,
+            attitude_c,
+            v_pos: row.v,
+            v_att: arow.v,
+            slack: sol.slack,
+            disturbance: dist,
+            limited,
+            faults,
+        }
+    }
+
+    /// Fallback when the position QP result is refused: the fixed-gain law
+    /// that meets the CLF decrease condition with equality,
+    /// `f = f_ff − √m((η₁/2) z + (√m c + √k₁)(v − v_ref))`… written from the
+    /// CLF itself so that `L_g V f = −L_f V − η₁ V` holds.
+    fn position_fallback(
+        &self,
+        p: Vector2<f64>,
+        v: Vector2<f64>,
+        r: &RefPoint,
+        dist: Vector2<f64>,
+    ) -> Vector2<f64> {
+        let sm = self.params.mass.sqrt();
+        let z = self.pos_clf.composite(p, v, r);
+        let f = r.a * self.params.mass
+            - dist
+            - ((z * (0.5 * self.cfg.eta1)) + (v - r.v) * (sm * self.cfg.c + self.cfg.k1.sqrt()))
+                * sm;
+        if f.x.is_finite() && f.y.is_finite() {
+            f
+        } else {
+            Vector2::zeros() // hover thrust vector
+        }
+    }
+
+    /// Fallback when the orientation QP result is refused: `F = F_c` and the
+    /// torque making `ṡ = −(η₂/2) s`, both clamped into the box and the polygon
+    /// (torque first shrunk toward 0 until the point is inside).
+    fn attitude_fallback(
+        &self,
+        qp: &AttitudeQp,
+        _s_signed: f64,
+        omega: f64,
+        c: &AttitudeCommand,
+    ) -> AttitudeSolution {
+        let sj = self.params.inertia.sqrt();
+        let s = qp.clf_a * sj; // a = s/√J
+        let m_raw =
+            sj * (-0.5 * self.cfg.eta2 * s + sj * c.alpha - self.cfg.k2.sqrt() * (omega - c.omega));
+        let fmax = self.params.thrust_max;
+        let mmax = self.params.torque_max;
+        let f = if qp.thrust_c.is_finite() {
+            qp.thrust_c.clamp(0.0, fmax)
+        } else {
+            self.params.hover_thrust()
+        };
+        let mut m = if m_raw.is_finite() {
+            m_raw.clamp(-mmax, mmax)
+        } else {
+            0.0
+        };
+        for _ in 0..60 {
+            if self.polygon.violation(f, m) <= 0.0 {
+                break;
+            }
+            m *= 0.5;
+        }
+        if self.polygon.violation(f, m) > 0.0 {
+            m = 0.0;
+        }
+        AttitudeSolution {
+            thrust: f,
+            torque: m,
+            slack: (qp.clf_a * m - qp.clf_b).max(0.0),
+        }
+    }
+}
+
+/// θ̇ and θ̈ of the thrust direction θ = atan2(T_x, T_y) from T and its first
+/// two time derivatives (differential flatness: T = m a_ref + [0, m g] − d̂,
+/// Ṫ = m j_ref, T̈ = m s_ref).
+pub fn flat_attitude_rates(t: Vector2<f64>, td: Vector2<f64>, tdd: Vector2<f64>) -> (f64, f64) {
+    let d = t.norm_squared();
+    if d < 1e-12 {
+        return (0.0, 0.0);
+    }
+    let n = t.y * td.x - t.x * td.y;
+    let nd = t.y * tdd.x - t.x * tdd.y;
+    let dd = 2.0 * t.dot(&td);
+    (n / d, (nd * d - n * dd) / (d * d))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn flat_rates_match_finite_difference() {
+        let tf = |t: f64| Vector2::new((t * 0.7).sin() * 3.0, 9.81 + t.cos());
+        let th = |t: f64| tf(t).x.atan2(tf(t).y);
+        let h = 1e-4;
+        let t0 = 0.8;
+        let td = (tf(t0 + h) - tf(t0 - h)) / (2.0 * h);
+        let tdd = (tf(t0 + h) - 2.0 * tf(t0) + tf(t0 - h)) / (h * h);
+        let (w, a) = flat_attitude_rates(tf(t0), td, tdd);
+        let wn = (th(t0 + h) - th(t0 - h)) / (2.0 * h);
+        let an = (th(t0 + h) - 2.0 * th(t0) + th(t0 - h)) / (h * h);
+        assert!(
+            (w - wn).abs() < 1e-6 && (a - an).abs() < 1e-4,
+            "{w} {wn} {a} {an}"
+        );
+    }
+
+    #[test]
+    fn hover_trim_at_the_target() {
+        let p = PlanarParams::default();
+        let mut c = Cascade::new(p, ControllerConfig::default(), SolverKind::Exact);
+        let x = State::new(2.0, 3.0, 0.0, 0.0, 0.0, 0.0);
+        let cmd = c.compute(
+            &x,
+            Vector2::zeros(),
+            &RefPoint::still(Vector2::new(2.0, 3.0)),
+        );
+        assert!(
+            (cmd.input.thrust - p.hover_thrust()).abs() < 1e-12,
+            "{:?}",
+            cmd.input
+        );
+        assert!(cmd.input.torque.abs() < 1e-12);
+        assert!((cmd.rotors.u1 - cmd.rotors.u2).abs() < 1e-12);
+    }
+
+    #[test]
+    fn sign_conventions_of_the_response() {
+        let p = PlanarParams::default();
+        let mut c = Cascade::new(p, ControllerConfig::default(), SolverKind::Exact);
+        // Target to +x: tilt command positive, torque positive from level.
+        let cmd = c.compute(
+            &State::zeros(),
+            Vector2::zeros(),
+            &RefPoint::still(Vector2::new(1.0, 0.0)),
+        );
+        assert!(
+            cmd.attitude_c.theta > 0.0 && cmd.input.torque > 0.0,
+            "{cmd:?}"
+        );
+        // Target above: more than hover thrust, no torque.
+        let cmd = c.compute(
+            &State::zeros(),
+            Vector2::zeros(),
+            &RefPoint::still(Vector2::new(0.0, 1.0)),
+        );
+        assert!(
+            cmd.input.thrust > p.hover_thrust() && cmd.input.torque.abs() < 1e-12,
+            "{cmd:?}"
+        );
+    }
+
+    #[test]
+    fn tilt_limit_and_floor_hold() {
+        let p = PlanarParams::default();
+        let cfg = ControllerConfig::default();
+        let mut c = Cascade::new(p, cfg, SolverKind::Exact);
+        // Far below and to the side, falling: force would point down.
+        let x = State::new(0.0, 100.0, 0.0, 0.0, 30.0, 0.0);
+        let cmd = c.compute(
+            &x,
+            Vector2::zeros(),
+            &RefPoint::still(Vector2::new(-100.0, 0.0)),
+        );
+        assert!(cmd.thrust_vector.y >= cfg.thrust_y_min);
+        assert!(cmd.attitude_c.theta.abs() <= cfg.tilt_max + 1e-12);
+        assert!(cmd.limited);
+    }
+
+    #[test]
+    fn non_finite_state_never_reaches_the_actuator() {
+        let p = PlanarParams::default();
+        let mut c = Cascade::new(p, ControllerConfig::default(), SolverKind::Exact);
+        let x = State::new(f64::NAN, 0.0, 0.0, 0.0, 0.0, 0.0);
+        let cmd = c.compute(&x, Vector2::zeros(), &RefPoint::still(Vector2::zeros()));
+        assert!(cmd.input.thrust.is_finite() && cmd.input.torque.is_finite());
+        assert!(cmd.input.thrust >= 0.0 && cmd.input.thrust <= p.thrust_max);
+        assert!(cmd.faults.any());
+    }
+}

@@ -1,0 +1,219 @@
+//! Control Lyapunov functions in the CBF-CLF-Helper style: each gives `V`,
+//! `L_f V` and `L_g V` for its control-affine (sub)system, and the QP row
+//! `L_f V + L_g V u + η V ≤ δ` is built from those.
+
+use crate::reference::RefPoint;
+use nalgebra::{SVector, Vector2};
+
+/// `V`, `L_f V`, `L_g V` of one CLF at one state.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ClfRow<const M: usize> {
+    pub v: f64,
+    pub lf_v: f64,
+    pub lg_v: SVector<f64, M>,
+}
+
+impl<const M: usize> ClfRow<M> {
+    /// The decrease condition as `a·u ≤ b` (plus slack where the QP has one):
+    /// `L_g V u ≤ −L_f V − η V`.
+    pub fn as_row(&self, eta: f64) -> (SVector<f64, M>, f64) {
+        (self.lg_v, -self.lf_v - eta * self.v)
+    }
+}
+
+/// Position-level CLF on the "fully actuated" virtual system
+/// `ṗ = v, m v̇ = f + d̂` (d̂ the disturbance estimate):
+///
+/// `V̂ = ½‖√m e_v + √k₁ e_x‖²`, `e_x = p − p_ref`, `e_v = v − v_d`,
+/// `v_d = v_ref − c e_x`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PositionClf {
+    pub mass: f64,
+    pub k1: f64,
+    pub c: f64,
+}
+
+impl PositionClf {
+    /// The composite error `z = √m e_v + √k₁ e_x`.
+    pub fn composite(&self, p: Vector2<f64>, v: Vector2<f64>, r: &RefPoint) -> Vector2<f64> {
+        let ex = p - r.p;
+        let ev = v - (r.v - ex * self.c);
+        ev * self.mass.sqrt() + ex * self.k1.sqrt()
+    }
+
+    pub fn eval(
+        &self,
+        p: Vector2<f64>,
+        v: Vector2<f64>,
+        r: &RefPoint,
+        disturbance: Vector2<f64>,
+    ) -> ClfRow<2> {
+        let sm = self.mass.sqrt();
+        let z = self.composite(p, v, r);
+        // ż = (f + d̂)/√m − √m a_ref + (√m c + √k₁)(v − v_ref)
+        let drift = disturbance / sm - r.a * sm + (v - r.v) * (sm * self.c + self.k1.sqrt());
+        ClfRow {
+            v: 0.5 * z.norm_squared(),
+            lf_v: z.dot(&drift),
+            lg_v: z / sm,
+        }
+    }
+}
+
+/// Orientation-level CLF on `J θ̈ = M`:
+/// `V_θ = ½(√J (θ̇ − θ̇_c) + √k₂ (θ − θ_c))²` (the square ERRATA.md restores).
+/// Its `L_g V` is over `u = [F, M]`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct OrientationClf {
+    pub inertia: f64,
+    pub k2: f64,
+}
+
+/// Commanded attitude and its derivatives.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct AttitudeCommand {
+    pub theta: f64,
+    pub omega: f64,
+    pub alpha: f64,
+}
+
+impl OrientationClf {
+    pub fn composite(&self, theta: f64, omega: f64, c: &AttitudeCommand) -> f64 {
+        self.inertia.sqrt() * (omega - c.omega) + self.k2.sqrt() * wrap_angle(theta - c.theta)
+    }
+
+    pub fn eval(&self, theta: f64, omega: f64, c: &AttitudeCommand) -> ClfRow<2> {
+        let sj = self.inertia.sqrt();
+        let s = self.composite(theta, omega, c);
+        // ṡ = M/√J − √J θ̈_c + √k₂ (θ̇ − θ̇_c)
+        let drift = -sj * c.alpha + self.k2.sqrt() * (omega - c.omega);
+        ClfRow {
+            v: 0.5 * s * s,
+            lf_v: s * drift,
+            lg_v: Vector2::new(0.0, s / sj),
+        }
+    }
+}
+
+/// Wrap to (−π, π].
+#[inline]
+pub fn wrap_angle(a: f64) -> f64 {
+    let t = std::f64::consts::TAU;
+    let r = a - t * ((a + std::f64::consts::PI) / t).floor();
+    if r <= -std::f64::consts::PI {
+        r + t
+    } else {
+        r
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// L_f V + L_g V u must equal dV/dt along the virtual dynamics.
+    #[test]
+    fn position_lie_derivatives_match_finite_difference() {
+        let clf = PositionClf {
+            mass: 1.3,
+            k1: 7.0,
+            c: 2.5,
+        };
+        let r0 = RefPoint {
+            p: Vector2::new(1.0, 2.0),
+            v: Vector2::new(0.3, -0.2),
+            a: Vector2::new(0.5, 0.1),
+            ..Default::default()
+        };
+        let (p, v) = (Vector2::new(1.4, 1.5), Vector2::new(-0.7, 0.9));
+        let f = Vector2::new(2.0, -1.0);
+        let d = Vector2::new(0.3, 0.2);
+        let row = clf.eval(p, v, &r0, d);
+        let vdot = row.lf_v + row.lg_v.dot(&f);
+        let h = 1e-6;
+        let acc = (f + d) / clf.mass;
+        let r1 = RefPoint {
+            p: r0.p + r0.v * h,
+            v: r0.v + r0.a * h,
+            a: r0.a,
+            ..Default::default()
+        };
+        let v1 = clf.eval(p + v * h, v + acc * h, &r1, d).v;
+        let rm = RefPoint {
+            p: r0.p - r0.v * h,
+            v: r0.v - r0.a * h,
+            a: r0.a,
+            ..Default::default()
+        };
+        let vm = clf.eval(p - v * h, v - acc * h, &rm, d).v;
+        assert!(
+            ((v1 - vm) / (2.0 * h) - vdot).abs() < 1e-6,
+            "{} vs {vdot}",
+            (v1 - vm) / (2.0 * h)
+        );
+    }
+
+    #[test]
+    fn orientation_lie_derivatives_match_finite_difference() {
+        let clf = OrientationClf {
+            inertia: 0.25,
+            k2: 30.0,
+        };
+        let c0 = AttitudeCommand {
+            theta: 0.2,
+            omega: -0.3,
+            alpha: 0.7,
+        };
+        let (th, w, m) = (0.5, 0.4, 1.5);
+        let row = clf.eval(th, w, &c0);
+        let vdot = row.lf_v + row.lg_v[1] * m;
+        let h = 1e-6;
+        let wd = m / clf.inertia;
+        let cp = AttitudeCommand {
+            theta: c0.theta + c0.omega * h,
+            omega: c0.omega + c0.alpha * h,
+            alpha: c0.alpha,
+        };
+        let cm = AttitudeCommand {
+            theta: c0.theta - c0.omega * h,
+            omega: c0.omega - c0.alpha * h,
+            alpha: c0.alpha,
+        };
+        let num = (clf.eval(th + w * h, w + wd * h, &cp).v
+            - clf.eval(th - w * h, w - wd * h, &cm).v)
+            / (2.0 * h);
+        assert!((num - vdot).abs() < 1e-6, "{num} vs {vdot}");
+        assert_eq!(row.lg_v[0], 0.0, "thrust does not act on V_θ");
+    }
+
+    #[test]
+    fn clfs_are_positive_definite() {
+        let clf = PositionClf {
+            mass: 1.0,
+            k1: 4.0,
+            c: 1.0,
+        };
+        let r = RefPoint::still(Vector2::new(3.0, 4.0));
+        assert_eq!(clf.eval(r.p, Vector2::zeros(), &r, Vector2::zeros()).v, 0.0);
+        assert!(
+            clf.eval(
+                r.p + Vector2::new(0.1, 0.0),
+                Vector2::zeros(),
+                &r,
+                Vector2::zeros()
+            )
+            .v > 0.0
+        );
+        let o = OrientationClf {
+            inertia: 0.25,
+            k2: 10.0,
+        };
+        assert!(o.eval(0.1, 0.0, &AttitudeCommand::default()).v > 0.0);
+    }
+
+    #[test]
+    fn wrap() {
+        assert!((wrap_angle(3.0 * std::f64::consts::PI) - std::f64::consts::PI).abs() < 1e-12);
+        assert!((wrap_angle(-0.5) + 0.5).abs() < 1e-15);
+    }
+}

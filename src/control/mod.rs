@@ -1,0 +1,15 @@
+//! The cascaded CLF-QP controller (pure: no I/O, no clocks).
+//!
+//! ```text
+//! state, reference ──▶ PositionClf ──▶ position QP ──▶ virtual force f
+//!        f + [0, m g] = thrust vector T ──▶ F_c, θ_c (tilt limit, T_y floor)
+//!        θ_c, θ̇_c, θ̈_c ──▶ OrientationClf ──▶ orientation QP ──▶ (F, M)
+//! ```
+
+pub mod cascade;
+pub mod clf;
+pub mod estimator;
+pub mod qp;
+
+pub use cascade::{Cascade, Command, SolverKind};
+pub use clf::{ClfRow, OrientationClf, PositionClf};

@@ -1,0 +1,393 @@
+//! Reference generator: smooth `p, v, a, j, s` (position and its first four
+//! derivatives) for the cascade. Pure functions of time.
+//!
+//! * [`Reference::Hold`]: a still point.
+//! * [`Reference::Step`]: the paper's experiment, a target that jumps to its
+//!   value at t = 0 (derivatives zero).
+//! * [`Reference::Path`]: rest-to-rest minimum-jerk segments through
+//!   waypoints, each timed so that speed, acceleration, tilt and thrust stay
+//!   within limits (see [`PathLimits`]).
+//! * [`Reference::Circle`]: a circle of given centre, radius and speed, with a
+//!   smooth speed ramp from rest.
+
+use crate::config::{Config, ReferenceConfig};
+use nalgebra::Vector2;
+use planar_sim::PlanarParams;
+
+/// One sample of the reference.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct RefPoint {
+    pub p: Vector2<f64>,
+    pub v: Vector2<f64>,
+    pub a: Vector2<f64>,
+    /// jerk (m/s³)
+    pub j: Vector2<f64>,
+    /// snap (m/s⁴)
+    pub s: Vector2<f64>,
+}
+
+impl RefPoint {
+    pub fn still(p: Vector2<f64>) -> Self {
+        Self {
+            p,
+            ..Default::default()
+        }
+    }
+    pub fn is_finite(&self) -> bool {
+        [self.p, self.v, self.a, self.j, self.s]
+            .iter()
+            .all(|w| w.iter().all(|x| x.is_finite()))
+    }
+}
+
+/// Limits a generated path must respect.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PathLimits {
+    pub speed_max: f64,
+    pub accel_max: f64,
+    /// Largest tilt of the thrust vector m a + [0, m g] (rad).
+    pub tilt_max: f64,
+    /// Largest thrust m |a + [0, g]| (N).
+    pub thrust_max: f64,
+    /// Smallest vertical thrust component (N).
+    pub thrust_y_min: f64,
+    pub mass: f64,
+    pub gravity: f64,
+}
+
+impl PathLimits {
+    pub fn from_config(cfg: &Config) -> Self {
+        let m: &ReferenceConfig = &cfg.reference;
+        let p: &PlanarParams = &cfg.model;
+        Self {
+            speed_max: m.speed_max,
+            accel_max: m.accel_max,
+            tilt_max: cfg.controller.tilt_max * m.limit_margin,
+            thrust_max: p.thrust_max * m.limit_margin,
+            thrust_y_min: cfg.controller.thrust_y_min / m.limit_margin,
+            mass: p.mass,
+            gravity: p.gravity,
+        }
+    }
+
+    /// Whether the acceleration `a` is flyable within the tilt and thrust limits.
+    pub fn accel_ok(&self, a: Vector2<f64>) -> bool {
+        let t = Vector2::new(a.x, a.y + self.gravity) * self.mass;
+        t.y >= self.thrust_y_min
+            && t.x.abs() <= t.y * self.tilt_max.tan()
+            && t.norm() <= self.thrust_max
+    }
+}
+
+/// Quintic smoothstep σ(τ) = 10τ³ − 15τ⁴ + 6τ⁵ and its derivatives 0..=4.
+fn smoothstep(tau: f64) -> [f64; 5] {
+    let t = tau.clamp(0.0, 1.0);
+    if tau <= 0.0 {
+        return [0.0, 0.0, 0.0, 0.0, 0.0];
+    }
+    if tau >= 1.0 {
+        return [1.0, 0.0, 0.0, 0.0, 0.0];
+    }
+    let t2 = t * t;
+    let t3 = t2 * t;
+    [
+        t3 * (10.0 - 15.0 * t + 6.0 * t2),
+        30.0 * t2 * (1.0 - t) * (1.0 - t),
+        60.0 * t - 180.0 * t2 + 120.0 * t3,
+        60.0 - 360.0 * t + 360.0 * t2,
+        -360.0 + 720.0 * t,
+    ]
+}
+
+/// A rest-to-rest minimum-jerk segment.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Segment {
+    pub from: Vector2<f64>,
+    pub to: Vector2<f64>,
+    pub start: f64,
+    pub duration: f64,
+}
+
+impl Segment {
+    fn at(&self, t: f64) -> RefPoint {
+        let d = self.to - self.from;
+        let tau = (t - self.start) / self.duration;
+        let s = smoothstep(tau);
+        let dur = self.duration;
+        RefPoint {
+            p: self.from + d * s[0],
+            v: d * (s[1] / dur),
+            a: d * (s[2] / (dur * dur)),
+            j: d * (s[3] / (dur * dur * dur)),
+            s: d * (s[4] / (dur * dur * dur * dur)),
+        }
+    }
+
+    /// The shortest duration meeting `lim` (sampled check of tilt and thrust,
+    /// closed form for speed and acceleration).
+    pub fn fastest(from: Vector2<f64>, to: Vector2<f64>, lim: &PathLimits) -> f64 {
+        let dist = (to - from).norm();
+        if dist < 1e-9 {
+            return 0.0;
+        }
+        // Peak |σ'| = 1.875, peak |σ''| = 10/√3.
+        let mut t =
+            (1.875 * dist / lim.speed_max).max((10.0 / 3f64.sqrt() * dist / lim.accel_max).sqrt());
+        // Sampled at 1000 points against limits 0.5% tighter, so the peaks
+        // between samples stay within the true limits.
+        let tight = PathLimits {
+            tilt_max: lim.tilt_max * 0.995,
+            thrust_max: lim.thrust_max * 0.995,
+            thrust_y_min: lim.thrust_y_min * 1.005,
+            ..*lim
+        };
+        let feasible = |dur: f64| {
+            let seg = Segment {
+                from,
+                to,
+                start: 0.0,
+                duration: dur,
+            };
+            (0..=1000).all(|k| tight.accel_ok(seg.at(dur * k as f64 / 1000.0).a))
+        };
+        if feasible(t) {
+            return t;
+        }
+        let mut hi = t * 2.0;
+        let mut n = 0;
+        while !feasible(hi) {
+            hi *= 2.0;
+            n += 1;
+            if n > 40 {
+                return hi; // unreachable for sane limits; validated configs never get here
+            }
+        }
+        for _ in 0..40 {
+            let mid = 0.5 * (t + hi);
+            if feasible(mid) {
+                hi = mid;
+            } else {
+                t = mid;
+            }
+        }
+        hi
+    }
+}
+
+/// A circle in the vertical plane, flown counter-clockwise (x toward y) for
+/// positive speed.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Circle {
+    pub center: Vector2<f64>,
+    pub radius: f64,
+    /// Tangential speed (m/s), signed.
+    pub speed: f64,
+    /// Phase at t = 0 (rad).
+    pub phase0: f64,
+    /// Duration of the smooth speed ramp from rest (s); 0 starts at full speed.
+    pub ramp: f64,
+    pub start: f64,
+}
+
+impl Circle {
+    /// Phase φ and its derivatives 1..=4.
+    fn phase(&self, t: f64) -> [f64; 5] {
+        let w = self.speed / self.radius;
+        let t = (t - self.start).max(0.0);
+        if self.ramp <= 0.0 {
+            return [self.phase0 + w * t, w, 0.0, 0.0, 0.0];
+        }
+        let tr = self.ramp;
+        if t >= tr {
+            return [self.phase0 + w * (t - 0.5 * tr), w, 0.0, 0.0, 0.0];
+        }
+        let tau = t / tr;
+        let s = smoothstep(tau);
+        // ∫σ = 2.5τ⁴ − 3τ⁵ + τ⁶
+        let integral = tau.powi(4) * (2.5 - 3.0 * tau + tau * tau);
+        [
+            self.phase0 + w * tr * integral,
+            w * s[0],
+            w * s[1] / tr,
+            w * s[2] / (tr * tr),
+            w * s[3] / (tr * tr * tr),
+        ]
+    }
+
+    /// Completed laps at time t.
+    pub fn laps(&self, t: f64) -> f64 {
+        (self.phase(t)[0] - self.phase0).abs() / std::f64::consts::TAU
+    }
+
+    /// Time at which `laps` laps are complete.
+    pub fn time_of_laps(&self, laps: f64) -> f64 {
+        let w = (self.speed / self.radius).abs();
+        self.start + 0.5 * self.ramp + laps * std::f64::consts::TAU / w
+    }
+
+    fn at(&self, t: f64) -> RefPoint {
+        let [phi, p1, p2, p3, p4] = self.phase(t);
+        let (s, c) = phi.sin_cos();
+        let u = Vector2::new(c, s);
+        let up = Vector2::new(-s, c);
+        let r = self.radius;
+        RefPoint {
+            p: self.center + u * r,
+            v: up * (r * p1),
+            a: (up * p2 - u * (p1 * p1)) * r,
+            j: (up * (p3 - p1 * p1 * p1) - u * (3.0 * p1 * p2)) * r,
+            s: (up * (p4 - 6.0 * p1 * p1 * p2) - u * (4.0 * p1 * p3 + 3.0 * p2 * p2)
+                + u * p1.powi(4))
+                * r,
+        }
+    }
+}
+
+/// A reference trajectory.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Reference {
+    Hold(Vector2<f64>),
+    Step(Vector2<f64>),
+    Path(Vec<Segment>),
+    Circle(Circle),
+}
+
+impl Reference {
+    /// Minimum-jerk path from `start` through `waypoints`, beginning at `t0`,
+    /// each segment as fast as `lim` allows.
+    pub fn path(
+        start: Vector2<f64>,
+        waypoints: &[Vector2<f64>],
+        t0: f64,
+        lim: &PathLimits,
+    ) -> Self {
+        let mut segs = Vec::with_capacity(waypoints.len());
+        let mut from = start;
+        let mut t = t0;
+        for &to in waypoints {
+            let d = Segment::fastest(from, to, lim);
+            if d > 0.0 {
+                segs.push(Segment {
+                    from,
+                    to,
+                    start: t,
+                    duration: d,
+                });
+            }
+            t += d;
+            from = to;
+        }
+        if segs.is_empty() {
+            return Reference::Hold(from);
+        }
+        Reference::Path(segs)
+    }
+
+    pub fn at(&self, t: f64) -> RefPoint {
+        match self {
+            Reference::Hold(p) | Reference::Step(p) => RefPoint::still(*p),
+            Reference::Circle(c) => c.at(t),
+            Reference::Path(segs) => {
+                // Segments are few; a linear scan from the end is fine and allocation-free.
+                let first = &segs[0];
+                if t <= first.start {
+                    return RefPoint::still(first.from);
+                }
+                for seg in segs.iter().rev() {
+                    if t >= seg.start {
+                        if t >= seg.start + seg.duration {
+                            return RefPoint::still(seg.to);
+                        }
+                        return seg.at(t);
+                    }
+                }
+                RefPoint::still(first.from)
+            }
+        }
+    }
+
+    /// Time after which the reference is still (∞ for a circle).
+    pub fn end_time(&self) -> f64 {
+        match self {
+            Reference::Hold(_) | Reference::Step(_) => 0.0,
+            Reference::Circle(_) => f64::INFINITY,
+            Reference::Path(segs) => segs.last().map(|s| s.start + s.duration).unwrap_or(0.0),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Central difference of `f` at t.
+    fn diff(f: &dyn Fn(f64) -> Vector2<f64>, t: f64) -> Vector2<f64> {
+        let h = 1e-5;
+        (f(t + h) - f(t - h)) / (2.0 * h)
+    }
+
+    fn check_derivatives(r: &Reference, times: &[f64]) {
+        for &t in times {
+            let q = r.at(t);
+            let checks = [
+                (diff(&|t| r.at(t).p, t), q.v, "v"),
+                (diff(&|t| r.at(t).v, t), q.a, "a"),
+                (diff(&|t| r.at(t).a, t), q.j, "j"),
+                (diff(&|t| r.at(t).j, t), q.s, "s"),
+            ];
+            for (num, ana, name) in checks {
+                assert!(
+                    (num - ana).norm() < 1e-4 * (1.0 + ana.norm()),
+                    "{name} at t={t}: {num} vs {ana}"
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn circle_derivatives_are_consistent() {
+        let c = Circle {
+            center: Vector2::new(0.0, 10.0),
+            radius: 10.0,
+            speed: 5.0,
+            phase0: -1.0,
+            ramp: 3.0,
+            start: 0.5,
+        };
+        check_derivatives(&Reference::Circle(c), &[0.7, 1.3, 2.2, 3.0, 3.4, 4.0, 10.0]);
+        let r = Reference::Circle(c);
+        assert!(((r.at(30.0).p - c.center).norm() - 10.0).abs() < 1e-12);
+        assert!((r.at(30.0).v.norm() - 5.0).abs() < 1e-12);
+        assert!((c.laps(c.time_of_laps(2.0)) - 2.0).abs() < 1e-9);
+    }
+
+    #[test]
+    fn path_derivatives_and_limits() {
+        let cfg = Config::default();
+        let lim = PathLimits::from_config(&cfg);
+        let r = Reference::path(
+            Vector2::zeros(),
+            &[Vector2::new(50.0, 50.0), Vector2::new(50.0, 20.0)],
+            0.0,
+            &lim,
+        );
+        let end = r.end_time();
+        assert!(end > 5.0 && end < 20.0, "{end}");
+        check_derivatives(&r, &[0.3, 1.0, 2.5, 4.0, end - 1.0]);
+        assert_eq!(r.at(end + 1.0).p, Vector2::new(50.0, 20.0));
+        assert_eq!(r.at(-1.0).p, Vector2::zeros());
+        for k in 0..=2000 {
+            let q = r.at(end * k as f64 / 2000.0);
+            assert!(lim.accel_ok(q.a), "{q:?}");
+            assert!(q.v.norm() <= lim.speed_max + 1e-9);
+        }
+    }
+
+    #[test]
+    fn p2p_duration_respects_tilt() {
+        // The 60° tilt limit at 90% margin needs more than 7 s for (0,0) → (50,50).
+        let lim = PathLimits::from_config(&Config::default());
+        let d = Segment::fastest(Vector2::zeros(), Vector2::new(50.0, 50.0), &lim);
+        assert!(d > 7.0 && d < 8.5, "{d}");
+    }
+}
