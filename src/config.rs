@@ -11,21 +11,11 @@ use std::path::Path;
 #[derive(Debug, thiserror::Error)]
 pub enum ConfigError {
     #[error("cannot read config {path}: {source}")]
-    Read {
-        path: String,
-        source: std::io::Error,
-    },
+    Read { path: String, source: std::io::Error },
     #[error("config {path}: {source}")]
-    Parse {
-        path: String,
-        source: toml::de::Error,
-    },
+    Parse { path: String, source: toml::de::Error },
     #[error("config field `{field}` = {value}: {reason}")]
-    Invalid {
-        field: String,
-        value: f64,
-        reason: &'static str,
-    },
+    Invalid { field: String, value: f64, reason: &'static str },
 }
 
 /// Gains of the cascaded CLF-QP controller.
@@ -91,11 +81,7 @@ pub struct ReferenceConfig {
 
 impl Default for ReferenceConfig {
     fn default() -> Self {
-        Self {
-            speed_max: 20.0,
-            accel_max: 12.0,
-            limit_margin: 0.9,
-        }
+        Self { speed_max: 20.0, accel_max: 12.0, limit_margin: 0.9 }
     }
 }
 
@@ -113,28 +99,16 @@ fn positive(field: &str, value: f64) -> Result<(), ConfigError> {
     if value.is_finite() && value > 0.0 {
         Ok(())
     } else {
-        Err(ConfigError::Invalid {
-            field: field.into(),
-            value,
-            reason: "must be finite and > 0",
-        })
+        Err(ConfigError::Invalid { field: field.into(), value, reason: "must be finite and > 0" })
     }
 }
 
 impl ControllerConfig {
     pub fn validate(&self) -> Result<(), ConfigError> {
         let pd = "must be finite and > 0 for the CLF to be positive definite";
-        for (f, v) in [
-            ("controller.k1", self.k1),
-            ("controller.k2", self.k2),
-            ("controller.c", self.c),
-        ] {
+        for (f, v) in [("controller.k1", self.k1), ("controller.k2", self.k2), ("controller.c", self.c)] {
             if !(v.is_finite() && v > 0.0) {
-                return Err(ConfigError::Invalid {
-                    field: f.into(),
-                    value: v,
-                    reason: pd,
-                });
+                return Err(ConfigError::Invalid { field: f.into(), value: v, reason: pd });
             }
         }
         positive("controller.eta1", self.eta1)?;
@@ -144,10 +118,7 @@ impl ControllerConfig {
         positive("controller.lambda1", self.lambda1)?;
         positive("controller.lambda2", self.lambda2)?;
         positive("controller.thrust_y_min", self.thrust_y_min)?;
-        if !(self.tilt_max.is_finite()
-            && self.tilt_max > 0.0
-            && self.tilt_max < std::f64::consts::FRAC_PI_2)
-        {
+        if !(self.tilt_max.is_finite() && self.tilt_max > 0.0 && self.tilt_max < std::f64::consts::FRAC_PI_2) {
             return Err(ConfigError::Invalid {
                 field: "controller.tilt_max".into(),
                 value: self.tilt_max,
@@ -161,11 +132,9 @@ impl ControllerConfig {
 impl Config {
     pub fn validate(&self) -> Result<(), ConfigError> {
         self.model.validate().map_err(|e| match e {
-            planar_sim::ModelError::NotPositive { field, value } => ConfigError::Invalid {
-                field: format!("model.{field}"),
-                value,
-                reason: "must be finite and > 0",
-            },
+            planar_sim::ModelError::NotPositive { field, value } => {
+                ConfigError::Invalid { field: format!("model.{field}"), value, reason: "must be finite and > 0" }
+            }
         })?;
         self.controller.validate()?;
         positive("reference.speed_max", self.reference.speed_max)?;
@@ -185,11 +154,7 @@ impl Config {
             ("estimator.rate_gain", self.estimator.rate_gain),
         ] {
             if !(v.is_finite() && v > 0.0 && v <= 1.0) {
-                return Err(ConfigError::Invalid {
-                    field: f.into(),
-                    value: v,
-                    reason: "must be in (0, 1]",
-                });
+                return Err(ConfigError::Invalid { field: f.into(), value: v, reason: "must be in (0, 1]" });
             }
         }
         positive("estimator.disturbance_max", self.estimator.disturbance_max)?;
@@ -212,20 +177,14 @@ impl Config {
     }
 
     pub fn from_toml_str(s: &str, path: &str) -> Result<Self, ConfigError> {
-        let c: Config = toml::from_str(s).map_err(|source| ConfigError::Parse {
-            path: path.into(),
-            source,
-        })?;
+        let c: Config = toml::from_str(s).map_err(|source| ConfigError::Parse { path: path.into(), source })?;
         c.validate()?;
         Ok(c)
     }
 
     pub fn load(path: &Path) -> Result<Self, ConfigError> {
         let p = path.display().to_string();
-        let s = std::fs::read_to_string(path).map_err(|source| ConfigError::Read {
-            path: p.clone(),
-            source,
-        })?;
+        let s = std::fs::read_to_string(path).map_err(|source| ConfigError::Read { path: p.clone(), source })?;
         Self::from_toml_str(&s, &p)
     }
 

@@ -9,11 +9,7 @@ use planar_offboard::sim::disturbance::{NoiseStd, Wind};
 use std::path::PathBuf;
 
 #[derive(Parser)]
-#[command(
-    name = "planar-offboard",
-    version,
-    about = "MAVLink offboard CLF-QP controller for a planar quadrotor"
-)]
+#[command(name = "planar-offboard", version, about = "MAVLink offboard CLF-QP controller for a planar quadrotor")]
 struct Cli {
     #[command(subcommand)]
     cmd: Cmd,
@@ -69,14 +65,8 @@ fn parse_pair(s: &str) -> Result<[f64; 2], String> {
     if v.len() != 2 {
         return Err(format!("expected FX,FY, got `{s}`"));
     }
-    let a: f64 = v[0]
-        .trim()
-        .parse()
-        .map_err(|e| format!("`{}`: {e}", v[0]))?;
-    let b: f64 = v[1]
-        .trim()
-        .parse()
-        .map_err(|e| format!("`{}`: {e}", v[1]))?;
+    let a: f64 = v[0].trim().parse().map_err(|e| format!("`{}`: {e}", v[0]))?;
+    let b: f64 = v[1].trim().parse().map_err(|e| format!("`{}`: {e}", v[1]))?;
     if !(a.is_finite() && b.is_finite()) {
         return Err("wind must be finite".into());
     }
@@ -85,20 +75,13 @@ fn parse_pair(s: &str) -> Result<[f64; 2], String> {
 
 impl CommonArgs {
     fn options(&self) -> Result<Options> {
-        let config =
-            Config::load_or_default(self.config.as_deref()).context("loading the config")?;
-        anyhow::ensure!(
-            self.speed.is_finite() && self.speed > 0.0,
-            "--speed must be > 0"
-        );
+        let config = Config::load_or_default(self.config.as_deref()).context("loading the config")?;
+        anyhow::ensure!(self.speed.is_finite() && self.speed > 0.0, "--speed must be > 0");
         Ok(Options {
             config,
             solver: self.solver,
             paper: self.paper,
-            wind: Wind {
-                force: self.wind.unwrap_or([0.0, 0.0]),
-                ..Default::default()
-            },
+            wind: Wind { force: self.wind.unwrap_or([0.0, 0.0]), ..Default::default() },
             noise: self.noise.unwrap_or_default(),
             seed: self.seed,
             circle_speed: self.speed,
@@ -109,9 +92,7 @@ impl CommonArgs {
 
 fn main() -> Result<()> {
     tracing_subscriber::fmt()
-        .with_env_filter(
-            tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "info".into()),
-        )
+        .with_env_filter(tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "info".into()))
         .with_writer(std::io::stderr)
         .init();
     let cli = Cli::parse();
@@ -124,10 +105,7 @@ fn main() -> Result<()> {
             if a.json {
                 println!("{}", serde_json::to_string(&outcome.metrics)?);
             } else {
-                print!(
-                    "{}",
-                    planar_offboard::analysis::report::table(&outcome.metrics)
-                );
+                print!("{}", planar_offboard::analysis::report::table(&outcome.metrics));
                 for f in files {
                     println!("  wrote {}", f.display());
                 }

@@ -28,15 +28,10 @@ pub struct RefPoint {
 
 impl RefPoint {
     pub fn still(p: Vector2<f64>) -> Self {
-        Self {
-            p,
-            ..Default::default()
-        }
+        Self { p, ..Default::default() }
     }
     pub fn is_finite(&self) -> bool {
-        [self.p, self.v, self.a, self.j, self.s]
-            .iter()
-            .all(|w| w.iter().all(|x| x.is_finite()))
+        [self.p, self.v, self.a, self.j, self.s].iter().all(|w| w.iter().all(|x| x.is_finite()))
     }
 }
 
@@ -73,9 +68,7 @@ impl PathLimits {
     /// Whether the acceleration `a` is flyable within the tilt and thrust limits.
     pub fn accel_ok(&self, a: Vector2<f64>) -> bool {
         let t = Vector2::new(a.x, a.y + self.gravity) * self.mass;
-        t.y >= self.thrust_y_min
-            && t.x.abs() <= t.y * self.tilt_max.tan()
-            && t.norm() <= self.thrust_max
+        t.y >= self.thrust_y_min && t.x.abs() <= t.y * self.tilt_max.tan() && t.norm() <= self.thrust_max
     }
 }
 
@@ -131,8 +124,7 @@ impl Segment {
             return 0.0;
         }
         // Peak |σ'| = 1.875, peak |σ''| = 10/√3.
-        let mut t =
-            (1.875 * dist / lim.speed_max).max((10.0 / 3f64.sqrt() * dist / lim.accel_max).sqrt());
+        let mut t = (1.875 * dist / lim.speed_max).max((10.0 / 3f64.sqrt() * dist / lim.accel_max).sqrt());
         // Sampled at 1000 points against limits 0.5% tighter, so the peaks
         // between samples stay within the true limits.
         let tight = PathLimits {
@@ -142,12 +134,7 @@ impl Segment {
             ..*lim
         };
         let feasible = |dur: f64| {
-            let seg = Segment {
-                from,
-                to,
-                start: 0.0,
-                duration: dur,
-            };
+            let seg = Segment { from, to, start: 0.0, duration: dur };
             (0..=1000).all(|k| tight.accel_ok(seg.at(dur * k as f64 / 1000.0).a))
         };
         if feasible(t) {
@@ -205,13 +192,7 @@ impl Circle {
         let s = smoothstep(tau);
         // ∫σ = 2.5τ⁴ − 3τ⁵ + τ⁶
         let integral = tau.powi(4) * (2.5 - 3.0 * tau + tau * tau);
-        [
-            self.phase0 + w * tr * integral,
-            w * s[0],
-            w * s[1] / tr,
-            w * s[2] / (tr * tr),
-            w * s[3] / (tr * tr * tr),
-        ]
+        [self.phase0 + w * tr * integral, w * s[0], w * s[1] / tr, w * s[2] / (tr * tr), w * s[3] / (tr * tr * tr)]
     }
 
     /// Completed laps at time t.
@@ -236,9 +217,7 @@ impl Circle {
             v: up * (r * p1),
             a: (up * p2 - u * (p1 * p1)) * r,
             j: (up * (p3 - p1 * p1 * p1) - u * (3.0 * p1 * p2)) * r,
-            s: (up * (p4 - 6.0 * p1 * p1 * p2) - u * (4.0 * p1 * p3 + 3.0 * p2 * p2)
-                + u * p1.powi(4))
-                * r,
+            s: (up * (p4 - 6.0 * p1 * p1 * p2) - u * (4.0 * p1 * p3 + 3.0 * p2 * p2) + u * p1.powi(4)) * r,
         }
     }
 }
@@ -255,24 +234,14 @@ pub enum Reference {
 impl Reference {
     /// Minimum-jerk path from `start` through `waypoints`, beginning at `t0`,
     /// each segment as fast as `lim` allows.
-    pub fn path(
-        start: Vector2<f64>,
-        waypoints: &[Vector2<f64>],
-        t0: f64,
-        lim: &PathLimits,
-    ) -> Self {
+    pub fn path(start: Vector2<f64>, waypoints: &[Vector2<f64>], t0: f64, lim: &PathLimits) -> Self {
         let mut segs = Vec::with_capacity(waypoints.len());
         let mut from = start;
         let mut t = t0;
         for &to in waypoints {
             let d = Segment::fastest(from, to, lim);
             if d > 0.0 {
-                segs.push(Segment {
-                    from,
-                    to,
-                    start: t,
-                    duration: d,
-                });
+                segs.push(Segment { from, to, start: t, duration: d });
             }
             t += d;
             from = to;
@@ -336,24 +305,15 @@ mod tests {
                 (diff(&|t| r.at(t).j, t), q.s, "s"),
             ];
             for (num, ana, name) in checks {
-                assert!(
-                    (num - ana).norm() < 1e-4 * (1.0 + ana.norm()),
-                    "{name} at t={t}: {num} vs {ana}"
-                );
+                assert!((num - ana).norm() < 1e-4 * (1.0 + ana.norm()), "{name} at t={t}: {num} vs {ana}");
             }
         }
     }
 
     #[test]
     fn circle_derivatives_are_consistent() {
-        let c = Circle {
-            center: Vector2::new(0.0, 10.0),
-            radius: 10.0,
-            speed: 5.0,
-            phase0: -1.0,
-            ramp: 3.0,
-            start: 0.5,
-        };
+        let c =
+            Circle { center: Vector2::new(0.0, 10.0), radius: 10.0, speed: 5.0, phase0: -1.0, ramp: 3.0, start: 0.5 };
         check_derivatives(&Reference::Circle(c), &[0.7, 1.3, 2.2, 3.0, 3.4, 4.0, 10.0]);
         let r = Reference::Circle(c);
         assert!(((r.at(30.0).p - c.center).norm() - 10.0).abs() < 1e-12);
@@ -365,12 +325,7 @@ mod tests {
     fn path_derivatives_and_limits() {
         let cfg = Config::default();
         let lim = PathLimits::from_config(&cfg);
-        let r = Reference::path(
-            Vector2::zeros(),
-            &[Vector2::new(50.0, 50.0), Vector2::new(50.0, 20.0)],
-            0.0,
-            &lim,
-        );
+        let r = Reference::path(Vector2::zeros(), &[Vector2::new(50.0, 50.0), Vector2::new(50.0, 20.0)], 0.0, &lim);
         let end = r.end_time();
         assert!(end > 5.0 && end < 20.0, "{end}");
         check_derivatives(&r, &[0.3, 1.0, 2.5, 4.0, end - 1.0]);

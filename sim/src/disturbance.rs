@@ -21,12 +21,7 @@ pub struct NoiseStd {
 
 impl NoiseStd {
     /// The project's reference noise level: 0.01 m, 0.01 rad, 0.05 m/s, 0.05 rad/s.
-    pub const REFERENCE: NoiseStd = NoiseStd {
-        position: 0.01,
-        angle: 0.01,
-        velocity: 0.05,
-        rate: 0.05,
-    };
+    pub const REFERENCE: NoiseStd = NoiseStd { position: 0.01, angle: 0.01, velocity: 0.05, rate: 0.05 };
 
     pub fn is_zero(&self) -> bool {
         self.position == 0.0 && self.angle == 0.0 && self.velocity == 0.0 && self.rate == 0.0
@@ -37,23 +32,11 @@ impl NoiseStd {
         let v: Result<Vec<f64>, _> = s.split(',').map(|p| p.trim().parse::<f64>()).collect();
         let v = v.map_err(|e| format!("noise `{s}`: {e}"))?;
         if v.iter().any(|x| !x.is_finite() || *x < 0.0) {
-            return Err(format!(
-                "noise `{s}`: standard deviations must be finite and >= 0"
-            ));
+            return Err(format!("noise `{s}`: standard deviations must be finite and >= 0"));
         }
         match v.as_slice() {
-            [a] => Ok(NoiseStd {
-                position: *a,
-                angle: *a,
-                velocity: *a,
-                rate: *a,
-            }),
-            [p, th, vv, w] => Ok(NoiseStd {
-                position: *p,
-                angle: *th,
-                velocity: *vv,
-                rate: *w,
-            }),
+            [a] => Ok(NoiseStd { position: *a, angle: *a, velocity: *a, rate: *a }),
+            [p, th, vv, w] => Ok(NoiseStd { position: *p, angle: *th, velocity: *vv, rate: *w }),
             _ => Err(format!("noise `{s}`: expected S or P,THETA,V,OMEGA")),
         }
     }
@@ -77,20 +60,12 @@ impl Wind {
         let mut fy = self.force[1];
         if self.gust_period > 0.0 && self.gust_amplitude != 0.0 {
             let n = (fx * fx + fy * fy).sqrt();
-            let (dx, dy) = if n > 0.0 {
-                (fx / n, fy / n)
-            } else {
-                (1.0, 0.0)
-            };
+            let (dx, dy) = if n > 0.0 { (fx / n, fy / n) } else { (1.0, 0.0) };
             let g = self.gust_amplitude * (2.0 * std::f64::consts::PI * t / self.gust_period).sin();
             fx += g * dx;
             fy += g * dy;
         }
-        External {
-            force_x: fx,
-            force_y: fy,
-            torque: 0.0,
-        }
+        External { force_x: fx, force_y: fy, torque: 0.0 }
     }
 }
 
@@ -103,10 +78,7 @@ pub struct Noise {
 
 impl Noise {
     pub fn new(std: NoiseStd, seed: u64) -> Self {
-        Self {
-            std,
-            rng: ChaCha8Rng::seed_from_u64(seed),
-        }
+        Self { std, rng: ChaCha8Rng::seed_from_u64(seed) }
     }
 
     /// The measured state: `x` plus noise (unchanged when all stds are 0).
@@ -114,14 +86,8 @@ impl Noise {
         if self.std.is_zero() {
             return *x;
         }
-        let s = [
-            self.std.position,
-            self.std.position,
-            self.std.angle,
-            self.std.velocity,
-            self.std.velocity,
-            self.std.rate,
-        ];
+        let s =
+            [self.std.position, self.std.position, self.std.angle, self.std.velocity, self.std.velocity, self.std.rate];
         let mut y = *x;
         for i in 0..6 {
             let n: f64 = StandardNormal.sample(&mut self.rng);
@@ -148,10 +114,7 @@ mod tests {
 
     #[test]
     fn noise_parse() {
-        assert_eq!(
-            NoiseStd::parse("0.01,0.01,0.05,0.05").unwrap(),
-            NoiseStd::REFERENCE
-        );
+        assert_eq!(NoiseStd::parse("0.01,0.01,0.05,0.05").unwrap(), NoiseStd::REFERENCE);
         assert!(NoiseStd::parse("1,2").is_err());
         assert!(NoiseStd::parse("-1").is_err());
         assert!(NoiseStd::parse("nan").is_err());
@@ -159,11 +122,7 @@ mod tests {
 
     #[test]
     fn gust_follows_wind_direction() {
-        let w = Wind {
-            force: [0.0, 2.0],
-            gust_amplitude: 1.0,
-            gust_period: 4.0,
-        };
+        let w = Wind { force: [0.0, 2.0], gust_amplitude: 1.0, gust_period: 4.0 };
         let e = w.at(1.0);
         assert!((e.force_x).abs() < 1e-12 && (e.force_y - 3.0).abs() < 1e-12);
     }

@@ -73,11 +73,7 @@ impl DormandPrince {
 
     /// One 5th-order step of size `h` (no error estimate: six evaluations).
     #[inline]
-    pub fn step<const N: usize, P: Plant<N>>(
-        plant: &P,
-        x: &SVector<f64, N>,
-        h: f64,
-    ) -> SVector<f64, N> {
+    pub fn step<const N: usize, P: Plant<N>>(plant: &P, x: &SVector<f64, N>, h: f64) -> SVector<f64, N> {
         let k1 = plant.deriv(x);
         let k2 = plant.deriv(&(x + k1 * (h * A21)));
         let k3 = plant.deriv(&(x + (k1 * A31 + k2 * A32) * h));
@@ -109,12 +105,7 @@ pub struct Adaptive {
 
 impl Default for Adaptive {
     fn default() -> Self {
-        Self {
-            rtol: 1e-9,
-            atol: 1e-12,
-            h_min: 1e-12,
-            max_steps: 100_000,
-        }
+        Self { rtol: 1e-9, atol: 1e-12, h_min: 1e-12, max_steps: 100_000 }
     }
 }
 
@@ -157,11 +148,7 @@ impl Adaptive {
                 return Err(IntegrateError::NonFinite { t });
             }
             // Standard controller with safety factor 0.9, growth in [0.2, 5].
-            let factor = if e == 0.0 {
-                5.0
-            } else {
-                (0.9 * e.powf(-0.2)).clamp(0.2, 5.0)
-            };
+            let factor = if e == 0.0 { 5.0 } else { (0.9 * e.powf(-0.2)).clamp(0.2, 5.0) };
             if e <= 1.0 {
                 t = if last { span } else { t + h_try };
                 x = x_new;
@@ -217,18 +204,12 @@ mod tests {
     fn order_of_convergence_is_five() {
         // Least-squares slope of log(error) against log(h) over four halvings.
         let ns = [25usize, 50, 100, 200, 400];
-        let pts: Vec<(f64, f64)> = ns
-            .iter()
-            .map(|&n| ((10.0 / n as f64).ln(), err_at(n).ln()))
-            .collect();
+        let pts: Vec<(f64, f64)> = ns.iter().map(|&n| ((10.0 / n as f64).ln(), err_at(n).ln())).collect();
         let mx = pts.iter().map(|p| p.0).sum::<f64>() / pts.len() as f64;
         let my = pts.iter().map(|p| p.1).sum::<f64>() / pts.len() as f64;
         let slope = pts.iter().map(|p| (p.0 - mx) * (p.1 - my)).sum::<f64>()
             / pts.iter().map(|p| (p.0 - mx).powi(2)).sum::<f64>();
-        assert!(
-            (slope - 5.0).abs() < 0.15,
-            "measured order {slope} from {pts:?}"
-        );
+        assert!((slope - 5.0).abs() < 0.15, "measured order {slope} from {pts:?}");
     }
 
     #[test]
@@ -250,14 +231,8 @@ mod tests {
 
     #[test]
     fn adaptive_meets_tolerance_on_oscillator() {
-        let ad = Adaptive {
-            rtol: 1e-10,
-            atol: 1e-12,
-            ..Default::default()
-        };
-        let (x, stats) = ad
-            .advance(&Oscillator, &Vector2::new(1.0, 0.0), 10.0, 0.0)
-            .unwrap();
+        let ad = Adaptive { rtol: 1e-10, atol: 1e-12, ..Default::default() };
+        let (x, stats) = ad.advance(&Oscillator, &Vector2::new(1.0, 0.0), 10.0, 0.0).unwrap();
         assert!((x[0] - 10f64.cos()).abs() < 1e-8, "{}", x[0]);
         assert!((x[1] + 10f64.sin()).abs() < 1e-8);
         assert!(stats.accepted > 10 && stats.h_next > 0.0);

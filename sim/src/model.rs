@@ -30,10 +30,7 @@ pub struct Input {
 }
 
 impl Input {
-    pub const ZERO: Input = Input {
-        thrust: 0.0,
-        torque: 0.0,
-    };
+    pub const ZERO: Input = Input { thrust: 0.0, torque: 0.0 };
     pub fn new(thrust: f64, torque: f64) -> Self {
         Self { thrust, torque }
     }
@@ -122,10 +119,7 @@ impl PlanarParams {
     /// Rotor thrusts from `(F, M)` (the inverse of [`Self::mix`]).
     pub fn unmix(&self, u: Input) -> RotorThrusts {
         let d = u.torque / self.arm_length; // (u1 - u2) / 2
-        RotorThrusts {
-            u1: 0.5 * u.thrust + d,
-            u2: 0.5 * u.thrust - d,
-        }
+        RotorThrusts { u1: 0.5 * u.thrust + d, u2: 0.5 * u.thrust - d }
     }
 }
 
@@ -231,16 +225,7 @@ mod tests {
 
     #[test]
     fn validation_names_the_field() {
-        let p = PlanarParams {
-            inertia: 0.0,
-            ..Default::default()
-        };
-        assert_eq!(
-            p.validate(),
-            Err(ModelError::NotPositive {
-                field: "inertia",
-                value: 0.0
-            })
-        );
+        let p = PlanarParams { inertia: 0.0, ..Default::default() };
+        assert_eq!(p.validate(), Err(ModelError::NotPositive { field: "inertia", value: 0.0 }));
     }
 }

@@ -129,11 +129,7 @@ fn reference_for(scenario: Scenario, opts: &Options) -> Reference {
 }
 
 fn closed_loop(scenario: Scenario, opts: &Options) -> ClosedLoop {
-    let cfg = if opts.paper {
-        opts.config.paper()
-    } else {
-        opts.config
-    };
+    let cfg = if opts.paper { opts.config.paper() } else { opts.config };
     ClosedLoop {
         params: cfg.model,
         cascade: Cascade::new(cfg.model, cfg.controller, opts.solver),
@@ -156,21 +152,14 @@ pub fn steps_for(scenario: Scenario, opts: &Options) -> usize {
 
 /// The closed loop and start state of a scenario (for Lyapunov analysis).
 pub fn setup(scenario: Scenario, opts: &Options) -> (ClosedLoop, State, usize) {
-    (
-        closed_loop(scenario, opts),
-        State::zeros(),
-        steps_for(scenario, opts),
-    )
+    (closed_loop(scenario, opts), State::zeros(), steps_for(scenario, opts))
 }
 
 /// Run a scenario; `progress(done, total)` is called as it goes.
 pub fn run(scenario: Scenario, opts: &Options, mut progress: impl FnMut(usize, usize)) -> Outcome {
     let steps = steps_for(scenario, opts);
     let starts: Vec<(String, Vector2<f64>)> = match scenario {
-        Scenario::Converge => vec![
-            ("start_0_0".into(), P2P_START),
-            ("start_5_5".into(), CONVERGE_SECOND_START),
-        ],
+        Scenario::Converge => vec![("start_0_0".into(), P2P_START), ("start_5_5".into(), CONVERGE_SECOND_START)],
         Scenario::P2p => vec![("p2p".into(), P2P_START)],
         Scenario::Circle => vec![("circle".into(), P2P_START)],
     };
@@ -180,42 +169,27 @@ pub fn run(scenario: Scenario, opts: &Options, mut progress: impl FnMut(usize, u
         let mut cl = closed_loop(scenario, opts);
         let mut noise = Noise::new(opts.noise, opts.seed.wrapping_add(i as u64));
         let x0 = State::new(p0.x, p0.y, 0.0, 0.0, 0.0, 0.0);
-        let samples = simulate(&mut cl, x0, steps, &mut noise, |k| {
-            progress(i * steps + k + 1, total)
-        });
+        let samples = simulate(&mut cl, x0, steps, &mut noise, |k| progress(i * steps + k + 1, total));
         runs.push(Run { label, samples });
     }
     let reference = reference_for(scenario, opts);
     let mut metrics = metrics_of(&runs[0].samples, scenario, opts, &reference);
     let mut distance = Vec::new();
     if scenario == Scenario::Converge {
-        distance = runs[0]
-            .samples
-            .iter()
-            .zip(&runs[1].samples)
-            .map(|(a, b)| (a.t, (a.x - b.x).norm()))
-            .collect();
+        distance = runs[0].samples.iter().zip(&runs[1].samples).map(|(a, b)| (a.t, (a.x - b.x).norm())).collect();
         metrics.convergence_rate_per_s = Some(decay_rate(&distance));
         let last = runs[1].samples.last().expect("non-empty run");
         metrics.second_run_final_error_m = Some((last.x.fixed_rows::<2>(0) - P2P_TARGET).norm());
     }
-    Outcome {
-        scenario,
-        runs,
-        metrics,
-        distance,
-    }
+    Outcome { scenario, runs, metrics, distance }
 }
 
 /// Least-squares slope of ln(distance) over the part of the run where the
 /// distance is between 1e-1 and 1e-9 of its initial value (−slope: 1/s).
 pub fn decay_rate(d: &[(f64, f64)]) -> f64 {
     let d0 = d.first().map(|p| p.1).unwrap_or(0.0);
-    let pts: Vec<(f64, f64)> = d
-        .iter()
-        .filter(|p| p.1 > 0.0 && p.1 < 1e-1 * d0 && p.1 > 1e-9 * d0)
-        .map(|p| (p.0, p.1.ln()))
-        .collect();
+    let pts: Vec<(f64, f64)> =
+        d.iter().filter(|p| p.1 > 0.0 && p.1 < 1e-1 * d0 && p.1 > 1e-9 * d0).map(|p| (p.0, p.1.ln())).collect();
     if pts.len() < 10 {
         return f64::NAN;
     }
@@ -228,9 +202,7 @@ pub fn decay_rate(d: &[(f64, f64)]) -> f64 {
 }
 
 fn peak_to_peak<'a>(it: impl Iterator<Item = &'a f64>) -> f64 {
-    let (lo, hi) = it.fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), &v| {
-        (lo.min(v), hi.max(v))
-    });
+    let (lo, hi) = it.fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), &v| (lo.min(v), hi.max(v)));
     if lo.is_finite() {
         hi - lo
     } else {
@@ -238,20 +210,12 @@ fn peak_to_peak<'a>(it: impl Iterator<Item = &'a f64>) -> f64 {
     }
 }
 
-pub fn metrics_of(
-    s: &[Sample],
-    scenario: Scenario,
-    opts: &Options,
-    reference: &Reference,
-) -> Metrics {
+pub fn metrics_of(s: &[Sample], scenario: Scenario, opts: &Options, reference: &Reference) -> Metrics {
     let dt = opts.dt;
     let end = s.last().map(|x| x.t).unwrap_or(0.0);
     let pos = |x: &Sample| Vector2::new(x.x[0], x.x[1]);
     // Tracking error against the (true, full) reference.
-    let err: Vec<f64> = s
-        .iter()
-        .map(|x| (pos(x) - reference.at(x.t).p).norm())
-        .collect();
+    let err: Vec<f64> = s.iter().map(|x| (pos(x) - reference.at(x.t).p).norm()).collect();
     let settle = match err.iter().rposition(|&e| e > 0.1) {
         None => 0.0,
         Some(i) if i + 1 < s.len() => s[i + 1].t,
@@ -272,22 +236,10 @@ pub fn metrics_of(
         max_abs_theta_rad: s.iter().map(|x| x.x[2].abs()).fold(0.0, f64::max),
         theta_pp_last3s_rad: peak_to_peak(thetas.iter()),
         torque_pp_last3s_nm: peak_to_peak(torques.iter()),
-        thrust_min_n: inputs
-            .iter()
-            .map(|x| x.cmd.input.thrust)
-            .fold(f64::INFINITY, f64::min),
-        thrust_max_n: inputs
-            .iter()
-            .map(|x| x.cmd.input.thrust)
-            .fold(f64::NEG_INFINITY, f64::max),
-        torque_max_abs_nm: inputs
-            .iter()
-            .map(|x| x.cmd.input.torque.abs())
-            .fold(0.0, f64::max),
-        control_energy: inputs
-            .iter()
-            .map(|x| (x.cmd.input.thrust.powi(2) + x.cmd.input.torque.powi(2)) * dt)
-            .sum(),
+        thrust_min_n: inputs.iter().map(|x| x.cmd.input.thrust).fold(f64::INFINITY, f64::min),
+        thrust_max_n: inputs.iter().map(|x| x.cmd.input.thrust).fold(f64::NEG_INFINITY, f64::max),
+        torque_max_abs_nm: inputs.iter().map(|x| x.cmd.input.torque.abs()).fold(0.0, f64::max),
+        control_energy: inputs.iter().map(|x| (x.cmd.input.thrust.powi(2) + x.cmd.input.torque.powi(2)) * dt).sum(),
         slack_max: inputs.iter().map(|x| x.cmd.slack).fold(0.0, f64::max),
         qp_fallbacks: inputs.iter().filter(|x| x.cmd.faults.any()).count(),
         tilt_limited_steps: inputs.iter().filter(|x| x.cmd.limited).count(),
@@ -295,24 +247,13 @@ pub fn metrics_of(
     };
     if let Reference::Circle(c) = reference {
         let t1 = c.time_of_laps(1.0);
-        let after: Vec<f64> = s
-            .iter()
-            .zip(&err)
-            .filter(|(x, _)| x.t >= t1)
-            .map(|(_, e)| *e)
-            .collect();
+        let after: Vec<f64> = s.iter().zip(&err).filter(|(x, _)| x.t >= t1).map(|(_, e)| *e).collect();
         if !after.is_empty() {
-            m.rms_tracking_error_m =
-                Some((after.iter().map(|e| e * e).sum::<f64>() / after.len() as f64).sqrt());
+            m.rms_tracking_error_m = Some((after.iter().map(|e| e * e).sum::<f64>() / after.len() as f64).sqrt());
             m.max_tracking_error_m = Some(after.iter().cloned().fold(0.0, f64::max));
         }
         let tl = c.time_of_laps(CIRCLE_LAPS - 1.0);
-        m.torque_pp_last_lap_nm = Some(peak_to_peak(
-            inputs
-                .iter()
-                .filter(|x| x.t >= tl)
-                .map(|x| &x.cmd.input.torque),
-        ));
+        m.torque_pp_last_lap_nm = Some(peak_to_peak(inputs.iter().filter(|x| x.t >= tl).map(|x| &x.cmd.input.torque)));
     }
     m
 }

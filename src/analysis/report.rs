@@ -48,11 +48,7 @@ pub fn metric_rows(m: &Metrics) -> Vec<(&'static str, String, &'static str)> {
         ("control energy ∫F²+M² dt", f(m.control_energy), "N²·s"),
         ("max slack", f(m.slack_max), ""),
         ("QP fallbacks", m.qp_fallbacks.to_string(), "steps"),
-        (
-            "tilt/floor limited",
-            m.tilt_limited_steps.to_string(),
-            "steps",
-        ),
+        ("tilt/floor limited", m.tilt_limited_steps.to_string(), "steps"),
     ];
     if let Some(v) = m.rms_tracking_error_m {
         rows.push(("RMS tracking error after lap 1", f(v), "m"));
@@ -75,16 +71,8 @@ pub fn metric_rows(m: &Metrics) -> Vec<(&'static str, String, &'static str)> {
 pub fn table(m: &Metrics) -> String {
     let rows = metric_rows(m);
     let w = rows.iter().map(|r| r.0.chars().count()).max().unwrap_or(10);
-    let mut s = format!(
-        "{} ({} solver{})\n",
-        m.scenario,
-        m.solver,
-        if m.paper {
-            ", paper's literal choices"
-        } else {
-            ""
-        }
-    );
+    let mut s =
+        format!("{} ({} solver{})\n", m.scenario, m.solver, if m.paper { ", paper's literal choices" } else { "" });
     for (name, val, unit) in rows {
         let pad = w - name.chars().count();
         s.push_str(&format!("  {name}{}  {val:>14} {unit}\n", " ".repeat(pad)));
@@ -111,12 +99,7 @@ pub struct Series<'a> {
 }
 
 fn bounds(series: &[Series], log_y: bool) -> (f64, f64, f64, f64) {
-    let mut b = (
-        f64::INFINITY,
-        f64::NEG_INFINITY,
-        f64::INFINITY,
-        f64::NEG_INFINITY,
-    );
+    let mut b = (f64::INFINITY, f64::NEG_INFINITY, f64::INFINITY, f64::NEG_INFINITY);
     for s in series {
         for &(x, y) in &s.points {
             if !x.is_finite() || !y.is_finite() || (log_y && y <= 0.0) {
@@ -153,11 +136,7 @@ pub fn plot_panels(
     equal_axes: bool,
 ) -> PlotResult<()> {
     ensure_font();
-    let h = if equal_axes {
-        800
-    } else {
-        260 * panels.len() as u32 + 60
-    };
+    let h = if equal_axes { 800 } else { 260 * panels.len() as u32 + 60 };
     let root = BitMapBackend::new(path, (1000, h)).into_drawing_area();
     root.fill(&WHITE)?;
     let root = root.titled(title, ("sans-serif", 24))?;
@@ -177,26 +156,14 @@ pub fn plot_panels(
         b.margin(10).x_label_area_size(40).y_label_area_size(80);
         if *log_y {
             let mut chart = b.build_cartesian_2d(x0..x1, (y0..y1).log_scale())?;
-            chart
-                .configure_mesh()
-                .x_desc(x_label)
-                .y_desc(*ylabel)
-                .label_style(("sans-serif", 14))
-                .draw()?;
+            chart.configure_mesh().x_desc(x_label).y_desc(*ylabel).label_style(("sans-serif", 14)).draw()?;
             for s in series {
-                let pts: Vec<(f64, f64)> = s
-                    .points
-                    .iter()
-                    .cloned()
-                    .filter(|p| p.1 > 0.0 && p.1.is_finite())
-                    .collect();
+                let pts: Vec<(f64, f64)> = s.points.iter().cloned().filter(|p| p.1 > 0.0 && p.1.is_finite()).collect();
                 let c = s.color;
                 chart
                     .draw_series(LineSeries::new(pts, c.stroke_width(2)))?
                     .label(s.label)
-                    .legend(move |(x, y)| {
-                        PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(2))
-                    });
+                    .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(2)));
             }
             chart
                 .configure_series_labels()
@@ -220,9 +187,7 @@ pub fn plot_panels(
                         c.stroke_width(2),
                     ))?
                     .label(s.label)
-                    .legend(move |(x, y)| {
-                        PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(2))
-                    });
+                    .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(2)));
             }
             chart
                 .configure_series_labels()
@@ -252,11 +217,7 @@ pub fn write_all(outcome: &Outcome, dir: &Path) -> PlotResult<Vec<PathBuf>> {
     let mut files = Vec::new();
     let single = outcome.runs.len() == 1;
     for run in &outcome.runs {
-        let p = if single {
-            dir.join("trajectory.csv")
-        } else {
-            dir.join(format!("trajectory_{}.csv", run.label))
-        };
+        let p = if single { dir.join("trajectory.csv") } else { dir.join(format!("trajectory_{}.csv", run.label)) };
         write_csv(run, &p)?;
         files.push(p);
     }
@@ -266,11 +227,7 @@ pub fn write_all(outcome: &Outcome, dir: &Path) -> PlotResult<Vec<PathBuf>> {
     let mut path_series = vec![Series {
         label: "reference",
         color: BLACK.into(),
-        points: r0
-            .samples
-            .iter()
-            .map(|s| (s.reference.p.x, s.reference.p.y))
-            .collect(),
+        points: r0.samples.iter().map(|s| (s.reference.p.x, s.reference.p.y)).collect(),
     }];
     let colors = [BLUE_, ORANGE_];
     for (i, run) in outcome.runs.iter().enumerate() {
@@ -281,13 +238,7 @@ pub fn write_all(outcome: &Outcome, dir: &Path) -> PlotResult<Vec<PathBuf>> {
         });
     }
     let p = dir.join("path.png");
-    plot_panels(
-        &p,
-        &format!("{scen}: path in the vertical plane"),
-        "x (m)",
-        &[("y (m)", false, path_series)],
-        true,
-    )?;
+    plot_panels(&p, &format!("{scen}: path in the vertical plane"), "x (m)", &[("y (m)", false, path_series)], true)?;
     files.push(p);
     // States.
     let p = dir.join("states.png");
@@ -300,48 +251,24 @@ pub fn write_all(outcome: &Outcome, dir: &Path) -> PlotResult<Vec<PathBuf>> {
                 "x (m)",
                 false,
                 vec![
-                    Series {
-                        label: "x",
-                        color: BLUE_,
-                        points: col(r0, |s| s.x[0]),
-                    },
-                    Series {
-                        label: "x_ref",
-                        color: BLACK.into(),
-                        points: col(r0, |s| s.reference.p.x),
-                    },
+                    Series { label: "x", color: BLUE_, points: col(r0, |s| s.x[0]) },
+                    Series { label: "x_ref", color: BLACK.into(), points: col(r0, |s| s.reference.p.x) },
                 ],
             ),
             (
                 "y (m)",
                 false,
                 vec![
-                    Series {
-                        label: "y",
-                        color: BLUE_,
-                        points: col(r0, |s| s.x[1]),
-                    },
-                    Series {
-                        label: "y_ref",
-                        color: BLACK.into(),
-                        points: col(r0, |s| s.reference.p.y),
-                    },
+                    Series { label: "y", color: BLUE_, points: col(r0, |s| s.x[1]) },
+                    Series { label: "y_ref", color: BLACK.into(), points: col(r0, |s| s.reference.p.y) },
                 ],
             ),
             (
                 "theta (rad)",
                 false,
                 vec![
-                    Series {
-                        label: "theta",
-                        color: BLUE_,
-                        points: col(r0, |s| s.x[2]),
-                    },
-                    Series {
-                        label: "theta_c",
-                        color: RED_,
-                        points: col(r0, |s| s.cmd.attitude_c.theta),
-                    },
+                    Series { label: "theta", color: BLUE_, points: col(r0, |s| s.x[2]) },
+                    Series { label: "theta_c", color: RED_, points: col(r0, |s| s.cmd.attitude_c.theta) },
                 ],
             ),
         ],
@@ -359,27 +286,11 @@ pub fn write_all(outcome: &Outcome, dir: &Path) -> PlotResult<Vec<PathBuf>> {
                 "F (N)",
                 false,
                 vec![
-                    Series {
-                        label: "F",
-                        color: BLUE_,
-                        points: col(r0, |s| s.cmd.input.thrust),
-                    },
-                    Series {
-                        label: "F_c",
-                        color: RED_,
-                        points: col(r0, |s| s.cmd.thrust_c),
-                    },
+                    Series { label: "F", color: BLUE_, points: col(r0, |s| s.cmd.input.thrust) },
+                    Series { label: "F_c", color: RED_, points: col(r0, |s| s.cmd.thrust_c) },
                 ],
             ),
-            (
-                "M (N·m)",
-                false,
-                vec![Series {
-                    label: "M",
-                    color: GREEN_,
-                    points: col(r0, |s| s.cmd.input.torque),
-                }],
-            ),
+            ("M (N·m)", false, vec![Series { label: "M", color: GREEN_, points: col(r0, |s| s.cmd.input.torque) }]),
         ],
         false,
     )?;
@@ -391,24 +302,8 @@ pub fn write_all(outcome: &Outcome, dir: &Path) -> PlotResult<Vec<PathBuf>> {
         &format!("{scen}: CLF values ({})", r0.label),
         "t (s)",
         &[
-            (
-                "V_pos",
-                true,
-                vec![Series {
-                    label: "V_pos",
-                    color: BLUE_,
-                    points: col(r0, |s| s.cmd.v_pos),
-                }],
-            ),
-            (
-                "V_att",
-                true,
-                vec![Series {
-                    label: "V_att",
-                    color: ORANGE_,
-                    points: col(r0, |s| s.cmd.v_att),
-                }],
-            ),
+            ("V_pos", true, vec![Series { label: "V_pos", color: BLUE_, points: col(r0, |s| s.cmd.v_pos) }]),
+            ("V_att", true, vec![Series { label: "V_att", color: ORANGE_, points: col(r0, |s| s.cmd.v_att) }]),
         ],
         false,
     )?;
@@ -422,11 +317,7 @@ pub fn write_all(outcome: &Outcome, dir: &Path) -> PlotResult<Vec<PathBuf>> {
             &[(
                 "|x_a − x_b| (state norm)",
                 true,
-                vec![Series {
-                    label: "distance",
-                    color: RED_,
-                    points: outcome.distance.clone(),
-                }],
+                vec![Series { label: "distance", color: RED_, points: outcome.distance.clone() }],
             )],
             false,
         )?;

@@ -43,12 +43,7 @@ impl ClosedLoop {
 
     /// The controller's half of a step: filter the measurement `y`, run the
     /// cascade; returns the command and the next controller state.
-    pub fn control(
-        &mut self,
-        t: f64,
-        y: &State,
-        cs: &ControllerState,
-    ) -> (Command, ControllerState) {
+    pub fn control(&mut self, t: f64, y: &State, cs: &ControllerState) -> (Command, ControllerState) {
         let r = self.reference_at(t);
         let est = estimate(&self.filter, &self.params, cs, y, self.dt);
         let cmd = self.cascade.compute(&est.estimate, est.disturbance, &r);
@@ -57,19 +52,10 @@ impl ClosedLoop {
     }
 
     /// One step from time `t` with measured state `y` (the true state is `x`).
-    pub fn step(
-        &mut self,
-        t: f64,
-        x: &State,
-        y: &State,
-        cs: &ControllerState,
-    ) -> (State, ControllerState, Command) {
+    pub fn step(&mut self, t: f64, x: &State, y: &State, cs: &ControllerState) -> (State, ControllerState, Command) {
         let (cmd, next) = self.control(t, y, cs);
-        let held = Held {
-            params: &self.params,
-            input: cmd.input,
-            external: self.disturbances.wind.at(t + 0.5 * self.dt),
-        };
+        let held =
+            Held { params: &self.params, input: cmd.input, external: self.disturbances.wind.at(t + 0.5 * self.dt) };
         let x_next = DormandPrince::step(&held, x, self.dt);
         (x_next, next, cmd)
     }
@@ -99,12 +85,7 @@ pub fn simulate(
         let t = k as f64 * cl.dt;
         let y = noise.measure(&x);
         let (xn, next, cmd) = cl.step(t, &x, &y, &cs);
-        out.push(Sample {
-            t,
-            x,
-            reference: cl.reference_at(t),
-            cmd,
-        });
+        out.push(Sample { t, x, reference: cl.reference_at(t), cmd });
         x = xn;
         cs = next;
         progress(k);
@@ -113,11 +94,6 @@ pub fn simulate(
     let t = steps as f64 * cl.dt;
     let y = noise.measure(&x);
     let (cmd, _) = cl.control(t, &y, &cs);
-    out.push(Sample {
-        t,
-        x,
-        reference: cl.reference_at(t),
-        cmd,
-    });
+    out.push(Sample { t, x, reference: cl.reference_at(t), cmd });
     out
 }

@@ -8,9 +8,7 @@
 use super::clf::{AttitudeCommand, OrientationClf, PositionClf};
 use super::qp::clarabel::{ClarabelAttitude, ClarabelPosition};
 use super::qp::exact::{ExactAttitude, ExactPosition};
-use super::qp::{
-    AttitudeQp, AttitudeSolution, AttitudeSolver, Polygon, PositionQp, PositionSolver, QpError,
-};
+use super::qp::{AttitudeQp, AttitudeSolution, AttitudeSolver, Polygon, PositionQp, PositionSolver, QpError};
 use crate::config::ControllerConfig;
 use crate::reference::RefPoint;
 use nalgebra::Vector2;
@@ -85,26 +83,15 @@ pub struct Cascade {
 
 impl Cascade {
     pub fn new(params: PlanarParams, cfg: ControllerConfig, solver: SolverKind) -> Self {
-        let (pos_solver, att_solver): (Box<dyn PositionSolver>, Box<dyn AttitudeSolver>) =
-            match solver {
-                SolverKind::Exact => (Box::new(ExactPosition), Box::new(ExactAttitude)),
-                SolverKind::Clarabel => (
-                    Box::<ClarabelPosition>::default(),
-                    Box::<ClarabelAttitude>::default(),
-                ),
-            };
+        let (pos_solver, att_solver): (Box<dyn PositionSolver>, Box<dyn AttitudeSolver>) = match solver {
+            SolverKind::Exact => (Box::new(ExactPosition), Box::new(ExactAttitude)),
+            SolverKind::Clarabel => (Box::<ClarabelPosition>::default(), Box::<ClarabelAttitude>::default()),
+        };
         let mut c = Self {
             params,
             cfg,
-            pos_clf: PositionClf {
-                mass: 0.0,
-                k1: 0.0,
-                c: 0.0,
-            },
-            att_clf: OrientationClf {
-                inertia: 0.0,
-                k2: 0.0,
-            },
+            pos_clf: PositionClf { mass: 0.0, k1: 0.0, c: 0.0 },
+            att_clf: OrientationClf { inertia: 0.0, k2: 0.0 },
             polygon: Polygon::actuator_limits(0.0, 0.0, None),
             pos_solver,
             att_solver,
@@ -117,18 +104,9 @@ impl Cascade {
     pub fn set_config(&mut self, params: PlanarParams, cfg: ControllerConfig) {
         self.params = params;
         self.cfg = cfg;
-        self.pos_clf = PositionClf {
-            mass: params.mass,
-            k1: cfg.k1,
-            c: cfg.c,
-        };
-        self.att_clf = OrientationClf {
-            inertia: params.inertia,
-            k2: cfg.k2,
-        };
-        let rotors = cfg
-            .rotor_limits
-            .then_some((params.arm_length, params.rotor_thrust_max));
+        self.pos_clf = PositionClf { mass: params.mass, k1: cfg.k1, c: cfg.c };
+        self.att_clf = OrientationClf { inertia: params.inertia, k2: cfg.k2 };
+        let rotors = cfg.rotor_limits.then_some((params.arm_length, params.rotor_thrust_max));
         self.polygon = Polygon::actuator_limits(params.thrust_max, params.torque_max, rotors);
     }
 
@@ -153,19 +131,11 @@ impl Cascade {
         let mg = self.params.hover_thrust();
         let cfg = self.cfg;
 
-        let dist = if dist.x.is_finite() && dist.y.is_finite() {
-            dist
-        } else {
-            Vector2::zeros()
-        };
+        let dist = if dist.x.is_finite() && dist.y.is_finite() { dist } else { Vector2::zeros() };
 
         // --- position level -------------------------------------------------
         let row = self.pos_clf.eval(p, v, r, dist);
-        let f_ff = if cfg.feedforward {
-            r.a * m - dist
-        } else {
-            Vector2::zeros()
-        };
+        let f_ff = if cfg.feedforward { r.a * m - dist } else { Vector2::zeros() };
         let mut qp = PositionQp::new(Vector2::new(cfg.q[0], cfg.q[1]), f_ff);
         let (a, b) = row.as_row(cfg.eta1);
         qp.push(a, b);
@@ -194,29 +164,16 @@ impl Cascade {
         let (s, c) = theta.sin_cos();
         let thrust_c = (t.x * s + t.y * c).max(0.0);
         let attitude_c = if limited || !cfg.feedforward {
-            AttitudeCommand {
-                theta: theta_c,
-                omega: 0.0,
-                alpha: 0.0,
-            }
+            AttitudeCommand { theta: theta_c, omega: 0.0, alpha: 0.0 }
         } else {
-            let (w, al) =
-                flat_attitude_rates(r.a * m - dist + Vector2::new(0.0, mg), r.j * m, r.s * m);
-            AttitudeCommand {
-                theta: theta_c,
-                omega: w,
-                alpha: al,
-            }
+            let (w, al) = flat_attitude_rates(r.a * m - dist + Vector2::new(0.0, mg), r.j * m, r.s * m);
+            AttitudeCommand { theta: theta_c, omega: w, alpha: al }
         };
 
         // --- orientation level ----------------------------------------------
         let arow = self.att_clf.eval(theta, omega, &attitude_c);
         let (aa, ab) = arow.as_row(cfg.eta2);
-        let torque_ff = if cfg.feedforward {
-            self.params.inertia * attitude_c.alpha
-        } else {
-            0.0
-        };
+        let torque_ff = if cfg.feedforward { self.params.inertia * attitude_c.alpha } else { 0.0 };
         let aqp = AttitudeQp {
             lambda1: cfg.lambda1,
             lambda2: cfg.lambda2,
@@ -260,19 +217,12 @@ impl Cascade {
     /// that meets the CLF decrease condition with equality,
     /// `f = f_ff − √m((η₁/2) z + (√m c + √k₁)(v − v_ref))`… written from the
     /// CLF itself so that `L_g V f = −L_f V − η₁ V` holds.
-    fn position_fallback(
-        &self,
-        p: Vector2<f64>,
-        v: Vector2<f64>,
-        r: &RefPoint,
-        dist: Vector2<f64>,
-    ) -> Vector2<f64> {
+    fn position_fallback(&self, p: Vector2<f64>, v: Vector2<f64>, r: &RefPoint, dist: Vector2<f64>) -> Vector2<f64> {
         let sm = self.params.mass.sqrt();
         let z = self.pos_clf.composite(p, v, r);
         let f = r.a * self.params.mass
             - dist
-            - ((z * (0.5 * self.cfg.eta1)) + (v - r.v) * (sm * self.cfg.c + self.cfg.k1.sqrt()))
-                * sm;
+            - ((z * (0.5 * self.cfg.eta1)) + (v - r.v) * (sm * self.cfg.c + self.cfg.k1.sqrt())) * sm;
         if f.x.is_finite() && f.y.is_finite() {
             f
         } else {
@@ -283,29 +233,14 @@ impl Cascade {
     /// Fallback when the orientation QP result is refused: `F = F_c` and the
     /// torque making `ṡ = −(η₂/2) s`, both clamped into the box and the polygon
     /// (torque first shrunk toward 0 until the point is inside).
-    fn attitude_fallback(
-        &self,
-        qp: &AttitudeQp,
-        _s_signed: f64,
-        omega: f64,
-        c: &AttitudeCommand,
-    ) -> AttitudeSolution {
+    fn attitude_fallback(&self, qp: &AttitudeQp, _s_signed: f64, omega: f64, c: &AttitudeCommand) -> AttitudeSolution {
         let sj = self.params.inertia.sqrt();
         let s = qp.clf_a * sj; // a = s/√J
-        let m_raw =
-            sj * (-0.5 * self.cfg.eta2 * s + sj * c.alpha - self.cfg.k2.sqrt() * (omega - c.omega));
+        let m_raw = sj * (-0.5 * self.cfg.eta2 * s + sj * c.alpha - self.cfg.k2.sqrt() * (omega - c.omega));
         let fmax = self.params.thrust_max;
         let mmax = self.params.torque_max;
-        let f = if qp.thrust_c.is_finite() {
-            qp.thrust_c.clamp(0.0, fmax)
-        } else {
-            self.params.hover_thrust()
-        };
-        let mut m = if m_raw.is_finite() {
-            m_raw.clamp(-mmax, mmax)
-        } else {
-            0.0
-        };
+        let f = if qp.thrust_c.is_finite() { qp.thrust_c.clamp(0.0, fmax) } else { self.params.hover_thrust() };
+        let mut m = if m_raw.is_finite() { m_raw.clamp(-mmax, mmax) } else { 0.0 };
         for _ in 0..60 {
             if self.polygon.violation(f, m) <= 0.0 {
                 break;
@@ -315,11 +250,7 @@ impl Cascade {
         if self.polygon.violation(f, m) > 0.0 {
             m = 0.0;
         }
-        AttitudeSolution {
-            thrust: f,
-            torque: m,
-            slack: (qp.clf_a * m - qp.clf_b).max(0.0),
-        }
+        AttitudeSolution { thrust: f, torque: m, slack: (qp.clf_a * m - qp.clf_b).max(0.0) }
     }
 }
 
@@ -352,10 +283,7 @@ mod tests {
         let (w, a) = flat_attitude_rates(tf(t0), td, tdd);
         let wn = (th(t0 + h) - th(t0 - h)) / (2.0 * h);
         let an = (th(t0 + h) - 2.0 * th(t0) + th(t0 - h)) / (h * h);
-        assert!(
-            (w - wn).abs() < 1e-6 && (a - an).abs() < 1e-4,
-            "{w} {wn} {a} {an}"
-        );
+        assert!((w - wn).abs() < 1e-6 && (a - an).abs() < 1e-4, "{w} {wn} {a} {an}");
     }
 
     #[test]
@@ -363,16 +291,8 @@ mod tests {
         let p = PlanarParams::default();
         let mut c = Cascade::new(p, ControllerConfig::default(), SolverKind::Exact);
         let x = State::new(2.0, 3.0, 0.0, 0.0, 0.0, 0.0);
-        let cmd = c.compute(
-            &x,
-            Vector2::zeros(),
-            &RefPoint::still(Vector2::new(2.0, 3.0)),
-        );
-        assert!(
-            (cmd.input.thrust - p.hover_thrust()).abs() < 1e-12,
-            "{:?}",
-            cmd.input
-        );
+        let cmd = c.compute(&x, Vector2::zeros(), &RefPoint::still(Vector2::new(2.0, 3.0)));
+        assert!((cmd.input.thrust - p.hover_thrust()).abs() < 1e-12, "{:?}", cmd.input);
         assert!(cmd.input.torque.abs() < 1e-12);
         assert!((cmd.rotors.u1 - cmd.rotors.u2).abs() < 1e-12);
     }
@@ -382,25 +302,11 @@ mod tests {
         let p = PlanarParams::default();
         let mut c = Cascade::new(p, ControllerConfig::default(), SolverKind::Exact);
         // Target to +x: tilt command positive, torque positive from level.
-        let cmd = c.compute(
-            &State::zeros(),
-            Vector2::zeros(),
-            &RefPoint::still(Vector2::new(1.0, 0.0)),
-        );
-        assert!(
-            cmd.attitude_c.theta > 0.0 && cmd.input.torque > 0.0,
-            "{cmd:?}"
-        );
+        let cmd = c.compute(&State::zeros(), Vector2::zeros(), &RefPoint::still(Vector2::new(1.0, 0.0)));
+        assert!(cmd.attitude_c.theta > 0.0 && cmd.input.torque > 0.0, "{cmd:?}");
         // Target above: more than hover thrust, no torque.
-        let cmd = c.compute(
-            &State::zeros(),
-            Vector2::zeros(),
-            &RefPoint::still(Vector2::new(0.0, 1.0)),
-        );
-        assert!(
-            cmd.input.thrust > p.hover_thrust() && cmd.input.torque.abs() < 1e-12,
-            "{cmd:?}"
-        );
+        let cmd = c.compute(&State::zeros(), Vector2::zeros(), &RefPoint::still(Vector2::new(0.0, 1.0)));
+        assert!(cmd.input.thrust > p.hover_thrust() && cmd.input.torque.abs() < 1e-12, "{cmd:?}");
     }
 
     #[test]
@@ -410,11 +316,7 @@ mod tests {
         let mut c = Cascade::new(p, cfg, SolverKind::Exact);
         // Far below and to the side, falling: force would point down.
         let x = State::new(0.0, 100.0, 0.0, 0.0, 30.0, 0.0);
-        let cmd = c.compute(
-            &x,
-            Vector2::zeros(),
-            &RefPoint::still(Vector2::new(-100.0, 0.0)),
-        );
+        let cmd = c.compute(&x, Vector2::zeros(), &RefPoint::still(Vector2::new(-100.0, 0.0)));
         assert!(cmd.thrust_vector.y >= cfg.thrust_y_min);
         assert!(cmd.attitude_c.theta.abs() <= cfg.tilt_max + 1e-12);
         assert!(cmd.limited);

@@ -41,22 +41,12 @@ impl PositionClf {
         ev * self.mass.sqrt() + ex * self.k1.sqrt()
     }
 
-    pub fn eval(
-        &self,
-        p: Vector2<f64>,
-        v: Vector2<f64>,
-        r: &RefPoint,
-        disturbance: Vector2<f64>,
-    ) -> ClfRow<2> {
+    pub fn eval(&self, p: Vector2<f64>, v: Vector2<f64>, r: &RefPoint, disturbance: Vector2<f64>) -> ClfRow<2> {
         let sm = self.mass.sqrt();
         let z = self.composite(p, v, r);
         // ż = (f + d̂)/√m − √m a_ref + (√m c + √k₁)(v − v_ref)
         let drift = disturbance / sm - r.a * sm + (v - r.v) * (sm * self.c + self.k1.sqrt());
-        ClfRow {
-            v: 0.5 * z.norm_squared(),
-            lf_v: z.dot(&drift),
-            lg_v: z / sm,
-        }
+        ClfRow { v: 0.5 * z.norm_squared(), lf_v: z.dot(&drift), lg_v: z / sm }
     }
 }
 
@@ -87,11 +77,7 @@ impl OrientationClf {
         let s = self.composite(theta, omega, c);
         // ṡ = M/√J − √J θ̈_c + √k₂ (θ̇ − θ̇_c)
         let drift = -sj * c.alpha + self.k2.sqrt() * (omega - c.omega);
-        ClfRow {
-            v: 0.5 * s * s,
-            lf_v: s * drift,
-            lg_v: Vector2::new(0.0, s / sj),
-        }
+        ClfRow { v: 0.5 * s * s, lf_v: s * drift, lg_v: Vector2::new(0.0, s / sj) }
     }
 }
 
@@ -114,11 +100,7 @@ mod tests {
     /// L_f V + L_g V u must equal dV/dt along the virtual dynamics.
     #[test]
     fn position_lie_derivatives_match_finite_difference() {
-        let clf = PositionClf {
-            mass: 1.3,
-            k1: 7.0,
-            c: 2.5,
-        };
+        let clf = PositionClf { mass: 1.3, k1: 7.0, c: 2.5 };
         let r0 = RefPoint {
             p: Vector2::new(1.0, 2.0),
             v: Vector2::new(0.3, -0.2),
@@ -132,82 +114,36 @@ mod tests {
         let vdot = row.lf_v + row.lg_v.dot(&f);
         let h = 1e-6;
         let acc = (f + d) / clf.mass;
-        let r1 = RefPoint {
-            p: r0.p + r0.v * h,
-            v: r0.v + r0.a * h,
-            a: r0.a,
-            ..Default::default()
-        };
+        let r1 = RefPoint { p: r0.p + r0.v * h, v: r0.v + r0.a * h, a: r0.a, ..Default::default() };
         let v1 = clf.eval(p + v * h, v + acc * h, &r1, d).v;
-        let rm = RefPoint {
-            p: r0.p - r0.v * h,
-            v: r0.v - r0.a * h,
-            a: r0.a,
-            ..Default::default()
-        };
+        let rm = RefPoint { p: r0.p - r0.v * h, v: r0.v - r0.a * h, a: r0.a, ..Default::default() };
         let vm = clf.eval(p - v * h, v - acc * h, &rm, d).v;
-        assert!(
-            ((v1 - vm) / (2.0 * h) - vdot).abs() < 1e-6,
-            "{} vs {vdot}",
-            (v1 - vm) / (2.0 * h)
-        );
+        assert!(((v1 - vm) / (2.0 * h) - vdot).abs() < 1e-6, "{} vs {vdot}", (v1 - vm) / (2.0 * h));
     }
 
     #[test]
     fn orientation_lie_derivatives_match_finite_difference() {
-        let clf = OrientationClf {
-            inertia: 0.25,
-            k2: 30.0,
-        };
-        let c0 = AttitudeCommand {
-            theta: 0.2,
-            omega: -0.3,
-            alpha: 0.7,
-        };
+        let clf = OrientationClf { inertia: 0.25, k2: 30.0 };
+        let c0 = AttitudeCommand { theta: 0.2, omega: -0.3, alpha: 0.7 };
         let (th, w, m) = (0.5, 0.4, 1.5);
         let row = clf.eval(th, w, &c0);
         let vdot = row.lf_v + row.lg_v[1] * m;
         let h = 1e-6;
         let wd = m / clf.inertia;
-        let cp = AttitudeCommand {
-            theta: c0.theta + c0.omega * h,
-            omega: c0.omega + c0.alpha * h,
-            alpha: c0.alpha,
-        };
-        let cm = AttitudeCommand {
-            theta: c0.theta - c0.omega * h,
-            omega: c0.omega - c0.alpha * h,
-            alpha: c0.alpha,
-        };
-        let num = (clf.eval(th + w * h, w + wd * h, &cp).v
-            - clf.eval(th - w * h, w - wd * h, &cm).v)
-            / (2.0 * h);
+        let cp = AttitudeCommand { theta: c0.theta + c0.omega * h, omega: c0.omega + c0.alpha * h, alpha: c0.alpha };
+        let cm = AttitudeCommand { theta: c0.theta - c0.omega * h, omega: c0.omega - c0.alpha * h, alpha: c0.alpha };
+        let num = (clf.eval(th + w * h, w + wd * h, &cp).v - clf.eval(th - w * h, w - wd * h, &cm).v) / (2.0 * h);
         assert!((num - vdot).abs() < 1e-6, "{num} vs {vdot}");
         assert_eq!(row.lg_v[0], 0.0, "thrust does not act on V_θ");
     }
 
     #[test]
     fn clfs_are_positive_definite() {
-        let clf = PositionClf {
-            mass: 1.0,
-            k1: 4.0,
-            c: 1.0,
-        };
+        let clf = PositionClf { mass: 1.0, k1: 4.0, c: 1.0 };
         let r = RefPoint::still(Vector2::new(3.0, 4.0));
         assert_eq!(clf.eval(r.p, Vector2::zeros(), &r, Vector2::zeros()).v, 0.0);
-        assert!(
-            clf.eval(
-                r.p + Vector2::new(0.1, 0.0),
-                Vector2::zeros(),
-                &r,
-                Vector2::zeros()
-            )
-            .v > 0.0
-        );
-        let o = OrientationClf {
-            inertia: 0.25,
-            k2: 10.0,
-        };
+        assert!(clf.eval(r.p + Vector2::new(0.1, 0.0), Vector2::zeros(), &r, Vector2::zeros()).v > 0.0);
+        let o = OrientationClf { inertia: 0.25, k2: 10.0 };
         assert!(o.eval(0.1, 0.0, &AttitudeCommand::default()).v > 0.0);
     }
 

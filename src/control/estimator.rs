@@ -67,12 +67,7 @@ impl Default for FilterConfig {
 
 impl FilterConfig {
     pub fn gains(&self) -> [f64; 6] {
-        let (p, a, v, r) = (
-            self.position_gain,
-            self.angle_gain,
-            self.velocity_gain,
-            self.rate_gain,
-        );
+        let (p, a, v, r) = (self.position_gain, self.angle_gain, self.velocity_gain, self.rate_gain);
         [p, p, a, v, v, r]
     }
 }
@@ -108,45 +103,23 @@ impl FilterState {
 /// Estimator step: the state estimate and disturbance estimate given the
 /// measurement `y` (pure). The returned memory carries both; the caller sets
 /// `applied` to the input it then commands (see [`FilterState::with_applied`]).
-pub fn estimate(
-    cfg: &FilterConfig,
-    params: &PlanarParams,
-    mem: &FilterState,
-    y: &State,
-    dt: f64,
-) -> FilterState {
+pub fn estimate(cfg: &FilterConfig, params: &PlanarParams, mem: &FilterState, y: &State, dt: f64) -> FilterState {
     let y_ok = y.iter().all(|v| v.is_finite());
     if !mem.started || !mem.estimate.iter().all(|v| v.is_finite()) {
         // Nothing to predict from: take the measurement as it is.
-        return FilterState {
-            estimate: *y,
-            applied: mem.applied,
-            disturbance: Vector2::zeros(),
-            started: y_ok,
-        };
+        return FilterState { estimate: *y, applied: mem.applied, disturbance: Vector2::zeros(), started: y_ok };
     }
-    let held = Held {
-        params,
-        input: mem.applied,
-        external: external(mem.disturbance),
-    };
+    let held = Held { params, input: mem.applied, external: external(mem.disturbance) };
     let pred = DormandPrince::step(&held, &mem.estimate, dt);
     if !y_ok {
         // A bad measurement: coast on the model.
-        return FilterState {
-            estimate: pred,
-            ..*mem
-        };
+        return FilterState { estimate: pred, ..*mem };
     }
     let x = if cfg.enabled {
         let k = cfg.gains();
         let mut x = pred;
         for i in 0..6 {
-            let innov = if i == 2 {
-                wrap_angle(y[i] - pred[i])
-            } else {
-                y[i] - pred[i]
-            };
+            let innov = if i == 2 { wrap_angle(y[i] - pred[i]) } else { y[i] - pred[i] };
             x[i] = pred[i] + k[i] * innov;
         }
         x
@@ -156,39 +129,22 @@ pub fn estimate(
     let mut d = mem.disturbance;
     if cfg.observer_gain > 0.0 {
         let dv = Vector2::new(x[3] - pred[3], x[4] - pred[4]);
-        d = (d + dv * (cfg.observer_gain * params.mass))
-            .map(|c| c.clamp(-cfg.disturbance_max, cfg.disturbance_max));
+        d = (d + dv * (cfg.observer_gain * params.mass)).map(|c| c.clamp(-cfg.disturbance_max, cfg.disturbance_max));
     } else {
         d = Vector2::zeros();
     }
-    FilterState {
-        estimate: x,
-        applied: mem.applied,
-        disturbance: d,
-        started: true,
-    }
+    FilterState { estimate: x, applied: mem.applied, disturbance: d, started: true }
 }
 
 impl FilterState {
     /// The same memory, recording the input commanded for the coming step.
     pub fn with_applied(self, u: Input) -> Self {
-        Self {
-            applied: if u.thrust.is_finite() && u.torque.is_finite() {
-                u
-            } else {
-                Input::ZERO
-            },
-            ..self
-        }
+        Self { applied: if u.thrust.is_finite() && u.torque.is_finite() { u } else { Input::ZERO }, ..self }
     }
 }
 
 fn external(d: Vector2<f64>) -> External {
-    External {
-        force_x: d.x,
-        force_y: d.y,
-        torque: 0.0,
-    }
+    External { force_x: d.x, force_y: d.y, torque: 0.0 }
 }
 
 #[cfg(test)]
@@ -209,15 +165,7 @@ mod tests {
         };
         let mut x = mem.estimate;
         for _ in 0..100 {
-            x = DormandPrince::step(
-                &Held {
-                    params: &p,
-                    input: u,
-                    external: External::default(),
-                },
-                &x,
-                0.01,
-            );
+            x = DormandPrince::step(&Held { params: &p, input: u, external: External::default() }, &x, 0.01);
             mem = estimate(&cfg, &p, &mem, &x, 0.01).with_applied(u);
         }
         assert!((mem.estimate - x).norm() < 1e-12);
@@ -231,12 +179,7 @@ mod tests {
         let hover = Input::new(p.hover_thrust(), 0.0);
         let x = State::new(1.0, 2.0, 0.0, 0.0, 0.0, 0.0);
         let mut noise = Noise::new(NoiseStd::REFERENCE, 3);
-        let mut mem = FilterState {
-            estimate: x,
-            applied: hover,
-            started: true,
-            ..Default::default()
-        };
+        let mut mem = FilterState { estimate: x, applied: hover, started: true, ..Default::default() };
         let (mut raw, mut filt) = (0.0, 0.0);
         for k in 0..2000 {
             let y = noise.measure(&x);
@@ -252,50 +195,25 @@ mod tests {
     #[test]
     fn disabled_is_pass_through() {
         let p = PlanarParams::default();
-        let cfg = FilterConfig {
-            enabled: false,
-            ..Default::default()
-        };
+        let cfg = FilterConfig { enabled: false, ..Default::default() };
         let y = State::new(1.0, 2.0, 3.0, 4.0, 5.0, 6.0);
-        let mem = FilterState {
-            started: true,
-            ..Default::default()
-        };
+        let mem = FilterState { started: true, ..Default::default() };
         assert_eq!(estimate(&cfg, &p, &mem, &y, 0.01).estimate, y);
     }
 
     #[test]
     fn observer_learns_a_constant_force() {
         let p = PlanarParams::default();
-        let cfg = FilterConfig {
-            enabled: false,
-            ..Default::default()
-        };
+        let cfg = FilterConfig { enabled: false, ..Default::default() };
         let hover = Input::new(p.hover_thrust(), 0.0);
-        let wind = External {
-            force_x: 1.0,
-            force_y: -0.5,
-            torque: 0.0,
-        };
+        let wind = External { force_x: 1.0, force_y: -0.5, torque: 0.0 };
         let mut x = State::new(0.0, 5.0, 0.0, 0.0, 0.0, 0.0);
         let mut mem = estimate(&cfg, &p, &FilterState::default(), &x, 0.01).with_applied(hover);
         for _ in 0..300 {
-            x = DormandPrince::step(
-                &Held {
-                    params: &p,
-                    input: hover,
-                    external: wind,
-                },
-                &x,
-                0.01,
-            );
+            x = DormandPrince::step(&Held { params: &p, input: hover, external: wind }, &x, 0.01);
             mem = estimate(&cfg, &p, &mem, &x, 0.01).with_applied(hover);
         }
         // 3 s at L = 2/s: within e^-6 of the truth.
-        assert!(
-            (mem.disturbance - Vector2::new(1.0, -0.5)).norm() < 1e-2,
-            "{}",
-            mem.disturbance
-        );
+        assert!((mem.disturbance - Vector2::new(1.0, -0.5)).norm() < 1e-2, "{}", mem.disturbance);
     }
 }

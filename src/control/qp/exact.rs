@@ -33,8 +33,7 @@ impl PositionSolver for ExactPosition {
 
 /// Feasibility of g (= f − f_ff) against rows `a·g ≤ β`, scaled tolerance.
 fn feasible(rows: &[(Vector2<f64>, f64)], g: Vector2<f64>) -> bool {
-    rows.iter()
-        .all(|(a, b)| a.dot(&g) - b <= FEAS_TOL * (1.0 + b.abs() + a.norm() * g.norm()))
+    rows.iter().all(|(a, b)| a.dot(&g) - b <= FEAS_TOL * (1.0 + b.abs() + a.norm() * g.norm()))
 }
 
 pub fn solve_position(qp: &PositionQp) -> Result<Vector2<f64>, QpError> {
@@ -58,10 +57,7 @@ pub fn solve_position(qp: &PositionQp) -> Result<Vector2<f64>, QpError> {
             continue;
         }
         let g = qa * (b / den);
-        let others_ok = rows
-            .iter()
-            .enumerate()
-            .all(|(j, r)| j == i || feasible(std::slice::from_ref(r), g));
+        let others_ok = rows.iter().enumerate().all(|(j, r)| j == i || feasible(std::slice::from_ref(r), g));
         if others_ok {
             return Ok(qp.f_ff + g);
         }
@@ -108,11 +104,7 @@ fn edge_argmin(a: f64, b: f64, w: f64, h0: f64, h1: f64) -> f64 {
     }
     // Root is in (0, 1). Split at the kink of max(0, h).
     let root_in = |lo: f64, hi: f64, active: bool| {
-        let (aa, bb) = if active {
-            (a + w * h1 * h1, b + w * h1 * h0)
-        } else {
-            (a, b)
-        };
+        let (aa, bb) = if active { (a + w * h1 * h1, b + w * h1 * h0) } else { (a, b) };
         if aa > 0.0 {
             (-bb / aa).clamp(lo, hi)
         } else {
@@ -135,18 +127,12 @@ fn edge_argmin(a: f64, b: f64, w: f64, h0: f64, h1: f64) -> f64 {
 /// φ(F, M) after minimising out δ.
 fn phi(qp: &AttitudeQp, f: f64, m: f64) -> f64 {
     let h = (qp.clf_a * m - qp.clf_b).max(0.0);
-    0.5 * qp.lambda1 * (f - qp.thrust_c).powi(2)
-        + 0.5 * (m - qp.torque_ff).powi(2)
-        + 0.5 * qp.lambda2 * h * h
+    0.5 * qp.lambda1 * (f - qp.thrust_c).powi(2) + 0.5 * (m - qp.torque_ff).powi(2) + 0.5 * qp.lambda2 * h * h
 }
 
 pub fn solve_attitude(qp: &AttitudeQp) -> AttitudeSolution {
     let (a, b, w) = (qp.clf_a, qp.clf_b, qp.lambda2);
-    let finish = |f: f64, m: f64| AttitudeSolution {
-        thrust: f,
-        torque: m,
-        slack: (a * m - b).max(0.0),
-    };
+    let finish = |f: f64, m: f64| AttitudeSolution { thrust: f, torque: m, slack: (a * m - b).max(0.0) };
     // Unconstrained: F = F_c; M from the 1-D convex problem in M.
     let m_free = if a * qp.torque_ff <= b {
         qp.torque_ff

@@ -47,12 +47,7 @@ pub struct PositionQp {
 
 impl PositionQp {
     pub fn new(q: Vector2<f64>, f_ff: Vector2<f64>) -> Self {
-        Self {
-            q,
-            f_ff,
-            rows: [Row::default(); MAX_POSITION_ROWS],
-            n_rows: 0,
-        }
+        Self { q, f_ff, rows: [Row::default(); MAX_POSITION_ROWS], n_rows: 0 }
     }
 
     /// Add `a·f ≤ b`; returns false (and adds nothing) when full.
@@ -84,10 +79,7 @@ impl PositionQp {
             let viol = r.a.dot(&f) - r.b;
             let tol = 1e-7 * (1.0 + r.b.abs() + r.a.norm() * (1.0 + f.norm()));
             if viol > tol {
-                return Err(QpError::Violation {
-                    what: "a position CLF row",
-                    amount: viol,
-                });
+                return Err(QpError::Violation { what: "a position CLF row", amount: viol });
             }
         }
         Ok(f)
@@ -120,12 +112,7 @@ impl Polygon {
             [thrust_max, torque_max],
             [0.0, torque_max],
         ]);
-        let box_sides = [
-            [-1.0, 0.0, 0.0],
-            [1.0, 0.0, thrust_max],
-            [0.0, -1.0, torque_max],
-            [0.0, 1.0, torque_max],
-        ];
+        let box_sides = [[-1.0, 0.0, 0.0], [1.0, 0.0, thrust_max], [0.0, -1.0, torque_max], [0.0, 1.0, torque_max]];
         for s in box_sides {
             p.sides[p.n_sides] = s;
             p.n_sides += 1;
@@ -134,12 +121,7 @@ impl Polygon {
             let h = 0.5 * l;
             // u₂ ≥ 0: M − (L/2)F ≤ 0;  u₁ ≥ 0: −M − (L/2)F ≤ 0
             // u₁ ≤ umax: M + (L/2)F ≤ L umax;  u₂ ≤ umax: −M + (L/2)F ≤ L umax
-            for s in [
-                [-h, 1.0, 0.0],
-                [-h, -1.0, 0.0],
-                [h, 1.0, l * umax],
-                [h, -1.0, l * umax],
-            ] {
+            for s in [[-h, 1.0, 0.0], [-h, -1.0, 0.0], [h, 1.0, l * umax], [h, -1.0, l * umax]] {
                 p.clip(s);
             }
         }
@@ -185,10 +167,7 @@ impl Polygon {
 
     /// Largest violation of any side (≤ 0 inside).
     pub fn violation(&self, f: f64, m: f64) -> f64 {
-        self.sides()
-            .iter()
-            .map(|s| s[0] * f + s[1] * m - s[2])
-            .fold(f64::NEG_INFINITY, f64::max)
+        self.sides().iter().map(|s| s[0] * f + s[1] * m - s[2]).fold(f64::NEG_INFINITY, f64::max)
     }
 }
 
@@ -229,24 +208,15 @@ impl AttitudeQp {
         }
         let viol = self.polygon.violation(s.thrust, s.torque);
         if viol > 1e-6 {
-            return Err(QpError::Violation {
-                what: "the actuator limits",
-                amount: viol,
-            });
+            return Err(QpError::Violation { what: "the actuator limits", amount: viol });
         }
         let v = self.polygon.vertices();
-        let (fmax, mmax) = (
-            v.iter().map(|p| p[0]).fold(0.0, f64::max),
-            v.iter().map(|p| p[1].abs()).fold(0.0, f64::max),
-        );
+        let (fmax, mmax) =
+            (v.iter().map(|p| p[0]).fold(0.0, f64::max), v.iter().map(|p| p[1].abs()).fold(0.0, f64::max));
         let thrust = s.thrust.clamp(0.0, fmax);
         let torque = s.torque.clamp(-mmax, mmax);
         let slack = (self.clf_a * torque - self.clf_b).max(0.0);
-        Ok(AttitudeSolution {
-            thrust,
-            torque,
-            slack,
-        })
+        Ok(AttitudeSolution { thrust, torque, slack })
     }
 }
 
