@@ -3,6 +3,7 @@
 use anyhow::{Context, Result};
 use clap::{Args, Parser, Subcommand};
 use planar_offboard::analysis::experiment::{self, Options, Scenario};
+use planar_offboard::analysis::lyapunov::{scenario_exponents, Method};
 use planar_offboard::config::Config;
 use planar_offboard::control::SolverKind;
 use planar_offboard::sim::disturbance::{NoiseStd, Wind};
@@ -19,6 +20,24 @@ struct Cli {
 enum Cmd {
     /// Run one of the paper's experiments and write CSV, plots and metrics.
     Experiment(ExperimentArgs),
+    /// Lyapunov exponents of a scenario's closed loop (the paper's method and the spectrum).
+    Lyapunov(LyapunovArgs),
+}
+
+#[derive(Args)]
+struct LyapunovArgs {
+    scenario: Scenario,
+    #[command(flatten)]
+    common: CommonArgs,
+    /// How the step map is differentiated.
+    #[arg(long, default_value = "jacobian")]
+    method: Method,
+    /// Perturbation size of the central differences.
+    #[arg(long, default_value_t = 1e-6)]
+    eps: f64,
+    /// Print the result as one JSON object.
+    #[arg(long)]
+    json: bool,
 }
 
 #[derive(Args)]
@@ -99,7 +118,12 @@ fn main() -> Result<()> {
     match cli.cmd {
         Cmd::Experiment(a) => {
             let opts = a.common.options()?;
-            let outcome = experiment::run(a.scenario, &opts, |_, _| {});
+            let bar = progress_bar(experiment::steps_for(a.scenario, &opts) as u64, a.json);
+            let outcome = experiment::run(a.scenario, &opts, |done, total| {
+                bar.set_length(total as u64);
+                bar.set_position(done as u64);
+            });
+            bar.finish_and_clear();
             let files = planar_offboard::analysis::report::write_all(&outcome, &a.out)
                 .map_err(|e| anyhow::anyhow!("writing results to {}: {e}", a.out.display()))?;
             if a.json {
@@ -111,6 +135,46 @@ fn main() -> Result<()> {
                 }
             }
         }
+        Cmd::Lyapunov(a) => {
+            anyhow::ensure!(a.eps.is_finite() && a.eps > 0.0, "--eps must be > 0");
+            anyhow::ensure!(
+                a.common.noise.is_none(),
+                "Lyapunov exponents are of the noise-free closed loop: drop --noise"
+            );
+            let opts = a.common.options()?;
+            let e = scenario_exponents(a.scenario, &opts, a.method, a.eps);
+            if a.json {
+                println!("{}", serde_json::to_string(&e)?);
+            } else {
+                println!(
+                    "Lyapunov exponents of the {:?} closed loop ({} states: plant 6 + controller memory {})",
+                    a.scenario,
+                    e.dim,
+                    e.dim - 6
+                );
+                println!(
+                    "  method {:?}, perturbation {:e}, window {:.2} s ({} steps of {} s)",
+                    a.method, a.eps, e.window_s, e.settings.steps, opts.dt
+                );
+                println!("  lambda_1 (power iteration)  {:>10.4} 1/s", e.lambda1_power);
+                println!("  lambda_1 (QR)               {:>10.4} 1/s", e.spectrum[0]);
+                let sp: Vec<String> = e.spectrum.iter().map(|v| format!("{v:.3}")).collect();
+                println!("  spectrum (QR): [{}]", sp.join(", "));
+            }
+        }
     }
     Ok(())
+}
+
+fn progress_bar(len: u64, hidden: bool) -> indicatif::ProgressBar {
+    if hidden {
+        return indicatif::ProgressBar::hidden();
+    }
+    let bar = indicatif::ProgressBar::new(len);
+    bar.set_style(
+        indicatif::ProgressStyle::with_template("{spinner} [{bar:40}] {pos}/{len} steps ({eta})")
+            .expect("static template")
+            .progress_chars("=> "),
+    );
+    bar
 }
