@@ -35,6 +35,10 @@ struct LyapunovArgs {
     /// Perturbation size of the central differences.
     #[arg(long, default_value_t = 1e-6)]
     eps: f64,
+    /// Seconds at the start of the run over which the tangent vectors are
+    /// only aligned, not averaged (the window is the rest).
+    #[arg(long, default_value_t = 0.0)]
+    align: f64,
     /// Print the result as one JSON object.
     #[arg(long)]
     json: bool,
@@ -142,7 +146,8 @@ fn main() -> Result<()> {
                 "Lyapunov exponents are of the noise-free closed loop: drop --noise"
             );
             let opts = a.common.options()?;
-            let e = scenario_exponents(a.scenario, &opts, a.method, a.eps);
+            anyhow::ensure!(a.align.is_finite() && a.align >= 0.0, "--align must be >= 0");
+            let e = scenario_exponents(a.scenario, &opts, a.method, a.eps, a.align);
             if a.json {
                 println!("{}", serde_json::to_string(&e)?);
             } else {

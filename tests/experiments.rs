@@ -88,7 +88,7 @@ fn solvers_give_the_same_flight() {
 
 #[test]
 fn p2p_is_contracting_by_the_tangent_method() {
-    let e = scenario_exponents(Scenario::P2p, &Options::default(), Method::Tangent, 1e-6);
+    let e = scenario_exponents(Scenario::P2p, &Options::default(), Method::Tangent, 1e-6, 0.0);
     assert!(e.spectrum[0] < 0.0, "{e:?}");
     assert!(e.lambda1_power < 0.0, "{e:?}");
 }

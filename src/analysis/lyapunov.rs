@@ -47,6 +47,9 @@ pub struct Settings {
     pub skip: usize,
     /// Steps averaged over.
     pub steps: usize,
+    /// Of those, the first steps over which the tangent vectors are only
+    /// propagated (aligned), not averaged.
+    pub align: usize,
 }
 
 #[derive(Debug, Clone, Serialize)]
@@ -115,15 +118,20 @@ pub fn exponents(map: &mut dyn StepMap, z0: &[f64], s: Settings) -> Exponents {
                 }
             }
         }
+        let averaging = k >= s.skip + s.align;
         let nw = jw.norm();
-        sum_power += nw.ln();
+        if averaging {
+            sum_power += nw.ln();
+        }
         w = &jw / nw;
         let qr = jq.clone().qr();
         let r = qr.r();
         let mut qn = qr.q();
         for i in 0..n {
             let rii = r[(i, i)];
-            sums[i] += rii.abs().ln();
+            if averaging {
+                sums[i] += rii.abs().ln();
+            }
             if rii < 0.0 {
                 let c = -qn.column(i);
                 qn.set_column(i, &c);
@@ -133,7 +141,7 @@ pub fn exponents(map: &mut dyn StepMap, z0: &[f64], s: Settings) -> Exponents {
         map.step(k, &z, &mut next);
         std::mem::swap(&mut z, &mut next);
     }
-    let t = s.steps as f64 * map.dt();
+    let t = s.steps.saturating_sub(s.align).max(1) as f64 * map.dt();
     let mut spectrum: Vec<f64> = sums.iter().map(|v| v / t).collect();
     spectrum.sort_by(|a, b| b.total_cmp(a));
     Exponents { settings: s, dim: n, window_s: t, lambda1_power: sum_power / t, spectrum }
@@ -164,7 +172,7 @@ impl StepMap for ClosedLoopMap {
 
 /// Exponents of a scenario's closed loop over its whole run (after the
 /// first step, which initialises the estimator).
-pub fn scenario_exponents(scenario: Scenario, opts: &Options, method: Method, eps: f64) -> Exponents {
+pub fn scenario_exponents(scenario: Scenario, opts: &Options, method: Method, eps: f64, align_s: f64) -> Exponents {
     let (mut cl, x0, steps) = setup(scenario, opts);
     // First step: the estimator starts from the measurement.
     let (x1, cs1, _) = cl.step(0.0, &x0, &x0, &ControllerState::default());
@@ -172,7 +180,8 @@ pub fn scenario_exponents(scenario: Scenario, opts: &Options, method: Method, ep
     z0[..6].copy_from_slice(x1.as_slice());
     cs1.to_array(&mut z0[6..]);
     let mut map = ShiftedMap { inner: ClosedLoopMap { cl }, offset: 1 };
-    exponents(&mut map, &z0, Settings { method, eps, skip: 0, steps: steps - 1 })
+    let align = ((align_s / opts.dt).round() as usize).min(steps.saturating_sub(2));
+    exponents(&mut map, &z0, Settings { method, eps, skip: 0, steps: steps - 1, align })
 }
 
 /// A map started `offset` steps into its run.
@@ -229,7 +238,11 @@ mod tests {
         // 0.906, 0, −14.57 (Sprott). 300 s after a 20 s transient.
         for method in [Method::Jacobian, Method::Tangent] {
             let mut m = Lorenz { dt: 0.01 };
-            let e = exponents(&mut m, &[1.0, 1.0, 20.0], Settings { method, eps: 1e-7, skip: 2000, steps: 30_000 });
+            let e = exponents(
+                &mut m,
+                &[1.0, 1.0, 20.0],
+                Settings { method, eps: 1e-7, skip: 2000, steps: 30_000, align: 0 },
+            );
             let s = &e.spectrum;
             assert!((s[0] - 0.906).abs() < 0.02 * 0.906, "{method:?} {s:?}");
             assert!(s[1].abs() < 0.02, "{method:?} {s:?}");
