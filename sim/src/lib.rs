@@ -11,7 +11,10 @@
 
 pub mod disturbance;
 pub mod integrate;
+pub mod link;
 pub mod model;
+pub mod ned;
+pub mod wire;
 
 pub use integrate::{Adaptive, AdaptiveStats, DormandPrince, IntegrateError};
 pub use model::{Input, ModelError, PlanarParams, Plant, RotorThrusts, State};

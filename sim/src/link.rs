@@ -1,0 +1,179 @@
+//! The I/O shell for MAVLink links: UDP (listening with a peer table, or
+//! sending to a fixed peer) and serial. Each link forwards decoded frames to
+//! one channel and sends raw frames where it is told.
+
+use crate::wire::{decode_all, Address, StreamDecoder};
+use mavlink::dialects::common::MavMessage;
+use mavlink::MavHeader;
+use std::collections::HashMap;
+use std::io::{Read, Write};
+use std::net::SocketAddr;
+use std::sync::{Arc, Mutex};
+use tokio::net::UdpSocket;
+use tokio::sync::mpsc;
+
+/// Who sent a frame, within one link.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum Peer {
+    Udp(SocketAddr),
+    Serial,
+}
+
+/// One decoded frame and where it came from.
+#[derive(Debug, Clone)]
+pub struct Incoming {
+    pub link: usize,
+    pub peer: Peer,
+    pub header: MavHeader,
+    pub msg: MavMessage,
+    /// The raw bytes of the datagram or frame (for the .tlog).
+    pub raw: Vec<u8>,
+}
+
+/// Most peers one listening UDP link keeps (oldest dropped first).
+pub const MAX_PEERS: usize = 16;
+
+enum Kind {
+    UdpIn { sock: Arc<UdpSocket>, peers: Arc<Mutex<HashMap<SocketAddr, std::time::Instant>>> },
+    UdpOut { sock: Arc<UdpSocket> },
+    Serial { tx: std::sync::mpsc::Sender<Vec<u8>> },
+}
+
+/// An open link.
+pub struct Link {
+    pub index: usize,
+    pub address: Address,
+    kind: Kind,
+}
+
+impl Link {
+    /// Open `address` and start forwarding its frames into `incoming`.
+    pub async fn open(index: usize, address: &Address, incoming: mpsc::Sender<Incoming>) -> anyhow::Result<Link> {
+        let kind = match address {
+            Address::UdpIn(hp) => {
+                let sock = Arc::new(UdpSocket::bind(hp).await.map_err(|e| anyhow::anyhow!("cannot listen on udp {hp}: {e}"))?);
+                let peers: Arc<Mutex<HashMap<SocketAddr, std::time::Instant>>> = Arc::default();
+                let (s, p) = (sock.clone(), peers.clone());
+                tokio::spawn(async move {
+                    let mut buf = vec![0u8; 65536];
+                    loop {
+                        let Ok((n, from)) = s.recv_from(&mut buf).await else { continue };
+                        {
+                            let mut p = p.lock().expect("peer table");
+                            if !p.contains_key(&from) && p.len() >= MAX_PEERS {
+                                if let Some(oldest) = p.iter().min_by_key(|(_, t)| **t).map(|(a, _)| *a) {
+                                    p.remove(&oldest);
+                                }
+                            }
+                            p.insert(from, std::time::Instant::now());
+                        }
+                        for (header, msg) in decode_all(&buf[..n]) {
+                            let inc = Incoming { link: index, peer: Peer::Udp(from), header, msg, raw: buf[..n].to_vec() };
+                            if incoming.send(inc).await.is_err() {
+                                return;
+                            }
+                        }
+                    }
+                });
+                Kind::UdpIn { sock, peers }
+            }
+            Address::UdpOut(hp) => {
+                let sock = UdpSocket::bind("127.0.0.1:0").await?;
+                let sock = if hp.starts_with("127.") || hp.starts_with("localhost") { sock } else { UdpSocket::bind("0.0.0.0:0").await? };
+                sock.connect(hp).await.map_err(|e| anyhow::anyhow!("cannot reach udp {hp}: {e}"))?;
+                let sock = Arc::new(sock);
+                let s = sock.clone();
+                tokio::spawn(async move {
+                    let mut buf = vec![0u8; 65536];
+                    loop {
+                        // Errors (e.g. ICMP port unreachable before the peer is up) are retried.
+                        let n = match s.recv(&mut buf).await {
+                            Ok(n) => n,
+                            Err(_) => {
+                                tokio::time::sleep(std::time::Duration::from_millis(5)).await;
+                                continue;
+                            }
+                        };
+                        let from = s.peer_addr().map(Peer::Udp).unwrap_or(Peer::Serial);
+                        for (header, msg) in decode_all(&buf[..n]) {
+                            let inc = Incoming { link: index, peer: from, header, msg, raw: buf[..n].to_vec() };
+                            if incoming.send(inc).await.is_err() {
+                                return;
+                            }
+                        }
+                    }
+                });
+                Kind::UdpOut { sock }
+            }
+            Address::Serial { path, baud } => {
+                let port = serialport::new(path, *baud)
+                    .timeout(std::time::Duration::from_millis(50))
+                    .open()
+                    .map_err(|e| anyhow::anyhow!("cannot open serial {path}: {e}"))?;
+                let mut reader = port.try_clone().map_err(|e| anyhow::anyhow!("serial {path}: {e}"))?;
+                let mut writer = port;
+                let (tx, rx) = std::sync::mpsc::channel::<Vec<u8>>();
+                std::thread::spawn(move || {
+                    while let Ok(bytes) = rx.recv() {
+                        if writer.write_all(&bytes).is_err() {
+                            return;
+                        }
+                    }
+                });
+                std::thread::spawn(move || {
+                    let mut dec = StreamDecoder::default();
+                    let mut buf = [0u8; 1024];
+                    loop {
+                        match reader.read(&mut buf) {
+                            Ok(0) => continue,
+                            Ok(n) => {
+                                for (header, msg) in dec.push(&buf[..n]) {
+                                    let raw = crate::wire::encode(header, &msg);
+                                    let inc = Incoming { link: index, peer: Peer::Serial, header, msg, raw };
+                                    if incoming.blocking_send(inc).is_err() {
+                                        return;
+                                    }
+                                }
+                            }
+                            Err(e) if e.kind() == std::io::ErrorKind::TimedOut => continue,
+                            Err(_) => std::thread::sleep(std::time::Duration::from_millis(20)),
+                        }
+                    }
+                });
+                Kind::Serial { tx }
+            }
+        };
+        Ok(Link { index, address: address.clone(), kind })
+    }
+
+    /// Send raw bytes to `peer`, or to every known peer when `None`.
+    /// Failures are dropped: a datagram link is lossy by nature.
+    pub async fn send(&self, peer: Option<Peer>, bytes: &[u8]) {
+        match &self.kind {
+            Kind::UdpIn { sock, peers } => {
+                let targets: Vec<SocketAddr> = match peer {
+                    Some(Peer::Udp(a)) => vec![a],
+                    Some(Peer::Serial) => vec![],
+                    None => peers.lock().expect("peer table").keys().cloned().collect(),
+                };
+                for t in targets {
+                    let _ = sock.send_to(bytes, t).await;
+                }
+            }
+            Kind::UdpOut { sock } => {
+                let _ = sock.send(bytes).await;
+            }
+            Kind::Serial { tx } => {
+                let _ = tx.send(bytes.to_vec());
+            }
+        }
+    }
+
+    /// The local address of a UDP link (for tests that bind port 0).
+    pub fn local_addr(&self) -> Option<SocketAddr> {
+        match &self.kind {
+            Kind::UdpIn { sock, .. } | Kind::UdpOut { sock } => sock.local_addr().ok(),
+            Kind::Serial { .. } => None,
+        }
+    }
+}

@@ -1,0 +1,149 @@
+//! MAVLink on the wire: a pure codec (datagrams and byte streams) and the
+//! address syntax both binaries accept. The sockets live in [`crate::link`].
+
+use mavlink::dialects::common::MavMessage;
+use mavlink::{MavHeader, MavlinkVersion};
+
+/// Encode one MAVLink 2 frame.
+pub fn encode(header: MavHeader, msg: &MavMessage) -> Vec<u8> {
+    let mut out = Vec::with_capacity(64);
+    // Writing into a Vec cannot fail.
+    let _ = mavlink::write_versioned_msg(&mut out, MavlinkVersion::V2, header, msg);
+    out
+}
+
+/// Decode every CRC-valid frame (MAVLink 1 or 2) in `buf`; garbage between
+/// or after frames is skipped.
+pub fn decode_all(buf: &[u8]) -> Vec<(MavHeader, MavMessage)> {
+    let mut out = Vec::new();
+    let mut reader = mavlink::MavlinkReader::new(buf);
+    // The reader resynchronises on the next magic byte after a bad frame and
+    // ends with an I/O error at the end of the buffer.
+    for _ in 0..256 {
+        match reader.read_any_message::<MavMessage>() {
+            Ok(m) => out.push(m),
+            Err(mavlink::error::MessageReadError::Io(_)) => break,
+            Err(_) => continue,
+        }
+    }
+    out
+}
+
+/// Incremental decoder for byte streams (serial): feed bytes, get frames.
+#[derive(Default)]
+pub struct StreamDecoder {
+    buf: Vec<u8>,
+}
+
+impl StreamDecoder {
+    pub fn push(&mut self, bytes: &[u8]) -> Vec<(MavHeader, MavMessage)> {
+        self.buf.extend_from_slice(bytes);
+        let mut out = Vec::new();
+        loop {
+            // Find the next start-of-frame.
+            let Some(start) = self.buf.iter().position(|&b| b == 0xFD || b == 0xFE) else {
+                self.buf.clear();
+                break;
+            };
+            self.buf.drain(..start);
+            if self.buf.len() < 3 {
+                break;
+            }
+            let len = self.buf[1] as usize;
+            let total = if self.buf[0] == 0xFD {
+                let signed = self.buf.get(2).is_some_and(|f| f & 1 != 0);
+                12 + len + if signed { 13 } else { 0 }
+            } else {
+                8 + len
+            };
+            if self.buf.len() < total {
+                break;
+            }
+            let frame: Vec<u8> = self.buf[..total].to_vec();
+            let mut got = decode_all(&frame);
+            if got.is_empty() {
+                // Not a valid frame here: skip the magic byte and resync.
+                self.buf.drain(..1);
+            } else {
+                out.append(&mut got);
+                self.buf.drain(..total);
+            }
+        }
+        if self.buf.len() > 4096 {
+            self.buf.clear();
+        }
+        out
+    }
+}
+
+/// Where a link goes.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum Address {
+    /// Listen on HOST:PORT, answer whoever sends.
+    UdpIn(String),
+    /// Send to HOST:PORT from a random local port.
+    UdpOut(String),
+    /// A serial device at a baud rate.
+    Serial { path: String, baud: u32 },
+}
+
+impl std::str::FromStr for Address {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        let (kind, rest) = s.split_once(':').ok_or_else(|| format!("address `{s}`: expected udpin:HOST:PORT, udpout:HOST:PORT or serial:PATH:BAUD"))?;
+        let host_port = |r: &str| -> Result<String, String> {
+            let (h, p) = r.rsplit_once(':').ok_or_else(|| format!("address `{s}`: expected HOST:PORT"))?;
+            p.parse::<u16>().map_err(|_| format!("address `{s}`: bad port `{p}`"))?;
+            if h.is_empty() {
+                return Err(format!("address `{s}`: empty host"));
+            }
+            Ok(format!("{h}:{p}"))
+        };
+        match kind {
+            "udpin" => Ok(Address::UdpIn(host_port(rest)?)),
+            "udpout" | "udp" => Ok(Address::UdpOut(host_port(rest)?)),
+            "serial" => {
+                let (path, baud) = rest.rsplit_once(':').ok_or_else(|| format!("address `{s}`: expected serial:PATH:BAUD"))?;
+                let baud = baud.parse::<u32>().map_err(|_| format!("address `{s}`: bad baud rate `{baud}`"))?;
+                if path.is_empty() || baud == 0 {
+                    return Err(format!("address `{s}`: empty path or zero baud"));
+                }
+                Ok(Address::Serial { path: path.into(), baud })
+            }
+            other => Err(format!("address `{s}`: unknown link kind `{other}` (udpin, udpout, serial)")),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use mavlink::dialects::common::{HEARTBEAT_DATA, MavAutopilot, MavType};
+
+    #[test]
+    fn round_trip_and_garbage() {
+        let h = MavHeader { system_id: 1, component_id: 1, sequence: 7 };
+        let msg = MavMessage::HEARTBEAT(HEARTBEAT_DATA { mavtype: MavType::MAV_TYPE_QUADROTOR, autopilot: MavAutopilot::MAV_AUTOPILOT_PX4, ..Default::default() });
+        let mut buf = vec![0x00, 0xFD, 0x13];
+        buf.extend(encode(h, &msg));
+        buf.extend(encode(h, &msg));
+        buf.extend([0xFE, 0x01]);
+        let got = decode_all(&buf);
+        assert_eq!(got.len(), 2);
+        assert_eq!(got[0].0, h);
+        assert_eq!(got[0].1, msg);
+        let mut dec = StreamDecoder::default();
+        let bytes = encode(h, &msg);
+        let (a, b) = bytes.split_at(5);
+        assert!(dec.push(a).is_empty());
+        assert_eq!(dec.push(b).len(), 1);
+    }
+
+    #[test]
+    fn addresses() {
+        assert_eq!("udpin:127.0.0.1:14550".parse(), Ok(Address::UdpIn("127.0.0.1:14550".into())));
+        assert_eq!("serial:/dev/ttyUSB0:57600".parse(), Ok(Address::Serial { path: "/dev/ttyUSB0".into(), baud: 57600 }));
+        assert!("tcp:1.2.3.4:5".parse::<Address>().is_err());
+        assert!("udpin:host:99999".parse::<Address>().is_err());
+    }
+}
