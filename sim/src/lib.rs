@@ -10,6 +10,7 @@
 //! lives in the binary.
 
 pub mod disturbance;
+pub mod emulator;
 pub mod integrate;
 pub mod link;
 pub mod model;

@@ -51,7 +51,8 @@ impl Link {
     pub async fn open(index: usize, address: &Address, incoming: mpsc::Sender<Incoming>) -> anyhow::Result<Link> {
         let kind = match address {
             Address::UdpIn(hp) => {
-                let sock = Arc::new(UdpSocket::bind(hp).await.map_err(|e| anyhow::anyhow!("cannot listen on udp {hp}: {e}"))?);
+                let sock =
+                    Arc::new(UdpSocket::bind(hp).await.map_err(|e| anyhow::anyhow!("cannot listen on udp {hp}: {e}"))?);
                 let peers: Arc<Mutex<HashMap<SocketAddr, std::time::Instant>>> = Arc::default();
                 let (s, p) = (sock.clone(), peers.clone());
                 tokio::spawn(async move {
@@ -68,7 +69,8 @@ impl Link {
                             p.insert(from, std::time::Instant::now());
                         }
                         for (header, msg) in decode_all(&buf[..n]) {
-                            let inc = Incoming { link: index, peer: Peer::Udp(from), header, msg, raw: buf[..n].to_vec() };
+                            let inc =
+                                Incoming { link: index, peer: Peer::Udp(from), header, msg, raw: buf[..n].to_vec() };
                             if incoming.send(inc).await.is_err() {
                                 return;
                             }
@@ -79,7 +81,11 @@ impl Link {
             }
             Address::UdpOut(hp) => {
                 let sock = UdpSocket::bind("127.0.0.1:0").await?;
-                let sock = if hp.starts_with("127.") || hp.starts_with("localhost") { sock } else { UdpSocket::bind("0.0.0.0:0").await? };
+                let sock = if hp.starts_with("127.") || hp.starts_with("localhost") {
+                    sock
+                } else {
+                    UdpSocket::bind("0.0.0.0:0").await?
+                };
                 sock.connect(hp).await.map_err(|e| anyhow::anyhow!("cannot reach udp {hp}: {e}"))?;
                 let sock = Arc::new(sock);
                 let s = sock.clone();

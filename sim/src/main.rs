@@ -1,48 +1,152 @@
-//! `planar-sim`: the planar plant on its own. The MAVLink emulator (`--link`,
-//! `--lockstep`, …) is issue 3; today this binary flies the open-loop plant
-//! with a constant input, which is how the sign conventions can be checked by
-//! hand: `planar-sim --thrust 9.81 --torque 0 --duration 2` hovers.
+//! `planar-sim`: the planar plant emulator on a MAVLink link (thin shell over
+//! `planar_sim::emulator`).
 
-use planar_sim::model::{External, Held};
-use planar_sim::{DormandPrince, Input, PlanarParams, State};
+use anyhow::{Context, Result};
+use clap::Parser;
+use planar_sim::disturbance::{NoiseStd, Wind};
+use planar_sim::emulator::{serve, EmulatorConfig, Pacing, Record};
+use planar_sim::wire::Address;
+use planar_sim::{PlanarParams, State};
+use std::io::Write;
+use std::path::PathBuf;
 
-fn main() {
-    let args: Vec<String> = std::env::args().collect();
-    let mut thrust = PlanarParams::default().hover_thrust();
-    let mut torque = 0.0;
-    let mut duration = 1.0;
-    let mut i = 1;
-    while i < args.len() {
-        let val = |i: usize| -> f64 {
-            args.get(i + 1).and_then(|v| v.parse().ok()).filter(|v: &f64| v.is_finite()).unwrap_or_else(|| {
-                eprintln!("planar-sim: {} needs a finite number", args[i]);
-                std::process::exit(2)
-            })
-        };
-        match args[i].as_str() {
-            "--thrust" => thrust = val(i),
-            "--torque" => torque = val(i),
-            "--duration" => duration = val(i),
-            "-h" | "--help" => {
-                println!("planar-sim [--thrust N] [--torque NM] [--duration S]\n  open-loop flight of the planar plant from rest at (0, 10); prints t,x,y,theta every 0.1 s");
-                return;
-            }
-            other => {
-                eprintln!("planar-sim: unknown argument `{other}` (the MAVLink emulator options come with issue 3)");
-                std::process::exit(2)
-            }
-        }
-        i += 2;
+#[derive(Parser)]
+#[command(
+    name = "planar-sim",
+    version,
+    about = "Planar quadrotor plant emulator speaking MAVLink (ODOMETRY out, HIL_ACTUATOR_CONTROLS in)"
+)]
+struct Cli {
+    /// Link: udpin:HOST:PORT, udpout:HOST:PORT or serial:PATH:BAUD.
+    #[arg(long, default_value = "udpin:127.0.0.1:4560")]
+    link: Address,
+    /// Advance only when the setpoint for the last state has arrived (default).
+    #[arg(long, conflicts_with = "realtime")]
+    lockstep: bool,
+    /// Step on the wall clock, holding the last setpoint.
+    #[arg(long)]
+    realtime: bool,
+    /// In lockstep, pace plant time at this multiple of real time (0: as fast as the controller answers).
+    #[arg(long, default_value_t = 0.0)]
+    speed: f64,
+    /// Step rate (Hz).
+    #[arg(long, default_value_t = 100.0)]
+    rate: f64,
+    #[arg(long, default_value_t = 0.0, allow_hyphen_values = true)]
+    x0: f64,
+    #[arg(long, default_value_t = 0.0, allow_hyphen_values = true)]
+    y0: f64,
+    #[arg(long, default_value_t = 0.0, allow_hyphen_values = true)]
+    theta0: f64,
+    /// Constant wind force FX,FY (N).
+    #[arg(long, value_parser = pair, allow_hyphen_values = true)]
+    wind: Option<[f64; 2]>,
+    /// Periodic gust along the wind: AMPLITUDE,PERIOD (N, s).
+    #[arg(long, value_parser = pair)]
+    gust: Option<[f64; 2]>,
+    /// Gaussian noise on the reported state: S or P,THETA,V,OMEGA std devs.
+    #[arg(long, value_parser = NoiseStd::parse)]
+    noise: Option<NoiseStd>,
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// TOML file whose [model] table sets the plant parameters.
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// Write t,x,y,theta,vx,vy,omega,F,M,landed per step.
+    #[arg(long)]
+    log_csv: Option<PathBuf>,
+}
+
+fn pair(s: &str) -> Result<[f64; 2], String> {
+    let v: Vec<f64> =
+        s.split(',').map(|p| p.trim().parse::<f64>().map_err(|e| format!("`{s}`: {e}"))).collect::<Result<_, _>>()?;
+    match v.as_slice() {
+        [a, b] if a.is_finite() && b.is_finite() => Ok([*a, *b]),
+        _ => Err(format!("expected two finite numbers A,B, got `{s}`")),
     }
-    let p = PlanarParams::default();
-    let held = Held { params: &p, input: Input::new(thrust, torque), external: External::default() };
-    let mut x = State::new(0.0, 10.0, 0.0, 0.0, 0.0, 0.0);
-    println!("t,x,y,theta");
-    let steps = (duration / 0.01).round() as usize;
-    for k in 0..=steps {
-        if k % 10 == 0 {
-            println!("{:.2},{:.6},{:.6},{:.6}", k as f64 * 0.01, x[0], x[1], x[2]);
+}
+
+#[derive(serde::Deserialize, Default)]
+#[serde(default)]
+struct ConfigFile {
+    model: PlanarParams,
+}
+
+#[tokio::main]
+async fn main() -> Result<()> {
+    tracing_subscriber::fmt()
+        .with_env_filter(tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "info".into()))
+        .with_writer(std::io::stderr)
+        .init();
+    let cli = Cli::parse();
+    anyhow::ensure!(cli.rate.is_finite() && cli.rate >= 1.0 && cli.rate <= 2000.0, "--rate must be in [1, 2000] Hz");
+    anyhow::ensure!(cli.speed.is_finite() && cli.speed >= 0.0, "--speed must be >= 0");
+    for (n, v) in [("--x0", cli.x0), ("--y0", cli.y0), ("--theta0", cli.theta0)] {
+        anyhow::ensure!(v.is_finite(), "{n} must be finite");
+    }
+    let params = match &cli.config {
+        Some(p) => {
+            let s = std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?;
+            let c: ConfigFile = toml::from_str(&s).with_context(|| format!("parsing {}", p.display()))?;
+            c.model.validate()?;
+            c.model
         }
-        x = DormandPrince::step(&held, &x, 0.01);
+        None => PlanarParams::default(),
+    };
+    let gust = cli.gust.unwrap_or([0.0, 0.0]);
+    let cfg = EmulatorConfig {
+        params,
+        dt: 1.0 / cli.rate,
+        x0: State::new(cli.x0, cli.y0, cli.theta0, 0.0, 0.0, 0.0),
+        wind: Wind { force: cli.wind.unwrap_or([0.0, 0.0]), gust_amplitude: gust[0], gust_period: gust[1] },
+        noise: cli.noise.unwrap_or_default(),
+        seed: cli.seed,
+        ..Default::default()
+    };
+    let pacing = if cli.realtime { Pacing::RealTime } else { Pacing::Lockstep { speed: cli.speed } };
+    let (stop_tx, stop_rx) = tokio::sync::watch::channel(false);
+    let (rec_tx, mut rec_rx) = tokio::sync::mpsc::unbounded_channel::<Record>();
+    let writer = cli.log_csv.clone().map(|path| {
+        tokio::task::spawn_blocking(move || -> Result<()> {
+            let mut w = std::io::BufWriter::new(
+                std::fs::File::create(&path).with_context(|| format!("creating {}", path.display()))?,
+            );
+            writeln!(w, "t,x,y,theta,vx,vy,omega,F,M,landed")?;
+            while let Some(r) = rec_rx.blocking_recv() {
+                let x = r.x;
+                writeln!(
+                    w,
+                    "{:.4},{},{},{},{},{},{},{},{},{}",
+                    r.t, x[0], x[1], x[2], x[3], x[4], x[5], r.input.thrust, r.input.torque, r.landed as u8
+                )?;
+            }
+            w.flush()?;
+            Ok(())
+        })
+    });
+    tracing::info!("planar-sim on {:?}, {:?}, {} Hz", cli.link, pacing, cli.rate);
+    let server = tokio::spawn(serve(cfg, cli.link.clone(), pacing, stop_rx, cli.log_csv.as_ref().map(|_| rec_tx)));
+    tokio::select! {
+        r = server => { r??; }
+        _ = shutdown_signal() => { let _ = stop_tx.send(true); }
+    }
+    if let Some(w) = writer {
+        // the sender was moved into serve(); it is dropped once serve returns
+        let _ = tokio::time::timeout(std::time::Duration::from_secs(2), w).await;
+    }
+    Ok(())
+}
+
+async fn shutdown_signal() {
+    let ctrl_c = tokio::signal::ctrl_c();
+    #[cfg(unix)]
+    {
+        let mut term =
+            tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()).expect("signal handler");
+        tokio::select! { _ = ctrl_c => {}, _ = term.recv() => {} }
+    }
+    #[cfg(not(unix))]
+    {
+        let _ = ctrl_c.await;
     }
 }

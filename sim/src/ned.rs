@@ -81,7 +81,8 @@ pub fn from_odometry(o: &ODOMETRY_DATA) -> Result<State, StateError> {
 
 /// Planar state from LOCAL_POSITION_NED + ATTITUDE (plants without ODOMETRY).
 pub fn from_position_attitude(p: &LOCAL_POSITION_NED_DATA, a: &ATTITUDE_DATA) -> Result<State, StateError> {
-    let x = State::new(p.x as f64, -(p.z as f64), -(a.pitch as f64), p.vx as f64, -(p.vz as f64), -(a.pitchspeed as f64));
+    let x =
+        State::new(p.x as f64, -(p.z as f64), -(a.pitch as f64), p.vx as f64, -(p.vz as f64), -(a.pitchspeed as f64));
     if x.iter().all(|v| v.is_finite()) {
         Ok(x)
     } else {
@@ -91,7 +92,13 @@ pub fn from_position_attitude(p: &LOCAL_POSITION_NED_DATA, a: &ATTITUDE_DATA) ->
 
 /// HIL_ACTUATOR_CONTROLS for `(F, M)`: group-0 order, pitch torque in
 /// −1..1 (= −M / M_MAX), thrust in 0..1 (= F / F_MAX).
-pub fn actuator_controls(u: Input, p: &PlanarParams, time_usec: u64, armed: bool, lockstep: bool) -> HIL_ACTUATOR_CONTROLS_DATA {
+pub fn actuator_controls(
+    u: Input,
+    p: &PlanarParams,
+    time_usec: u64,
+    armed: bool,
+    lockstep: bool,
+) -> HIL_ACTUATOR_CONTROLS_DATA {
     let mut controls = [0.0f32; 16];
     controls[1] = (-u.torque / p.torque_max).clamp(-1.0, 1.0) as f32;
     controls[3] = (u.thrust / p.thrust_max).clamp(0.0, 1.0) as f32;
@@ -101,7 +108,11 @@ pub fn actuator_controls(u: Input, p: &PlanarParams, time_usec: u64, armed: bool
     }
     HIL_ACTUATOR_CONTROLS_DATA {
         time_usec,
-        flags: if lockstep { HilActuatorControlsFlags::HIL_ACTUATOR_CONTROLS_FLAGS_LOCKSTEP } else { HilActuatorControlsFlags::empty() },
+        flags: if lockstep {
+            HilActuatorControlsFlags::HIL_ACTUATOR_CONTROLS_FLAGS_LOCKSTEP
+        } else {
+            HilActuatorControlsFlags::empty()
+        },
         controls,
         mode,
     }

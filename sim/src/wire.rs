@@ -90,7 +90,9 @@ pub enum Address {
 impl std::str::FromStr for Address {
     type Err = String;
     fn from_str(s: &str) -> Result<Self, String> {
-        let (kind, rest) = s.split_once(':').ok_or_else(|| format!("address `{s}`: expected udpin:HOST:PORT, udpout:HOST:PORT or serial:PATH:BAUD"))?;
+        let (kind, rest) = s
+            .split_once(':')
+            .ok_or_else(|| format!("address `{s}`: expected udpin:HOST:PORT, udpout:HOST:PORT or serial:PATH:BAUD"))?;
         let host_port = |r: &str| -> Result<String, String> {
             let (h, p) = r.rsplit_once(':').ok_or_else(|| format!("address `{s}`: expected HOST:PORT"))?;
             p.parse::<u16>().map_err(|_| format!("address `{s}`: bad port `{p}`"))?;
@@ -103,7 +105,8 @@ impl std::str::FromStr for Address {
             "udpin" => Ok(Address::UdpIn(host_port(rest)?)),
             "udpout" | "udp" => Ok(Address::UdpOut(host_port(rest)?)),
             "serial" => {
-                let (path, baud) = rest.rsplit_once(':').ok_or_else(|| format!("address `{s}`: expected serial:PATH:BAUD"))?;
+                let (path, baud) =
+                    rest.rsplit_once(':').ok_or_else(|| format!("address `{s}`: expected serial:PATH:BAUD"))?;
                 let baud = baud.parse::<u32>().map_err(|_| format!("address `{s}`: bad baud rate `{baud}`"))?;
                 if path.is_empty() || baud == 0 {
                     return Err(format!("address `{s}`: empty path or zero baud"));
@@ -118,12 +121,16 @@ impl std::str::FromStr for Address {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use mavlink::dialects::common::{HEARTBEAT_DATA, MavAutopilot, MavType};
+    use mavlink::dialects::common::{MavAutopilot, MavType, HEARTBEAT_DATA};
 
     #[test]
     fn round_trip_and_garbage() {
         let h = MavHeader { system_id: 1, component_id: 1, sequence: 7 };
-        let msg = MavMessage::HEARTBEAT(HEARTBEAT_DATA { mavtype: MavType::MAV_TYPE_QUADROTOR, autopilot: MavAutopilot::MAV_AUTOPILOT_PX4, ..Default::default() });
+        let msg = MavMessage::HEARTBEAT(HEARTBEAT_DATA {
+            mavtype: MavType::MAV_TYPE_QUADROTOR,
+            autopilot: MavAutopilot::MAV_AUTOPILOT_PX4,
+            ..Default::default()
+        });
         let mut buf = vec![0x00, 0xFD, 0x13];
         buf.extend(encode(h, &msg));
         buf.extend(encode(h, &msg));
@@ -142,7 +149,10 @@ mod tests {
     #[test]
     fn addresses() {
         assert_eq!("udpin:127.0.0.1:14550".parse(), Ok(Address::UdpIn("127.0.0.1:14550".into())));
-        assert_eq!("serial:/dev/ttyUSB0:57600".parse(), Ok(Address::Serial { path: "/dev/ttyUSB0".into(), baud: 57600 }));
+        assert_eq!(
+            "serial:/dev/ttyUSB0:57600".parse(),
+            Ok(Address::Serial { path: "/dev/ttyUSB0".into(), baud: 57600 })
+        );
         assert!("tcp:1.2.3.4:5".parse::<Address>().is_err());
         assert!("udpin:host:99999".parse::<Address>().is_err());
     }

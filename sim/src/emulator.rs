@@ -1,0 +1,292 @@
+//! The plant emulator: a pure core ([`Emulator`]) that steps the model, and
+//! an I/O shell ([`serve`]) that speaks MAVLink over one link, in lockstep
+//! or real time.
+
+use crate::disturbance::{Noise, NoiseStd, Wind};
+use crate::link::{Incoming, Link};
+use crate::model::{External, Held, Input, PlanarParams, State};
+use crate::ned;
+use crate::wire::{encode, Address};
+use crate::DormandPrince;
+use mavlink::dialects::common::{MavAutopilot, MavMessage, MavModeFlag, MavState, MavType, HEARTBEAT_DATA};
+use mavlink::MavHeader;
+use std::time::{Duration, Instant};
+use tokio::sync::{mpsc, watch};
+
+/// The emulator's own ids (not the vehicle's 1/1).
+pub const SYSID: u8 = 1;
+pub const COMPID: u8 = 160;
+
+#[derive(Debug, Clone)]
+pub struct EmulatorConfig {
+    pub params: PlanarParams,
+    /// Step (s).
+    pub dt: f64,
+    pub x0: State,
+    pub wind: Wind,
+    pub noise: NoiseStd,
+    pub seed: u64,
+    /// Real time: cut the motors when no setpoint came for this long (s).
+    pub setpoint_timeout: f64,
+}
+
+impl Default for EmulatorConfig {
+    fn default() -> Self {
+        Self {
+            params: PlanarParams::default(),
+            dt: 0.01,
+            x0: State::zeros(),
+            wind: Wind::default(),
+            noise: NoiseStd::default(),
+            seed: 1,
+            setpoint_timeout: 0.5,
+        }
+    }
+}
+
+/// The pure plant: state, held input, ground contact, time.
+pub struct Emulator {
+    pub cfg: EmulatorConfig,
+    pub x: State,
+    pub time_usec: u64,
+    pub input: Input,
+    pub landed: bool,
+    noise: Noise,
+}
+
+impl Emulator {
+    pub fn new(cfg: EmulatorConfig) -> Self {
+        let noise = Noise::new(cfg.noise, cfg.seed);
+        let x = cfg.x0;
+        let mut e = Self { cfg, x, time_usec: 0, input: Input::ZERO, landed: false, noise };
+        e.ground_contact();
+        e
+    }
+
+    pub fn time(&self) -> f64 {
+        self.time_usec as f64 * 1e-6
+    }
+
+    /// The state as the plant reports it (with measurement noise).
+    pub fn state_message(&mut self) -> MavMessage {
+        let y = self.noise.measure(&self.x);
+        MavMessage::ODOMETRY(ned::odometry(&y, self.time_usec))
+    }
+
+    /// Apply a setpoint message; returns the `time_usec` it answers.
+    pub fn apply(&mut self, msg: &MavMessage) -> Option<u64> {
+        match msg {
+            MavMessage::HIL_ACTUATOR_CONTROLS(c) => {
+                self.input = ned::input_from_controls(&c.controls, &self.cfg.params);
+                Some(c.time_usec)
+            }
+            MavMessage::SET_ACTUATOR_CONTROL_TARGET(c) if c.group_mlx == 0 => {
+                self.input = ned::input_from_controls(&c.controls, &self.cfg.params);
+                Some(c.time_usec)
+            }
+            _ => None,
+        }
+    }
+
+    /// Cut the motors (setpoint stream lost).
+    pub fn cut_motors(&mut self) {
+        self.input = Input::ZERO;
+    }
+
+    /// Advance one step with the held input.
+    pub fn step(&mut self) {
+        let t = self.time();
+        let ext: External = self.cfg.wind.at(t + 0.5 * self.cfg.dt);
+        let held = Held { params: &self.cfg.params, input: self.input, external: ext };
+        let next = DormandPrince::step(&held, &self.x, self.cfg.dt);
+        self.x = if next.iter().all(|v| v.is_finite()) { next } else { self.x };
+        self.time_usec += (self.cfg.dt * 1e6).round() as u64;
+        self.ground_contact();
+    }
+
+    /// The ground at y = 0: the vehicle rests on it level and never goes
+    /// through; it is landed while it rests there.
+    fn ground_contact(&mut self) {
+        if self.x[1] <= 0.0 {
+            let lift = self.input.thrust * self.x[2].cos() - self.cfg.params.hover_thrust();
+            self.x[1] = 0.0;
+            if self.x[4] < 0.0 || lift <= 0.0 {
+                self.x[3] = 0.0;
+                self.x[4] = 0.0;
+                self.x[2] = 0.0;
+                self.x[5] = 0.0;
+            }
+            self.landed = lift <= 0.0;
+        } else {
+            self.landed = false;
+        }
+    }
+}
+
+/// Run mode of the shell.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Pacing {
+    /// Advance only when the setpoint answering the last state has arrived;
+    /// `speed` > 0 paces plant time at that multiple of the wall clock
+    /// (0 = as fast as the controller answers).
+    Lockstep { speed: f64 },
+    /// Step on the wall clock, holding the last setpoint.
+    RealTime,
+}
+
+/// A per-step record for `--log-csv`.
+#[derive(Debug, Clone, Copy)]
+pub struct Record {
+    pub t: f64,
+    pub x: State,
+    pub input: Input,
+    pub landed: bool,
+}
+
+/// Serve the plant on `address` until `shutdown` turns true. Each step's
+/// record goes to `records` when given.
+pub async fn serve(
+    cfg: EmulatorConfig,
+    address: Address,
+    pacing: Pacing,
+    mut shutdown: watch::Receiver<bool>,
+    records: Option<mpsc::UnboundedSender<Record>>,
+) -> anyhow::Result<()> {
+    let (tx, mut rx) = mpsc::channel::<Incoming>(1024);
+    let link = Link::open(0, &address, tx).await?;
+    let mut emu = Emulator::new(cfg);
+    let mut seq: u8 = 0;
+    let mut send = |msg: &MavMessage| {
+        seq = seq.wrapping_add(1);
+        encode(MavHeader { system_id: SYSID as u32, component_id: COMPID, sequence: seq }, msg)
+    };
+    let heartbeat = MavMessage::HEARTBEAT(HEARTBEAT_DATA {
+        custom_mode: 0,
+        mavtype: MavType::MAV_TYPE_GENERIC,
+        autopilot: MavAutopilot::MAV_AUTOPILOT_INVALID,
+        base_mode: MavModeFlag::empty(),
+        system_status: MavState::MAV_STATE_ACTIVE,
+        mavlink_version: 3,
+    });
+    let start = Instant::now();
+    let mut next_heartbeat = Instant::now();
+    let mut last_setpoint = Instant::now();
+    let mut cut = false;
+    let dt = emu.cfg.dt;
+    let mut tick = tokio::time::interval(Duration::from_secs_f64(dt));
+    tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
+    loop {
+        if *shutdown.borrow() {
+            return Ok(());
+        }
+        if Instant::now() >= next_heartbeat {
+            link.send(None, &send(&heartbeat)).await;
+            next_heartbeat += Duration::from_secs(1);
+        }
+        let state = emu.state_message();
+        link.send(None, &send(&state)).await;
+        match pacing {
+            Pacing::Lockstep { speed } => {
+                // Wait for the answer to this state; resend the state every
+                // 100 ms so that a late-starting controller still gets one.
+                let want = emu.time_usec;
+                let mut resend = tokio::time::interval(Duration::from_millis(100));
+                resend.tick().await;
+                loop {
+                    tokio::select! {
+                        _ = shutdown.changed() => return Ok(()),
+                        _ = resend.tick() => {
+                            link.send(None, &send(&state)).await;
+                            if Instant::now() >= next_heartbeat {
+                                link.send(None, &send(&heartbeat)).await;
+                                next_heartbeat += Duration::from_secs(1);
+                            }
+                        }
+                        m = rx.recv() => {
+                            let Some(m) = m else { return Ok(()) };
+                            if let Some(t) = emu.apply(&m.msg) {
+                                if t == want { break; }
+                            }
+                        }
+                    }
+                }
+                if speed > 0.0 {
+                    let due = start + Duration::from_secs_f64((emu.time() + dt) / speed);
+                    tokio::time::sleep_until(due.into()).await;
+                }
+            }
+            Pacing::RealTime => {
+                tokio::select! {
+                    _ = shutdown.changed() => return Ok(()),
+                    _ = tick.tick() => {}
+                }
+                while let Ok(m) = rx.try_recv() {
+                    if emu.apply(&m.msg).is_some() {
+                        last_setpoint = Instant::now();
+                        if cut {
+                            tracing::info!("setpoint stream back: motors enabled");
+                            cut = false;
+                        }
+                    }
+                }
+                if last_setpoint.elapsed().as_secs_f64() > emu.cfg.setpoint_timeout {
+                    if !cut && emu.input != Input::ZERO {
+                        tracing::warn!("no setpoint for {:.1} s: motors cut", emu.cfg.setpoint_timeout);
+                    }
+                    cut = true;
+                    emu.cut_motors();
+                }
+            }
+        }
+        if let Some(r) = &records {
+            let _ = r.send(Record { t: emu.time(), x: emu.x, input: emu.input, landed: emu.landed });
+        }
+        emu.step();
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn rests_on_the_ground_and_lifts_off() {
+        let mut e = Emulator::new(EmulatorConfig::default());
+        for _ in 0..100 {
+            e.step();
+        }
+        assert_eq!(e.x[1], 0.0);
+        assert!(e.landed);
+        e.input = Input::new(12.0, 0.0);
+        for _ in 0..100 {
+            e.step();
+        }
+        assert!(e.x[1] > 0.5 && !e.landed);
+        e.input = Input::ZERO;
+        for _ in 0..300 {
+            e.step();
+        }
+        assert_eq!(e.x[1], 0.0, "never below the ground");
+        assert!(e.landed);
+    }
+
+    #[test]
+    fn applies_actuator_controls_and_answers_their_time() {
+        let mut e =
+            Emulator::new(EmulatorConfig { x0: State::new(0.0, 5.0, 0.0, 0.0, 0.0, 0.0), ..Default::default() });
+        let p = e.cfg.params;
+        let msg = MavMessage::HIL_ACTUATOR_CONTROLS(ned::actuator_controls(
+            Input::new(p.hover_thrust(), 0.0),
+            &p,
+            42,
+            true,
+            true,
+        ));
+        assert_eq!(e.apply(&msg), Some(42));
+        for _ in 0..100 {
+            e.step();
+        }
+        assert!((e.x[1] - 5.0).abs() < 1e-6, "hover holds altitude: {}", e.x[1]);
+        assert_eq!(e.time_usec, 1_000_000);
+    }
+}
