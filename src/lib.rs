@@ -9,5 +9,8 @@ pub mod analysis;
 pub mod config;
 pub mod control;
 pub mod reference;
+// SET_MODE and GET_HOME_POSITION are deprecated but still sent by the tools we serve.
+#[allow(deprecated)]
+pub mod vehicle;
 
 pub use planar_sim as sim;

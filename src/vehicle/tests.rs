@@ -1,0 +1,191 @@
+//! Unit tests of the vehicle state machine (no sockets: events in, frames out).
+
+use super::*;
+
+const GCS: PeerId = 7;
+
+fn hdr() -> MavHeader {
+    MavHeader { system_id: 255, component_id: 190, sequence: 0 }
+}
+
+fn vehicle() -> Vehicle {
+    Vehicle::new(Config::default(), VehicleConfig::default(), SolverKind::Exact)
+}
+
+fn cmd(v: &mut Vehicle, command: MavCmd, p: [f32; 7], now: f64) -> (MavResult, Vec<Out>) {
+    let msg = MavMessage::COMMAND_LONG(COMMAND_LONG_DATA {
+        param1: p[0],
+        param2: p[1],
+        param3: p[2],
+        param4: p[3],
+        param5: p[4],
+        param6: p[5],
+        param7: p[6],
+        command,
+        target_system: 1,
+        target_component: 1,
+        confirmation: 0,
+    });
+    let out = v.on_gcs(GCS, &hdr(), &msg, now);
+    let ack = out
+        .iter()
+        .find_map(|o| match &o.msg {
+            MavMessage::COMMAND_ACK(a) if a.command == command => {
+                assert_eq!(o.dest, Dest::Peer(GCS), "ack goes to the sender only");
+                assert_eq!((a.target_system, a.target_component), (255, 190));
+                Some(a.result)
+            }
+            _ => None,
+        })
+        .expect("every command is acknowledged");
+    (ack, out)
+}
+
+fn state(v: &mut Vehicle, x: State, t_usec: u64, now: f64) -> Input {
+    let out = v.on_plant(&MavMessage::ODOMETRY(ned::odometry(&x, t_usec)), now);
+    let sp = out
+        .iter()
+        .find_map(|o| match &o.msg {
+            MavMessage::HIL_ACTUATOR_CONTROLS(c) if o.dest == Dest::Plant => Some(c.clone()),
+            _ => None,
+        })
+        .expect("every state gets a setpoint");
+    assert_eq!(sp.time_usec, t_usec, "setpoint echoes the state's time");
+    ned::input_from_controls(&sp.controls, &v.config.model)
+}
+
+fn target(v: &mut Vehicle, x: f32, z: f32, now: f64) {
+    let msg = MavMessage::SET_POSITION_TARGET_LOCAL_NED(SET_POSITION_TARGET_LOCAL_NED_DATA {
+        x,
+        z,
+        type_mask: PositionTargetTypemask::from_bits_truncate(2552),
+        target_system: 1,
+        target_component: 1,
+        coordinate_frame: MavFrame::MAV_FRAME_LOCAL_NED,
+        ..Default::default()
+    });
+    v.on_gcs(GCS, &hdr(), &msg, now);
+}
+
+const ARM: [f32; 7] = [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0];
+const OFFBOARD: [f32; 7] = [1.0, 6.0, 0.0, 0.0, 0.0, 0.0, 0.0];
+
+#[test]
+fn arming_needs_fresh_plant_state() {
+    let mut v = vehicle();
+    assert_eq!(cmd(&mut v, MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, ARM, 0.0).0, MavResult::MAV_RESULT_DENIED);
+    state(&mut v, State::zeros(), 10_000, 0.0);
+    assert_eq!(cmd(&mut v, MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, ARM, 1.0).0, MavResult::MAV_RESULT_DENIED, "stale");
+    state(&mut v, State::zeros(), 20_000, 1.0);
+    assert_eq!(cmd(&mut v, MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, ARM, 1.1).0, MavResult::MAV_RESULT_ACCEPTED);
+    assert!(v.armed());
+}
+
+#[test]
+fn disarmed_means_zero_thrust_and_disarm_cuts_at_once() {
+    let mut v = vehicle();
+    let x = State::new(0.0, 3.0, 0.0, 0.0, 0.0, 0.0);
+    assert_eq!(state(&mut v, State::zeros(), 10_000, 0.0), Input::ZERO);
+    cmd(&mut v, MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, ARM, 0.01);
+    state(&mut v, State::zeros(), 15_000, 0.015);
+    let u = state(&mut v, x, 20_000, 0.02);
+    assert!(u.thrust > 5.0, "armed hover thrust {u:?}");
+    // In flight a plain disarm is refused; the forced one is not.
+    assert_eq!(cmd(&mut v, MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, [0.0; 7], 0.03).0, MavResult::MAV_RESULT_DENIED);
+    let forced = [0.0, 21196.0, 0.0, 0.0, 0.0, 0.0, 0.0];
+    assert_eq!(cmd(&mut v, MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, forced, 0.03).0, MavResult::MAV_RESULT_ACCEPTED);
+    assert_eq!(state(&mut v, x, 30_000, 0.04), Input::ZERO);
+}
+
+#[test]
+fn offboard_needs_a_stream_and_falls_back_to_hold() {
+    let mut v = vehicle();
+    state(&mut v, State::zeros(), 10_000, 0.0);
+    cmd(&mut v, MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, ARM, 0.0);
+    assert_eq!(cmd(&mut v, MavCmd::MAV_CMD_DO_SET_MODE, OFFBOARD, 0.0).0, MavResult::MAV_RESULT_TEMPORARILY_REJECTED);
+    // one target is not a stream
+    target(&mut v, 10.0, -5.0, 0.1);
+    assert_eq!(cmd(&mut v, MavCmd::MAV_CMD_DO_SET_MODE, OFFBOARD, 0.1).0, MavResult::MAV_RESULT_TEMPORARILY_REJECTED);
+    for k in 0..10 {
+        target(&mut v, 10.0, -5.0, 0.2 + 0.05 * k as f64);
+    }
+    assert_eq!(cmd(&mut v, MavCmd::MAV_CMD_DO_SET_MODE, OFFBOARD, 0.7).0, MavResult::MAV_RESULT_ACCEPTED);
+    assert_eq!(v.mode(), Mode::Offboard);
+    let hb = v.heartbeat();
+    let MavMessage::HEARTBEAT(h) = hb else { panic!() };
+    assert_eq!(h.custom_mode, 6 << 16);
+    assert!(h.base_mode.contains(MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED));
+    // the stream stops: within the loss timeout, hold
+    v.tick(1.6);
+    assert_eq!(v.mode(), Mode::Offboard, "0.9 s is within the timeout");
+    let out = v.tick(1.8);
+    assert_eq!(v.mode(), Mode::Hold);
+    assert!(out.iter().any(|o| matches!(&o.msg, MavMessage::STATUSTEXT(s) if s.severity == MavSeverity::MAV_SEVERITY_WARNING)));
+}
+
+#[test]
+fn bad_targets_are_refused_and_the_active_one_kept() {
+    let mut v = vehicle();
+    state(&mut v, State::zeros(), 10_000, 0.0);
+    target(&mut v, 10.0, -5.0, 0.0);
+    let good = v.offboard_target();
+    assert_eq!(good, Some(Target::Position(Vector2::new(10.0, 5.0))));
+    for (x, z) in [(f32::NAN, -5.0), (f32::INFINITY, 0.0), (1.0e7, -5.0), (0.0, -3.0e6)] {
+        target(&mut v, x, z, 0.1);
+        assert_eq!(v.offboard_target(), good, "target ({x}, {z}) must be refused");
+    }
+}
+
+#[test]
+fn unknown_commands_are_unsupported_and_intervals_change_rates() {
+    let mut v = vehicle();
+    assert_eq!(cmd(&mut v, MavCmd::MAV_CMD_DO_FLIGHTTERMINATION, [1.0; 7], 0.0).0, MavResult::MAV_RESULT_UNSUPPORTED);
+    state(&mut v, State::zeros(), 10_000, 0.0);
+    let count = |v: &mut Vehicle, from: f64| -> usize {
+        (0..100).map(|k| v.tick(from + 0.01 * k as f64)).flatten().filter(|o| matches!(o.msg, MavMessage::LOCAL_POSITION_NED(_))).count()
+    };
+    let before = count(&mut v, 0.0);
+    assert!((9..=11).contains(&before), "10 Hz default: {before}");
+    let (r, _) = cmd(&mut v, MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL, [32.0, 20_000.0, 0.0, 0.0, 0.0, 0.0, 0.0], 1.0);
+    assert_eq!(r, MavResult::MAV_RESULT_ACCEPTED);
+    let after = count(&mut v, 1.0);
+    assert!((49..=51).contains(&after), "50 Hz after the change: {after}");
+    let (_, out) = cmd(&mut v, MavCmd::MAV_CMD_REQUEST_MESSAGE, [148.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0], 2.0);
+    let av = out.iter().find_map(|o| match &o.msg {
+        MavMessage::AUTOPILOT_VERSION(a) => Some(a.capabilities.bits()),
+        _ => None,
+    });
+    assert_eq!(av, Some(4 | 8 | 128 | 8192 | 131072));
+}
+
+#[test]
+fn takeoff_then_hold_then_land_and_disarm() {
+    let mut v = vehicle();
+    let mut emu = planar_sim::emulator::Emulator::new(Default::default());
+    let mut now = 0.0;
+    let step = |v: &mut Vehicle, emu: &mut planar_sim::emulator::Emulator, now: &mut f64| {
+        let MavMessage::ODOMETRY(o) = emu.state_message() else { unreachable!() };
+        for out in v.on_plant(&MavMessage::ODOMETRY(o), *now) {
+            if out.dest == Dest::Plant {
+                emu.apply(&out.msg);
+            }
+        }
+        v.tick(*now);
+        emu.step();
+        *now += 0.01;
+    };
+    step(&mut v, &mut emu, &mut now);
+    cmd(&mut v, MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, ARM, now);
+    assert_eq!(cmd(&mut v, MavCmd::MAV_CMD_NAV_TAKEOFF, [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 3.0], now).0, MavResult::MAV_RESULT_ACCEPTED);
+    for _ in 0..800 {
+        step(&mut v, &mut emu, &mut now);
+    }
+    assert_eq!(v.mode(), Mode::Hold, "takeoff ends in hold");
+    assert!((emu.x[1] - 3.0).abs() < 0.05, "at takeoff altitude: {}", emu.x[1]);
+    assert_eq!(cmd(&mut v, MavCmd::MAV_CMD_NAV_LAND, [0.0; 7], now).0, MavResult::MAV_RESULT_ACCEPTED);
+    for _ in 0..1200 {
+        step(&mut v, &mut emu, &mut now);
+    }
+    assert!(emu.landed, "on the ground: y = {}", emu.x[1]);
+    assert!(!v.armed(), "disarmed after landing");
+}
