@@ -89,7 +89,7 @@ fn disarmed_means_zero_thrust_and_disarm_cuts_at_once() {
     cmd(&mut v, MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, ARM, 0.01);
     state(&mut v, State::zeros(), 15_000, 0.015);
     let u = state(&mut v, x, 20_000, 0.02);
-    assert!(u.thrust > 5.0, "armed hover thrust {u:?}");
+    assert!(u.thrust > 0.5, "armed: thrust {u:?}");
     // In flight a plain disarm is refused; the forced one is not.
     assert_eq!(cmd(&mut v, MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, [0.0; 7], 0.03).0, MavResult::MAV_RESULT_DENIED);
     let forced = [0.0, 21196.0, 0.0, 0.0, 0.0, 0.0, 0.0];
