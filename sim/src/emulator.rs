@@ -151,9 +151,13 @@ pub async fn serve(
     pacing: Pacing,
     mut shutdown: watch::Receiver<bool>,
     records: Option<mpsc::UnboundedSender<Record>>,
+    ready: Option<tokio::sync::oneshot::Sender<Option<std::net::SocketAddr>>>,
 ) -> anyhow::Result<()> {
     let (tx, mut rx) = mpsc::channel::<Incoming>(1024);
     let link = Link::open(0, &address, tx).await?;
+    if let Some(r) = ready {
+        let _ = r.send(link.local_addr());
+    }
     let mut emu = Emulator::new(cfg);
     let mut seq: u8 = 0;
     let mut send = |msg: &MavMessage| {

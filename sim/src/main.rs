@@ -125,7 +125,8 @@ async fn main() -> Result<()> {
         })
     });
     tracing::info!("planar-sim on {:?}, {:?}, {} Hz", cli.link, pacing, cli.rate);
-    let server = tokio::spawn(serve(cfg, cli.link.clone(), pacing, stop_rx, cli.log_csv.as_ref().map(|_| rec_tx)));
+    let server =
+        tokio::spawn(serve(cfg, cli.link.clone(), pacing, stop_rx, cli.log_csv.as_ref().map(|_| rec_tx), None));
     tokio::select! {
         r = server => { r??; }
         _ = shutdown_signal() => { let _ = stop_tx.send(true); }

@@ -79,13 +79,13 @@ impl Default for VehicleConfig {
 
 /// Telemetry streams with default intervals (s); 0 = off.
 const STREAMS: [(u32, f64); 8] = [
-    (32, 0.1),  // LOCAL_POSITION_NED
-    (30, 0.1),  // ATTITUDE
-    (31, 0.1),  // ATTITUDE_QUATERNION
-    (85, 0.25), // POSITION_TARGET_LOCAL_NED
-    (245, 1.0), // EXTENDED_SYS_STATE
-    (1, 1.0),   // SYS_STATUS
-    (242, 2.0), // HOME_POSITION
+    (32, 0.1),   // LOCAL_POSITION_NED
+    (30, 0.1),   // ATTITUDE
+    (31, 0.1),   // ATTITUDE_QUATERNION
+    (85, 0.25),  // POSITION_TARGET_LOCAL_NED
+    (245, 1.0),  // EXTENDED_SYS_STATE
+    (1, 1.0),    // SYS_STATUS
+    (242, 2.0),  // HOME_POSITION
     (251, 0.25), // NAMED_VALUE_FLOAT (controller values)
 ];
 
@@ -125,6 +125,8 @@ pub struct Vehicle {
     next_heartbeat: f64,
     qp_time_us: f64,
     status: VecDeque<(MavSeverity, String)>,
+    /// Plants without ODOMETRY: the last ATTITUDE, paired with the next LOCAL_POSITION_NED.
+    last_attitude: Option<ATTITUDE_DATA>,
 }
 
 fn statustext(sev: MavSeverity, text: &str) -> MavMessage {
@@ -162,6 +164,7 @@ impl Vehicle {
             next_heartbeat: 0.0,
             qp_time_us: 0.0,
             status: VecDeque::new(),
+            last_attitude: None,
         }
     }
 
@@ -248,7 +251,11 @@ impl Vehicle {
                 self.guidance.at(self.plant_time());
                 self.guidance.hold_at(p);
                 // A little below the ground so that the vehicle settles on it.
-                self.guidance.go_to_with_speed(Vector2::new(p.x, self.home.y - 0.3), self.plant_time(), self.cfg.land_speed);
+                self.guidance.go_to_with_speed(
+                    Vector2::new(p.x, self.home.y - 0.3),
+                    self.plant_time(),
+                    self.cfg.land_speed,
+                );
             }
         }
         if self.mode != mode {
@@ -381,9 +388,17 @@ impl Vehicle {
                 if !(id.is_finite() && us.is_finite()) {
                     return MAV_RESULT_DENIED;
                 }
-                let Some(s) = self.streams.iter_mut().find(|s| s.id == id as u32) else { return MAV_RESULT_UNSUPPORTED };
+                let Some(s) = self.streams.iter_mut().find(|s| s.id == id as u32) else {
+                    return MAV_RESULT_UNSUPPORTED;
+                };
                 let default = STREAMS.iter().find(|d| d.0 == s.id).map(|d| d.1).unwrap_or(1.0);
-                s.interval = if us < 0.0 { 0.0 } else if us == 0.0 { default } else { (us as f64 * 1e-6).max(0.001) };
+                s.interval = if us < 0.0 {
+                    0.0
+                } else if us == 0.0 {
+                    default
+                } else {
+                    (us as f64 * 1e-6).max(0.001)
+                };
                 s.next = now;
                 MAV_RESULT_ACCEPTED
             }
@@ -476,6 +491,20 @@ impl Vehicle {
                     return self.drain_status();
                 }
             },
+            MavMessage::ATTITUDE(a) => {
+                self.last_attitude = Some(a.clone());
+                return Vec::new();
+            }
+            MavMessage::LOCAL_POSITION_NED(p) => {
+                let Some(a) = self.last_attitude.clone() else { return Vec::new() };
+                match ned::from_position_attitude(p, &a) {
+                    Ok(x) => (x, p.time_boot_ms as u64 * 1000),
+                    Err(e) => {
+                        self.say(MavSeverity::MAV_SEVERITY_ERROR, format!("Plant state refused: {e}"));
+                        return self.drain_status();
+                    }
+                }
+            }
             _ => return Vec::new(),
         };
         self.control(x, time_usec, now)
@@ -681,9 +710,18 @@ impl Vehicle {
                     (true, Mode::Land) => MavLandedState::MAV_LANDED_STATE_LANDING,
                     (true, _) => MavLandedState::MAV_LANDED_STATE_IN_AIR,
                 };
-                MavMessage::EXTENDED_SYS_STATE(EXTENDED_SYS_STATE_DATA { vtol_state: MavVtolState::MAV_VTOL_STATE_UNDEFINED, landed_state: landed })
+                MavMessage::EXTENDED_SYS_STATE(EXTENDED_SYS_STATE_DATA {
+                    vtol_state: MavVtolState::MAV_VTOL_STATE_UNDEFINED,
+                    landed_state: landed,
+                })
             }
-            1 => MavMessage::SYS_STATUS(SYS_STATUS_DATA { load: 0, voltage_battery: u16::MAX, current_battery: -1, battery_remaining: -1, ..Default::default() }),
+            1 => MavMessage::SYS_STATUS(SYS_STATUS_DATA {
+                load: 0,
+                voltage_battery: u16::MAX,
+                current_battery: -1,
+                battery_remaining: -1,
+                ..Default::default()
+            }),
             251 => return None, // sent as a group by `named_values`
             _ => return None,
         })
@@ -692,12 +730,22 @@ impl Vehicle {
     /// The controller's inner values as NAMED_VALUE_FLOATs.
     pub fn named_values(&self) -> Vec<MavMessage> {
         let ms = (self.plant_time() * 1000.0) as u32;
-        [("V_pos", self.last_cmd.v_pos), ("V_att", self.last_cmd.v_att), ("slack", self.last_cmd.slack), ("qp_us", self.qp_time_us)]
-            .iter()
-            .map(|(n, v)| MavMessage::NAMED_VALUE_FLOAT(NAMED_VALUE_FLOAT_DATA { time_boot_ms: ms, value: *v as f32, name: (*n).into() }))
-            .collect()
+        [
+            ("V_pos", self.last_cmd.v_pos),
+            ("V_att", self.last_cmd.v_att),
+            ("slack", self.last_cmd.slack),
+            ("qp_us", self.qp_time_us),
+        ]
+        .iter()
+        .map(|(n, v)| {
+            MavMessage::NAMED_VALUE_FLOAT(NAMED_VALUE_FLOAT_DATA {
+                time_boot_ms: ms,
+                value: *v as f32,
+                name: (*n).into(),
+            })
+        })
+        .collect()
     }
-
 }
 
 #[cfg(test)]

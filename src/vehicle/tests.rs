@@ -120,7 +120,9 @@ fn offboard_needs_a_stream_and_falls_back_to_hold() {
     assert_eq!(v.mode(), Mode::Offboard, "0.9 s is within the timeout");
     let out = v.tick(1.8);
     assert_eq!(v.mode(), Mode::Hold);
-    assert!(out.iter().any(|o| matches!(&o.msg, MavMessage::STATUSTEXT(s) if s.severity == MavSeverity::MAV_SEVERITY_WARNING)));
+    assert!(out
+        .iter()
+        .any(|o| matches!(&o.msg, MavMessage::STATUSTEXT(s) if s.severity == MavSeverity::MAV_SEVERITY_WARNING)));
 }
 
 #[test]
@@ -142,7 +144,11 @@ fn unknown_commands_are_unsupported_and_intervals_change_rates() {
     assert_eq!(cmd(&mut v, MavCmd::MAV_CMD_DO_FLIGHTTERMINATION, [1.0; 7], 0.0).0, MavResult::MAV_RESULT_UNSUPPORTED);
     state(&mut v, State::zeros(), 10_000, 0.0);
     let count = |v: &mut Vehicle, from: f64| -> usize {
-        (0..100).map(|k| v.tick(from + 0.01 * k as f64)).flatten().filter(|o| matches!(o.msg, MavMessage::LOCAL_POSITION_NED(_))).count()
+        (0..100)
+            .map(|k| v.tick(from + 0.01 * k as f64))
+            .flatten()
+            .filter(|o| matches!(o.msg, MavMessage::LOCAL_POSITION_NED(_)))
+            .count()
     };
     let before = count(&mut v, 0.0);
     assert!((9..=11).contains(&before), "10 Hz default: {before}");
@@ -176,7 +182,10 @@ fn takeoff_then_hold_then_land_and_disarm() {
     };
     step(&mut v, &mut emu, &mut now);
     cmd(&mut v, MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, ARM, now);
-    assert_eq!(cmd(&mut v, MavCmd::MAV_CMD_NAV_TAKEOFF, [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 3.0], now).0, MavResult::MAV_RESULT_ACCEPTED);
+    assert_eq!(
+        cmd(&mut v, MavCmd::MAV_CMD_NAV_TAKEOFF, [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 3.0], now).0,
+        MavResult::MAV_RESULT_ACCEPTED
+    );
     for _ in 0..800 {
         step(&mut v, &mut emu, &mut now);
     }

@@ -1,0 +1,173 @@
+//! The I/O shell of `planar-offboard run`: links, a wall-clock tick, the
+//! .tlog, shutdown. Everything it decides comes from [`Vehicle`].
+
+use crate::config::Config;
+use crate::control::SolverKind;
+use crate::vehicle::{Dest, Out, PeerId, Vehicle, VehicleConfig};
+use mavlink::dialects::common::MavMessage;
+use mavlink::MavHeader;
+use planar_sim::link::{Incoming, Link, Peer};
+use planar_sim::ned;
+use planar_sim::wire::{encode, Address};
+use planar_sim::Input;
+use std::collections::HashMap;
+use std::io::Write;
+use std::net::SocketAddr;
+use std::path::PathBuf;
+use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
+use tokio::sync::{mpsc, oneshot, watch};
+
+#[derive(Debug, Clone)]
+pub struct DaemonOptions {
+    pub config: Config,
+    pub solver: SolverKind,
+    pub vehicle: VehicleConfig,
+    pub gcs: Vec<Address>,
+    pub plant: Address,
+    pub tlog: Option<PathBuf>,
+}
+
+impl Default for DaemonOptions {
+    fn default() -> Self {
+        Self {
+            config: Config::default(),
+            solver: SolverKind::Exact,
+            vehicle: VehicleConfig::default(),
+            gcs: vec![Address::UdpIn("127.0.0.1:14550".into())],
+            plant: Address::UdpOut("127.0.0.1:4560".into()),
+            tlog: None,
+        }
+    }
+}
+
+/// What the daemon tells its caller once its links are open.
+#[derive(Debug, Clone)]
+pub struct Ready {
+    /// Local addresses of the GCS links (None for serial).
+    pub gcs: Vec<Option<SocketAddr>>,
+    pub plant: Option<SocketAddr>,
+}
+
+/// A .tlog: `[u64 big-endian µs since the epoch][raw frame]`, repeated.
+struct Tlog {
+    w: std::io::BufWriter<std::fs::File>,
+}
+
+impl Tlog {
+    fn record(&mut self, bytes: &[u8]) {
+        let us = SystemTime::now().duration_since(UNIX_EPOCH).map(|d| d.as_micros() as u64).unwrap_or(0);
+        let _ = self.w.write_all(&us.to_be_bytes());
+        let _ = self.w.write_all(bytes);
+    }
+}
+
+/// Run the daemon until `shutdown` turns true. On shutdown the plant gets a
+/// zero-thrust setpoint first, then the .tlog is flushed.
+pub async fn run(
+    opts: DaemonOptions,
+    mut shutdown: watch::Receiver<bool>,
+    ready: Option<oneshot::Sender<Ready>>,
+) -> anyhow::Result<()> {
+    let (tx, mut rx) = mpsc::channel::<Incoming>(4096);
+    let mut links = Vec::new();
+    for (i, a) in opts.gcs.iter().enumerate() {
+        links.push(Link::open(i, a, tx.clone()).await?);
+    }
+    let plant_index = links.len();
+    links.push(Link::open(plant_index, &opts.plant, tx.clone()).await?);
+    drop(tx);
+    if let Some(r) = ready {
+        let _ = r.send(Ready {
+            gcs: links[..plant_index].iter().map(|l| l.local_addr()).collect(),
+            plant: links[plant_index].local_addr(),
+        });
+    }
+    let mut tlog = match &opts.tlog {
+        Some(p) => Some(Tlog {
+            w: std::io::BufWriter::new(
+                std::fs::File::create(p).map_err(|e| anyhow::anyhow!("cannot create tlog {}: {e}", p.display()))?,
+            ),
+        }),
+        None => None,
+    };
+    let mut vehicle = Vehicle::new(opts.config, opts.vehicle, opts.solver);
+    let header =
+        |seq: u8| MavHeader { system_id: opts.vehicle.sysid as u32, component_id: opts.vehicle.compid, sequence: seq };
+    let mut seqs = vec![0u8; links.len()];
+    let mut peers: HashMap<(usize, Peer), PeerId> = HashMap::new();
+    let mut peer_list: Vec<(usize, Peer)> = Vec::new();
+    let start = Instant::now();
+    let mut tick = tokio::time::interval(Duration::from_millis(10));
+    tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
+    let mut last_plant_time: u64 = 0;
+
+    // Send one output where it belongs.
+    macro_rules! route {
+        ($outs:expr) => {
+            for Out { dest, msg } in $outs {
+                let targets: Vec<(usize, Option<Peer>)> = match dest {
+                    Dest::Peer(id) => peer_list.get(id).map(|&(l, p)| vec![(l, Some(p))]).unwrap_or_default(),
+                    Dest::AllGcs => {
+                        let mut t: Vec<(usize, Option<Peer>)> = (0..plant_index).map(|l| (l, None)).collect();
+                        // The plant learns where the vehicle is from its heartbeat.
+                        if matches!(msg, MavMessage::HEARTBEAT(_)) {
+                            t.push((plant_index, None));
+                        }
+                        t
+                    }
+                    Dest::Plant => vec![(plant_index, None)],
+                };
+                for (l, p) in targets {
+                    seqs[l] = seqs[l].wrapping_add(1);
+                    let bytes = encode(header(seqs[l]), &msg);
+                    if let Some(t) = tlog.as_mut() {
+                        t.record(&bytes);
+                    }
+                    links[l].send(p, &bytes).await;
+                }
+            }
+        };
+    }
+
+    loop {
+        tokio::select! {
+            _ = shutdown.changed() => break,
+            _ = tick.tick() => {
+                let outs = vehicle.tick(start.elapsed().as_secs_f64());
+                route!(outs);
+            }
+            inc = rx.recv() => {
+                let Some(inc) = inc else { break };
+                if let Some(t) = tlog.as_mut() {
+                    t.record(&inc.raw);
+                }
+                let now = start.elapsed().as_secs_f64();
+                let outs = if inc.link == plant_index {
+                    if let MavMessage::ODOMETRY(o) = &inc.msg {
+                        last_plant_time = o.time_usec;
+                    }
+                    let t0 = Instant::now();
+                    let o = vehicle.on_plant(&inc.msg, now);
+                    vehicle.set_qp_time_us(t0.elapsed().as_secs_f64() * 1e6);
+                    o
+                } else {
+                    let key = (inc.link, inc.peer);
+                    let id = *peers.entry(key).or_insert_with(|| {
+                        peer_list.push(key);
+                        peer_list.len() - 1
+                    });
+                    vehicle.on_gcs(id, &inc.header, &inc.msg, now)
+                };
+                route!(outs);
+            }
+        }
+    }
+    // Thrust to zero first.
+    let zero = ned::actuator_controls(Input::ZERO, &opts.config.model, last_plant_time, false, opts.vehicle.lockstep);
+    route!(vec![Out { dest: Dest::Plant, msg: MavMessage::HIL_ACTUATOR_CONTROLS(zero) }]);
+    if let Some(mut t) = tlog {
+        t.w.flush()?;
+    }
+    tracing::info!("daemon stopped: thrust zeroed, logs flushed");
+    Ok(())
+}
