@@ -9,6 +9,7 @@ pub mod analysis;
 pub mod config;
 pub mod control;
 pub mod daemon;
+pub mod demo;
 pub mod gcs;
 pub mod reference;
 // SET_MODE and GET_HOME_POSITION are deprecated but still sent by the tools we serve.

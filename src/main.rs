@@ -7,6 +7,7 @@ use planar_offboard::analysis::lyapunov::{scenario_exponents, Method};
 use planar_offboard::config::Config;
 use planar_offboard::control::SolverKind;
 use planar_offboard::sim::disturbance::{NoiseStd, Wind};
+use planar_offboard::sim::wire::Address;
 use std::path::PathBuf;
 
 #[derive(Parser)]
@@ -22,6 +23,47 @@ enum Cmd {
     Experiment(ExperimentArgs),
     /// Lyapunov exponents of a scenario's closed loop (the paper's method and the spectrum).
     Lyapunov(LyapunovArgs),
+    /// The daemon: ground stations on --gcs, the plant on --plant.
+    Run(RunArgs),
+    /// Emulator + daemon + a built-in ground station in one process: take off, fly the circle, land.
+    Demo(DemoArgs),
+}
+
+#[derive(Args)]
+struct RunArgs {
+    /// TOML config (gains, limits, model).
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// Ground-station link (repeatable): udpin:HOST:PORT, udpout:HOST:PORT, serial:PATH:BAUD.
+    #[arg(long = "gcs")]
+    gcs: Vec<Address>,
+    /// Plant link.
+    #[arg(long, default_value = "udpout:127.0.0.1:4560")]
+    plant: Address,
+    /// MAVLink system id of the vehicle.
+    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u8).range(1..=250))]
+    sysid: u8,
+    /// Record every frame sent and received as a .tlog.
+    #[arg(long)]
+    tlog: Option<PathBuf>,
+    /// QP solver.
+    #[arg(long, default_value = "exact")]
+    solver: SolverKind,
+}
+
+#[derive(Args)]
+struct DemoArgs {
+    /// Output directory (flight.tlog, flight.csv, flight.png).
+    #[arg(long, default_value = "out/demo")]
+    out: PathBuf,
+    /// Plant time per wall time in lockstep.
+    #[arg(long, default_value_t = 5.0)]
+    speed: f64,
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// Print the summary as JSON.
+    #[arg(long)]
+    json: bool,
 }
 
 #[derive(Args)]
@@ -139,6 +181,80 @@ fn main() -> Result<()> {
                 }
             }
         }
+        Cmd::Run(a) => {
+            let config = Config::load_or_default(a.config.as_deref()).context("loading the config")?;
+            let mut opts = planar_offboard::daemon::DaemonOptions {
+                config,
+                solver: a.solver,
+                plant: a.plant,
+                tlog: a.tlog,
+                ..Default::default()
+            };
+            if !a.gcs.is_empty() {
+                opts.gcs = a.gcs;
+            }
+            opts.vehicle.sysid = a.sysid;
+            let rt = tokio::runtime::Runtime::new()?;
+            rt.block_on(async move {
+                let (stop, stop_rx) = tokio::sync::watch::channel(false);
+                tracing::info!("planar-offboard run: gcs {:?}, plant {:?}", opts.gcs, opts.plant);
+                let daemon = tokio::spawn(planar_offboard::daemon::run(opts, stop_rx, None));
+                tokio::select! {
+                    r = daemon => return r?,
+                    _ = shutdown_signal() => {}
+                }
+                let _ = stop.send(true);
+                // the daemon zeroes thrust and flushes its log before it returns
+                tokio::time::sleep(std::time::Duration::from_millis(200)).await;
+                Ok::<(), anyhow::Error>(())
+            })?;
+        }
+        Cmd::Demo(a) => {
+            anyhow::ensure!(a.speed.is_finite() && a.speed > 0.0 && a.speed <= 50.0, "--speed must be in (0, 50]");
+            let config = Config::load_or_default(a.config.as_deref()).context("loading the config")?;
+            let opts = planar_offboard::demo::DemoOptions {
+                out: a.out,
+                speed: a.speed,
+                daemon: planar_offboard::daemon::DaemonOptions { config, ..Default::default() },
+                ..Default::default()
+            };
+            let bar = progress_bar(1000, a.json);
+            bar.set_style(
+                indicatif::ProgressStyle::with_template("{spinner} [{bar:40}] {percent}% {msg}")
+                    .expect("template")
+                    .progress_chars("=> "),
+            );
+            let rt = tokio::runtime::Runtime::new()?;
+            let report = rt.block_on(planar_offboard::demo::demo(opts, |f, what| {
+                bar.set_position((f * 1000.0) as u64);
+                bar.set_message(what.to_string());
+            }))?;
+            bar.finish_and_clear();
+            if a.json {
+                println!("{}", serde_json::to_string(&report)?);
+            } else {
+                println!("demo: takeoff, 3 laps of the r = 10 m circle at 5 m/s, landing; lockstep over loopback UDP");
+                println!("  RMS tracking error after lap 1  {:>10.4} m", report.rms_tracking_error_m);
+                println!("  max tracking error after lap 1  {:>10.4} m", report.max_tracking_error_m);
+                println!(
+                    "  thrust min / max                {:>7.3} / {:.3} N",
+                    report.thrust_min_n, report.thrust_max_n
+                );
+                println!("  max |torque|                    {:>10.4} N·m", report.torque_max_abs_nm);
+                println!(
+                    "  plant time / wall time          {:>7.1} / {:.1} s",
+                    report.plant_time_s, report.wall_time_s
+                );
+                println!("  landed and disarmed             {:>10}", report.landed_and_disarmed);
+                for f in &report.files {
+                    println!("  wrote {f}");
+                }
+                println!("  {}", if report.passed { "PASSED" } else { "FAILED: outside tolerance" });
+            }
+            if !report.passed {
+                std::process::exit(1);
+            }
+        }
         Cmd::Lyapunov(a) => {
             anyhow::ensure!(a.eps.is_finite() && a.eps > 0.0, "--eps must be > 0");
             anyhow::ensure!(
@@ -169,6 +285,20 @@ fn main() -> Result<()> {
         }
     }
     Ok(())
+}
+
+async fn shutdown_signal() {
+    let ctrl_c = tokio::signal::ctrl_c();
+    #[cfg(unix)]
+    {
+        let mut term =
+            tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()).expect("signal handler");
+        tokio::select! { _ = ctrl_c => {}, _ = term.recv() => {} }
+    }
+    #[cfg(not(unix))]
+    {
+        let _ = ctrl_c.await;
+    }
 }
 
 fn progress_bar(len: u64, hidden: bool) -> indicatif::ProgressBar {

@@ -92,6 +92,11 @@ fn smoothstep(tau: f64) -> [f64; 5] {
     ]
 }
 
+/// The quintic smoothstep and its derivatives 0..=4 (τ clamped to [0, 1]).
+pub fn smoothstep_public(tau: f64) -> [f64; 5] {
+    smoothstep(tau)
+}
+
 /// A rest-to-rest minimum-jerk segment.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Segment {
@@ -222,6 +227,51 @@ impl Circle {
     }
 }
 
+/// Smooth braking from velocity `v0` at `p0` to rest:
+/// `v(t) = v0 (1 − σ(τ))`, τ = (t − start)/duration, σ the quintic smoothstep,
+/// so acceleration, jerk and snap start and end at zero... except the
+/// acceleration, which starts at zero whatever the vehicle was doing.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Brake {
+    pub p0: Vector2<f64>,
+    pub v0: Vector2<f64>,
+    pub start: f64,
+    pub duration: f64,
+}
+
+impl Brake {
+    /// Brake from (p0, v0) at `start` within the deceleration limit `accel`.
+    pub fn new(p0: Vector2<f64>, v0: Vector2<f64>, start: f64, accel: f64) -> Self {
+        // peak |σ'| = 1.875
+        let duration = (1.875 * v0.norm() / accel).max(1e-3);
+        Self { p0, v0, start, duration }
+    }
+
+    pub fn end_point(&self) -> Vector2<f64> {
+        self.p0 + self.v0 * (self.duration * 0.5)
+    }
+
+    fn at(&self, t: f64) -> RefPoint {
+        let tau = ((t - self.start) / self.duration).clamp(0.0, 1.0);
+        if t <= self.start {
+            return RefPoint { p: self.p0, v: self.v0, ..Default::default() };
+        }
+        if tau >= 1.0 {
+            return RefPoint::still(self.end_point());
+        }
+        let s = smoothstep(tau);
+        let integral = tau.powi(4) * (2.5 - 3.0 * tau + tau * tau);
+        let d = self.duration;
+        RefPoint {
+            p: self.p0 + self.v0 * (d * (tau - integral)),
+            v: self.v0 * (1.0 - s[0]),
+            a: -self.v0 * (s[1] / d),
+            j: -self.v0 * (s[2] / (d * d)),
+            s: -self.v0 * (s[3] / (d * d * d)),
+        }
+    }
+}
+
 /// A reference trajectory.
 #[derive(Debug, Clone, PartialEq)]
 pub enum Reference {
@@ -229,6 +279,7 @@ pub enum Reference {
     Step(Vector2<f64>),
     Path(Vec<Segment>),
     Circle(Circle),
+    Brake(Brake),
 }
 
 impl Reference {
@@ -256,6 +307,7 @@ impl Reference {
         match self {
             Reference::Hold(p) | Reference::Step(p) => RefPoint::still(*p),
             Reference::Circle(c) => c.at(t),
+            Reference::Brake(b) => b.at(t),
             Reference::Path(segs) => {
                 // Segments are few; a linear scan from the end is fine and allocation-free.
                 let first = &segs[0];
@@ -280,6 +332,7 @@ impl Reference {
         match self {
             Reference::Hold(_) | Reference::Step(_) => 0.0,
             Reference::Circle(_) => f64::INFINITY,
+            Reference::Brake(b) => b.start + b.duration,
             Reference::Path(segs) => segs.last().map(|s| s.start + s.duration).unwrap_or(0.0),
         }
     }
@@ -336,6 +389,18 @@ mod tests {
             assert!(lim.accel_ok(q.a), "{q:?}");
             assert!(q.v.norm() <= lim.speed_max + 1e-9);
         }
+    }
+
+    #[test]
+    fn brake_derivatives_and_stop() {
+        let b = Brake::new(Vector2::new(1.0, 2.0), Vector2::new(5.0, -1.0), 2.0, 3.0);
+        let r = Reference::Brake(b);
+        check_derivatives(&r, &[2.1, 2.5, 3.0, 4.0]);
+        let end = r.end_time();
+        assert_eq!(r.at(end + 1.0).p, b.end_point());
+        assert!((r.at(end - 1e-9).v).norm() < 1e-6);
+        let peak = (0..1000).map(|k| r.at(2.0 + (end - 2.0) * k as f64 / 1000.0).a.norm()).fold(0.0, f64::max);
+        assert!(peak <= 3.0 + 1e-6, "{peak}");
     }
 
     #[test]

@@ -1,6 +1,6 @@
 //! Targets → smooth, feasible references (pure, in plant time).
 
-use crate::reference::{PathLimits, RefPoint, Reference};
+use crate::reference::{Brake, PathLimits, RefPoint, Reference};
 use nalgebra::Vector2;
 
 /// What a ground station asked for, in the planar frame.
@@ -20,40 +20,123 @@ pub struct Guidance {
     mode: RefMode,
     pub limits: PathLimits,
     last: RefPoint,
+    /// Plant time of `last`.
+    last_t: f64,
+    /// A goal (and speed limit) to fly to once the current braking ends.
+    then: Option<(Vector2<f64>, f64)>,
 }
+
+/// Below this reference speed (m/s) a new path starts at once; above it the
+/// reference first brakes to rest.
+pub const MOVING: f64 = 0.05;
+/// Deceleration used when braking (fraction of the path acceleration limit).
+pub const BRAKE_FRACTION: f64 = 0.5;
 
 #[derive(Debug, Clone)]
 enum RefMode {
-    Path { reference: Reference, goal: Vector2<f64> },
-    Velocity { p0: Vector2<f64>, v: Vector2<f64>, t0: f64 },
-    Trajectory { p: Vector2<f64>, v: Vector2<f64>, a: Vector2<f64>, t0: f64 },
+    Path {
+        reference: Reference,
+        goal: Vector2<f64>,
+    },
+    Velocity {
+        p0: Vector2<f64>,
+        v: Vector2<f64>,
+        t0: f64,
+    },
+    /// The latest trajectory point plus a correction (e, ė) that starts at
+    /// the difference to the previous reference and decays critically damped.
+    Trajectory {
+        new: Traj,
+        e0: Vector2<f64>,
+        ed0: Vector2<f64>,
+        tb: f64,
+    },
 }
+
+/// A trajectory point extrapolated from its time.
+#[derive(Debug, Clone, Copy)]
+struct Traj {
+    p: Vector2<f64>,
+    v: Vector2<f64>,
+    a: Vector2<f64>,
+    t0: f64,
+}
+
+impl Traj {
+    fn at(&self, t: f64) -> (Vector2<f64>, Vector2<f64>, Vector2<f64>) {
+        let tau = (t - self.t0).clamp(-MAX_EXTRAPOLATION, MAX_EXTRAPOLATION);
+        (self.p + self.v * tau + self.a * (0.5 * tau * tau), self.v + self.a * tau, self.a)
+    }
+}
+
+/// Bandwidth (rad/s) with which the reference converges onto a new
+/// trajectory point: a stream whose points disagree slightly (timing,
+/// extrapolation) gives a reference continuous in position and velocity
+/// instead of steps.
+pub const CONVERGE: f64 = 8.0;
 
 /// How far a trajectory point is extrapolated before it is held (s).
 const MAX_EXTRAPOLATION: f64 = 0.5;
 
 impl Guidance {
     pub fn hold(p: Vector2<f64>, limits: PathLimits) -> Self {
-        Self { mode: RefMode::Path { reference: Reference::Hold(p), goal: p }, limits, last: RefPoint::still(p) }
+        Self {
+            mode: RefMode::Path { reference: Reference::Hold(p), goal: p },
+            limits,
+            last: RefPoint::still(p),
+            last_t: 0.0,
+            then: None,
+        }
     }
 
     /// The reference at plant time `t`.
     pub fn at(&mut self, t: f64) -> RefPoint {
+        if let (Some((goal, speed)), RefMode::Path { reference, .. }) = (self.then, &self.mode) {
+            if t >= reference.end_time() {
+                self.then = None;
+                self.last = reference.at(t);
+                self.path_now(goal, t, speed);
+            }
+        }
         let r = match &self.mode {
             RefMode::Path { reference, .. } => reference.at(t),
             RefMode::Velocity { p0, v, t0 } => RefPoint { p: p0 + v * (t - t0).max(0.0), v: *v, ..Default::default() },
-            RefMode::Trajectory { p, v, a, t0 } => {
-                let tau = (t - t0).clamp(0.0, MAX_EXTRAPOLATION);
-                RefPoint { p: p + v * tau + a * (0.5 * tau * tau), v: v + a * tau, a: *a, ..Default::default() }
+            RefMode::Trajectory { new, e0, ed0, tb } => {
+                let (pn, vn, an) = new.at(t);
+                let w = CONVERGE;
+                let dt = (t - tb).max(0.0);
+                let k = (-w * dt).exp();
+                let b = ed0 + e0 * w;
+                let e = (e0 + b * dt) * k;
+                let ed = (ed0 - b * (w * dt)) * k;
+                // The correction's own acceleration is left out of the
+                // feed-forward: it would turn every disagreement between
+                // stream points into a kick of the thrust direction.
+                RefPoint { p: pn + e, v: vn + ed, a: an, ..Default::default() }
             }
         };
         self.last = r;
+        self.last_t = t;
         r
     }
 
     /// The last reference handed out.
     pub fn last(&self) -> RefPoint {
         self.last
+    }
+
+    /// Fly to `goal` now: a minimum-jerk path from the reference if it is at
+    /// rest, else a smooth stop first and the path after it.
+    fn path_now(&mut self, goal: Vector2<f64>, t: f64, speed_max: f64) {
+        let lim = PathLimits { speed_max: speed_max.min(self.limits.speed_max), ..self.limits };
+        if self.last.v.norm() > MOVING {
+            let b = Brake::new(self.last.p, self.last.v, t, self.limits.accel_max * BRAKE_FRACTION);
+            self.mode = RefMode::Path { reference: Reference::Brake(b), goal };
+            self.then = Some((goal, lim.speed_max));
+        } else {
+            self.mode = RefMode::Path { reference: Reference::path(self.last.p, &[goal], t, &lim), goal };
+            self.then = None;
+        }
     }
 
     /// Follow a new target from plant time `t`. A position equal to the
@@ -67,29 +150,53 @@ impl Guidance {
                         return;
                     }
                 }
-                self.mode = RefMode::Path { reference: Reference::path(here, &[goal], t, &self.limits), goal };
+                self.path_now(goal, t, self.limits.speed_max);
             }
             Target::Velocity(v) => {
                 let v = clamp_norm(v, self.limits.speed_max);
                 self.mode = RefMode::Velocity { p0: here, v, t0: t };
+                self.then = None;
             }
-            Target::Trajectory { p, v, a } => self.mode = RefMode::Trajectory { p, v, a, t0: t },
+            Target::Trajectory { p, v, a } => {
+                let new = Traj { p, v, a, t0: t };
+                // Continuous in position and velocity with the reference now.
+                let tb = self.last_t;
+                let (pn, vn, _) = new.at(tb);
+                self.mode = RefMode::Trajectory { new, e0: self.last.p - pn, ed0: self.last.v - vn, tb };
+                self.then = None;
+            }
         }
     }
 
-    /// Go to `goal` with a different speed limit (takeoff, landing).
+    /// Go to `goal` with a different speed limit (takeoff, landing), braking first if moving.
     pub fn go_to_with_speed(&mut self, goal: Vector2<f64>, t: f64, speed_max: f64) {
-        let lim = PathLimits { speed_max: speed_max.min(self.limits.speed_max), ..self.limits };
-        self.mode = RefMode::Path { reference: Reference::path(self.last.p, &[goal], t, &lim), goal };
+        self.path_now(goal, t, speed_max);
     }
 
-    /// Hold still at `p` from now on.
+    /// Stop smoothly from the current reference and hold where it ends.
+    pub fn stop(&mut self, t: f64) {
+        let here = self.last.p;
+        if self.last.v.norm() > MOVING {
+            let b = Brake::new(here, self.last.v, t, self.limits.accel_max * BRAKE_FRACTION);
+            self.mode = RefMode::Path { reference: Reference::Brake(b), goal: b.end_point() };
+        } else {
+            self.mode = RefMode::Path { reference: Reference::Hold(here), goal: here };
+        }
+        self.then = None;
+    }
+
+    /// Hold still at `p` from now on (the reference jumps there: only for
+    /// a vehicle at rest, e.g. on arming).
     pub fn hold_at(&mut self, p: Vector2<f64>) {
         self.mode = RefMode::Path { reference: Reference::Hold(p), goal: p };
         self.last = RefPoint::still(p);
+        self.then = None;
     }
 
     pub fn goal(&self) -> Option<Vector2<f64>> {
+        if let Some((g, _)) = self.then {
+            return Some(g);
+        }
         match &self.mode {
             RefMode::Path { goal, .. } => Some(*goal),
             _ => None,

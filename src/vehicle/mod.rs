@@ -184,6 +184,10 @@ impl Vehicle {
     pub fn last_command(&self) -> &Command {
         &self.last_cmd
     }
+    /// The reference the controller followed at the last plant state.
+    pub fn reference(&self) -> crate::reference::RefPoint {
+        self.guidance.last()
+    }
     /// The active offboard target, if any.
     pub fn offboard_target(&self) -> Option<Target> {
         self.offboard_target.as_ref().map(|t| t.0)
@@ -227,35 +231,40 @@ impl Vehicle {
                     self.say(MavSeverity::MAV_SEVERITY_WARNING, "Offboard refused: no target stream (> 2 Hz)");
                     return Err(MavResult::MAV_RESULT_TEMPORARILY_REJECTED);
                 }
-                let t = self.plant_time();
-                if let Some((tg, _)) = self.offboard_target.as_ref().map(|t| (t.0, ())) {
+                if let Some((tg, ms)) = self.offboard_target.as_ref().map(|t| (t.0, t.1.time_boot_ms)) {
+                    let t = self.target_time(ms);
                     self.guidance.set(tg, t);
                 }
             }
             Mode::Hold => {
-                let p = self.position();
-                self.guidance.at(self.plant_time());
-                self.guidance.hold_at(p);
+                // Brake smoothly from the current reference and hold.
+                let t = self.plant_time();
+                self.guidance.at(t);
+                self.guidance.stop(t);
             }
             Mode::Takeoff => {
                 if !self.armed {
                     return Err(MavResult::MAV_RESULT_DENIED);
                 }
-                let p = self.position();
+                let t = self.plant_time();
+                let p = self.guidance.at(t).p;
                 let goal = Vector2::new(p.x, self.home.y + self.cfg.takeoff_altitude);
-                self.guidance.hold_at(p);
-                self.guidance.go_to_with_speed(goal, self.plant_time(), self.cfg.takeoff_speed);
+                self.guidance.go_to_with_speed(goal, t, self.cfg.takeoff_speed);
             }
             Mode::Land => {
-                let p = self.position();
-                self.guidance.at(self.plant_time());
-                self.guidance.hold_at(p);
-                // A little below the ground so that the vehicle settles on it.
-                self.guidance.go_to_with_speed(
-                    Vector2::new(p.x, self.home.y - 0.3),
-                    self.plant_time(),
-                    self.cfg.land_speed,
+                // Where a smooth stop from the current reference ends, then
+                // straight down to a little below the ground so that the
+                // vehicle settles on it.
+                let t = self.plant_time();
+                let r = self.guidance.at(t);
+                let stop = crate::reference::Brake::new(
+                    r.p,
+                    r.v,
+                    t,
+                    self.guidance.limits.accel_max * guidance::BRAKE_FRACTION,
                 );
+                let x = if r.v.norm() > guidance::MOVING { stop.end_point().x } else { r.p.x };
+                self.guidance.go_to_with_speed(Vector2::new(x, self.home.y - 0.3), t, self.cfg.land_speed);
             }
         }
         if self.mode != mode {
@@ -477,7 +486,20 @@ impl Vehicle {
             self.target_times.pop_front();
         }
         if self.mode == Mode::Offboard {
-            self.guidance.set(target, self.plant_time());
+            self.guidance.set(target, self.target_time(s.time_boot_ms));
+        }
+    }
+
+    /// The plant time a target refers to: its `time_boot_ms` when that is
+    /// within a second of the vehicle's clock (a sender that knows it, as in
+    /// lockstep), else the time it arrived.
+    fn target_time(&self, time_boot_ms: u32) -> f64 {
+        let now = self.plant_time();
+        let t = time_boot_ms as f64 * 1e-3;
+        if time_boot_ms > 0 && (t - now).abs() < 1.0 {
+            t
+        } else {
+            now
         }
     }
 

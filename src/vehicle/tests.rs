@@ -198,3 +198,76 @@ fn takeoff_then_hold_then_land_and_disarm() {
     assert!(emu.landed, "on the ground: y = {}", emu.x[1]);
     assert!(!v.armed(), "disarmed after landing");
 }
+
+#[test]
+fn landing_from_speed_brakes_smoothly() {
+    let mut v = vehicle();
+    let mut emu = planar_sim::emulator::Emulator::new(planar_sim::emulator::EmulatorConfig {
+        x0: State::new(0.0, 5.0, 0.0, 0.0, 0.0, 0.0),
+        ..Default::default()
+    });
+    let mut now = 0.0;
+    let mut max_tilt_after_land: f64 = 0.0;
+    let mut landing = false;
+    for k in 0..1500 {
+        let t = emu.time();
+        if k == 1 {
+            cmd(&mut v, MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, ARM, now);
+        }
+        if (2..300).contains(&k) {
+            // a trajectory along +x at up to 5 m/s
+            let vx = (t * 2.0).min(5.0) as f32;
+            let x = if t < 2.5 { t * t } else { 6.25 + 5.0 * (t - 2.5) } as f32;
+            let msg = MavMessage::SET_POSITION_TARGET_LOCAL_NED(SET_POSITION_TARGET_LOCAL_NED_DATA {
+                time_boot_ms: (t * 1000.0) as u32,
+                x,
+                z: -5.0,
+                vx,
+                type_mask: PositionTargetTypemask::from_bits_truncate(2 | 16 | 64 | 128 | 256 | 1024 | 2048),
+                target_system: 1,
+                target_component: 1,
+                coordinate_frame: MavFrame::MAV_FRAME_LOCAL_NED,
+                ..Default::default()
+            });
+            v.on_gcs(GCS, &hdr(), &msg, now);
+        }
+        if k == 20 {
+            assert_eq!(cmd(&mut v, MavCmd::MAV_CMD_DO_SET_MODE, OFFBOARD, now).0, MavResult::MAV_RESULT_ACCEPTED);
+        }
+        if k == 300 {
+            assert_eq!(cmd(&mut v, MavCmd::MAV_CMD_NAV_LAND, [0.0; 7], now).0, MavResult::MAV_RESULT_ACCEPTED);
+            landing = true;
+        }
+        let MavMessage::ODOMETRY(o) = emu.state_message() else { unreachable!() };
+        for out in v.on_plant(&MavMessage::ODOMETRY(o), now) {
+            if out.dest == Dest::Plant {
+                emu.apply(&out.msg);
+            }
+        }
+        if landing && k < 500 {
+            let r = v.reference();
+            if k % 20 == 0 {
+                eprintln!(
+                    "t={:.2} x={:.3} vx={:.3} th={:.3} ref p=({:.3},{:.3}) v=({:.3},{:.3}) a=({:.3},{:.3}) M={:.2}",
+                    t,
+                    emu.x[0],
+                    emu.x[3],
+                    emu.x[2],
+                    r.p.x,
+                    r.p.y,
+                    r.v.x,
+                    r.v.y,
+                    r.a.x,
+                    r.a.y,
+                    v.last_input().torque
+                );
+            }
+            max_tilt_after_land = max_tilt_after_land.max(emu.x[2].abs());
+        }
+        v.tick(now);
+        emu.step();
+        now += 0.01;
+    }
+    assert!(max_tilt_after_land < 0.7, "braking tilt {max_tilt_after_land}");
+    assert!(!v.armed() && emu.landed);
+}

@@ -1,0 +1,276 @@
+//! `planar-offboard demo`: the emulator and the daemon in one process over
+//! real loopback UDP in lockstep; a built-in ground station arms, takes off,
+//! flies the paper's circle with trajectory setpoints, and lands.
+
+use crate::analysis::report::{plot_panels, Series};
+use crate::daemon::{run, DaemonOptions, Ready};
+use crate::gcs::GcsClient;
+use crate::reference::{Circle, RefPoint, Reference};
+use mavlink::dialects::common::*;
+use nalgebra::Vector2;
+use planar_sim::emulator::{serve, EmulatorConfig, Pacing, Record};
+use planar_sim::wire::Address;
+use plotters::style::RGBColor;
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::time::Duration;
+use tokio::sync::{mpsc, oneshot, watch};
+
+#[derive(Debug, Clone)]
+pub struct DemoOptions {
+    pub out: PathBuf,
+    pub daemon: DaemonOptions,
+    /// Plant time per wall time.
+    pub speed: f64,
+    pub laps: f64,
+    pub takeoff_altitude: f64,
+    /// Pass/fail: RMS tracking error after lap 1 (m).
+    pub rms_tolerance: f64,
+}
+
+impl Default for DemoOptions {
+    fn default() -> Self {
+        Self {
+            out: "out/demo".into(),
+            daemon: DaemonOptions::default(),
+            speed: 5.0,
+            laps: 3.0,
+            takeoff_altitude: 5.0,
+            rms_tolerance: 0.01,
+        }
+    }
+}
+
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct DemoReport {
+    pub rms_tracking_error_m: f64,
+    pub max_tracking_error_m: f64,
+    pub thrust_min_n: f64,
+    pub thrust_max_n: f64,
+    pub torque_max_abs_nm: f64,
+    pub plant_time_s: f64,
+    pub wall_time_s: f64,
+    pub landed_and_disarmed: bool,
+    pub passed: bool,
+    pub files: Vec<String>,
+}
+
+/// The demo circle: centre (0, takeoff + 10), radius 10, lowest point at
+/// the takeoff point, 5 m/s, 3 s speed ramp, starting at plant time `t0`.
+fn circle(takeoff: f64, t0: f64) -> Circle {
+    Circle {
+        center: Vector2::new(0.0, takeoff + 10.0),
+        radius: 10.0,
+        speed: 5.0,
+        phase0: -std::f64::consts::FRAC_PI_2,
+        ramp: 3.0,
+        start: t0,
+    }
+}
+
+/// Run the demo; `progress(fraction)` is called as the flight goes.
+pub async fn demo(opts: DemoOptions, mut progress: impl FnMut(f64, &str)) -> anyhow::Result<DemoReport> {
+    std::fs::create_dir_all(&opts.out)?;
+    let wall0 = std::time::Instant::now();
+    let (stop, stop_rx) = watch::channel(false);
+    let (rec_tx, mut rec_rx) = mpsc::unbounded_channel::<Record>();
+    let (etx, erx) = oneshot::channel();
+    let emu = tokio::spawn(serve(
+        EmulatorConfig::default(),
+        Address::UdpIn("127.0.0.1:0".into()),
+        Pacing::Lockstep { speed: opts.speed },
+        stop_rx.clone(),
+        Some(rec_tx),
+        Some(etx),
+    ));
+    let plant = erx.await?.ok_or_else(|| anyhow::anyhow!("emulator has no address"))?;
+    let mut dopts = opts.daemon.clone();
+    dopts.gcs = vec![Address::UdpIn("127.0.0.1:0".into())];
+    dopts.plant = Address::UdpOut(plant.to_string());
+    let tlog = opts.out.join("flight.tlog");
+    dopts.tlog = Some(tlog.clone());
+    let (dtx, drx) = oneshot::channel::<Ready>();
+    let daemon = tokio::spawn(run(dopts, stop_rx, Some(dtx)));
+    let ready = drx.await?;
+    let mut gcs = GcsClient::connect(ready.gcs[0].ok_or_else(|| anyhow::anyhow!("no GCS address"))?).await?;
+
+    let flight = fly(&mut gcs, &opts, &mut progress).await;
+    let _ = stop.send(true);
+    let _ = tokio::time::timeout(Duration::from_secs(5), emu).await;
+    let _ = tokio::time::timeout(Duration::from_secs(5), daemon).await;
+    let mut records = Vec::new();
+    while let Ok(r) = rec_rx.try_recv() {
+        records.push(r);
+    }
+    let (circle_start, landed_and_disarmed) = flight?;
+    report(&opts, &records, circle_start, landed_and_disarmed, wall0.elapsed().as_secs_f64(), &tlog)
+}
+
+/// The ground station's side of the flight; returns the circle's start
+/// (plant time) and whether it ended landed and disarmed.
+async fn fly(
+    gcs: &mut GcsClient,
+    opts: &DemoOptions,
+    progress: &mut impl FnMut(f64, &str),
+) -> anyhow::Result<(f64, bool)> {
+    let long = Duration::from_secs(30);
+    anyhow::ensure!(
+        gcs.wait_for(long, |h| h.heartbeat.is_some() && h.position.is_some()).await,
+        "no vehicle heartbeat"
+    );
+    // Position at 50 Hz so that the ground station knows plant time well.
+    gcs.command(MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL, [32.0, 20_000.0, 0.0, 0.0, 0.0, 0.0, 0.0]).await;
+    progress(0.0, "arming");
+    let r = gcs.command(MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]).await;
+    anyhow::ensure!(r == Some(MavResult::MAV_RESULT_ACCEPTED), "arming refused: {r:?}");
+    progress(0.02, "taking off");
+    let r =
+        gcs.command(MavCmd::MAV_CMD_NAV_TAKEOFF, [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, opts.takeoff_altitude as f32]).await;
+    anyhow::ensure!(r == Some(MavResult::MAV_RESULT_ACCEPTED), "takeoff refused: {r:?}");
+    let hold = crate::vehicle::Mode::Hold.custom_mode();
+    let alt = opts.takeoff_altitude;
+    anyhow::ensure!(
+        gcs.wait_for(long, |h| {
+            h.heartbeat.as_ref().is_some_and(|hb| hb.custom_mode == hold)
+                && h.position.as_ref().is_some_and(|p| (-(p.z as f64) - alt).abs() < 0.1)
+        })
+        .await,
+        "takeoff did not complete"
+    );
+    // Stream the circle as trajectory setpoints stamped with plant time.
+    let (_, _, ms0) = gcs.position().expect("position heard");
+    let t_start = ms0 as f64 * 1e-3 + 1.0;
+    let c = circle(alt, t_start);
+    let reference = Reference::Circle(c);
+    let t_end = c.time_of_laps(opts.laps);
+    let mut last_report = (ms0, std::time::Instant::now());
+    let mut sent = 0usize;
+    let mut offboard = false;
+    progress(0.1, "circle");
+    loop {
+        let (_, _, ms) = gcs.position().expect("position heard");
+        if ms != last_report.0 {
+            last_report = (ms, std::time::Instant::now());
+        }
+        // Plant time now, from the last report and the wall time since.
+        let t_est = last_report.0 as f64 * 1e-3 + last_report.1.elapsed().as_secs_f64() * opts.speed;
+        let t_ms = (t_est * 1000.0).round();
+        let t = t_ms * 1e-3;
+        if t > t_end {
+            break;
+        }
+        let r: RefPoint =
+            if t < t_start { RefPoint::still(c.center - Vector2::new(0.0, c.radius)) } else { reference.at(t) };
+        send_trajectory(gcs, &r, t_ms as u32).await;
+        sent += 1;
+        if !offboard && sent >= 10 {
+            let res = gcs.command(MavCmd::MAV_CMD_DO_SET_MODE, [1.0, 6.0, 0.0, 0.0, 0.0, 0.0, 0.0]).await;
+            anyhow::ensure!(res == Some(MavResult::MAV_RESULT_ACCEPTED), "OFFBOARD refused: {res:?}");
+            offboard = true;
+        }
+        progress(0.1 + 0.8 * ((t - t_start).max(0.0) / (t_end - t_start)).min(1.0), "circle");
+        tokio::time::sleep(Duration::from_millis(10)).await;
+    }
+    progress(0.9, "landing");
+    let r = gcs.command(MavCmd::MAV_CMD_NAV_LAND, [0.0; 7]).await;
+    anyhow::ensure!(r == Some(MavResult::MAV_RESULT_ACCEPTED), "land refused: {r:?}");
+    let landed = gcs
+        .wait_for(Duration::from_secs(60), |h| {
+            h.heartbeat.as_ref().is_some_and(|hb| !hb.base_mode.contains(MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED))
+        })
+        .await;
+    progress(1.0, "done");
+    Ok((t_start, landed))
+}
+
+async fn send_trajectory(gcs: &mut GcsClient, r: &RefPoint, time_boot_ms: u32) {
+    let mask: u16 = 2 | 16 | 128 | 1024 | 2048;
+    gcs.send(&MavMessage::SET_POSITION_TARGET_LOCAL_NED(SET_POSITION_TARGET_LOCAL_NED_DATA {
+        time_boot_ms,
+        x: r.p.x as f32,
+        z: -r.p.y as f32,
+        vx: r.v.x as f32,
+        vz: -r.v.y as f32,
+        afx: r.a.x as f32,
+        afz: -r.a.y as f32,
+        type_mask: PositionTargetTypemask::from_bits_truncate(mask),
+        coordinate_frame: MavFrame::MAV_FRAME_LOCAL_NED,
+        target_system: 1,
+        target_component: 1,
+        ..Default::default()
+    }))
+    .await;
+}
+
+fn report(
+    opts: &DemoOptions,
+    records: &[Record],
+    t_start: f64,
+    landed: bool,
+    wall: f64,
+    tlog: &Path,
+) -> anyhow::Result<DemoReport> {
+    anyhow::ensure!(!records.is_empty(), "the plant recorded nothing");
+    let c = circle(opts.takeoff_altitude, t_start);
+    let reference = Reference::Circle(c);
+    let (t1, t3) = (c.time_of_laps(1.0), c.time_of_laps(opts.laps));
+    let errs: Vec<f64> = records
+        .iter()
+        .filter(|r| r.t >= t1 && r.t <= t3)
+        .map(|r| (Vector2::new(r.x[0], r.x[1]) - reference.at(r.t).p).norm())
+        .collect();
+    anyhow::ensure!(!errs.is_empty(), "the flight never completed lap 1");
+    let rms = (errs.iter().map(|e| e * e).sum::<f64>() / errs.len() as f64).sqrt();
+    let max = errs.iter().cloned().fold(0.0, f64::max);
+    let csv = opts.out.join("flight.csv");
+    let mut w = std::io::BufWriter::new(std::fs::File::create(&csv)?);
+    writeln!(w, "t,x,y,theta,vx,vy,omega,F,M,landed")?;
+    for r in records {
+        let x = r.x;
+        writeln!(
+            w,
+            "{:.4},{},{},{},{},{},{},{},{},{}",
+            r.t, x[0], x[1], x[2], x[3], x[4], x[5], r.input.thrust, r.input.torque, r.landed as u8
+        )?;
+    }
+    w.flush()?;
+    let png = opts.out.join("flight.png");
+    let path = Series {
+        label: "flown",
+        color: RGBColor(31, 119, 180),
+        points: records.iter().map(|r| (r.x[0], r.x[1])).collect(),
+    };
+    let refp = Series {
+        label: "circle reference",
+        color: RGBColor(0, 0, 0),
+        points: (0..=400)
+            .map(|k| reference.at(t_start + (t3 - t_start) * k as f64 / 400.0).p)
+            .map(|p| (p.x, p.y))
+            .collect(),
+    };
+    plot_panels(
+        &png,
+        "demo: takeoff, three laps of the circle, landing (lockstep over UDP)",
+        "x (m)",
+        &[("y (m)", false, vec![refp, path])],
+        true,
+    )
+    .map_err(|e| anyhow::anyhow!("plot: {e}"))?;
+    let inputs = records.iter().map(|r| r.input);
+    let (fmin, fmax, mmax) = inputs.fold((f64::INFINITY, f64::NEG_INFINITY, 0.0f64), |(a, b, c), u| {
+        (a.min(u.thrust), b.max(u.thrust), c.max(u.torque.abs()))
+    });
+    let passed = rms <= opts.rms_tolerance && landed;
+    Ok(DemoReport {
+        rms_tracking_error_m: rms,
+        max_tracking_error_m: max,
+        thrust_min_n: fmin,
+        thrust_max_n: fmax,
+        torque_max_abs_nm: mmax,
+        plant_time_s: records.last().map(|r| r.t).unwrap_or(0.0),
+        wall_time_s: wall,
+        landed_and_disarmed: landed,
+        passed,
+        files: [tlog.to_path_buf(), csv, png].iter().map(|p| p.display().to_string()).collect(),
+    })
+}
