@@ -16,6 +16,7 @@ pub struct Heard {
     pub position: Option<LOCAL_POSITION_NED_DATA>,
     pub acks: Vec<COMMAND_ACK_DATA>,
     pub statustext: Vec<String>,
+    pub target: Option<POSITION_TARGET_LOCAL_NED_DATA>,
     /// Every message, in order of arrival (id, plant ms when it has one).
     pub count: std::collections::HashMap<u32, usize>,
 }
@@ -55,6 +56,7 @@ impl GcsClient {
                         MavMessage::HEARTBEAT(hb) => h.heartbeat = Some(hb),
                         MavMessage::LOCAL_POSITION_NED(p) => h.position = Some(p),
                         MavMessage::COMMAND_ACK(a) => h.acks.push(a),
+                        MavMessage::POSITION_TARGET_LOCAL_NED(t) => h.target = Some(t),
                         MavMessage::STATUSTEXT(t) => {
                             let s: String = t.text.iter().take_while(|b| **b != 0).map(|b| *b as char).collect();
                             h.statustext.push(s);

@@ -107,3 +107,163 @@ async fn realtime_100hz_for_10s_reaches_the_target() {
     drop(gcs);
     rig.stop().await;
 }
+
+use mavlink::dialects::common::{MavCmd, MavModeFlag, MavResult};
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn two_clients_on_one_port_get_their_own_acks() {
+    let rig = Rig::start(Pacing::Lockstep { speed: 1.0 }, EmulatorConfig::default(), DaemonOptions::default()).await;
+    let mut a = GcsClient::connect(rig.gcs_addr).await.unwrap();
+    let mut b = GcsClient::connect(rig.gcs_addr).await.unwrap();
+    b.compid = 191;
+    assert!(a.wait_for(Duration::from_secs(5), |h| h.heartbeat.is_some()).await);
+    assert!(b.wait_for(Duration::from_secs(5), |h| h.heartbeat.is_some()).await);
+    let ra = a.command(MavCmd::MAV_CMD_REQUEST_MESSAGE, [148.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]).await;
+    let rb = b.command(MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL, [30.0, 50_000.0, 0.0, 0.0, 0.0, 0.0, 0.0]).await;
+    assert_eq!(ra, Some(MavResult::MAV_RESULT_ACCEPTED));
+    assert_eq!(rb, Some(MavResult::MAV_RESULT_ACCEPTED));
+    tokio::time::sleep(Duration::from_millis(200)).await;
+    let (ha, hb) = (a.snapshot(), b.snapshot());
+    assert!(
+        ha.acks.iter().all(|x| x.command == MavCmd::MAV_CMD_REQUEST_MESSAGE && x.target_component == 190),
+        "{:?}",
+        ha.acks
+    );
+    assert!(
+        hb.acks.iter().all(|x| x.command == MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL && x.target_component == 191),
+        "{:?}",
+        hb.acks
+    );
+    // both get the telemetry
+    assert!(ha.count.get(&0).copied().unwrap_or(0) >= 1 && hb.count.get(&0).copied().unwrap_or(0) >= 1);
+    drop((a, b));
+    rig.stop().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn stream_loss_holds_bad_targets_are_refused_and_disarm_cuts_thrust() {
+    let mut rig =
+        Rig::start(Pacing::Lockstep { speed: 2.0 }, EmulatorConfig::default(), DaemonOptions::default()).await;
+    let mut gcs = GcsClient::connect(rig.gcs_addr).await.unwrap();
+    assert!(arm_and_offboard(&mut gcs, [2.0, 3.0]).await);
+    for _ in 0..20 {
+        gcs.target([2.0, 3.0], None, None).await;
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    }
+    // NaN, infinite and absurd targets: refused, the echoed target unchanged
+    for p in [[f32::NAN, 3.0], [f32::INFINITY, 3.0], [1.0e7, 3.0]] {
+        gcs.target(p, None, None).await;
+        tokio::time::sleep(Duration::from_millis(50)).await;
+        gcs.target([2.0, 3.0], None, None).await;
+    }
+    tokio::time::sleep(Duration::from_millis(300)).await;
+    let t = gcs.snapshot().target.expect("target echoed");
+    assert_eq!((t.x, t.z), (2.0, -3.0));
+    assert!(gcs.snapshot().statustext.iter().any(|s| s.contains("refused")));
+    // stop streaming: within the 1 s loss timeout (+ one heartbeat) the vehicle holds
+    let hold = planar_offboard::vehicle::Mode::Hold.custom_mode();
+    let stopped = tokio::time::Instant::now();
+    assert!(
+        gcs.wait_for(Duration::from_secs(3), |h| h.heartbeat.as_ref().is_some_and(|hb| hb.custom_mode == hold)).await
+    );
+    assert!(stopped.elapsed() < Duration::from_millis(2100), "{:?}", stopped.elapsed());
+    assert!(gcs.snapshot().statustext.iter().any(|s| s.contains("lost")));
+    // forced disarm in flight: zero thrust from the next setpoints on
+    while rig.records.try_recv().is_ok() {}
+    let r = gcs.command(MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, [0.0, 21196.0, 0.0, 0.0, 0.0, 0.0, 0.0]).await;
+    assert_eq!(r, Some(MavResult::MAV_RESULT_ACCEPTED));
+    while rig.records.try_recv().is_ok() {}
+    tokio::time::sleep(Duration::from_millis(200)).await;
+    let after: Vec<Record> = std::iter::from_fn(|| rig.records.try_recv().ok()).collect();
+    assert!(after.len() > 5);
+    // The first record may be the step whose setpoint was already on its way
+    // when the disarm arrived; every setpoint computed after it is zero.
+    assert!(
+        after.iter().skip(1).all(|r| r.input.thrust == 0.0),
+        "thrust after disarm: {:?}",
+        after.iter().map(|r| r.input.thrust).collect::<Vec<_>>()
+    );
+    assert!(
+        gcs.wait_for(Duration::from_secs(2), |h| h
+            .heartbeat
+            .as_ref()
+            .is_some_and(|hb| !hb.base_mode.contains(MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED)))
+            .await
+    );
+    drop(gcs);
+    rig.stop().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn arming_is_refused_without_plant_state() {
+    // A plant address where nothing listens.
+    let dead = std::net::UdpSocket::bind("127.0.0.1:0").unwrap().local_addr().unwrap();
+    let (stop, stop_rx) = watch::channel(false);
+    let opts = DaemonOptions {
+        gcs: vec![Address::UdpIn("127.0.0.1:0".into())],
+        plant: Address::UdpOut(dead.to_string()),
+        ..Default::default()
+    };
+    let (dtx, drx) = oneshot::channel::<Ready>();
+    let d = tokio::spawn(run(opts, stop_rx, Some(dtx)));
+    let ready = drx.await.unwrap();
+    let mut gcs = GcsClient::connect(ready.gcs[0].unwrap()).await.unwrap();
+    assert!(gcs.wait_for(Duration::from_secs(3), |h| h.heartbeat.is_some()).await);
+    let r = gcs.command(MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]).await;
+    assert_eq!(r, Some(MavResult::MAV_RESULT_DENIED));
+    assert!(gcs.snapshot().statustext.iter().any(|s| s.contains("no fresh plant state")));
+    let _ = stop.send(true);
+    d.await.unwrap().unwrap();
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn lockstep_over_a_socat_serial_pair_reaches_the_target() {
+    let dir = tempfile::tempdir().unwrap();
+    let (a, b) = (dir.path().join("plant"), dir.path().join("daemon"));
+    let mut socat = std::process::Command::new("socat")
+        .arg(format!("pty,raw,echo=0,link={}", a.display()))
+        .arg(format!("pty,raw,echo=0,link={}", b.display()))
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .expect("socat (installed by .ci/run) makes the serial pair");
+    struct Kill(std::process::Child);
+    impl Drop for Kill {
+        fn drop(&mut self) {
+            let _ = self.0.kill();
+            let _ = self.0.wait();
+        }
+    }
+    for _ in 0..100 {
+        if a.exists() && b.exists() {
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let _guard = Kill(std::mem::replace(&mut socat, std::process::Command::new("true").spawn().unwrap()));
+    let (stop, stop_rx) = watch::channel(false);
+    let (rec_tx, mut records) = mpsc::unbounded_channel();
+    let e = tokio::spawn(serve(
+        EmulatorConfig::default(),
+        Address::Serial { path: a.display().to_string(), baud: 921_600 },
+        Pacing::Lockstep { speed: 0.0 },
+        stop_rx.clone(),
+        Some(rec_tx),
+        None,
+    ));
+    let opts = DaemonOptions {
+        gcs: vec![Address::UdpIn("127.0.0.1:0".into())],
+        plant: Address::Serial { path: b.display().to_string(), baud: 921_600 },
+        ..Default::default()
+    };
+    let (dtx, drx) = oneshot::channel::<Ready>();
+    let d = tokio::spawn(run(opts, stop_rx, Some(dtx)));
+    let ready = drx.await.unwrap();
+    let mut gcs = GcsClient::connect(ready.gcs[0].unwrap()).await.unwrap();
+    let (ok, seen) = fly_to_10_5(&mut gcs, &mut records, Duration::from_secs(40)).await;
+    let last = seen.last().expect("plant ran over serial");
+    assert!(ok, "not within 5 cm: last {:?} at t={}", last.x, last.t);
+    let _ = stop.send(true);
+    drop(gcs);
+    let _ = tokio::time::timeout(Duration::from_secs(5), e).await;
+    let _ = tokio::time::timeout(Duration::from_secs(5), d).await;
+}
