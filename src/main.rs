@@ -198,14 +198,17 @@ fn main() -> Result<()> {
             rt.block_on(async move {
                 let (stop, stop_rx) = tokio::sync::watch::channel(false);
                 tracing::info!("planar-offboard run: gcs {:?}, plant {:?}", opts.gcs, opts.plant);
-                let daemon = tokio::spawn(planar_offboard::daemon::run(opts, stop_rx, None));
+                let mut daemon = tokio::spawn(planar_offboard::daemon::run(opts, stop_rx, None));
                 tokio::select! {
-                    r = daemon => return r?,
+                    r = &mut daemon => return r?,
                     _ = shutdown_signal() => {}
                 }
+                tracing::info!("signal: zeroing thrust and flushing logs");
                 let _ = stop.send(true);
                 // the daemon zeroes thrust and flushes its log before it returns
-                tokio::time::sleep(std::time::Duration::from_millis(200)).await;
+                tokio::time::timeout(std::time::Duration::from_secs(5), daemon)
+                    .await
+                    .context("daemon did not stop")???;
                 Ok::<(), anyhow::Error>(())
             })?;
         }

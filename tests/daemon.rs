@@ -98,6 +98,19 @@ async fn lockstep_udp_reaches_the_target() {
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn lockstep_at_250hz_reaches_the_target() {
+    let emu = EmulatorConfig { dt: 0.004, ..Default::default() };
+    let mut rig = Rig::start(Pacing::Lockstep { speed: 0.0 }, emu, DaemonOptions::default()).await;
+    let mut gcs = GcsClient::connect(rig.gcs_addr).await.unwrap();
+    let (ok, seen) = fly_to_10_5(&mut gcs, &mut rig.records, Duration::from_secs(30)).await;
+    let last = seen.last().expect("plant ran");
+    assert!(ok, "not within 5 cm: last {:?} at t={}", last.x, last.t);
+    assert!(seen.windows(2).all(|w| ((w[1].t - w[0].t) - 0.004).abs() < 1e-9));
+    drop(gcs);
+    rig.stop().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn realtime_100hz_for_10s_reaches_the_target() {
     let mut rig = Rig::start(Pacing::RealTime, EmulatorConfig::default(), DaemonOptions::default()).await;
     let mut gcs = GcsClient::connect(rig.gcs_addr).await.unwrap();

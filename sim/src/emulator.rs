@@ -8,7 +8,10 @@ use crate::model::{External, Held, Input, PlanarParams, State};
 use crate::ned;
 use crate::wire::{encode, Address};
 use crate::DormandPrince;
-use mavlink::dialects::common::{MavAutopilot, MavMessage, MavModeFlag, MavState, MavType, HEARTBEAT_DATA};
+use mavlink::dialects::common::{
+    MavAutopilot, MavLandedState, MavMessage, MavModeFlag, MavState, MavType, MavVtolState, EXTENDED_SYS_STATE_DATA,
+    HEARTBEAT_DATA,
+};
 use mavlink::MavHeader;
 use std::time::{Duration, Instant};
 use tokio::sync::{mpsc, watch};
@@ -86,6 +89,18 @@ impl Emulator {
             }
             _ => None,
         }
+    }
+
+    /// Whether the vehicle rests on the ground, as EXTENDED_SYS_STATE.
+    pub fn landed_message(&self) -> MavMessage {
+        MavMessage::EXTENDED_SYS_STATE(EXTENDED_SYS_STATE_DATA {
+            vtol_state: MavVtolState::MAV_VTOL_STATE_UNDEFINED,
+            landed_state: if self.landed {
+                MavLandedState::MAV_LANDED_STATE_ON_GROUND
+            } else {
+                MavLandedState::MAV_LANDED_STATE_IN_AIR
+            },
+        })
     }
 
     /// Cut the motors (setpoint stream lost).
@@ -185,6 +200,7 @@ pub async fn serve(
         }
         if Instant::now() >= next_heartbeat {
             link.send(None, &send(&heartbeat)).await;
+            link.send(None, &send(&emu.landed_message())).await;
             next_heartbeat += Duration::from_secs(1);
         }
         let state = emu.state_message();
