@@ -1,12 +1,17 @@
 #!/usr/bin/env bash
 # The project's test command (README, .ci/run): every Rust test of the
-# workspace, then one summary line over all test binaries.
+# workspace, then the Python tests (pytest, in .venv, made when missing),
+# then one summary line over all of them.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 log=$(mktemp)
 trap 'rm -f "$log"' EXIT
 status=0
 cargo test --workspace --all-targets --locked 2>&1 | tee "$log" || status=$?
+cargo build --workspace --bins --locked
+[ -x .venv/bin/python ] && .venv/bin/python -c "import pymavlink, pytest, matplotlib" 2>/dev/null || scripts/setup-python.sh
+PLANAR_BIN_DIR="$PWD/target/debug" .venv/bin/python -m pytest -q tests/python 2>&1 | tee -a "$log" || status=$?
 awk '/^test result:/ { for (i = 1; i <= NF; i++) { if ($(i+1) ~ /^passed/) p += $i; if ($(i+1) ~ /^failed/) f += $i } }
+     /^[0-9]+ (passed|failed)/ || / passed in / || / failed in / { for (i = 1; i <= NF; i++) { if ($(i+1) ~ /^passed/) p += $i; if ($(i+1) ~ /^failed/) f += $i } }
      END { printf "tests: %d passed, %d failed\n", p, f }' "$log"
 exit "$status"

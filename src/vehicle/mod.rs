@@ -320,6 +320,20 @@ impl Vehicle {
         }
     }
 
+    fn mission_unsupported(&mut self, peer: PeerId, h: &MavHeader, mission_type: MavMissionType) -> Out {
+        self.say(MavSeverity::MAV_SEVERITY_WARNING, "Missions are not supported yet");
+        Out {
+            dest: Dest::Peer(peer),
+            msg: MavMessage::MISSION_ACK(MISSION_ACK_DATA {
+                target_system: h.system_id as u8,
+                target_component: h.component_id,
+                mavtype: MavMissionResult::MAV_MISSION_UNSUPPORTED,
+                mission_type,
+                opaque_id: 0,
+            }),
+        }
+    }
+
     fn for_us(&self, system: u8, component: u8) -> bool {
         (system == 0 || system == self.cfg.sysid) && (component == 0 || component == self.cfg.compid)
     }
@@ -347,6 +361,17 @@ impl Vehicle {
             }
             MavMessage::SET_POSITION_TARGET_LOCAL_NED(s) if self.for_us(s.target_system, s.target_component) => {
                 self.offboard(s, now);
+            }
+            // Missions are not implemented yet: every mission-protocol request
+            // is answered UNSUPPORTED (never silence, so tools fail fast).
+            MavMessage::MISSION_COUNT(m) if self.for_us(m.target_system, m.target_component) => {
+                out.push(self.mission_unsupported(peer, h, m.mission_type));
+            }
+            MavMessage::MISSION_REQUEST_LIST(m) if self.for_us(m.target_system, m.target_component) => {
+                out.push(self.mission_unsupported(peer, h, m.mission_type));
+            }
+            MavMessage::MISSION_CLEAR_ALL(m) if self.for_us(m.target_system, m.target_component) => {
+                out.push(self.mission_unsupported(peer, h, m.mission_type));
             }
             _ => {}
         }

@@ -271,3 +271,20 @@ fn landing_from_speed_brakes_smoothly() {
     assert!(max_tilt_after_land < 0.7, "braking tilt {max_tilt_after_land}");
     assert!(!v.armed() && emu.landed);
 }
+
+#[test]
+fn missions_are_answered_unsupported() {
+    let mut v = vehicle();
+    let msg = MavMessage::MISSION_COUNT(MISSION_COUNT_DATA {
+        count: 3,
+        target_system: 1,
+        target_component: 1,
+        ..Default::default()
+    });
+    let out = v.on_gcs(GCS, &hdr(), &msg, 0.0);
+    let ack = out.iter().find_map(|o| match &o.msg {
+        MavMessage::MISSION_ACK(a) => Some((o.dest, a.mavtype, a.target_system)),
+        _ => None,
+    });
+    assert_eq!(ack, Some((Dest::Peer(GCS), MavMissionResult::MAV_MISSION_UNSUPPORTED, 255)));
+}
