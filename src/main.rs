@@ -49,6 +49,9 @@ struct RunArgs {
     /// QP solver.
     #[arg(long, default_value = "exact")]
     solver: SolverKind,
+    /// Offboard target stream loss timeout (s), PX4's COM_OF_LOSS_T.
+    #[arg(long, default_value_t = 1.0)]
+    offboard_loss_timeout: f64,
 }
 
 #[derive(Args)]
@@ -194,6 +197,11 @@ fn main() -> Result<()> {
                 opts.gcs = a.gcs;
             }
             opts.vehicle.sysid = a.sysid;
+            anyhow::ensure!(
+                a.offboard_loss_timeout.is_finite() && (0.1..=60.0).contains(&a.offboard_loss_timeout),
+                "--offboard-loss-timeout must be in [0.1, 60] s"
+            );
+            opts.vehicle.offboard_loss_timeout = a.offboard_loss_timeout;
             let rt = tokio::runtime::Runtime::new()?;
             rt.block_on(async move {
                 let (stop, stop_rx) = tokio::sync::watch::channel(false);
