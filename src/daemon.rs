@@ -25,6 +25,8 @@ pub struct DaemonOptions {
     pub gcs: Vec<Address>,
     pub plant: Address,
     pub tlog: Option<PathBuf>,
+    /// Parameters kept across restarts (`NAME = value` lines, written atomically).
+    pub params: Option<PathBuf>,
 }
 
 impl Default for DaemonOptions {
@@ -36,6 +38,7 @@ impl Default for DaemonOptions {
             gcs: vec![Address::UdpIn("127.0.0.1:14550".into())],
             plant: Address::UdpOut("127.0.0.1:4560".into()),
             tlog: None,
+            params: None,
         }
     }
 }
@@ -90,7 +93,17 @@ pub async fn run(
         }),
         None => None,
     };
-    let mut vehicle = Vehicle::new(opts.config, opts.vehicle, opts.solver);
+    let (mut config, mut vcfg) = (opts.config, opts.vehicle);
+    if let Some(p) = &opts.params {
+        if p.exists() {
+            let text =
+                std::fs::read_to_string(p).map_err(|e| anyhow::anyhow!("cannot read params {}: {e}", p.display()))?;
+            crate::vehicle::params::apply_text(&text, &mut config, &mut vcfg)
+                .map_err(|e| anyhow::anyhow!("params {}: {e}", p.display()))?;
+            tracing::info!("parameters loaded from {}", p.display());
+        }
+    }
+    let mut vehicle = Vehicle::new(config, vcfg, opts.solver);
     let header =
         |seq: u8| MavHeader { system_id: opts.vehicle.sysid as u32, component_id: opts.vehicle.compid, sequence: seq };
     let mut seqs = vec![0u8; links.len()];
@@ -161,6 +174,11 @@ pub async fn run(
                 route!(outs);
             }
         }
+        if let (Some(path), Some(text)) = (&opts.params, vehicle.take_changed_params()) {
+            if let Err(e) = write_atomically(path, &text) {
+                tracing::error!("cannot save parameters to {}: {e}", path.display());
+            }
+        }
     }
     // Thrust to zero first.
     let zero = ned::actuator_controls(Input::ZERO, &opts.config.model, last_plant_time, false, opts.vehicle.lockstep);
@@ -170,4 +188,16 @@ pub async fn run(
     }
     tracing::info!("daemon stopped: thrust zeroed, logs flushed");
     Ok(())
+}
+
+/// Write `text` to `path` through a temporary file and a rename, so that a
+/// crash never leaves a half-written file.
+pub fn write_atomically(path: &std::path::Path, text: &str) -> std::io::Result<()> {
+    let tmp = path.with_extension("tmp");
+    {
+        let mut f = std::fs::File::create(&tmp)?;
+        f.write_all(text.as_bytes())?;
+        f.sync_all()?;
+    }
+    std::fs::rename(&tmp, path)
 }

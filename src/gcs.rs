@@ -17,6 +17,8 @@ pub struct Heard {
     pub acks: Vec<COMMAND_ACK_DATA>,
     pub statustext: Vec<String>,
     pub target: Option<POSITION_TARGET_LOCAL_NED_DATA>,
+    /// PARAM_VALUEs heard, by name.
+    pub params: std::collections::HashMap<String, f32>,
     /// Every message, in order of arrival (id, plant ms when it has one).
     pub count: std::collections::HashMap<u32, usize>,
 }
@@ -57,6 +59,10 @@ impl GcsClient {
                         MavMessage::LOCAL_POSITION_NED(p) => h.position = Some(p),
                         MavMessage::COMMAND_ACK(a) => h.acks.push(a),
                         MavMessage::POSITION_TARGET_LOCAL_NED(t) => h.target = Some(t),
+                        MavMessage::PARAM_VALUE(p) => {
+                            let name: String = p.param_id.iter().take_while(|b| **b != 0).map(|b| *b as char).collect();
+                            h.params.insert(name, p.param_value);
+                        }
                         MavMessage::STATUSTEXT(t) => {
                             let s: String = t.text.iter().take_while(|b| **b != 0).map(|b| *b as char).collect();
                             h.statustext.push(s);

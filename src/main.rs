@@ -52,6 +52,9 @@ struct RunArgs {
     /// Offboard target stream loss timeout (s), PX4's COM_OF_LOSS_T.
     #[arg(long, default_value_t = 1.0)]
     offboard_loss_timeout: f64,
+    /// Keep MAVLink parameters across restarts in this file (loaded at start, saved on change).
+    #[arg(long)]
+    params: Option<PathBuf>,
 }
 
 #[derive(Args)]

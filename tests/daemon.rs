@@ -280,3 +280,51 @@ async fn lockstep_over_a_socat_serial_pair_reaches_the_target() {
     let _ = tokio::time::timeout(Duration::from_secs(5), e).await;
     let _ = tokio::time::timeout(Duration::from_secs(5), d).await;
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn parameters_persist_across_restarts() {
+    use mavlink::dialects::common::{MavMessage, MavParamType, PARAM_SET_DATA};
+    let dir = tempfile::tempdir().unwrap();
+    let file = dir.path().join("params.txt");
+    for round in 0..2 {
+        let dead = std::net::UdpSocket::bind("127.0.0.1:0").unwrap().local_addr().unwrap();
+        let (stop, stop_rx) = watch::channel(false);
+        let opts = DaemonOptions {
+            gcs: vec![Address::UdpIn("127.0.0.1:0".into())],
+            plant: Address::UdpOut(dead.to_string()),
+            params: Some(file.clone()),
+            ..Default::default()
+        };
+        let (dtx, drx) = oneshot::channel::<Ready>();
+        let d = tokio::spawn(run(opts, stop_rx, Some(dtx)));
+        let ready = drx.await.unwrap();
+        let mut gcs = GcsClient::connect(ready.gcs[0].unwrap()).await.unwrap();
+        assert!(gcs.wait_for(Duration::from_secs(3), |h| h.heartbeat.is_some()).await);
+        if round == 0 {
+            gcs.send(&MavMessage::PARAM_SET(PARAM_SET_DATA {
+                param_value: 7.5,
+                target_system: 1,
+                target_component: 1,
+                param_id: "CLF_K1".into(),
+                param_type: MavParamType::MAV_PARAM_TYPE_REAL32,
+            }))
+            .await;
+            assert!(gcs.wait_for(Duration::from_secs(2), |h| h.params.get("CLF_K1") == Some(&7.5)).await);
+        } else {
+            // the restarted daemon loaded it
+            gcs.send(&MavMessage::PARAM_REQUEST_READ(mavlink::dialects::common::PARAM_REQUEST_READ_DATA {
+                param_index: -1,
+                target_system: 1,
+                target_component: 1,
+                param_id: "CLF_K1".into(),
+            }))
+            .await;
+            assert!(gcs.wait_for(Duration::from_secs(2), |h| h.params.get("CLF_K1") == Some(&7.5)).await);
+        }
+        let _ = stop.send(true);
+        d.await.unwrap().unwrap();
+        let text = std::fs::read_to_string(&file).unwrap();
+        assert!(text.contains("CLF_K1 = 7.5"), "round {round}: {text}");
+        assert!(!dir.path().join("params.tmp").exists());
+    }
+}

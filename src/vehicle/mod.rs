@@ -8,6 +8,7 @@
 
 pub mod guidance;
 pub mod modes;
+pub mod params;
 
 use crate::config::Config;
 use crate::control::estimator::{estimate, FilterState};
@@ -39,7 +40,7 @@ pub struct Out {
 }
 
 /// Ground-station-side settings (wall-clock rules).
-#[derive(Debug, Clone, Copy)]
+#[derive(Debug, Clone, Copy, PartialEq)]
 pub struct VehicleConfig {
     pub sysid: u8,
     pub compid: u8,
@@ -127,6 +128,8 @@ pub struct Vehicle {
     status: VecDeque<(MavSeverity, String)>,
     /// Plants without ODOMETRY: the last ATTITUDE, paired with the next LOCAL_POSITION_NED.
     last_attitude: Option<ATTITUDE_DATA>,
+    /// Parameters changed since the shell last saved them.
+    params_dirty: bool,
 }
 
 fn statustext(sev: MavSeverity, text: &str) -> MavMessage {
@@ -135,6 +138,10 @@ fn statustext(sev: MavSeverity, text: &str) -> MavMessage {
         *b = c;
     }
     MavMessage::STATUSTEXT(STATUSTEXT_DATA { severity: sev, text: bytes.into(), id: 0, chunk_seq: 0 })
+}
+
+fn param_name(id: &mavlink::types::CharArray<16>) -> String {
+    id.iter().take_while(|b| **b != 0).map(|b| *b as char).collect()
 }
 
 fn v2(x: f32, z: f32) -> Vector2<f64> {
@@ -165,6 +172,7 @@ impl Vehicle {
             qp_time_us: 0.0,
             status: VecDeque::new(),
             last_attitude: None,
+            params_dirty: false,
         }
     }
 
@@ -320,6 +328,42 @@ impl Vehicle {
         }
     }
 
+    fn param_value(&self, i: usize) -> MavMessage {
+        MavMessage::PARAM_VALUE(PARAM_VALUE_DATA {
+            param_value: params::get(i, &self.config, &self.cfg) as f32,
+            param_count: params::PARAMS.len() as u16,
+            param_index: i as u16,
+            param_id: params::PARAMS[i].name.into(),
+            param_type: MavParamType::MAV_PARAM_TYPE_REAL32,
+        })
+    }
+
+    /// Set parameter `i`; accepted values take effect at the next control step.
+    pub fn set_param(&mut self, i: usize, value: f64) -> Result<(), params::ParamError> {
+        let (mut c, mut v) = (self.config, self.cfg);
+        params::set(i, value, &mut c, &mut v)?;
+        self.apply_config(c, v);
+        Ok(())
+    }
+
+    /// Replace the whole configuration (validated by the caller).
+    pub fn apply_config(&mut self, c: Config, v: VehicleConfig) {
+        if c == self.config && v == self.cfg {
+            return;
+        }
+        self.config = c;
+        self.cfg = v;
+        self.cascade.set_config(c.model, c.controller);
+        self.guidance.limits = PathLimits::from_config(&c);
+        self.params_dirty = true;
+    }
+
+    /// The parameters as `NAME = value` text when they changed since the
+    /// last call (for `--params FILE`).
+    pub fn take_changed_params(&mut self) -> Option<String> {
+        std::mem::take(&mut self.params_dirty).then(|| params::to_text(&self.config, &self.cfg))
+    }
+
     fn mission_unsupported(&mut self, peer: PeerId, h: &MavHeader, mission_type: MavMissionType) -> Out {
         self.say(MavSeverity::MAV_SEVERITY_WARNING, "Missions are not supported yet");
         Out {
@@ -361,6 +405,36 @@ impl Vehicle {
             }
             MavMessage::SET_POSITION_TARGET_LOCAL_NED(s) if self.for_us(s.target_system, s.target_component) => {
                 self.offboard(s, now);
+            }
+            MavMessage::PARAM_REQUEST_LIST(m) if self.for_us(m.target_system, m.target_component) => {
+                out.extend((0..params::PARAMS.len()).map(|i| Out { dest: Dest::Peer(peer), msg: self.param_value(i) }));
+            }
+            MavMessage::PARAM_REQUEST_READ(m) if self.for_us(m.target_system, m.target_component) => {
+                let i = if m.param_index >= 0 {
+                    Some(m.param_index as usize).filter(|&i| i < params::PARAMS.len())
+                } else {
+                    params::index_of(&param_name(&m.param_id))
+                };
+                match i {
+                    Some(i) => out.push(Out { dest: Dest::Peer(peer), msg: self.param_value(i) }),
+                    None => self.say(
+                        MavSeverity::MAV_SEVERITY_WARNING,
+                        format!("Unknown parameter {}", param_name(&m.param_id)),
+                    ),
+                }
+            }
+            MavMessage::PARAM_SET(m) if self.for_us(m.target_system, m.target_component) => {
+                let name = param_name(&m.param_id);
+                match params::index_of(&name) {
+                    Some(i) => {
+                        if let Err(e) = self.set_param(i, m.param_value as f64) {
+                            self.say(MavSeverity::MAV_SEVERITY_WARNING, format!("Param refused: {e}"));
+                        }
+                        // Always the value now in force (the old one when refused), to everyone.
+                        out.push(Out { dest: Dest::AllGcs, msg: self.param_value(i) });
+                    }
+                    None => self.say(MavSeverity::MAV_SEVERITY_WARNING, format!("Unknown parameter {name}")),
+                }
             }
             // Missions are not implemented yet: every mission-protocol request
             // is answered UNSUPPORTED (never silence, so tools fail fast).

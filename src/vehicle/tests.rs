@@ -1,5 +1,6 @@
 //! Unit tests of the vehicle state machine (no sockets: events in, frames out).
 
+use super::params;
 use super::*;
 
 const GCS: PeerId = 7;
@@ -287,4 +288,97 @@ fn missions_are_answered_unsupported() {
         _ => None,
     });
     assert_eq!(ack, Some((Dest::Peer(GCS), MavMissionResult::MAV_MISSION_UNSUPPORTED, 255)));
+}
+
+fn param_set(v: &mut Vehicle, name: &str, value: f32, now: f64) -> (f32, Vec<Out>) {
+    let msg = MavMessage::PARAM_SET(PARAM_SET_DATA {
+        param_value: value,
+        target_system: 1,
+        target_component: 1,
+        param_id: name.into(),
+        param_type: MavParamType::MAV_PARAM_TYPE_REAL32,
+    });
+    let out = v.on_gcs(GCS, &hdr(), &msg, now);
+    let val = out
+        .iter()
+        .find_map(|o| match &o.msg {
+            MavMessage::PARAM_VALUE(p) if param_name(&p.param_id) == name => Some(p.param_value),
+            _ => None,
+        })
+        .expect("PARAM_SET is always answered with PARAM_VALUE");
+    (val, out)
+}
+
+#[test]
+fn parameters_list_read_set_and_refuse() {
+    let mut v = vehicle();
+    let out = v.on_gcs(
+        GCS,
+        &hdr(),
+        &MavMessage::PARAM_REQUEST_LIST(PARAM_REQUEST_LIST_DATA { target_system: 1, target_component: 1 }),
+        0.0,
+    );
+    let values: Vec<&PARAM_VALUE_DATA> = out
+        .iter()
+        .filter_map(|o| match &o.msg {
+            MavMessage::PARAM_VALUE(p) => Some(p),
+            _ => None,
+        })
+        .collect();
+    assert_eq!(values.len(), params::PARAMS.len());
+    assert!(values
+        .iter()
+        .enumerate()
+        .all(|(i, p)| p.param_index as usize == i && p.param_count as usize == values.len()));
+    let (val, _) = param_set(&mut v, "CLF_K1", 9.0, 0.0);
+    assert_eq!(val, 9.0);
+    assert_eq!(v.config.controller.k1, 9.0);
+    for bad in [-1.0f32, f32::NAN, 1e9] {
+        let (val, out) = param_set(&mut v, "CLF_K1", bad, 0.0);
+        assert_eq!(val, 9.0, "refused: the value in force is sent back");
+        assert!(out.iter().any(|o| matches!(&o.msg, MavMessage::STATUSTEXT(_))));
+    }
+    let read = MavMessage::PARAM_REQUEST_READ(PARAM_REQUEST_READ_DATA {
+        param_index: -1,
+        target_system: 1,
+        target_component: 1,
+        param_id: "COM_OF_LOSS_T".into(),
+    });
+    let out = v.on_gcs(GCS, &hdr(), &read, 0.0);
+    assert!(out.iter().any(|o| matches!(&o.msg, MavMessage::PARAM_VALUE(p) if p.param_value == 1.0)));
+    assert_eq!(v.take_changed_params().map(|t| t.contains("CLF_K1 = 9")), Some(true));
+    assert_eq!(v.take_changed_params(), None);
+}
+
+#[test]
+fn a_gain_changed_in_flight_changes_the_response() {
+    // Hold at (0, 5) against a 1 N wind; the disturbance observer (EST_OBS_L)
+    // cancels it. Turning the observer off in flight leaves a steady error.
+    let mut v = vehicle();
+    let mut emu = planar_sim::emulator::Emulator::new(planar_sim::emulator::EmulatorConfig {
+        x0: State::new(0.0, 5.0, 0.0, 0.0, 0.0, 0.0),
+        wind: planar_sim::disturbance::Wind { force: [1.0, 0.0], ..Default::default() },
+        ..Default::default()
+    });
+    let mut now = 0.0;
+    let err_at = |v: &mut Vehicle, emu: &mut planar_sim::emulator::Emulator, steps: usize, now: &mut f64| {
+        for _ in 0..steps {
+            let MavMessage::ODOMETRY(o) = emu.state_message() else { unreachable!() };
+            for out in v.on_plant(&MavMessage::ODOMETRY(o), *now) {
+                if out.dest == Dest::Plant {
+                    emu.apply(&out.msg);
+                }
+            }
+            emu.step();
+            *now += 0.01;
+        }
+        ((emu.x[0]).powi(2) + (emu.x[1] - 5.0).powi(2)).sqrt()
+    };
+    err_at(&mut v, &mut emu, 1, &mut now);
+    cmd(&mut v, MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, ARM, now);
+    let with_observer = err_at(&mut v, &mut emu, 800, &mut now);
+    assert_eq!(param_set(&mut v, "EST_OBS_L", 0.0, now).0, 0.0);
+    let without = err_at(&mut v, &mut emu, 800, &mut now);
+    assert!(with_observer < 2e-3, "{with_observer}");
+    assert!(without > 5.0 * with_observer && without > 5e-3, "with {with_observer} without {without}");
 }
