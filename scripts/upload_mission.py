@@ -2,8 +2,8 @@
 """Upload a QGC WPL 110 (.waypoints) or QGroundControl .plan mission with the
 MAVLink mission protocol (MISSION_COUNT -> MISSION_REQUEST_INT <-> MISSION_ITEM_INT
 -> MISSION_ACK), download it back and compare. Exits 0 only when the download
-equals the upload; a vehicle that answers UNSUPPORTED (missions are not
-implemented in the daemon yet) is reported as such, with exit status 3."""
+equals the upload; a vehicle that answers UNSUPPORTED (missions not
+implemented) is reported as such, with exit status 3."""
 import argparse
 import json
 import sys
@@ -54,7 +54,7 @@ def scaled(item):
     return int(round(item["x"] * k)), int(round(item["y"] * k))
 
 
-def upload(m, items, timeout=5.0):
+def upload(m, items, timeout=5.0, legacy=False):
     m.mav.mission_count_send(m.target_system, m.target_component, len(items), 0)
     deadline = time.time() + timeout
     while time.time() < deadline:
@@ -64,11 +64,18 @@ def upload(m, items, timeout=5.0):
             continue
         if msg.get_type() == "MISSION_ACK":
             return msg.type
+        if msg.seq >= len(items):
+            raise Failure(f"the vehicle asked for item {msg.seq} of {len(items)}")
         it = items[msg.seq]
-        x, y = scaled(it)
-        m.mav.mission_item_int_send(m.target_system, m.target_component, it["seq"], it["frame"], it["command"],
+        if legacy:
+            m.mav.mission_item_send(m.target_system, m.target_component, it["seq"], it["frame"], it["command"],
                                     it["current"], it["autocontinue"], it["param1"], it["param2"], it["param3"],
-                                    it["param4"], x, y, it["z"], 0)
+                                    it["param4"], it["x"], it["y"], it["z"], 0)
+        else:
+            x, y = scaled(it)
+            m.mav.mission_item_int_send(m.target_system, m.target_component, it["seq"], it["frame"], it["command"],
+                                        it["current"], it["autocontinue"], it["param1"], it["param2"], it["param3"],
+                                        it["param4"], x, y, it["z"], 0)
         deadline = time.time() + timeout
     raise Failure("mission upload timed out")
 
@@ -95,12 +102,13 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("file", help="QGC WPL 110 .waypoints or QGroundControl .plan")
     ap.add_argument("--connect", default="udpout:127.0.0.1:14550")
+    ap.add_argument("--legacy", action="store_true", help="upload float MISSION_ITEMs (as pymavlink's mavwp and older tools do)")
     args = ap.parse_args(argv)
     try:
         items = read_items(args.file)
         m = connect(args.connect)
         wait_vehicle(m)
-        result = upload(m, items)
+        result = upload(m, items, legacy=args.legacy)
         if result == mavutil.mavlink.MAV_MISSION_UNSUPPORTED:
             print("the vehicle does not support missions (MISSION_ACK UNSUPPORTED)", file=sys.stderr)
             return EXIT_UNSUPPORTED

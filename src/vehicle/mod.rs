@@ -7,6 +7,7 @@
 //! clock; control runs on plant time (the state's `time_usec`).
 
 pub mod guidance;
+pub mod mission;
 pub mod modes;
 pub mod params;
 
@@ -79,7 +80,7 @@ impl Default for VehicleConfig {
 }
 
 /// Telemetry streams with default intervals (s); 0 = off.
-const STREAMS: [(u32, f64); 8] = [
+const STREAMS: [(u32, f64); 9] = [
     (32, 0.1),   // LOCAL_POSITION_NED
     (30, 0.1),   // ATTITUDE
     (31, 0.1),   // ATTITUDE_QUATERNION
@@ -88,6 +89,7 @@ const STREAMS: [(u32, f64); 8] = [
     (1, 1.0),    // SYS_STATUS
     (242, 2.0),  // HOME_POSITION
     (251, 0.25), // NAMED_VALUE_FLOAT (controller values)
+    (42, 1.0),   // MISSION_CURRENT
 ];
 
 #[derive(Debug, Clone, Copy)]
@@ -130,6 +132,8 @@ pub struct Vehicle {
     last_attitude: Option<ATTITUDE_DATA>,
     /// Parameters changed since the shell last saved them.
     params_dirty: bool,
+    /// The mission protocol endpoint and the stored plan.
+    pub mission: mission::MissionProtocol,
 }
 
 fn statustext(sev: MavSeverity, text: &str) -> MavMessage {
@@ -138,6 +142,21 @@ fn statustext(sev: MavSeverity, text: &str) -> MavMessage {
         *b = c;
     }
     MavMessage::STATUSTEXT(STATUSTEXT_DATA { severity: sev, text: bytes.into(), id: 0, chunk_seq: 0 })
+}
+
+/// (target_system, target_component) of a mission-protocol message.
+fn mission_target(msg: &MavMessage) -> Option<(u8, u8)> {
+    Some(match msg {
+        MavMessage::MISSION_COUNT(m) => (m.target_system, m.target_component),
+        MavMessage::MISSION_REQUEST_LIST(m) => (m.target_system, m.target_component),
+        MavMessage::MISSION_CLEAR_ALL(m) => (m.target_system, m.target_component),
+        MavMessage::MISSION_ITEM_INT(m) => (m.target_system, m.target_component),
+        MavMessage::MISSION_ITEM(m) => (m.target_system, m.target_component),
+        MavMessage::MISSION_REQUEST_INT(m) => (m.target_system, m.target_component),
+        MavMessage::MISSION_REQUEST(m) => (m.target_system, m.target_component),
+        MavMessage::MISSION_ACK(m) => (m.target_system, m.target_component),
+        _ => return None,
+    })
 }
 
 fn param_name(id: &mavlink::types::CharArray<16>) -> String {
@@ -173,6 +192,7 @@ impl Vehicle {
             status: VecDeque::new(),
             last_attitude: None,
             params_dirty: false,
+            mission: mission::MissionProtocol::default(),
         }
     }
 
@@ -364,20 +384,6 @@ impl Vehicle {
         std::mem::take(&mut self.params_dirty).then(|| params::to_text(&self.config, &self.cfg))
     }
 
-    fn mission_unsupported(&mut self, peer: PeerId, h: &MavHeader, mission_type: MavMissionType) -> Out {
-        self.say(MavSeverity::MAV_SEVERITY_WARNING, "Missions are not supported yet");
-        Out {
-            dest: Dest::Peer(peer),
-            msg: MavMessage::MISSION_ACK(MISSION_ACK_DATA {
-                target_system: h.system_id as u8,
-                target_component: h.component_id,
-                mavtype: MavMissionResult::MAV_MISSION_UNSUPPORTED,
-                mission_type,
-                opaque_id: 0,
-            }),
-        }
-    }
-
     fn for_us(&self, system: u8, component: u8) -> bool {
         (system == 0 || system == self.cfg.sysid) && (component == 0 || component == self.cfg.compid)
     }
@@ -436,16 +442,33 @@ impl Vehicle {
                     None => self.say(MavSeverity::MAV_SEVERITY_WARNING, format!("Unknown parameter {name}")),
                 }
             }
-            // Missions are not implemented yet: every mission-protocol request
-            // is answered UNSUPPORTED (never silence, so tools fail fast).
-            MavMessage::MISSION_COUNT(m) if self.for_us(m.target_system, m.target_component) => {
-                out.push(self.mission_unsupported(peer, h, m.mission_type));
+            MavMessage::MISSION_COUNT(_)
+            | MavMessage::MISSION_REQUEST_LIST(_)
+            | MavMessage::MISSION_CLEAR_ALL(_)
+            | MavMessage::MISSION_ITEM_INT(_)
+            | MavMessage::MISSION_ITEM(_)
+            | MavMessage::MISSION_REQUEST_INT(_)
+            | MavMessage::MISSION_REQUEST(_)
+            | MavMessage::MISSION_ACK(_) => {
+                if mission_target(msg).is_some_and(|(s, c)| self.for_us(s, c)) {
+                    let version = self.mission.version;
+                    let sends = self.mission.handle((peer, (h.system_id as u8, h.component_id)), msg, now);
+                    out.extend(sends.into_iter().map(|((p, _), m)| Out { dest: Dest::Peer(p), msg: m }));
+                    if self.mission.version != version {
+                        self.say(
+                            MavSeverity::MAV_SEVERITY_INFO,
+                            format!("Mission: {} items", self.mission.plan().len()),
+                        );
+                        out.push(Out { dest: Dest::AllGcs, msg: self.mission.current_msg() });
+                    }
+                }
             }
-            MavMessage::MISSION_REQUEST_LIST(m) if self.for_us(m.target_system, m.target_component) => {
-                out.push(self.mission_unsupported(peer, h, m.mission_type));
-            }
-            MavMessage::MISSION_CLEAR_ALL(m) if self.for_us(m.target_system, m.target_component) => {
-                out.push(self.mission_unsupported(peer, h, m.mission_type));
+            MavMessage::MISSION_SET_CURRENT(m) if m.target_system == self.cfg.sysid || m.target_system == 0 => {
+                if self.mission.set_current(m.seq) {
+                    out.push(Out { dest: Dest::AllGcs, msg: self.mission.current_msg() });
+                } else {
+                    self.say(MavSeverity::MAV_SEVERITY_WARNING, format!("No mission item {}", m.seq));
+                }
             }
             _ => {}
         }
@@ -520,6 +543,17 @@ impl Vehicle {
                         MAV_RESULT_ACCEPTED
                     }
                     None => MAV_RESULT_UNSUPPORTED,
+                }
+            }
+            MAV_CMD_DO_SET_MISSION_CURRENT => {
+                if !(p[0].is_finite() && p[0] >= 0.0) {
+                    return MAV_RESULT_DENIED;
+                }
+                if self.mission.set_current(p[0] as u16) {
+                    out.push(Out { dest: Dest::AllGcs, msg: self.mission.current_msg() });
+                    MAV_RESULT_ACCEPTED
+                } else {
+                    MAV_RESULT_DENIED
                 }
             }
             MAV_CMD_GET_HOME_POSITION => {
@@ -705,6 +739,8 @@ impl Vehicle {
                 let _ = self.set_mode(Mode::Hold, now);
             }
         }
+        let sends = self.mission.tick(now);
+        out.extend(sends.into_iter().map(|((p, _), m)| Out { dest: Dest::Peer(p), msg: m }));
         if now >= self.next_heartbeat {
             out.push(Out { dest: Dest::AllGcs, msg: self.heartbeat() });
             self.next_heartbeat = if self.next_heartbeat == 0.0 { now + 1.0 } else { self.next_heartbeat + 1.0 };
@@ -843,6 +879,7 @@ impl Vehicle {
                 battery_remaining: -1,
                 ..Default::default()
             }),
+            42 => self.mission.current_msg(),
             251 => return None, // sent as a group by `named_values`
             _ => return None,
         })

@@ -274,20 +274,46 @@ fn landing_from_speed_brakes_smoothly() {
 }
 
 #[test]
-fn missions_are_answered_unsupported() {
+fn mission_upload_goes_through_the_vehicle_and_fences_are_unsupported() {
     let mut v = vehicle();
     let msg = MavMessage::MISSION_COUNT(MISSION_COUNT_DATA {
-        count: 3,
+        count: 1,
         target_system: 1,
         target_component: 1,
         ..Default::default()
     });
     let out = v.on_gcs(GCS, &hdr(), &msg, 0.0);
-    let ack = out.iter().find_map(|o| match &o.msg {
-        MavMessage::MISSION_ACK(a) => Some((o.dest, a.mavtype, a.target_system)),
-        _ => None,
+    assert!(out.iter().any(|o| o.dest == Dest::Peer(GCS)
+        && matches!(&o.msg, MavMessage::MISSION_REQUEST_INT(r) if r.seq == 0 && r.target_system == 255)));
+    let item = MavMessage::MISSION_ITEM_INT(MISSION_ITEM_INT_DATA {
+        seq: 0,
+        command: MavCmd::MAV_CMD_NAV_WAYPOINT,
+        frame: MavFrame::MAV_FRAME_LOCAL_NED,
+        x: 50_000,
+        z: -5.0,
+        target_system: 1,
+        target_component: 1,
+        ..Default::default()
     });
-    assert_eq!(ack, Some((Dest::Peer(GCS), MavMissionResult::MAV_MISSION_UNSUPPORTED, 255)));
+    let out = v.on_gcs(GCS, &hdr(), &item, 0.1);
+    assert!(out
+        .iter()
+        .any(|o| matches!(&o.msg, MavMessage::MISSION_ACK(a) if a.mavtype == MavMissionResult::MAV_MISSION_ACCEPTED)));
+    assert!(out
+        .iter()
+        .any(|o| o.dest == Dest::AllGcs && matches!(&o.msg, MavMessage::MISSION_CURRENT(c) if c.total == 1)));
+    assert_eq!(v.mission.plan().len(), 1);
+    let fence = MavMessage::MISSION_COUNT(MISSION_COUNT_DATA {
+        count: 1,
+        target_system: 1,
+        target_component: 1,
+        mission_type: MavMissionType::MAV_MISSION_TYPE_FENCE,
+        ..Default::default()
+    });
+    let out = v.on_gcs(GCS, &hdr(), &fence, 0.2);
+    assert!(out.iter().any(
+        |o| matches!(&o.msg, MavMessage::MISSION_ACK(a) if a.mavtype == MavMissionResult::MAV_MISSION_UNSUPPORTED)
+    ));
 }
 
 fn param_set(v: &mut Vehicle, name: &str, value: f32, now: f64) -> (f32, Vec<Out>) {

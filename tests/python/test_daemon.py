@@ -80,3 +80,32 @@ def test_tlog_reads_back_in_order(procs, ports, tmp_path):
     # the last frame is the zero-thrust setpoint of the shutdown
     last_sp = [x for x in seen if x.get_type() == "HIL_ACTUATOR_CONTROLS"][-1]
     assert last_sp.controls[3] == 0.0
+
+
+def test_mission_clear_and_set_current(procs, ports):
+    gcs_port, plant_port = ports
+    procs.daemon(gcs_port, plant_port)
+    m = gcs(gcs_port)
+    # upload two items with MISSION_ITEM_INT
+    m.mav.mission_count_send(m.target_system, m.target_component, 2, 0)
+    for _ in range(2):
+        req = m.recv_match(type="MISSION_REQUEST_INT", blocking=True, timeout=3)
+        assert req is not None
+        m.mav.mission_item_int_send(m.target_system, m.target_component, req.seq, A.MAV_FRAME_LOCAL_NED,
+                                    A.MAV_CMD_NAV_WAYPOINT, 0, 1, 0, 0, 0, 0, req.seq * 50000, 0, -5.0, 0)
+    ack = m.recv_match(type="MISSION_ACK", blocking=True, timeout=3)
+    assert ack is not None and ack.type == A.MAV_MISSION_ACCEPTED
+    # set current: the command and MISSION_CURRENT
+    assert mavcommon.command(m, A.MAV_CMD_DO_SET_MISSION_CURRENT, 1) == A.MAV_RESULT_ACCEPTED
+    cur = m.recv_match(type="MISSION_CURRENT", blocking=True, timeout=3)
+    while cur is not None and cur.seq != 1:
+        cur = m.recv_match(type="MISSION_CURRENT", blocking=True, timeout=3)
+    assert cur is not None and cur.total == 2
+    assert mavcommon.command(m, A.MAV_CMD_DO_SET_MISSION_CURRENT, 7) == A.MAV_RESULT_DENIED
+    # clear
+    m.mav.mission_clear_all_send(m.target_system, m.target_component, 0)
+    ack = m.recv_match(type="MISSION_ACK", blocking=True, timeout=3)
+    assert ack is not None and ack.type == A.MAV_MISSION_ACCEPTED
+    m.mav.mission_request_list_send(m.target_system, m.target_component, 0)
+    cnt = m.recv_match(type="MISSION_COUNT", blocking=True, timeout=3)
+    assert cnt is not None and cnt.count == 0
