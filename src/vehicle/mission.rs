@@ -18,6 +18,76 @@ pub const RETRIES: u32 = 5;
 /// Items farther than this from the origin (m, local frames) are refused.
 pub const LOCAL_RANGE: f64 = 5_000.0;
 
+/// Where the plane is: home in geodetic coordinates, the heading of the
+/// vertical plane, and how far off it an item may be.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Geo {
+    /// Home latitude, longitude (deg) and altitude AMSL (m).
+    pub lat: f64,
+    pub lon: f64,
+    pub alt: f64,
+    /// Heading of the plane (deg from north): planar +x points this way.
+    pub heading_deg: f64,
+    /// Largest distance of an item from the plane (m).
+    pub plane_tolerance: f64,
+}
+
+impl Default for Geo {
+    fn default() -> Self {
+        // PX4 SITL's default home.
+        Self { lat: 47.397742, lon: 8.545594, alt: 488.0, heading_deg: 0.0, plane_tolerance: 1.0 }
+    }
+}
+
+const EARTH_RADIUS: f64 = 6_371_000.0;
+
+impl Geo {
+    /// (north, east) of a lat/lon (degE7) relative to home, equirectangular
+    /// (good to millimetres over the few kilometres a planar mission spans).
+    pub fn north_east(&self, lat_e7: i32, lon_e7: i32) -> (f64, f64) {
+        let (lat, lon) = (lat_e7 as f64 * 1e-7, lon_e7 as f64 * 1e-7);
+        let n = (lat - self.lat).to_radians() * EARTH_RADIUS;
+        let e = (lon - self.lon).to_radians() * EARTH_RADIUS * self.lat.to_radians().cos();
+        (n, e)
+    }
+
+    /// degE7 of a (north, east) offset from home (inverse of `north_east`).
+    pub fn lat_lon(&self, n: f64, e: f64) -> (i32, i32) {
+        let lat = self.lat + (n / EARTH_RADIUS).to_degrees();
+        let lon = self.lon + (e / (EARTH_RADIUS * self.lat.to_radians().cos())).to_degrees();
+        ((lat * 1e7).round() as i32, (lon * 1e7).round() as i32)
+    }
+
+    /// (along the plane, off the plane) of a (north, east) offset.
+    pub fn in_plane(&self, n: f64, e: f64) -> (f64, f64) {
+        let (s, c) = self.heading_deg.to_radians().sin_cos();
+        (n * c + e * s, -n * s + e * c)
+    }
+
+    /// An item's planar (x, altitude) and its distance off the plane;
+    /// None for items without a position.
+    pub fn planar(&self, it: &Item) -> Option<(f64, f64, f64)> {
+        #[allow(deprecated)]
+        match it.frame {
+            MavFrame::MAV_FRAME_LOCAL_NED => {
+                let (x, off) = self.in_plane(it.x as f64 * 1e-4, it.y as f64 * 1e-4);
+                Some((x, -(it.z as f64), off))
+            }
+            MavFrame::MAV_FRAME_GLOBAL_RELATIVE_ALT | MavFrame::MAV_FRAME_GLOBAL_RELATIVE_ALT_INT => {
+                let (n, e) = self.north_east(it.x, it.y);
+                let (x, off) = self.in_plane(n, e);
+                Some((x, it.z as f64, off))
+            }
+            MavFrame::MAV_FRAME_GLOBAL | MavFrame::MAV_FRAME_GLOBAL_INT => {
+                let (n, e) = self.north_east(it.x, it.y);
+                let (x, off) = self.in_plane(n, e);
+                Some((x, it.z as f64 - self.alt, off))
+            }
+            _ => None,
+        }
+    }
+}
+
 /// One stored item, in MISSION_ITEM_INT form (local x, y in m × 1e4; global
 /// in degE7).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -94,7 +164,35 @@ impl Item {
         })
     }
 
-    /// Validate; the error is the MISSION_ACK code that names what is wrong.
+    /// Validate against the plane; the error is the MISSION_ACK code that
+    /// names what is wrong.
+    pub fn check_in(&self, geo: &Geo) -> Result<(), MavMissionResult> {
+        self.check()?;
+        if self.has_position() {
+            if let Some((x, _, off)) = geo.planar(self) {
+                if x.abs() > LOCAL_RANGE {
+                    return Err(MavMissionResult::MAV_MISSION_INVALID_PARAM5_X);
+                }
+                if off.abs() > geo.plane_tolerance {
+                    // off the plane (east of it for the default heading north)
+                    return Err(MavMissionResult::MAV_MISSION_INVALID_PARAM6_Y);
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// Whether x, y are a position (not for DO_ commands, RTL, or takeoff/land
+    /// items that leave them zero meaning "here").
+    pub fn has_position(&self) -> bool {
+        match self.command {
+            MavCmd::MAV_CMD_NAV_WAYPOINT | MavCmd::MAV_CMD_NAV_LOITER_TIME | MavCmd::MAV_CMD_NAV_LOITER_UNLIM => true,
+            MavCmd::MAV_CMD_NAV_TAKEOFF | MavCmd::MAV_CMD_NAV_LAND => self.x != 0 || self.y != 0,
+            _ => false,
+        }
+    }
+
+    /// Validate the item on its own; the error is the MISSION_ACK code.
     pub fn check(&self) -> Result<(), MavMissionResult> {
         use MavMissionResult::*;
         if !supported(self.command) {
@@ -203,6 +301,8 @@ pub type Sends = Vec<(Peer, MavMessage)>;
 /// The mission protocol endpoint of the vehicle.
 #[derive(Debug, Clone)]
 pub struct MissionProtocol {
+    /// The plane items are checked against.
+    pub geo: Geo,
     plan: Vec<Item>,
     current: u16,
     state: State,
@@ -212,7 +312,7 @@ pub struct MissionProtocol {
 
 impl Default for MissionProtocol {
     fn default() -> Self {
-        Self { plan: Vec::new(), current: 0, state: State::Idle, version: 0 }
+        Self { geo: Geo::default(), plan: Vec::new(), current: 0, state: State::Idle, version: 0 }
     }
 }
 
@@ -250,6 +350,10 @@ fn request(peer: Peer, seq: u16, legacy: bool) -> (Peer, MavMessage) {
 }
 
 impl MissionProtocol {
+    pub fn new(geo: Geo) -> Self {
+        Self { geo, ..Default::default() }
+    }
+
     pub fn plan(&self) -> &[Item] {
         &self.plan
     }
@@ -266,7 +370,7 @@ impl MissionProtocol {
             return Err((MAX_ITEMS, MavMissionResult::MAV_MISSION_NO_SPACE));
         }
         for (i, it) in items.iter().enumerate() {
-            it.check().map_err(|e| (i, e))?;
+            it.check_in(&self.geo).map_err(|e| (i, e))?;
         }
         self.plan = items;
         self.current = 0;
@@ -379,6 +483,7 @@ impl MissionProtocol {
     }
 
     fn item(&mut self, peer: Peer, item: Option<Item>, seq: u16, legacy_item: bool, now: f64) -> Sends {
+        let geo = self.geo;
         enum Next {
             Ignore,
             Deny,
@@ -396,7 +501,7 @@ impl MissionProtocol {
                     Next::Rerequest(items.len() as u16, *legacy)
                 } else {
                     *legacy = legacy_item;
-                    match item.map(|it| it.check().map(|_| it)) {
+                    match item.map(|it| it.check_in(&geo).map(|_| it)) {
                         None => Next::Fail(MavMissionResult::MAV_MISSION_INVALID_PARAM5_X),
                         Some(Err(code)) => Next::Fail(code),
                         Some(Ok(it)) => {
@@ -490,14 +595,15 @@ impl MissionProtocol {
     }
 
     pub fn current_msg(&self) -> MavMessage {
+        self.current_msg_with(MissionState::MISSION_STATE_NOT_STARTED)
+    }
+
+    /// MISSION_CURRENT with `state` (NO_MISSION whenever the plan is empty).
+    pub fn current_msg_with(&self, state: MissionState) -> MavMessage {
         MavMessage::MISSION_CURRENT(MISSION_CURRENT_DATA {
             seq: self.current,
             total: self.plan.len() as u16,
-            mission_state: if self.plan.is_empty() {
-                MissionState::MISSION_STATE_NO_MISSION
-            } else {
-                MissionState::MISSION_STATE_NOT_STARTED
-            },
+            mission_state: if self.plan.is_empty() { MissionState::MISSION_STATE_NO_MISSION } else { state },
             ..Default::default()
         })
     }

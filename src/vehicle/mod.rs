@@ -8,6 +8,7 @@
 
 pub mod guidance;
 pub mod mission;
+pub mod mission_exec;
 pub mod modes;
 pub mod params;
 
@@ -59,6 +60,8 @@ pub struct VehicleConfig {
     pub target_accel_max: f64,
     /// Set HIL_ACTUATOR_CONTROLS' LOCKSTEP flag.
     pub lockstep: bool,
+    /// Home in geodetic coordinates and the vertical plane (missions).
+    pub geo: mission::Geo,
 }
 
 impl Default for VehicleConfig {
@@ -75,6 +78,7 @@ impl Default for VehicleConfig {
             target_speed_max: 50.0,
             target_accel_max: 50.0,
             lockstep: true,
+            geo: mission::Geo::default(),
         }
     }
 }
@@ -134,6 +138,9 @@ pub struct Vehicle {
     params_dirty: bool,
     /// The mission protocol endpoint and the stored plan.
     pub mission: mission::MissionProtocol,
+    /// Flying the plan (AUTO.MISSION).
+    exec: Option<mission_exec::Executor>,
+    exec_version: u32,
 }
 
 fn statustext(sev: MavSeverity, text: &str) -> MavMessage {
@@ -192,7 +199,9 @@ impl Vehicle {
             status: VecDeque::new(),
             last_attitude: None,
             params_dirty: false,
-            mission: mission::MissionProtocol::default(),
+            mission: mission::MissionProtocol::new(cfg.geo),
+            exec: None,
+            exec_version: 0,
         }
     }
 
@@ -279,6 +288,18 @@ impl Vehicle {
                 let goal = Vector2::new(p.x, self.home.y + self.cfg.takeoff_altitude);
                 self.guidance.go_to_with_speed(goal, t, self.cfg.takeoff_speed);
             }
+            Mode::Mission => {
+                if !self.armed {
+                    self.say(MavSeverity::MAV_SEVERITY_WARNING, "Mission refused: not armed");
+                    return Err(MavResult::MAV_RESULT_DENIED);
+                }
+                if self.mission.plan().is_empty() {
+                    self.say(MavSeverity::MAV_SEVERITY_WARNING, "Mission refused: no mission");
+                    return Err(MavResult::MAV_RESULT_DENIED);
+                }
+                self.exec = Some(mission_exec::Executor::start(self.mission.plan().len(), self.mission.current()));
+                self.exec_version = self.mission.version;
+            }
             Mode::Land => {
                 // Where a smooth stop from the current reference ends, then
                 // straight down to a little below the ground so that the
@@ -292,11 +313,14 @@ impl Vehicle {
                     self.guidance.limits.accel_max * guidance::BRAKE_FRACTION,
                 );
                 let x = if r.v.norm() > guidance::MOVING { stop.end_point().x } else { r.p.x };
-                self.guidance.go_to_with_speed(Vector2::new(x, self.home.y - 0.3), t, self.cfg.land_speed);
+                self.land_at(x, t);
             }
         }
         if self.mode != mode {
             self.say(MavSeverity::MAV_SEVERITY_INFO, format!("Mode {}", mode.name()));
+        }
+        if mode != Mode::Mission {
+            self.exec = None;
         }
         self.mode = mode;
         Ok(())
@@ -358,6 +382,15 @@ impl Vehicle {
         })
     }
 
+    fn mission_current(&self) -> MavMessage {
+        match (&self.exec, self.mode) {
+            (Some(e), Mode::Mission) if !e.finished => {
+                self.mission.current_msg_with(MissionState::MISSION_STATE_ACTIVE)
+            }
+            _ => self.mission.current_msg(),
+        }
+    }
+
     /// Set parameter `i`; accepted values take effect at the next control step.
     pub fn set_param(&mut self, i: usize, value: f64) -> Result<(), params::ParamError> {
         let (mut c, mut v) = (self.config, self.cfg);
@@ -375,6 +408,7 @@ impl Vehicle {
         self.cfg = v;
         self.cascade.set_config(c.model, c.controller);
         self.guidance.limits = PathLimits::from_config(&c);
+        self.mission.geo = v.geo;
         self.params_dirty = true;
     }
 
@@ -394,12 +428,12 @@ impl Vehicle {
         match msg {
             MavMessage::COMMAND_LONG(c) if self.for_us(c.target_system, c.target_component) => {
                 let p = [c.param1, c.param2, c.param3, c.param4, c.param5, c.param6, c.param7];
-                let r = self.command(c.command, p, peer, &mut out, now);
+                let r = self.command(c.command, p, None, peer, &mut out, now);
                 out.push(self.ack(peer, h, c.command, r));
             }
             MavMessage::COMMAND_INT(c) if self.for_us(c.target_system, c.target_component) => {
                 let p = [c.param1, c.param2, c.param3, c.param4, c.x as f32, c.y as f32, c.z];
-                let r = self.command(c.command, p, peer, &mut out, now);
+                let r = self.command(c.command, p, Some((c.x, c.y)), peer, &mut out, now);
                 out.push(self.ack(peer, h, c.command, r));
             }
             MavMessage::SET_MODE(m) if m.target_system == self.cfg.sysid => {
@@ -476,7 +510,15 @@ impl Vehicle {
         out
     }
 
-    fn command(&mut self, cmd: MavCmd, p: [f32; 7], peer: PeerId, out: &mut Vec<Out>, now: f64) -> MavResult {
+    fn command(
+        &mut self,
+        cmd: MavCmd,
+        p: [f32; 7],
+        xy: Option<(i32, i32)>,
+        peer: PeerId,
+        out: &mut Vec<Out>,
+        now: f64,
+    ) -> MavResult {
         use MavCmd::*;
         use MavResult::*;
         if p.iter().take(4).any(|v| v.is_infinite()) {
@@ -544,6 +586,43 @@ impl Vehicle {
                     }
                     None => MAV_RESULT_UNSUPPORTED,
                 }
+            }
+            MAV_CMD_MISSION_START => {
+                if p[0].is_finite() && p[0] >= 0.0 && (p[0] as usize) < self.mission.plan().len() {
+                    self.mission.set_current(p[0] as u16);
+                }
+                match self.set_mode(Mode::Mission, now) {
+                    Ok(()) => MAV_RESULT_ACCEPTED,
+                    Err(r) => r,
+                }
+            }
+            MAV_CMD_DO_SET_HOME => {
+                let mut v = self.cfg;
+                if p[0] >= 0.5 {
+                    // use the current position: home moves to it in the plane
+                    let here = self.position();
+                    self.home = Vector2::new(here.x, self.home.y);
+                } else {
+                    let (lat, lon) = match xy {
+                        Some((x, y)) => (x as f64 * 1e-7, y as f64 * 1e-7),
+                        None => (p[4] as f64, p[5] as f64),
+                    };
+                    if !(lat.is_finite()
+                        && lon.is_finite()
+                        && lat.abs() <= 90.0
+                        && lon.abs() <= 180.0
+                        && p[6].is_finite())
+                    {
+                        return MAV_RESULT_DENIED;
+                    }
+                    v.geo.lat = lat;
+                    v.geo.lon = lon;
+                    v.geo.alt = p[6] as f64;
+                    let c = self.config;
+                    self.apply_config(c, v);
+                }
+                out.push(Out { dest: Dest::AllGcs, msg: self.home_position() });
+                MAV_RESULT_ACCEPTED
             }
             MAV_CMD_DO_SET_MISSION_CURRENT => {
                 if !(p[0].is_finite() && p[0] >= 0.0) {
@@ -685,7 +764,7 @@ impl Vehicle {
         self.estimator = est.with_applied(input);
         self.last_cmd = cmd;
         self.last_input = input;
-        self.mode_logic(x, t, now);
+        let logic = self.mode_logic(x, t, now);
         let mut out = vec![Out {
             dest: Dest::Plant,
             msg: MavMessage::HIL_ACTUATOR_CONTROLS(ned::actuator_controls(
@@ -696,12 +775,72 @@ impl Vehicle {
                 self.cfg.lockstep,
             )),
         }];
+        out.extend(logic);
         out.extend(self.drain_status());
         out
     }
 
-    /// Takeoff completion and landing detection (plant time).
-    fn mode_logic(&mut self, x: State, t: f64, now: f64) {
+    /// Land at `x` (descending from where a smooth stop ends).
+    fn land_at(&mut self, x: f64, t: f64) {
+        self.guidance.at(t);
+        self.guidance.go_to_with_speed(Vector2::new(x, self.home.y - 0.3), t, self.cfg.land_speed);
+    }
+
+    /// Takeoff completion, mission progress and landing detection (plant time).
+    fn mode_logic(&mut self, x: State, t: f64, now: f64) -> Vec<Out> {
+        let mut out = Vec::new();
+        if self.mode == Mode::Mission && self.exec.is_some() && self.mission.version != self.exec_version {
+            self.say(MavSeverity::MAV_SEVERITY_WARNING, "Mission changed in flight: holding");
+            let _ = self.set_mode(Mode::Hold, now);
+        }
+        if let (Mode::Mission, Some(mut exec)) = (self.mode, self.exec.take()) {
+            let pos = Vector2::new(x[0], x[1]);
+            let vel = Vector2::new(x[3], x[4]);
+            let mut landing = false;
+            for a in exec.step(self.mission.plan(), &self.cfg.geo, self.home, pos, vel, t) {
+                match a {
+                    mission_exec::Action::GoTo { goal, speed } => {
+                        let sp = speed.unwrap_or(self.guidance.limits.speed_max);
+                        self.guidance.at(t);
+                        self.guidance.go_to_with_speed(goal, t, sp);
+                    }
+                    mission_exec::Action::Land { x } => {
+                        self.land_at(x, t);
+                        landing = true;
+                    }
+                    mission_exec::Action::Current(seq) => {
+                        self.mission.set_current(seq);
+                        out.push(Out {
+                            dest: Dest::AllGcs,
+                            msg: self.mission.current_msg_with(MissionState::MISSION_STATE_ACTIVE),
+                        });
+                    }
+                    mission_exec::Action::Reached(seq) => {
+                        out.push(Out {
+                            dest: Dest::AllGcs,
+                            msg: MavMessage::MISSION_ITEM_REACHED(MISSION_ITEM_REACHED_DATA { seq }),
+                        });
+                    }
+                    mission_exec::Action::Finished => {
+                        self.say(MavSeverity::MAV_SEVERITY_INFO, "Mission finished: holding");
+                        out.push(Out {
+                            dest: Dest::AllGcs,
+                            msg: self.mission.current_msg_with(MissionState::MISSION_STATE_COMPLETE),
+                        });
+                    }
+                }
+            }
+            let finished = exec.finished;
+            self.exec = Some(exec);
+            if landing {
+                // A land item: the landing logic below takes over (and disarms).
+                self.mode = Mode::Land;
+                self.exec = None;
+                self.say(MavSeverity::MAV_SEVERITY_INFO, "Mode AUTO.LAND");
+            } else if finished {
+                let _ = self.set_mode(Mode::Hold, now);
+            }
+        }
         match self.mode {
             Mode::Takeoff => {
                 if let Some(goal) = self.guidance.goal() {
@@ -727,6 +866,7 @@ impl Vehicle {
             }
             _ => {}
         }
+        out
     }
 
     /// Wall-clock duties: heartbeat, telemetry, offboard loss failsafe.
@@ -784,7 +924,11 @@ impl Vehicle {
     }
 
     fn home_position(&self) -> MavMessage {
+        let g = self.cfg.geo;
         MavMessage::HOME_POSITION(HOME_POSITION_DATA {
+            latitude: (g.lat * 1e7).round() as i32,
+            longitude: (g.lon * 1e7).round() as i32,
+            altitude: (g.alt * 1000.0).round() as i32,
             x: self.home.x as f32,
             z: -self.home.y as f32,
             q: [1.0, 0.0, 0.0, 0.0],
@@ -879,7 +1023,7 @@ impl Vehicle {
                 battery_remaining: -1,
                 ..Default::default()
             }),
-            42 => self.mission.current_msg(),
+            42 => self.mission_current(),
             251 => return None, // sent as a group by `named_values`
             _ => return None,
         })

@@ -6,6 +6,7 @@ pub const PX4_MAIN_OFFBOARD: u32 = 6;
 /// PX4 AUTO sub modes.
 pub const PX4_SUB_TAKEOFF: u32 = 2;
 pub const PX4_SUB_LOITER: u32 = 3;
+pub const PX4_SUB_MISSION: u32 = 4;
 pub const PX4_SUB_LAND: u32 = 6;
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -18,6 +19,8 @@ pub enum Mode {
     Takeoff,
     /// AUTO.LAND: descend, then disarm on the ground.
     Land,
+    /// AUTO.MISSION: fly the stored plan.
+    Mission,
 }
 
 impl Mode {
@@ -27,6 +30,7 @@ impl Mode {
             Mode::Offboard => (PX4_MAIN_OFFBOARD, 0),
             Mode::Takeoff => (PX4_MAIN_AUTO, PX4_SUB_TAKEOFF),
             Mode::Land => (PX4_MAIN_AUTO, PX4_SUB_LAND),
+            Mode::Mission => (PX4_MAIN_AUTO, PX4_SUB_MISSION),
         };
         (main << 16) | (sub << 24)
     }
@@ -38,6 +42,7 @@ impl Mode {
             (PX4_MAIN_AUTO, PX4_SUB_LOITER) => Some(Mode::Hold),
             (PX4_MAIN_AUTO, PX4_SUB_TAKEOFF) => Some(Mode::Takeoff),
             (PX4_MAIN_AUTO, PX4_SUB_LAND) => Some(Mode::Land),
+            (PX4_MAIN_AUTO, PX4_SUB_MISSION) => Some(Mode::Mission),
             _ => None,
         }
     }
@@ -52,6 +57,7 @@ impl Mode {
             Mode::Offboard => "OFFBOARD",
             Mode::Takeoff => "AUTO.TAKEOFF",
             Mode::Land => "AUTO.LAND",
+            Mode::Mission => "AUTO.MISSION",
         }
     }
 }
@@ -64,7 +70,7 @@ mod tests {
     fn px4_packing() {
         assert_eq!(Mode::Offboard.custom_mode(), 6 << 16);
         assert_eq!(Mode::Hold.custom_mode(), (4 << 16) | (3 << 24));
-        for m in [Mode::Hold, Mode::Offboard, Mode::Takeoff, Mode::Land] {
+        for m in [Mode::Hold, Mode::Offboard, Mode::Takeoff, Mode::Land, Mode::Mission] {
             assert_eq!(Mode::from_custom_mode(m.custom_mode()), Some(m));
         }
         assert_eq!(Mode::from_px4(1, 0), None);

@@ -62,6 +62,8 @@ pub static PARAMS: &[ParamDef] = &[
     p!("MIS_TAKEOFF_ALT", "m", 0.5, 1000.0, |c, v| v.takeoff_altitude),
     p!("MPC_TKO_SPEED", "m/s", 0.1, 10.0, |c, v| v.takeoff_speed),
     p!("MPC_LAND_SPEED", "m/s", 0.1, 10.0, |c, v| v.land_speed),
+    p!("MIS_PLANE_HDG", "deg", -360.0, 360.0, |c, v| v.geo.heading_deg),
+    p!("MIS_PLANE_TOL", "m", 0.01, 1000.0, |c, v| v.geo.plane_tolerance),
 ];
 
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]

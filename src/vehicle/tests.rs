@@ -408,3 +408,143 @@ fn a_gain_changed_in_flight_changes_the_response() {
     assert!(with_observer < 2e-3, "{with_observer}");
     assert!(without > 5.0 * with_observer && without > 5e-3, "with {with_observer} without {without}");
 }
+
+fn upload_plan(v: &mut Vehicle, items: &[mission::Item]) {
+    let out = v.on_gcs(
+        GCS,
+        &hdr(),
+        &MavMessage::MISSION_COUNT(MISSION_COUNT_DATA {
+            count: items.len() as u16,
+            target_system: 1,
+            target_component: 1,
+            ..Default::default()
+        }),
+        0.0,
+    );
+    let mut next = out.iter().find_map(|o| match &o.msg {
+        MavMessage::MISSION_REQUEST_INT(r) => Some(r.seq),
+        _ => None,
+    });
+    while let Some(seq) = next {
+        let out = v.on_gcs(GCS, &hdr(), &MavMessage::MISSION_ITEM_INT(items[seq as usize].as_int((1, 1))), 0.0);
+        next = out.iter().find_map(|o| match &o.msg {
+            MavMessage::MISSION_REQUEST_INT(r) => Some(r.seq),
+            _ => None,
+        });
+        if let Some(a) = out.iter().find_map(|o| match &o.msg {
+            MavMessage::MISSION_ACK(a) => Some(a.mavtype),
+            _ => None,
+        }) {
+            assert_eq!(a, MavMissionResult::MAV_MISSION_ACCEPTED);
+        }
+    }
+    assert_eq!(v.mission.plan().len(), items.len());
+}
+
+/// Fly the stored plan in-process; returns (seq, true position) at each ITEM_REACHED.
+fn fly_mission(v: &mut Vehicle, steps: usize) -> (Vec<(u16, Vector2<f64>)>, planar_sim::emulator::Emulator) {
+    let mut emu = planar_sim::emulator::Emulator::new(Default::default());
+    let mut now = 0.0;
+    let mut reached = Vec::new();
+    for k in 0..steps {
+        let MavMessage::ODOMETRY(o) = emu.state_message() else { unreachable!() };
+        let mut outs = v.on_plant(&MavMessage::ODOMETRY(o), now);
+        if k == 1 {
+            assert_eq!(cmd(v, MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, ARM, now).0, MavResult::MAV_RESULT_ACCEPTED);
+            assert_eq!(cmd(v, MavCmd::MAV_CMD_MISSION_START, [0.0; 7], now).0, MavResult::MAV_RESULT_ACCEPTED);
+        }
+        outs.extend(v.tick(now));
+        for out in outs {
+            match &out.msg {
+                MavMessage::HIL_ACTUATOR_CONTROLS(_) => {
+                    emu.apply(&out.msg);
+                }
+                MavMessage::MISSION_ITEM_REACHED(r) => reached.push((r.seq, Vector2::new(emu.x[0], emu.x[1]))),
+                _ => {}
+            }
+        }
+        emu.step();
+        now += 0.01;
+        if !v.armed() && k > 100 {
+            break;
+        }
+    }
+    (reached, emu)
+}
+
+fn item(seq: u16, command: MavCmd, frame: MavFrame, x: i32, y: i32, z: f32, p1: f32, p2: f32) -> mission::Item {
+    mission::Item { seq, frame, command, autocontinue: 1, params: [p1, p2, 0.0, 0.0], x, y, z }
+}
+
+#[test]
+fn the_square_mission_is_flown_in_order() {
+    let mut v = vehicle();
+    let l = MavFrame::MAV_FRAME_LOCAL_NED;
+    let wp = MavCmd::MAV_CMD_NAV_WAYPOINT;
+    let plan = [
+        item(0, MavCmd::MAV_CMD_NAV_TAKEOFF, l, 0, 0, -5.0, 0.0, 0.0),
+        item(1, wp, l, 0, 0, -5.0, 0.0, 0.05),
+        item(2, wp, l, 100_000, 0, -5.0, 0.5, 0.05),
+        item(3, wp, l, 100_000, 0, -15.0, 0.0, 0.05),
+        item(4, wp, l, 0, 0, -15.0, 0.0, 0.05),
+        item(5, MavCmd::MAV_CMD_NAV_LAND, l, 0, 0, 0.0, 0.0, 0.0),
+    ];
+    upload_plan(&mut v, &plan);
+    let (reached, emu) = fly_mission(&mut v, 20_000);
+    let seqs: Vec<u16> = reached.iter().map(|r| r.0).collect();
+    assert_eq!(seqs, vec![0, 1, 2, 3, 4], "ITEM_REACHED in order");
+    let goals = [(0.0, 5.0), (0.0, 5.0), (10.0, 5.0), (10.0, 15.0), (0.0, 15.0)];
+    for ((seq, p), g) in reached.iter().zip(goals) {
+        let r = if *seq == 0 { mission_exec::ACCEPT_RADIUS } else { 0.05 };
+        assert!((p - Vector2::new(g.0, g.1)).norm() < r, "item {seq} reached at {p}, goal {g:?}");
+    }
+    assert!(emu.landed && !v.armed(), "landed and disarmed at the end");
+}
+
+#[test]
+fn a_global_frame_mission_relative_to_home_is_flown_the_same() {
+    let mut v = vehicle();
+    let geo = v.cfg.geo;
+    let g = MavFrame::MAV_FRAME_GLOBAL_RELATIVE_ALT_INT;
+    let wp = MavCmd::MAV_CMD_NAV_WAYPOINT;
+    let at = |n: f64| geo.lat_lon(n, 0.0);
+    let (a0, a1) = (at(0.0), at(10.0));
+    let plan = [
+        item(0, MavCmd::MAV_CMD_NAV_TAKEOFF, g, 0, 0, 5.0, 0.0, 0.0),
+        item(1, wp, g, a1.0, a1.1, 5.0, 0.0, 0.05),
+        item(2, wp, g, a1.0, a1.1, 15.0, 0.0, 0.05),
+        item(3, wp, g, a0.0, a0.1, 15.0, 0.0, 0.05),
+        item(4, MavCmd::MAV_CMD_NAV_RETURN_TO_LAUNCH, g, 0, 0, 0.0, 0.0, 0.0),
+    ];
+    upload_plan(&mut v, &plan);
+    let (reached, emu) = fly_mission(&mut v, 30_000);
+    assert_eq!(reached.iter().map(|r| r.0).collect::<Vec<_>>(), vec![0, 1, 2, 3, 4]);
+    assert!((reached[1].1 - Vector2::new(10.0, 5.0)).norm() < 0.05, "{}", reached[1].1);
+    assert!((reached[2].1 - Vector2::new(10.0, 15.0)).norm() < 0.05, "{}", reached[2].1);
+    assert!(emu.landed && !v.armed(), "RTL lands at home");
+    assert!(emu.x[0].abs() < 0.2, "at home: {}", emu.x[0]);
+    // off the plane: refused at upload with INVALID_PARAM6
+    let off = geo.lat_lon(5.0, 3.0);
+    let out = v.on_gcs(
+        GCS,
+        &hdr(),
+        &MavMessage::MISSION_COUNT(MISSION_COUNT_DATA {
+            count: 1,
+            target_system: 1,
+            target_component: 1,
+            ..Default::default()
+        }),
+        0.0,
+    );
+    assert!(!out.is_empty());
+    let out = v.on_gcs(
+        GCS,
+        &hdr(),
+        &MavMessage::MISSION_ITEM_INT(item(0, wp, g, off.0, off.1, 5.0, 0.0, 0.0).as_int((1, 1))),
+        0.0,
+    );
+    assert!(out.iter().any(
+        |o| matches!(&o.msg, MavMessage::MISSION_ACK(a) if a.mavtype == MavMissionResult::MAV_MISSION_INVALID_PARAM6_Y)
+    ));
+    assert_eq!(v.mission.plan().len(), plan.len(), "the flown plan is kept");
+}
