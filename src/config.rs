@@ -75,13 +75,16 @@ pub struct ReferenceConfig {
     pub speed_max: f64,
     /// Acceleration limit of generated paths (m/s²), > 0.
     pub accel_max: f64,
+    /// Jerk limit of generated paths (m/s³), > 0: bounds how fast the thrust
+    /// direction must turn, hence the torque a path needs.
+    pub jerk_max: f64,
     /// Fraction of the controller's tilt and thrust limits a path may use, in (0, 1].
     pub limit_margin: f64,
 }
 
 impl Default for ReferenceConfig {
     fn default() -> Self {
-        Self { speed_max: 20.0, accel_max: 12.0, limit_margin: 0.9 }
+        Self { speed_max: 20.0, accel_max: 12.0, jerk_max: 10.0, limit_margin: 0.9 }
     }
 }
 
@@ -139,6 +142,7 @@ impl Config {
         self.controller.validate()?;
         positive("reference.speed_max", self.reference.speed_max)?;
         positive("reference.accel_max", self.reference.accel_max)?;
+        positive("reference.jerk_max", self.reference.jerk_max)?;
         let m = self.reference.limit_margin;
         if !(m.is_finite() && m > 0.0 && m <= 1.0) {
             return Err(ConfigError::Invalid {

@@ -27,6 +27,8 @@ pub struct DaemonOptions {
     pub tlog: Option<PathBuf>,
     /// Parameters kept across restarts (`NAME = value` lines, written atomically).
     pub params: Option<PathBuf>,
+    /// A mission loaded at start.
+    pub mission: Option<crate::vehicle::mission_file::MissionFile>,
 }
 
 impl Default for DaemonOptions {
@@ -39,6 +41,7 @@ impl Default for DaemonOptions {
             plant: Address::UdpOut("127.0.0.1:4560".into()),
             tlog: None,
             params: None,
+            mission: None,
         }
     }
 }
@@ -104,6 +107,10 @@ pub async fn run(
         }
     }
     let mut vehicle = Vehicle::new(config, vcfg, opts.solver);
+    if let Some(m) = &opts.mission {
+        vehicle.load_mission(m).map_err(|e| anyhow::anyhow!("mission: {e}"))?;
+        tracing::info!("mission loaded: {} items", m.items.len());
+    }
     let header =
         |seq: u8| MavHeader { system_id: opts.vehicle.sysid as u32, component_id: opts.vehicle.compid, sequence: seq };
     let mut seqs = vec![0u8; links.len()];

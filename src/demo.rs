@@ -26,6 +26,8 @@ pub struct DemoOptions {
     pub takeoff_altitude: f64,
     /// Pass/fail: RMS tracking error after lap 1 (m).
     pub rms_tolerance: f64,
+    /// Fly this mission instead of the circle.
+    pub mission: Option<crate::vehicle::mission_file::MissionFile>,
 }
 
 impl Default for DemoOptions {
@@ -37,6 +39,7 @@ impl Default for DemoOptions {
             laps: 3.0,
             takeoff_altitude: 5.0,
             rms_tolerance: 0.01,
+            mission: None,
         }
     }
 }
@@ -51,6 +54,9 @@ pub struct DemoReport {
     pub plant_time_s: f64,
     pub wall_time_s: f64,
     pub landed_and_disarmed: bool,
+    /// With a mission: (items reached, items with a position or action to reach).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub mission_items_reached: Option<(usize, usize)>,
     pub passed: bool,
     pub files: Vec<String>,
 }
@@ -89,11 +95,24 @@ pub async fn demo(opts: DemoOptions, mut progress: impl FnMut(f64, &str)) -> any
     dopts.plant = Address::UdpOut(plant.to_string());
     let tlog = opts.out.join("flight.tlog");
     dopts.tlog = Some(tlog.clone());
+    dopts.mission = opts.mission.clone();
     let (dtx, drx) = oneshot::channel::<Ready>();
     let daemon = tokio::spawn(run(dopts, stop_rx, Some(dtx)));
     let ready = drx.await?;
     let mut gcs = GcsClient::connect(ready.gcs[0].ok_or_else(|| anyhow::anyhow!("no GCS address"))?).await?;
 
+    if let Some(m) = &opts.mission {
+        let flight = fly_mission(&mut gcs, m.items.len(), &mut progress).await;
+        let _ = stop.send(true);
+        let _ = tokio::time::timeout(Duration::from_secs(5), emu).await;
+        let _ = tokio::time::timeout(Duration::from_secs(5), daemon).await;
+        let mut records = Vec::new();
+        while let Ok(r) = rec_rx.try_recv() {
+            records.push(r);
+        }
+        let (reached, landed) = flight?;
+        return mission_report(&opts, &records, reached, m, landed, wall0.elapsed().as_secs_f64(), &tlog);
+    }
     let flight = fly(&mut gcs, &opts, &mut progress).await;
     let _ = stop.send(true);
     let _ = tokio::time::timeout(Duration::from_secs(5), emu).await;
@@ -183,6 +202,94 @@ async fn fly(
     Ok((t_start, landed))
 }
 
+/// Arm, MISSION_START, and wait until the vehicle has landed and disarmed;
+/// returns the number of MISSION_ITEM_REACHED heard and whether it landed.
+async fn fly_mission(
+    gcs: &mut GcsClient,
+    items: usize,
+    progress: &mut impl FnMut(f64, &str),
+) -> anyhow::Result<(usize, bool)> {
+    anyhow::ensure!(
+        gcs.wait_for(Duration::from_secs(30), |h| h.heartbeat.is_some() && h.position.is_some()).await,
+        "no vehicle heartbeat"
+    );
+    progress(0.0, "arming");
+    let r = gcs.command(MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]).await;
+    anyhow::ensure!(r == Some(MavResult::MAV_RESULT_ACCEPTED), "arming refused: {r:?}");
+    let r = gcs.command(MavCmd::MAV_CMD_MISSION_START, [0.0; 7]).await;
+    anyhow::ensure!(r == Some(MavResult::MAV_RESULT_ACCEPTED), "mission start refused: {r:?}");
+    progress(0.1, "mission");
+    let armed = |h: &crate::gcs::Heard| {
+        h.heartbeat.as_ref().is_some_and(|hb| hb.base_mode.contains(MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED))
+    };
+    anyhow::ensure!(gcs.wait_for(Duration::from_secs(5), armed).await, "no armed heartbeat");
+    let landed = gcs
+        .wait_for(Duration::from_secs(600), |h| {
+            h.heartbeat.as_ref().is_some_and(|hb| !hb.base_mode.contains(MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED))
+        })
+        .await;
+    let reached = gcs.snapshot().count.get(&46).copied().unwrap_or(0);
+    progress(1.0, &format!("{reached}/{items} items reached"));
+    Ok((reached, landed))
+}
+
+fn mission_report(
+    opts: &DemoOptions,
+    records: &[Record],
+    reached: usize,
+    m: &crate::vehicle::mission_file::MissionFile,
+    landed: bool,
+    wall: f64,
+    tlog: &Path,
+) -> anyhow::Result<DemoReport> {
+    anyhow::ensure!(!records.is_empty(), "the plant recorded nothing");
+    // Every item but DO_ commands and the final land is reached.
+    let expected = m
+        .items
+        .iter()
+        .filter(|i| {
+            !matches!(i.command, MavCmd::MAV_CMD_DO_CHANGE_SPEED | MavCmd::MAV_CMD_DO_JUMP | MavCmd::MAV_CMD_NAV_LAND)
+        })
+        .count();
+    let csv = opts.out.join("flight.csv");
+    let mut w = std::io::BufWriter::new(std::fs::File::create(&csv)?);
+    writeln!(w, "t,x,y,theta,vx,vy,omega,F,M,landed")?;
+    for r in records {
+        let x = r.x;
+        writeln!(
+            w,
+            "{:.4},{},{},{},{},{},{},{},{},{}",
+            r.t, x[0], x[1], x[2], x[3], x[4], x[5], r.input.thrust, r.input.torque, r.landed as u8
+        )?;
+    }
+    w.flush()?;
+    let png = opts.out.join("flight.png");
+    let path = Series {
+        label: "flown",
+        color: RGBColor(31, 119, 180),
+        points: records.iter().map(|r| (r.x[0], r.x[1])).collect(),
+    };
+    plot_panels(&png, "demo: mission flight (lockstep over UDP)", "x (m)", &[("y (m)", false, vec![path])], true)
+        .map_err(|e| anyhow::anyhow!("plot: {e}"))?;
+    let (fmin, fmax, mmax) =
+        records.iter().map(|r| r.input).fold((f64::INFINITY, f64::NEG_INFINITY, 0.0f64), |(a, b, c), u| {
+            (a.min(u.thrust), b.max(u.thrust), c.max(u.torque.abs()))
+        });
+    Ok(DemoReport {
+        rms_tracking_error_m: f64::NAN,
+        max_tracking_error_m: f64::NAN,
+        thrust_min_n: fmin,
+        thrust_max_n: fmax,
+        torque_max_abs_nm: mmax,
+        plant_time_s: records.last().map(|r| r.t).unwrap_or(0.0),
+        wall_time_s: wall,
+        landed_and_disarmed: landed,
+        mission_items_reached: Some((reached, expected)),
+        passed: landed && reached >= expected,
+        files: [tlog.to_path_buf(), csv, png].iter().map(|p| p.display().to_string()).collect(),
+    })
+}
+
 async fn send_trajectory(gcs: &mut GcsClient, r: &RefPoint, time_boot_ms: u32) {
     let mask: u16 = 2 | 16 | 128 | 1024 | 2048;
     gcs.send(&MavMessage::SET_POSITION_TARGET_LOCAL_NED(SET_POSITION_TARGET_LOCAL_NED_DATA {
@@ -270,6 +377,7 @@ fn report(
         plant_time_s: records.last().map(|r| r.t).unwrap_or(0.0),
         wall_time_s: wall,
         landed_and_disarmed: landed,
+        mission_items_reached: None,
         passed,
         files: [tlog.to_path_buf(), csv, png].iter().map(|p| p.display().to_string()).collect(),
     })

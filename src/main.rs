@@ -27,6 +27,22 @@ enum Cmd {
     Run(RunArgs),
     /// Emulator + daemon + a built-in ground station in one process: take off, fly the circle, land.
     Demo(DemoArgs),
+    /// Mission files: `mission check FILE` validates a QGC WPL 110 or .plan file and prints it.
+    Mission {
+        #[command(subcommand)]
+        cmd: MissionCmd,
+    },
+}
+
+#[derive(Subcommand)]
+enum MissionCmd {
+    /// Validate a mission file and print it as a table.
+    Check { file: PathBuf },
+}
+
+fn load_mission_file(path: &std::path::Path) -> Result<planar_offboard::vehicle::mission_file::MissionFile> {
+    let text = std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+    planar_offboard::vehicle::mission_file::parse(&text).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))
 }
 
 #[derive(Args)]
@@ -55,6 +71,9 @@ struct RunArgs {
     /// Keep MAVLink parameters across restarts in this file (loaded at start, saved on change).
     #[arg(long)]
     params: Option<PathBuf>,
+    /// Load this mission (QGC WPL 110 or .plan) at start.
+    #[arg(long)]
+    mission: Option<PathBuf>,
 }
 
 #[derive(Args)]
@@ -67,6 +86,9 @@ struct DemoArgs {
     speed: f64,
     #[arg(long)]
     config: Option<PathBuf>,
+    /// Fly this mission (QGC WPL 110 or .plan) instead of the circle.
+    #[arg(long)]
+    mission: Option<PathBuf>,
     /// Print the summary as JSON.
     #[arg(long)]
     json: bool,
@@ -230,6 +252,7 @@ fn main() -> Result<()> {
                 out: a.out,
                 speed: a.speed,
                 daemon: planar_offboard::daemon::DaemonOptions { config, ..Default::default() },
+                mission: a.mission.as_deref().map(load_mission_file).transpose()?,
                 ..Default::default()
             };
             let bar = progress_bar(1000, a.json);
@@ -247,9 +270,16 @@ fn main() -> Result<()> {
             if a.json {
                 println!("{}", serde_json::to_string(&report)?);
             } else {
-                println!("demo: takeoff, 3 laps of the r = 10 m circle at 5 m/s, landing; lockstep over loopback UDP");
-                println!("  RMS tracking error after lap 1  {:>10.4} m", report.rms_tracking_error_m);
-                println!("  max tracking error after lap 1  {:>10.4} m", report.max_tracking_error_m);
+                if let Some((r, n)) = report.mission_items_reached {
+                    println!("demo: mission flight; lockstep over loopback UDP");
+                    println!("  items reached                   {:>10}", format!("{r}/{n}"));
+                } else {
+                    println!(
+                        "demo: takeoff, 3 laps of the r = 10 m circle at 5 m/s, landing; lockstep over loopback UDP"
+                    );
+                    println!("  RMS tracking error after lap 1  {:>10.4} m", report.rms_tracking_error_m);
+                    println!("  max tracking error after lap 1  {:>10.4} m", report.max_tracking_error_m);
+                }
                 println!(
                     "  thrust min / max                {:>7.3} / {:.3} N",
                     report.thrust_min_n, report.thrust_max_n
@@ -268,6 +298,13 @@ fn main() -> Result<()> {
             if !report.passed {
                 std::process::exit(1);
             }
+        }
+        Cmd::Mission { cmd: MissionCmd::Check { file } } => {
+            let m = load_mission_file(&file)?;
+            let geo = planar_offboard::vehicle::mission_file::check(&m, &Default::default())
+                .map_err(|e| anyhow::anyhow!("{}: {e}", file.display()))?;
+            print!("{}", planar_offboard::vehicle::mission_file::table(&m, &geo));
+            println!("{}: {} items, valid", file.display(), m.items.len());
         }
         Cmd::Lyapunov(a) => {
             anyhow::ensure!(a.eps.is_finite() && a.eps > 0.0, "--eps must be > 0");

@@ -40,6 +40,7 @@ impl RefPoint {
 pub struct PathLimits {
     pub speed_max: f64,
     pub accel_max: f64,
+    pub jerk_max: f64,
     /// Largest tilt of the thrust vector m a + [0, m g] (rad).
     pub tilt_max: f64,
     /// Largest thrust m |a + [0, g]| (N).
@@ -57,6 +58,7 @@ impl PathLimits {
         Self {
             speed_max: m.speed_max,
             accel_max: m.accel_max,
+            jerk_max: m.jerk_max,
             tilt_max: cfg.controller.tilt_max * m.limit_margin,
             thrust_max: p.thrust_max * m.limit_margin,
             thrust_y_min: cfg.controller.thrust_y_min / m.limit_margin,
@@ -129,7 +131,10 @@ impl Segment {
             return 0.0;
         }
         // Peak |σ'| = 1.875, peak |σ''| = 10/√3.
-        let mut t = (1.875 * dist / lim.speed_max).max((10.0 / 3f64.sqrt() * dist / lim.accel_max).sqrt());
+        // and peak jerk 60 D / T^3.
+        let mut t = (1.875 * dist / lim.speed_max)
+            .max((10.0 / 3f64.sqrt() * dist / lim.accel_max).sqrt())
+            .max((60.0 * dist / lim.jerk_max).cbrt());
         // Sampled at 1000 points against limits 0.5% tighter, so the peaks
         // between samples stay within the true limits.
         let tight = PathLimits {
@@ -405,9 +410,18 @@ mod tests {
 
     #[test]
     fn p2p_duration_respects_tilt() {
-        // The 60° tilt limit at 90% margin needs more than 7 s for (0,0) → (50,50).
-        let lim = PathLimits::from_config(&Config::default());
-        let d = Segment::fastest(Vector2::zeros(), Vector2::new(50.0, 50.0), &lim);
-        assert!(d > 7.0 && d < 8.5, "{d}");
+        // The 60 deg tilt limit at 90% margin needs more than 7 s for (0,0) -> (50,50)...
+        let mut cfg = Config::default();
+        cfg.reference.jerk_max = 1e3;
+        let d = Segment::fastest(Vector2::zeros(), Vector2::new(50.0, 50.0), &PathLimits::from_config(&cfg));
+        assert!(d > 7.0 && d < 7.5, "{d}");
+        // ...and the default jerk limit (10 m/s^3) a little more: (60 D / j)^(1/3).
+        let d =
+            Segment::fastest(Vector2::zeros(), Vector2::new(50.0, 50.0), &PathLimits::from_config(&Config::default()));
+        assert!((d - (60.0 * 50f64.hypot(50.0) / 10.0).cbrt()).abs() < 1e-9, "{d}");
+        let seg = Segment { from: Vector2::zeros(), to: Vector2::new(50.0, 50.0), start: 0.0, duration: d };
+        for k in 0..=1000 {
+            assert!(seg.at(d * k as f64 / 1000.0).j.norm() <= 10.0 + 1e-9);
+        }
     }
 }

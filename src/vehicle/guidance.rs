@@ -193,6 +193,14 @@ impl Guidance {
         self.then = None;
     }
 
+    /// The reference has come to rest at its goal (no braking or path pending).
+    pub fn settled(&self) -> bool {
+        self.then.is_none()
+            && matches!(self.mode, RefMode::Path { .. })
+            && self.last.v == Vector2::zeros()
+            && self.last.a == Vector2::zeros()
+    }
+
     pub fn goal(&self) -> Option<Vector2<f64>> {
         if let Some((g, _)) = self.then {
             return Some(g);

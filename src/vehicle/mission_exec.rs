@@ -58,6 +58,10 @@ impl Executor {
     }
 
     /// One step on plant time `t` with the vehicle at `pos` moving at `vel`.
+    /// `settled`: the reference has come to rest at the commanded goal (paths are
+    /// rest to rest, so an item counts as reached only then, with the vehicle
+    /// within the acceptance radius and slow).
+    #[allow(clippy::too_many_arguments)]
     pub fn step(
         &mut self,
         plan: &[Item],
@@ -65,6 +69,7 @@ impl Executor {
         home: Vector2<f64>,
         pos: Vector2<f64>,
         vel: Vector2<f64>,
+        settled: bool,
         t: f64,
     ) -> Vec<Action> {
         let mut out = Vec::new();
@@ -133,12 +138,13 @@ impl Executor {
             } else {
                 ACCEPT_RADIUS
             };
-            let arrived = match it.command {
-                MavCmd::MAV_CMD_NAV_RETURN_TO_LAUNCH => {
-                    (pos.x - home.x).abs() < radius.max(ACCEPT_RADIUS) && vel.norm() < ARRIVAL_SPEED
-                }
-                _ => (pos - goal).norm() < radius && vel.norm() < ARRIVAL_SPEED,
-            };
+            let arrived = settled
+                && match it.command {
+                    MavCmd::MAV_CMD_NAV_RETURN_TO_LAUNCH => {
+                        (pos.x - home.x).abs() < radius.max(ACCEPT_RADIUS) && vel.norm() < ARRIVAL_SPEED
+                    }
+                    _ => (pos - goal).norm() < radius && vel.norm() < ARRIVAL_SPEED,
+                };
             if !arrived && self.hold_until.is_none() {
                 return out;
             }

@@ -9,6 +9,7 @@
 pub mod guidance;
 pub mod mission;
 pub mod mission_exec;
+pub mod mission_file;
 pub mod modes;
 pub mod params;
 
@@ -380,6 +381,17 @@ impl Vehicle {
             param_id: params::PARAMS[i].name.into(),
             param_type: MavParamType::MAV_PARAM_TYPE_REAL32,
         })
+    }
+
+    /// Load a mission file as the stored plan (its planned home, if any,
+    /// becomes the vehicle's geodetic home).
+    pub fn load_mission(&mut self, file: &mission_file::MissionFile) -> Result<(), String> {
+        let geo = mission_file::check(file, &self.cfg.geo).map_err(|e| e.to_string())?;
+        let mut v = self.cfg;
+        v.geo = geo;
+        let c = self.config;
+        self.apply_config(c, v);
+        self.mission.load(file.items.clone()).map_err(|(i, e)| format!("item {i}: refused: {e:?}"))
     }
 
     fn mission_current(&self) -> MavMessage {
@@ -797,7 +809,8 @@ impl Vehicle {
             let pos = Vector2::new(x[0], x[1]);
             let vel = Vector2::new(x[3], x[4]);
             let mut landing = false;
-            for a in exec.step(self.mission.plan(), &self.cfg.geo, self.home, pos, vel, t) {
+            let settled = self.guidance.settled();
+            for a in exec.step(self.mission.plan(), &self.cfg.geo, self.home, pos, vel, settled, t) {
                 match a {
                     mission_exec::Action::GoTo { goal, speed } => {
                         let sp = speed.unwrap_or(self.guidance.limits.speed_max);

@@ -50,6 +50,7 @@ pub static PARAMS: &[ParamDef] = &[
     p!("MPC_TY_MIN", "N", 0.01, 100.0, |c, v| c.controller.thrust_y_min),
     p!("REF_SPEED_MAX", "m/s", 0.1, 100.0, |c, v| c.reference.speed_max),
     p!("REF_ACC_MAX", "m/s^2", 0.1, 100.0, |c, v| c.reference.accel_max),
+    p!("REF_JERK_MAX", "m/s^3", 0.1, 1000.0, |c, v| c.reference.jerk_max),
     p!("REF_MARGIN", "", 0.05, 1.0, |c, v| c.reference.limit_margin),
     p!("EST_POS_K", "", 1e-4, 1.0, |c, v| c.estimator.position_gain),
     p!("EST_ANG_K", "", 1e-4, 1.0, |c, v| c.estimator.angle_gain),

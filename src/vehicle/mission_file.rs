@@ -1,0 +1,197 @@
+//! Mission files: QGC WPL 110 (`.waypoints`) and QGroundControl `.plan`
+//! (JSON). Parsing is pure; errors name the line or the item.
+
+use super::mission::{Geo, Item};
+use mavlink::dialects::common::{MavCmd, MavFrame};
+use num_traits::FromPrimitive;
+
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum FileError {
+    #[error("line {line}: {msg}")]
+    Line { line: usize, msg: String },
+    #[error("item {item}: {msg}")]
+    Item { item: usize, msg: String },
+    #[error("{0}")]
+    Format(String),
+}
+
+/// A parsed mission file.
+#[derive(Debug, Clone, PartialEq)]
+pub struct MissionFile {
+    pub items: Vec<Item>,
+    /// `.plan` files carry a planned home (lat, lon deg; alt m AMSL).
+    pub home: Option<(f64, f64, f64)>,
+}
+
+fn local(frame: MavFrame) -> bool {
+    frame == MavFrame::MAV_FRAME_LOCAL_NED
+}
+
+/// x, y as MISSION_ITEM_INT integers (m × 1e4 local, degE7 global).
+fn scale(frame: MavFrame, x: f64, y: f64) -> Option<(i32, i32)> {
+    let k = if local(frame) { 1e4 } else { 1e7 };
+    let (a, b) = (x * k, y * k);
+    (a.is_finite() && b.is_finite() && a.abs() < i32::MAX as f64 && b.abs() < i32::MAX as f64)
+        .then(|| (a.round() as i32, b.round() as i32))
+}
+
+pub fn parse(text: &str) -> Result<MissionFile, FileError> {
+    if text.trim_start().starts_with('{') {
+        parse_plan(text)
+    } else {
+        parse_wpl(text)
+    }
+}
+
+pub fn parse_wpl(text: &str) -> Result<MissionFile, FileError> {
+    let mut lines = text.lines().enumerate();
+    match lines.next() {
+        Some((_, l)) if l.trim_start().starts_with("QGC WPL 110") => {}
+        _ => return Err(FileError::Line { line: 1, msg: "expected `QGC WPL 110`".into() }),
+    }
+    let mut items = Vec::new();
+    for (i, line) in lines {
+        let n = i + 1;
+        if line.trim().is_empty() {
+            continue;
+        }
+        let f: Vec<&str> = line.split('\t').map(|s| s.trim()).collect();
+        if f.len() != 12 {
+            return Err(FileError::Line { line: n, msg: format!("expected 12 tab-separated fields, got {}", f.len()) });
+        }
+        let num = |k: usize, what: &str| -> Result<f64, FileError> {
+            f[k].parse::<f64>()
+                .map_err(|_| FileError::Line { line: n, msg: format!("{what} `{}` is not a number", f[k]) })
+        };
+        let seq = num(0, "INDEX")? as u16;
+        let frame = MavFrame::from_u8(num(2, "FRAME")? as u8)
+            .ok_or(FileError::Line { line: n, msg: format!("unknown frame {}", f[2]) })?;
+        let command = MavCmd::from_u16(num(3, "COMMAND")? as u16)
+            .ok_or(FileError::Line { line: n, msg: format!("unknown command {}", f[3]) })?;
+        let params = [num(4, "P1")? as f32, num(5, "P2")? as f32, num(6, "P3")? as f32, num(7, "P4")? as f32];
+        let (x, y) = scale(frame, num(8, "X")?, num(9, "Y")?)
+            .ok_or(FileError::Line { line: n, msg: "X/Y out of range".into() })?;
+        let z = num(10, "Z")? as f32;
+        let autocontinue = num(11, "AUTOCONTINUE")? as u8;
+        if seq as usize != items.len() {
+            return Err(FileError::Line { line: n, msg: format!("INDEX {seq}, expected {}", items.len()) });
+        }
+        items.push(Item { seq, frame, command, autocontinue, params, x, y, z });
+    }
+    Ok(MissionFile { items, home: None })
+}
+
+pub fn parse_plan(text: &str) -> Result<MissionFile, FileError> {
+    let v: serde_json::Value = serde_json::from_str(text).map_err(|e| FileError::Format(format!(".plan JSON: {e}")))?;
+    let mission = v.get("mission").ok_or(FileError::Format(".plan: no `mission`".into()))?;
+    let home = mission.get("plannedHomePosition").and_then(|h| h.as_array()).and_then(|a| {
+        let f = |i: usize| a.get(i).and_then(|x| x.as_f64());
+        Some((f(0)?, f(1)?, f(2).unwrap_or(0.0)))
+    });
+    let list =
+        mission.get("items").and_then(|i| i.as_array()).ok_or(FileError::Format(".plan: no `mission.items`".into()))?;
+    let mut items = Vec::new();
+    for (k, it) in list.iter().enumerate() {
+        let err = |msg: &str| FileError::Item { item: k, msg: msg.into() };
+        if it.get("type").and_then(|t| t.as_str()) != Some("SimpleItem") {
+            return Err(err("only SimpleItem is supported (complex items: survey, structure scan, …)"));
+        }
+        let command = it
+            .get("command")
+            .and_then(|c| c.as_u64())
+            .and_then(|c| MavCmd::from_u16(c as u16))
+            .ok_or(err("unknown or missing command"))?;
+        let frame = it
+            .get("frame")
+            .and_then(|c| c.as_u64())
+            .and_then(|c| MavFrame::from_u8(c as u8))
+            .ok_or(err("unknown or missing frame"))?;
+        let p = it.get("params").and_then(|p| p.as_array()).ok_or(err("missing params"))?;
+        let pf = |i: usize| p.get(i).and_then(|x| x.as_f64()).unwrap_or(if i < 4 { 0.0 } else { 0.0 });
+        let (x, y) = scale(frame, pf(4), pf(5)).ok_or(err("latitude/longitude out of range"))?;
+        let autocontinue = it.get("autoContinue").and_then(|a| a.as_bool()).unwrap_or(true) as u8;
+        items.push(Item {
+            seq: k as u16,
+            frame,
+            command,
+            autocontinue,
+            params: [pf(0) as f32, pf(1) as f32, pf(2) as f32, pf(3) as f32],
+            x,
+            y,
+            z: pf(6) as f32,
+        });
+    }
+    Ok(MissionFile { items, home })
+}
+
+/// Check every item against the plane of `geo` (the file's planned home, if
+/// any, replaces geo's home first).
+pub fn check(file: &MissionFile, geo: &Geo) -> Result<Geo, FileError> {
+    let mut g = *geo;
+    if let Some((lat, lon, alt)) = file.home {
+        g.lat = lat;
+        g.lon = lon;
+        g.alt = alt;
+    }
+    for (i, it) in file.items.iter().enumerate() {
+        it.check_in(&g).map_err(|e| FileError::Item { item: i, msg: format!("refused: {e:?}") })?;
+    }
+    Ok(g)
+}
+
+/// A table of the items, planar coordinates included.
+pub fn table(file: &MissionFile, geo: &Geo) -> String {
+    let mut s = format!(
+        "{:>4}  {:<28} {:<34} {:>9} {:>9} {:>8} {:>8}\n",
+        "seq", "command", "frame", "x (m)", "alt (m)", "p1", "p2"
+    );
+    for it in &file.items {
+        let (x, alt) = match geo.planar(it) {
+            Some((x, a, _)) if it.has_position() => (format!("{x:.2}"), format!("{a:.2}")),
+            Some((_, a, _)) => ("-".into(), format!("{a:.2}")),
+            None => ("-".into(), "-".into()),
+        };
+        s.push_str(&format!(
+            "{:>4}  {:<28} {:<34} {:>9} {:>9} {:>8} {:>8}\n",
+            it.seq,
+            format!("{:?}", it.command).trim_start_matches("MAV_CMD_"),
+            format!("{:?}", it.frame).trim_start_matches("MAV_FRAME_"),
+            x,
+            alt,
+            it.params[0],
+            it.params[1]
+        ));
+    }
+    s
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn wpl_parses_and_errors_name_the_line() {
+        let ok = "QGC WPL 110\n0\t1\t1\t22\t0\t0\t0\t0\t0\t0\t-5\t1\n1\t0\t1\t16\t0\t0.2\t0\t0\t10\t0\t-5\t1\n";
+        let f = parse(ok).unwrap();
+        assert_eq!(f.items.len(), 2);
+        assert_eq!(f.items[1].x, 100_000);
+        assert_eq!(f.items[1].command, MavCmd::MAV_CMD_NAV_WAYPOINT);
+        let e = parse("QGC WPL 110\n0\t1\t1\t16\t0\n").unwrap_err();
+        assert_eq!(e, FileError::Line { line: 2, msg: "expected 12 tab-separated fields, got 5".into() });
+        assert!(matches!(parse("hello").unwrap_err(), FileError::Line { line: 1, .. }));
+    }
+
+    #[test]
+    fn plan_parses_home_and_items() {
+        let text = r#"{"fileType":"Plan","mission":{"plannedHomePosition":[47.0,8.0,400],"items":[
+            {"type":"SimpleItem","command":22,"frame":3,"params":[0,0,0,null,47.0,8.0,5],"autoContinue":true},
+            {"type":"SimpleItem","command":16,"frame":3,"params":[0,0,0,null,47.00009,8.0,5],"autoContinue":true}]}}"#;
+        let f = parse(text).unwrap();
+        assert_eq!(f.home, Some((47.0, 8.0, 400.0)));
+        let g = check(&f, &Geo::default()).unwrap();
+        let (x, alt, off) = g.planar(&f.items[1]).unwrap();
+        assert!((x - 10.0).abs() < 0.05 && (alt - 5.0).abs() < 1e-6 && off.abs() < 1e-6, "{x} {alt} {off}");
+        let bad = r#"{"mission":{"items":[{"type":"ComplexItem"}]}}"#;
+        assert!(matches!(parse(bad).unwrap_err(), FileError::Item { item: 0, .. }));
+    }
+}
