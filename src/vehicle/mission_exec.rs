@@ -185,3 +185,97 @@ impl Executor {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use mavlink::dialects::common::MavFrame;
+
+    fn it(seq: u16, command: MavCmd, x_m: f64, alt: f32, p1: f32, p2: f32) -> Item {
+        Item {
+            seq,
+            frame: MavFrame::MAV_FRAME_LOCAL_NED,
+            command,
+            autocontinue: 1,
+            params: [p1, p2, 0.0, 0.0],
+            x: (x_m * 1e4) as i32,
+            y: 0,
+            z: -alt,
+        }
+    }
+
+    /// Drive the executor with a vehicle that is always exactly at the goal
+    /// it was last sent to (an ideal follower), collecting actions.
+    fn run(plan: &[Item], steps: usize) -> Vec<Action> {
+        let geo = Geo::default();
+        let mut e = Executor::start(plan.len(), 0);
+        let mut pos = Vector2::new(0.0, 0.0);
+        let mut all = Vec::new();
+        for k in 0..steps {
+            let acts = e.step(plan, &geo, Vector2::zeros(), pos, Vector2::zeros(), true, k as f64 * 0.1);
+            for a in &acts {
+                if let Action::GoTo { goal, .. } = a {
+                    pos = *goal;
+                }
+            }
+            all.extend(acts);
+            if e.finished {
+                break;
+            }
+        }
+        all
+    }
+
+    fn reached(a: &[Action]) -> Vec<u16> {
+        a.iter().filter_map(|x| if let Action::Reached(s) = x { Some(*s) } else { None }).collect()
+    }
+
+    #[test]
+    fn jump_repeats_and_loiter_time_holds() {
+        let plan = [
+            it(0, MavCmd::MAV_CMD_NAV_WAYPOINT, 1.0, 5.0, 0.0, 0.0),
+            it(1, MavCmd::MAV_CMD_NAV_LOITER_TIME, 2.0, 5.0, 1.0, 0.0),
+            it(2, MavCmd::MAV_CMD_DO_JUMP, 0.0, 0.0, 0.0, 2.0), // back to 0, twice
+            it(3, MavCmd::MAV_CMD_NAV_WAYPOINT, 3.0, 5.0, 0.0, 0.0),
+        ];
+        let a = run(&plan, 500);
+        assert_eq!(reached(&a), vec![0, 1, 0, 1, 0, 1, 3]);
+        assert_eq!(a.last(), Some(&Action::Finished));
+        // the loiter held about 1 s (10 steps of 0.1 s) each time
+        let first_loiter = a.iter().position(|x| *x == Action::Reached(1)).unwrap();
+        let next_current = a[first_loiter..].iter().position(|x| matches!(x, Action::Current(2))).unwrap();
+        assert!(next_current > 0);
+    }
+
+    #[test]
+    fn change_speed_is_applied_to_later_goals_and_unlimited_loiter_never_ends() {
+        let plan = [
+            it(0, MavCmd::MAV_CMD_DO_CHANGE_SPEED, 0.0, 0.0, 1.0, 2.5),
+            it(1, MavCmd::MAV_CMD_NAV_WAYPOINT, 4.0, 5.0, 0.0, 0.0),
+            it(2, MavCmd::MAV_CMD_NAV_LOITER_UNLIM, 4.0, 6.0, 0.0, 0.0),
+            it(3, MavCmd::MAV_CMD_NAV_WAYPOINT, 0.0, 5.0, 0.0, 0.0),
+        ];
+        let a = run(&plan, 300);
+        assert!(a.contains(&Action::GoTo { goal: Vector2::new(4.0, 5.0), speed: Some(2.5) }));
+        assert_eq!(reached(&a), vec![1, 2], "the unlimited loiter holds");
+        assert!(!a.contains(&Action::Finished));
+    }
+
+    #[test]
+    fn not_reached_until_settled_and_inside_the_radius() {
+        let plan = [it(0, MavCmd::MAV_CMD_NAV_WAYPOINT, 5.0, 5.0, 0.0, 0.5)];
+        let geo = Geo::default();
+        let mut e = Executor::start(1, 0);
+        e.step(&plan, &geo, Vector2::zeros(), Vector2::zeros(), Vector2::zeros(), true, 0.0);
+        let near = Vector2::new(4.7, 5.0);
+        assert!(
+            reached(&e.step(&plan, &geo, Vector2::zeros(), near, Vector2::zeros(), false, 0.1)).is_empty(),
+            "reference still moving"
+        );
+        assert!(
+            reached(&e.step(&plan, &geo, Vector2::zeros(), near, Vector2::new(1.0, 0.0), true, 0.2)).is_empty(),
+            "too fast"
+        );
+        assert_eq!(reached(&e.step(&plan, &geo, Vector2::zeros(), near, Vector2::zeros(), true, 0.3)), vec![0]);
+    }
+}

@@ -548,3 +548,38 @@ fn a_global_frame_mission_relative_to_home_is_flown_the_same() {
     ));
     assert_eq!(v.mission.plan().len(), plan.len(), "the flown plan is kept");
 }
+
+#[test]
+fn set_home_moves_the_global_frame_and_legacy_set_current_works() {
+    let mut v = vehicle();
+    let msg = MavMessage::COMMAND_INT(COMMAND_INT_DATA {
+        command: MavCmd::MAV_CMD_DO_SET_HOME,
+        x: 470_000_000,
+        y: 80_000_000,
+        z: 400.0,
+        target_system: 1,
+        target_component: 1,
+        frame: MavFrame::MAV_FRAME_GLOBAL,
+        ..Default::default()
+    });
+    let out = v.on_gcs(GCS, &hdr(), &msg, 0.0);
+    assert!(out
+        .iter()
+        .any(|o| matches!(&o.msg, MavMessage::COMMAND_ACK(a) if a.result == MavResult::MAV_RESULT_ACCEPTED)));
+    assert!(out.iter().any(|o| matches!(&o.msg, MavMessage::HOME_POSITION(h) if h.latitude == 470_000_000 && h.longitude == 80_000_000 && h.altitude == 400_000)));
+    // an item 10 m north of the new home, in the GLOBAL frame (AMSL altitude)
+    let (lat, lon) = v.cfg.geo.lat_lon(10.0, 0.0);
+    let it = item(0, MavCmd::MAV_CMD_NAV_WAYPOINT, MavFrame::MAV_FRAME_GLOBAL_INT, lat, lon, 405.0, 0.0, 0.0);
+    let (x, alt, off) = v.cfg.geo.planar(&it).unwrap();
+    // degE7 resolves 1.1 cm of latitude
+    assert!((x - 10.0).abs() < 0.012 && (alt - 5.0).abs() < 1e-4 && off.abs() < 0.012, "{x} {alt} {off}");
+    upload_plan(&mut v, &[it, mission::Item { seq: 1, ..it }, mission::Item { seq: 2, ..it }]);
+    let out = v.on_gcs(
+        GCS,
+        &hdr(),
+        &MavMessage::MISSION_SET_CURRENT(MISSION_SET_CURRENT_DATA { seq: 2, target_system: 1, target_component: 1 }),
+        0.1,
+    );
+    assert!(out.iter().any(|o| matches!(&o.msg, MavMessage::MISSION_CURRENT(c) if c.seq == 2 && c.total == 3)));
+    assert_eq!(v.mission.current(), 2);
+}
