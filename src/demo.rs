@@ -251,18 +251,7 @@ fn mission_report(
             !matches!(i.command, MavCmd::MAV_CMD_DO_CHANGE_SPEED | MavCmd::MAV_CMD_DO_JUMP | MavCmd::MAV_CMD_NAV_LAND)
         })
         .count();
-    let csv = opts.out.join("flight.csv");
-    let mut w = std::io::BufWriter::new(std::fs::File::create(&csv)?);
-    writeln!(w, "t,x,y,theta,vx,vy,omega,F,M,landed")?;
-    for r in records {
-        let x = r.x;
-        writeln!(
-            w,
-            "{:.4},{},{},{},{},{},{},{},{},{}",
-            r.t, x[0], x[1], x[2], x[3], x[4], x[5], r.input.thrust, r.input.torque, r.landed as u8
-        )?;
-    }
-    w.flush()?;
+    let csv = write_csv(&opts.out, records)?;
     let png = opts.out.join("flight.png");
     let path = Series {
         label: "flown",
@@ -288,6 +277,18 @@ fn mission_report(
         passed: landed && reached >= expected,
         files: [tlog.to_path_buf(), csv, png].iter().map(|p| p.display().to_string()).collect(),
     })
+}
+
+/// The plant's records as `DIR/flight.csv`.
+fn write_csv(dir: &Path, records: &[Record]) -> anyhow::Result<PathBuf> {
+    let csv = dir.join("flight.csv");
+    let mut w = std::io::BufWriter::new(std::fs::File::create(&csv)?);
+    writeln!(w, "{}", Record::CSV_HEADER)?;
+    for r in records {
+        writeln!(w, "{}", r.csv_line())?;
+    }
+    w.flush()?;
+    Ok(csv)
 }
 
 async fn send_trajectory(gcs: &mut GcsClient, r: &RefPoint, time_boot_ms: u32) {
@@ -329,18 +330,7 @@ fn report(
     anyhow::ensure!(!errs.is_empty(), "the flight never completed lap 1");
     let rms = (errs.iter().map(|e| e * e).sum::<f64>() / errs.len() as f64).sqrt();
     let max = errs.iter().cloned().fold(0.0, f64::max);
-    let csv = opts.out.join("flight.csv");
-    let mut w = std::io::BufWriter::new(std::fs::File::create(&csv)?);
-    writeln!(w, "t,x,y,theta,vx,vy,omega,F,M,landed")?;
-    for r in records {
-        let x = r.x;
-        writeln!(
-            w,
-            "{:.4},{},{},{},{},{},{},{},{},{}",
-            r.t, x[0], x[1], x[2], x[3], x[4], x[5], r.input.thrust, r.input.torque, r.landed as u8
-        )?;
-    }
-    w.flush()?;
+    let csv = write_csv(&opts.out, records)?;
     let png = opts.out.join("flight.png");
     let path = Series {
         label: "flown",

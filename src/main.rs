@@ -7,6 +7,7 @@ use planar_offboard::analysis::lyapunov::{scenario_exponents, Method};
 use planar_offboard::config::Config;
 use planar_offboard::control::SolverKind;
 use planar_offboard::sim::disturbance::{NoiseStd, Wind};
+use planar_offboard::sim::emulator::shutdown_signal;
 use planar_offboard::sim::wire::Address;
 use std::path::PathBuf;
 
@@ -336,20 +337,6 @@ fn main() -> Result<()> {
         }
     }
     Ok(())
-}
-
-async fn shutdown_signal() {
-    let ctrl_c = tokio::signal::ctrl_c();
-    #[cfg(unix)]
-    {
-        let mut term =
-            tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()).expect("signal handler");
-        tokio::select! { _ = ctrl_c => {}, _ = term.recv() => {} }
-    }
-    #[cfg(not(unix))]
-    {
-        let _ = ctrl_c.await;
-    }
 }
 
 fn progress_bar(len: u64, hidden: bool) -> indicatif::ProgressBar {

@@ -158,6 +158,34 @@ pub struct Record {
     pub landed: bool,
 }
 
+impl Record {
+    pub const CSV_HEADER: &'static str = "t,x,y,theta,vx,vy,omega,F,M,landed";
+
+    /// One CSV line (no newline), in the columns of [`Self::CSV_HEADER`].
+    pub fn csv_line(&self) -> String {
+        let x = self.x;
+        format!(
+            "{:.4},{},{},{},{},{},{},{},{},{}",
+            self.t, x[0], x[1], x[2], x[3], x[4], x[5], self.input.thrust, self.input.torque, self.landed as u8
+        )
+    }
+}
+
+/// Wait for SIGINT or SIGTERM (the binaries' shutdown signal).
+pub async fn shutdown_signal() {
+    let ctrl_c = tokio::signal::ctrl_c();
+    #[cfg(unix)]
+    {
+        let mut term =
+            tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()).expect("signal handler");
+        tokio::select! { _ = ctrl_c => {}, _ = term.recv() => {} }
+    }
+    #[cfg(not(unix))]
+    {
+        let _ = ctrl_c.await;
+    }
+}
+
 /// Serve the plant on `address` until `shutdown` turns true. Each step's
 /// record goes to `records` when given.
 pub async fn serve(

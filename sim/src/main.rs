@@ -4,7 +4,7 @@
 use anyhow::{Context, Result};
 use clap::Parser;
 use planar_sim::disturbance::{NoiseStd, Wind};
-use planar_sim::emulator::{serve, EmulatorConfig, Pacing, Record};
+use planar_sim::emulator::{serve, shutdown_signal, EmulatorConfig, Pacing, Record};
 use planar_sim::wire::Address;
 use planar_sim::{PlanarParams, State};
 use std::io::Write;
@@ -111,14 +111,9 @@ async fn main() -> Result<()> {
             let mut w = std::io::BufWriter::new(
                 std::fs::File::create(&path).with_context(|| format!("creating {}", path.display()))?,
             );
-            writeln!(w, "t,x,y,theta,vx,vy,omega,F,M,landed")?;
+            writeln!(w, "{}", Record::CSV_HEADER)?;
             while let Some(r) = rec_rx.blocking_recv() {
-                let x = r.x;
-                writeln!(
-                    w,
-                    "{:.4},{},{},{},{},{},{},{},{},{}",
-                    r.t, x[0], x[1], x[2], x[3], x[4], x[5], r.input.thrust, r.input.torque, r.landed as u8
-                )?;
+                writeln!(w, "{}", r.csv_line())?;
             }
             w.flush()?;
             Ok(())
@@ -136,18 +131,4 @@ async fn main() -> Result<()> {
         let _ = tokio::time::timeout(std::time::Duration::from_secs(2), w).await;
     }
     Ok(())
-}
-
-async fn shutdown_signal() {
-    let ctrl_c = tokio::signal::ctrl_c();
-    #[cfg(unix)]
-    {
-        let mut term =
-            tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()).expect("signal handler");
-        tokio::select! { _ = ctrl_c => {}, _ = term.recv() => {} }
-    }
-    #[cfg(not(unix))]
-    {
-        let _ = ctrl_c.await;
-    }
 }
