@@ -328,3 +328,33 @@ async fn parameters_persist_across_restarts() {
         assert!(!dir.path().join("params.tmp").exists());
     }
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn several_gcs_links_at_once() {
+    let dead = std::net::UdpSocket::bind("127.0.0.1:0").unwrap().local_addr().unwrap();
+    let (stop, stop_rx) = watch::channel(false);
+    let opts = DaemonOptions {
+        gcs: vec![Address::UdpIn("127.0.0.1:0".into()), Address::UdpIn("127.0.0.1:0".into())],
+        plant: Address::UdpOut(dead.to_string()),
+        ..Default::default()
+    };
+    let (dtx, drx) = oneshot::channel::<Ready>();
+    let d = tokio::spawn(run(opts, stop_rx, Some(dtx)));
+    let ready = drx.await.unwrap();
+    assert_eq!(ready.gcs.len(), 2);
+    let mut a = GcsClient::connect(ready.gcs[0].unwrap()).await.unwrap();
+    let mut b = GcsClient::connect(ready.gcs[1].unwrap()).await.unwrap();
+    assert!(a.wait_for(Duration::from_secs(3), |h| h.heartbeat.is_some()).await);
+    assert!(b.wait_for(Duration::from_secs(3), |h| h.heartbeat.is_some()).await);
+    assert_eq!(
+        a.command(MavCmd::MAV_CMD_REQUEST_MESSAGE, [148.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]).await,
+        Some(MavResult::MAV_RESULT_ACCEPTED)
+    );
+    assert_eq!(
+        b.command(MavCmd::MAV_CMD_DO_FLIGHTTERMINATION, [1.0; 7]).await,
+        Some(MavResult::MAV_RESULT_UNSUPPORTED)
+    );
+    assert!(b.snapshot().acks.iter().all(|x| x.command == MavCmd::MAV_CMD_DO_FLIGHTTERMINATION));
+    let _ = stop.send(true);
+    d.await.unwrap().unwrap();
+}
