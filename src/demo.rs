@@ -101,28 +101,42 @@ pub async fn demo(opts: DemoOptions, mut progress: impl FnMut(f64, &str)) -> any
     let ready = drx.await?;
     let mut gcs = GcsClient::connect(ready.gcs[0].ok_or_else(|| anyhow::anyhow!("no GCS address"))?).await?;
 
-    if let Some(m) = &opts.mission {
-        let flight = fly_mission(&mut gcs, m.items.len(), &mut progress).await;
-        let _ = stop.send(true);
-        let _ = tokio::time::timeout(Duration::from_secs(5), emu).await;
-        let _ = tokio::time::timeout(Duration::from_secs(5), daemon).await;
-        let mut records = Vec::new();
-        while let Ok(r) = rec_rx.try_recv() {
-            records.push(r);
+    // Fly, then stop both tasks and collect what the plant recorded.
+    let flight = match &opts.mission {
+        Some(m) => {
+            // Every item but DO_ commands and the final land gets an ITEM_REACHED.
+            let expected = m
+                .items
+                .iter()
+                .filter(|i| {
+                    !matches!(
+                        i.command,
+                        MavCmd::MAV_CMD_DO_CHANGE_SPEED | MavCmd::MAV_CMD_DO_JUMP | MavCmd::MAV_CMD_NAV_LAND
+                    )
+                })
+                .count();
+            fly_mission(&mut gcs, m.items.len(), &mut progress).await.map(|(r, l)| Flight::Mission((r, expected, l)))
         }
-        let (reached, landed) = flight?;
-        return mission_report(&opts, &records, reached, m, landed, wall0.elapsed().as_secs_f64(), &tlog);
-    }
-    let flight = fly(&mut gcs, &opts, &mut progress).await;
+        None => fly(&mut gcs, &opts, &mut progress).await.map(Flight::Circle),
+    };
     let _ = stop.send(true);
     let _ = tokio::time::timeout(Duration::from_secs(5), emu).await;
     let _ = tokio::time::timeout(Duration::from_secs(5), daemon).await;
-    let mut records = Vec::new();
-    while let Ok(r) = rec_rx.try_recv() {
-        records.push(r);
+    let records: Vec<Record> = std::iter::from_fn(|| rec_rx.try_recv().ok()).collect();
+    let wall = wall0.elapsed().as_secs_f64();
+    match flight? {
+        Flight::Mission((reached, expected, landed)) => {
+            mission_report(&opts, &records, reached, expected, landed, wall, &tlog)
+        }
+        Flight::Circle((circle_start, landed)) => report(&opts, &records, circle_start, landed, wall, &tlog),
     }
-    let (circle_start, landed_and_disarmed) = flight?;
-    report(&opts, &records, circle_start, landed_and_disarmed, wall0.elapsed().as_secs_f64(), &tlog)
+}
+
+/// What a flight returns: the circle's start time, or the mission's items
+/// reached and expected; and whether it ended landed and disarmed.
+enum Flight {
+    Circle((f64, bool)),
+    Mission((usize, usize, bool)),
 }
 
 /// The ground station's side of the flight; returns the circle's start
@@ -180,7 +194,8 @@ async fn fly(
         }
         let r: RefPoint =
             if t < t_start { RefPoint::still(c.center - Vector2::new(0.0, c.radius)) } else { reference.at(t) };
-        send_trajectory(gcs, &r, t_ms as u32).await;
+        let f = |v: Vector2<f64>| [v.x as f32, v.y as f32];
+        gcs.target_at(t_ms as u32, f(r.p), Some(f(r.v)), Some(f(r.a))).await;
         sent += 1;
         if !offboard && sent >= 10 {
             let res = gcs.command(MavCmd::MAV_CMD_DO_SET_MODE, [1.0, 6.0, 0.0, 0.0, 0.0, 0.0, 0.0]).await;
@@ -237,20 +252,12 @@ fn mission_report(
     opts: &DemoOptions,
     records: &[Record],
     reached: usize,
-    m: &crate::vehicle::mission_file::MissionFile,
+    expected: usize,
     landed: bool,
     wall: f64,
     tlog: &Path,
 ) -> anyhow::Result<DemoReport> {
     anyhow::ensure!(!records.is_empty(), "the plant recorded nothing");
-    // Every item but DO_ commands and the final land is reached.
-    let expected = m
-        .items
-        .iter()
-        .filter(|i| {
-            !matches!(i.command, MavCmd::MAV_CMD_DO_CHANGE_SPEED | MavCmd::MAV_CMD_DO_JUMP | MavCmd::MAV_CMD_NAV_LAND)
-        })
-        .count();
     let csv = write_csv(&opts.out, records)?;
     let png = opts.out.join("flight.png");
     let path = Series {
@@ -289,25 +296,6 @@ fn write_csv(dir: &Path, records: &[Record]) -> anyhow::Result<PathBuf> {
     }
     w.flush()?;
     Ok(csv)
-}
-
-async fn send_trajectory(gcs: &mut GcsClient, r: &RefPoint, time_boot_ms: u32) {
-    let mask: u16 = 2 | 16 | 128 | 1024 | 2048;
-    gcs.send(&MavMessage::SET_POSITION_TARGET_LOCAL_NED(SET_POSITION_TARGET_LOCAL_NED_DATA {
-        time_boot_ms,
-        x: r.p.x as f32,
-        z: -r.p.y as f32,
-        vx: r.v.x as f32,
-        vz: -r.v.y as f32,
-        afx: r.a.x as f32,
-        afz: -r.a.y as f32,
-        type_mask: PositionTargetTypemask::from_bits_truncate(mask),
-        coordinate_frame: MavFrame::MAV_FRAME_LOCAL_NED,
-        target_system: 1,
-        target_component: 1,
-        ..Default::default()
-    }))
-    .await;
 }
 
 fn report(

@@ -153,6 +153,12 @@ impl GcsClient {
 
     /// A position (+ optional velocity and acceleration) target in LOCAL_NED.
     pub async fn target(&mut self, p: [f32; 2], v: Option<[f32; 2]>, a: Option<[f32; 2]>) {
+        self.target_at(0, p, v, a).await
+    }
+
+    /// The same, stamped with `time_boot_ms` (the vehicle's clock, as a
+    /// ground station that knows it in lockstep sends it).
+    pub async fn target_at(&mut self, time_boot_ms: u32, p: [f32; 2], v: Option<[f32; 2]>, a: Option<[f32; 2]>) {
         // ignore bits: y, vy, ay, yaw, yaw rate always; v and a unless given
         let mut mask: u16 = 2 | 16 | 128 | 1024 | 2048;
         if v.is_none() {
@@ -164,6 +170,7 @@ impl GcsClient {
         let v = v.unwrap_or([0.0; 2]);
         let a = a.unwrap_or([0.0; 2]);
         self.send(&MavMessage::SET_POSITION_TARGET_LOCAL_NED(SET_POSITION_TARGET_LOCAL_NED_DATA {
+            time_boot_ms,
             x: p[0],
             z: -p[1],
             vx: v[0],
