@@ -170,7 +170,17 @@ impl DenseQp<'_> {
             lhs - self.b[i] <= 1e-9 * (scale + self.b[i].abs())
         });
         let duals_ok = sol.iter().skip(n).all(|l| *l >= -1e-9 * (1.0 + l.abs()));
-        (feasible && duals_ok && xp.iter().all(|v| v.is_finite())).then_some(xp)
+        // A nearly singular system (a degenerate guess) solves to garbage:
+        // the active rows must really hold with equality...
+        let active_hold = active.iter().all(|&i| {
+            let lhs: f64 = (0..n).map(|j| self.a(i, j) * xp[j]).sum();
+            (lhs - self.b[i]).abs() <= 1e-9 * (scale + self.b[i].abs())
+        });
+        // ...and the polished point must not be worse than Clarabel's own.
+        let obj = |v: &[f64]| (0..n).map(|j| 0.5 * self.p[j] * v[j] * v[j] + self.q[j] * v[j]).sum::<f64>();
+        let (op, ox) = (obj(&xp), obj(x));
+        let no_worse = !ox.is_finite() || op <= ox + 1e-6 * (1.0 + ox.abs());
+        (feasible && duals_ok && active_hold && no_worse && xp.iter().all(|v| v.is_finite())).then_some(xp)
     }
 }
 
