@@ -226,7 +226,7 @@ pub fn write_all(outcome: &Outcome, dir: &Path) -> PlotResult<Vec<PathBuf>> {
     // Path.
     let mut path_series = vec![Series {
         label: "reference",
-        color: BLACK.into(),
+        color: BLACK,
         points: r0.samples.iter().map(|s| (s.reference.p.x, s.reference.p.y)).collect(),
     }];
     let colors = [BLUE_, ORANGE_];
@@ -252,7 +252,7 @@ pub fn write_all(outcome: &Outcome, dir: &Path) -> PlotResult<Vec<PathBuf>> {
                 false,
                 vec![
                     Series { label: "x", color: BLUE_, points: col(r0, |s| s.x[0]) },
-                    Series { label: "x_ref", color: BLACK.into(), points: col(r0, |s| s.reference.p.x) },
+                    Series { label: "x_ref", color: BLACK, points: col(r0, |s| s.reference.p.x) },
                 ],
             ),
             (
@@ -260,7 +260,7 @@ pub fn write_all(outcome: &Outcome, dir: &Path) -> PlotResult<Vec<PathBuf>> {
                 false,
                 vec![
                     Series { label: "y", color: BLUE_, points: col(r0, |s| s.x[1]) },
-                    Series { label: "y_ref", color: BLACK.into(), points: col(r0, |s| s.reference.p.y) },
+                    Series { label: "y_ref", color: BLACK, points: col(r0, |s| s.reference.p.y) },
                 ],
             ),
             (

@@ -1,25 +1,29 @@
 //! Clarabel, the general interior-point solver, for both QPs.
 //!
-//! Each solve sets the problem up anew (with Clarabel's equilibration) and
-//! then *polishes* the interior-point answer, as OSQP does: the rows whose
-//! dual exceeds their slack are taken as the active set, the equality-
-//! constrained KKT system of that set is solved directly, and the polished
-//! point replaces Clarabel's only if it is feasible with non-negative
-//! multipliers. Such a point satisfies the KKT conditions, so it is the
-//! optimum; that turns Clarabel's 1e-8 stopping accuracy into machine
-//! precision whenever it has found the right active set. The infeasibility
-//! tolerances are tightened: with a large saturated slack (objective ~1e12)
-//! the defaults reported feasible problems infeasible.
+//! One Clarabel solver per QP shape is kept and its data overwritten in
+//! place each solve (`update_P/q/A/b`), so the setup (allocation, symbolic
+//! factorisation) is paid once. Clarabel's own equilibration is switched
+//! off, because it is computed once at setup and goes stale under in-place
+//! updates (a stale scaling gave `InsufficientProgress` on problems a fresh
+//! solver solves); the same Ruiz scaling is done here instead, on every
+//! solve, before the data goes in (see [`DenseQp::solve`]).
 //!
-//! Two shortcuts were tried and refused, both found by
-//! `tests/qp_agreement.rs`: updating a cached solver in place (Clarabel
-//! equilibrates once at setup, and a stale scaling gave
-//! `InsufficientProgress` on problems it solves fresh), and tightening the
-//! tolerances to 1e-10..1e-12 (spurious infeasibility and iteration limits
-//! on problems with a large saturated slack).
+//! The interior-point answer is then *polished*, as OSQP does: the rows
+//! whose dual exceeds their slack are taken as the active set, the
+//! equality-constrained KKT system of that set is solved directly, and the
+//! polished point replaces Clarabel's only if it is feasible with
+//! non-negative multipliers, its active rows hold, and it is no worse. Such a
+//! point satisfies the KKT conditions, so it is the optimum; that turns
+//! Clarabel's stopping accuracy into machine precision whenever it has found
+//! the right active set. The infeasibility tolerances are tightened: with a
+//! large saturated slack (objective ~1e12) the defaults reported feasible
+//! problems infeasible. Tightening the optimality tolerances to 1e-10..1e-12
+//! was tried and refused (spurious infeasibility and iteration limits on
+//! problems with a large saturated slack), both found by
+//! `tests/qp_agreement.rs`.
 //!
-//! Unlike [`super::exact`] this allocates; it is the reference and the
-//! solver for QPs with more rows.
+//! Unlike [`super::exact`] this allocates (Clarabel's solve and the polish);
+//! it is the reference and the solver for QPs with more rows.
 
 use super::{AttitudeQp, AttitudeSolution, AttitudeSolver, PositionQp, PositionSolver, QpError};
 use clarabel::algebra::CscMatrix;
@@ -38,6 +42,8 @@ fn settings() -> DefaultSettings<f64> {
         .tol_feas(1e-7)
         .tol_ktratio(1e-4)
         .iterative_refinement_enable(false)
+        .equilibrate_enable(false)
+        .input_sparse_dropzeros(false)
         .tol_infeas_abs(1e-14)
         .tol_infeas_rel(1e-14)
         .build()
@@ -72,28 +78,115 @@ impl DenseQp<'_> {
         self.a[i * self.n() + j]
     }
 
-    fn solve(&self, settings: &DefaultSettings<f64>) -> Result<Vec<f64>, QpError> {
+    fn solve(&self, cache: &mut Cache) -> Result<Vec<f64>, QpError> {
         let (n, m) = (self.n(), self.m());
-        let pm = CscMatrix::new(n, n, (0..=n).collect(), (0..n).collect(), self.p.to_vec());
-        // Column-major dense pattern (explicit zeros are fine).
-        let colptr = (0..=n).map(|j| j * m).collect();
-        let rowval = (0..n).flat_map(|_| 0..m).collect();
-        let vals = (0..n).flat_map(|j| (0..m).map(move |i| (i, j))).map(|(i, j)| self.a(i, j)).collect();
-        let am = CscMatrix::new(m, n, colptr, rowval, vals);
-        let mut solver = DefaultSolver::new(&pm, self.q, &am, self.b, &[NonnegativeConeT(m)], settings.clone())
+        // Our own equilibration (Clarabel's is off so that its data can be
+        // overwritten in place without going stale): Clarabel's Ruiz scaling,
+        // ported for a diagonal P and a dense A. The solver sees
+        // c·½x̃ᵀD P D x̃ + c·(Dq)ᵀx̃ s.t. E A D x̃ ≤ E b, with x = D x̃.
+        let Cache { d, e, a_rows, a_vals, p_vals, q_vals, b_vals, .. } = cache;
+        d.clear();
+        d.resize(n, 1.0);
+        e.clear();
+        e.resize(m, 1.0);
+        p_vals.clear();
+        p_vals.extend_from_slice(self.p);
+        q_vals.clear();
+        q_vals.extend_from_slice(self.q);
+        b_vals.clear();
+        b_vals.extend_from_slice(self.b);
+        // Row-major working copy of A.
+        a_rows.clear();
+        a_rows.extend_from_slice(self.a);
+        let mut c = 1.0;
+        let (lo, hi) = (1e-4, 1e4);
+        let (mut dw, mut ew) = ([0.0; MAX_N], [0.0; MAX_M]);
+        if n > MAX_N || m > MAX_M {
+            return Err(QpError::Setup(format!("QP of {n} variables and {m} rows is larger than {MAX_N}×{MAX_M}")));
+        }
+        for _ in 0..10 {
+            for j in 0..n {
+                let col = (0..m).map(|i| a_rows[i * n + j].abs()).fold(p_vals[j].abs(), f64::max);
+                dw[j] = (if col == 0.0 { 1.0 } else { 1.0 / col.sqrt() }).clamp(lo / d[j], hi / d[j]);
+            }
+            for i in 0..m {
+                let row = (0..n).map(|j| a_rows[i * n + j].abs()).fold(0.0, f64::max);
+                ew[i] = (if row == 0.0 { 1.0 } else { 1.0 / row.sqrt() }).clamp(lo / e[i], hi / e[i]);
+            }
+            for j in 0..n {
+                p_vals[j] *= dw[j] * dw[j];
+                q_vals[j] *= dw[j];
+                d[j] *= dw[j];
+            }
+            for i in 0..m {
+                for j in 0..n {
+                    a_rows[i * n + j] *= ew[i] * dw[j];
+                }
+                b_vals[i] *= ew[i];
+                e[i] *= ew[i];
+            }
+            let mean_p = p_vals.iter().map(|v| v.abs()).sum::<f64>() / n as f64;
+            let q_inf = q_vals.iter().map(|v| v.abs()).fold(0.0, f64::max);
+            if mean_p != 0.0 && q_inf != 0.0 {
+                let ct = (1.0 / mean_p.max(q_inf)).clamp(lo / c, hi / c);
+                p_vals.iter_mut().for_each(|v| *v *= ct);
+                q_vals.iter_mut().for_each(|v| *v *= ct);
+                c *= ct;
+            }
+        }
+        // Clarabel wants A column-major.
+        a_vals.clear();
+        a_vals.extend((0..n).flat_map(|j| (0..m).map(move |i| (i, j))).map(|(i, j)| a_rows[i * n + j]));
+        if [&p_vals, &q_vals, &a_vals, &b_vals].iter().any(|v| v.iter().any(|x| !x.is_finite())) {
+            return Err(QpError::Setup("problem data is not finite".into()));
+        }
+        // Same shape as last time: overwrite the data in place.
+        if let Some((cn, cm, solver)) = &mut cache.solver {
+            let same = *cn == n && *cm == m;
+            if !same
+                || solver
+                    .update_P(&cache.p_vals)
+                    .and_then(|_| solver.update_q(&cache.q_vals))
+                    .and_then(|_| solver.update_A(&cache.a_vals))
+                    .and_then(|_| solver.update_b(&cache.b_vals))
+                    .is_err()
+            {
+                cache.solver = None;
+            }
+        }
+        if cache.solver.is_none() {
+            let pm = CscMatrix::new(n, n, (0..=n).collect(), (0..n).collect(), cache.p_vals.clone());
+            let colptr = (0..=n).map(|j| j * m).collect();
+            let rowval = (0..n).flat_map(|_| 0..m).collect();
+            let am = CscMatrix::new(m, n, colptr, rowval, cache.a_vals.clone());
+            let solver = DefaultSolver::new(
+                &pm,
+                &cache.q_vals,
+                &am,
+                &cache.b_vals,
+                &[NonnegativeConeT(m)],
+                cache.settings.clone(),
+            )
             .map_err(|e| QpError::Setup(e.to_string()))?;
+            cache.solver = Some((n, m, solver));
+        }
+        let (_, _, solver) = cache.solver.as_mut().expect("set above");
         solver.solve();
         let sol = &solver.solution;
+        // Back to the problem's own units.
+        let x: Vec<f64> = (0..n).map(|j| sol.x[j] * cache.d[j]).collect();
+        let sl: Vec<f64> = (0..m).map(|i| sol.s[i] / cache.e[i]).collect();
+        let z: Vec<f64> = (0..m).map(|i| sol.z[i] * cache.e[i] / c).collect();
         // A polished point that passes the KKT test is optimal whatever the
         // status; otherwise only a solved status is taken.
         let stalled = matches!(sol.status, SolverStatus::InsufficientProgress | SolverStatus::MaxIterations);
         if matches!(sol.status, SolverStatus::Solved | SolverStatus::AlmostSolved) || stalled {
-            if let Some(x) = self.polish(&sol.x, &sol.s, &sol.z) {
-                return Ok(x);
+            if let Some(xp) = self.polish(&x, &sl, &z) {
+                return Ok(xp);
             }
         }
         status_ok(sol.status)?;
-        Ok(sol.x.clone())
+        Ok(x)
     }
 
     /// Solve the KKT system of the active set guessed from (s, z); at a
@@ -184,15 +277,49 @@ impl DenseQp<'_> {
     }
 }
 
-pub struct ClarabelPosition {
+/// Largest QP handed over (variables, rows).
+const MAX_N: usize = 4;
+const MAX_M: usize = 16;
+
+/// A Clarabel solver kept between solves of problems of one shape, its
+/// data overwritten in place (no equilibration, so nothing goes stale).
+struct Cache {
     settings: DefaultSettings<f64>,
+    solver: Option<(usize, usize, DefaultSolver<f64>)>,
+    d: Vec<f64>,
+    e: Vec<f64>,
+    p_vals: Vec<f64>,
+    q_vals: Vec<f64>,
+    a_rows: Vec<f64>,
+    a_vals: Vec<f64>,
+    b_vals: Vec<f64>,
+}
+
+impl Default for Cache {
+    fn default() -> Self {
+        Self {
+            settings: settings(),
+            solver: None,
+            d: Vec::new(),
+            e: Vec::new(),
+            p_vals: Vec::new(),
+            q_vals: Vec::new(),
+            a_rows: Vec::new(),
+            a_vals: Vec::new(),
+            b_vals: Vec::new(),
+        }
+    }
+}
+
+pub struct ClarabelPosition {
+    cache: Cache,
     a_buf: Vec<f64>,
     b_buf: Vec<f64>,
 }
 
 impl Default for ClarabelPosition {
     fn default() -> Self {
-        Self { settings: settings(), a_buf: Vec::new(), b_buf: Vec::new() }
+        Self { cache: Cache::default(), a_buf: Vec::new(), b_buf: Vec::new() }
     }
 }
 
@@ -210,20 +337,20 @@ impl PositionSolver for ClarabelPosition {
         self.a_buf.extend(qp.rows().iter().flat_map(|r| [r.a.x, r.a.y]));
         self.b_buf.clear();
         self.b_buf.extend(qp.rows().iter().map(|r| r.b));
-        let x = DenseQp { p: &[qp.q.x, qp.q.y], q: &q, a: &self.a_buf, b: &self.b_buf }.solve(&self.settings)?;
+        let x = DenseQp { p: &[qp.q.x, qp.q.y], q: &q, a: &self.a_buf, b: &self.b_buf }.solve(&mut self.cache)?;
         Ok(Vector2::new(x[0], x[1]))
     }
 }
 
 pub struct ClarabelAttitude {
-    settings: DefaultSettings<f64>,
+    cache: Cache,
     a_buf: Vec<f64>,
     b_buf: Vec<f64>,
 }
 
 impl Default for ClarabelAttitude {
     fn default() -> Self {
-        Self { settings: settings(), a_buf: Vec::new(), b_buf: Vec::new() }
+        Self { cache: Cache::default(), a_buf: Vec::new(), b_buf: Vec::new() }
     }
 }
 
@@ -245,7 +372,7 @@ impl AttitudeSolver for ClarabelAttitude {
             self.b_buf.push(s[2]);
         }
         let p = [qp.lambda1, 1.0, qp.lambda2];
-        let x = DenseQp { p: &p, q: &q, a: &self.a_buf, b: &self.b_buf }.solve(&self.settings)?;
+        let x = DenseQp { p: &p, q: &q, a: &self.a_buf, b: &self.b_buf }.solve(&mut self.cache)?;
         Ok(AttitudeSolution { thrust: x[0], torque: x[1], slack: x[2] })
     }
 }
