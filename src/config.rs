@@ -46,6 +46,19 @@ pub struct ControllerConfig {
     pub rotor_limits: bool,
     /// Feed-forward of the reference in the objectives (ERRATA.md); `false` is the paper's zero-force objective.
     pub feedforward: bool,
+    /// Saturation-aware position level: the position QP's force is kept
+    /// inside the thrust polygon (tilt limit, T_y floor, `thrust_fraction` of
+    /// F_max) as hard rows, and when the CLF decrease cannot be had there the
+    /// largest decrease there is is taken. `false`: the CLF row alone, then the clamps.
+    pub saturation_aware: bool,
+    /// Share of F_max the position level may ask for, leaving the rest for torque, in (0, 1].
+    pub thrust_fraction: f64,
+    /// Deceleration of the approach profile far from the reference (m/s²), > 0 (`inf`: unshaped CLF).
+    pub approach_accel: f64,
+    /// Cap on the approach speed toward the reference (m/s), > 0 (`inf`: none).
+    pub approach_speed: f64,
+    /// Share of the angular acceleration M_max/J the attitude approach profile may use to stop, > 0 (`inf`: unshaped).
+    pub attitude_approach_fraction: f64,
 }
 
 impl Default for ControllerConfig {
@@ -63,6 +76,11 @@ impl Default for ControllerConfig {
             thrust_y_min: 1.0,
             rotor_limits: false,
             feedforward: true,
+            saturation_aware: true,
+            thrust_fraction: 0.9,
+            approach_accel: 5.0,
+            approach_speed: 5.0,
+            attitude_approach_fraction: 0.5,
         }
     }
 }
@@ -121,6 +139,22 @@ impl ControllerConfig {
         positive("controller.lambda1", self.lambda1)?;
         positive("controller.lambda2", self.lambda2)?;
         positive("controller.thrust_y_min", self.thrust_y_min)?;
+        for (f, v) in [
+            ("controller.approach_accel", self.approach_accel),
+            ("controller.approach_speed", self.approach_speed),
+            ("controller.attitude_approach_fraction", self.attitude_approach_fraction),
+        ] {
+            if v.is_nan() || v <= 0.0 {
+                return Err(ConfigError::Invalid { field: f.into(), value: v, reason: "must be > 0 (inf: none)" });
+            }
+        }
+        if !(self.thrust_fraction.is_finite() && self.thrust_fraction > 0.0 && self.thrust_fraction <= 1.0) {
+            return Err(ConfigError::Invalid {
+                field: "controller.thrust_fraction".into(),
+                value: self.thrust_fraction,
+                reason: "must be in (0, 1]",
+            });
+        }
         if !(self.tilt_max.is_finite() && self.tilt_max > 0.0 && self.tilt_max < std::f64::consts::FRAC_PI_2) {
             return Err(ConfigError::Invalid {
                 field: "controller.tilt_max".into(),
@@ -205,6 +239,10 @@ impl Config {
     pub fn paper(mut self) -> Self {
         self.controller.feedforward = false;
         self.controller.tilt_max = std::f64::consts::FRAC_PI_2 - 1e-9;
+        self.controller.saturation_aware = false;
+        self.controller.approach_accel = f64::INFINITY;
+        self.controller.approach_speed = f64::INFINITY;
+        self.controller.attitude_approach_fraction = f64::INFINITY;
         self.estimator.observer_gain = 0.0;
         self.estimator.enabled = false;
         self

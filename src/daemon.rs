@@ -189,7 +189,7 @@ pub async fn run(
     }
     // Thrust to zero first.
     let zero = ned::actuator_controls(Input::ZERO, &opts.config.model, last_plant_time, false, opts.vehicle.lockstep);
-    route!(vec![Out { dest: Dest::Plant, msg: MavMessage::HIL_ACTUATOR_CONTROLS(zero) }]);
+    route!([Out { dest: Dest::Plant, msg: MavMessage::HIL_ACTUATOR_CONTROLS(zero) }]);
     if let Some(mut t) = tlog {
         t.w.flush()?;
     }

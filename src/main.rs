@@ -101,15 +101,16 @@ struct LyapunovArgs {
     #[command(flatten)]
     common: CommonArgs,
     /// How the step map is differentiated.
-    #[arg(long, default_value = "jacobian")]
+    #[arg(long, default_value = "piecewise")]
     method: Method,
-    /// Perturbation size of the central differences.
-    #[arg(long, default_value_t = 1e-6)]
+    /// Relative perturbation of the central differences (well below the
+    /// tracking error, which is micrometres: see docs/LYAPUNOV.md).
+    #[arg(long, default_value_t = 1e-9)]
     eps: f64,
-    /// Seconds at the start of the run over which the tangent vectors are
-    /// only aligned, not averaged (the window is the rest).
-    #[arg(long, default_value_t = 0.0)]
-    align: f64,
+    /// Repetitions of the run's window averaged over, after one that aligns
+    /// the tangent vectors (0: the window once, finite-time exponents only).
+    #[arg(long, default_value_t = 2)]
+    repeats: usize,
     /// Print the result as one JSON object.
     #[arg(long)]
     json: bool,
@@ -314,8 +315,8 @@ fn main() -> Result<()> {
                 "Lyapunov exponents are of the noise-free closed loop: drop --noise"
             );
             let opts = a.common.options()?;
-            anyhow::ensure!(a.align.is_finite() && a.align >= 0.0, "--align must be >= 0");
-            let e = scenario_exponents(a.scenario, &opts, a.method, a.eps, a.align);
+            anyhow::ensure!(a.repeats <= 1000, "--repeats must be at most 1000");
+            let e = scenario_exponents(a.scenario, &opts, a.method, a.eps, a.repeats);
             if a.json {
                 println!("{}", serde_json::to_string(&e)?);
             } else {
@@ -329,10 +330,21 @@ fn main() -> Result<()> {
                     "  method {:?}, perturbation {:e}, window {:.2} s ({} steps of {} s)",
                     a.method, a.eps, e.window_s, e.settings.steps, opts.dt
                 );
-                println!("  lambda_1 (power iteration)  {:>10.4} 1/s", e.lambda1_power);
-                println!("  lambda_1 (QR)               {:>10.4} 1/s", e.spectrum[0]);
-                let sp: Vec<String> = e.spectrum.iter().map(|v| format!("{v:.3}")).collect();
-                println!("  spectrum (QR): [{}]", sp.join(", "));
+                let fmt = |v: &[f64]| v.iter().map(|v| format!("{v:.3}")).collect::<Vec<_>>().join(", ");
+                let ft = &e.finite_time;
+                println!("  one window (finite-time, depends on the start vectors):");
+                println!("    lambda_1 power iteration {:>9.4} 1/s   QR {:>9.4} 1/s", ft.lambda1_power, ft.spectrum[0]);
+                if a.repeats > 0 {
+                    println!("  the window repeated {} times after one that aligns the vectors:", a.repeats);
+                    let rel = (e.lambda1_power - e.spectrum[0]).abs() / e.spectrum[0].abs().max(f64::MIN_POSITIVE);
+                    println!(
+                        "    lambda_1 power iteration {:>9.4} 1/s   QR {:>9.4} 1/s   (differ by {:.1}%)",
+                        e.lambda1_power,
+                        e.spectrum[0],
+                        100.0 * rel
+                    );
+                }
+                println!("  spectrum (QR): [{}]", fmt(&e.spectrum));
             }
         }
     }

@@ -88,7 +88,93 @@ fn solvers_give_the_same_flight() {
 
 #[test]
 fn p2p_is_contracting_by_the_tangent_method() {
-    let e = scenario_exponents(Scenario::P2p, &Options::default(), Method::Tangent, 1e-6, 0.0);
+    let e = scenario_exponents(Scenario::P2p, &Options::default(), Method::Tangent, 1e-6, 0);
     assert!(e.spectrum[0] < 0.0, "{e:?}");
     assert!(e.lambda1_power < 0.0, "{e:?}");
+}
+
+/// The `lyapunov` command's defaults: the piecewise Jacobian, ε = 1e-9, the
+/// window repeated twice after one that aligns the vectors.
+fn default_lyapunov(opts: &Options, eps: f64) -> planar_offboard::analysis::lyapunov::Exponents {
+    scenario_exponents(Scenario::P2p, opts, Method::Piecewise, eps, 2)
+}
+
+#[test]
+fn p2p_lambda1_is_negative_and_power_iteration_agrees_with_qr() {
+    let e = default_lyapunov(&Options::default(), 1e-9);
+    let (p, q) = (e.lambda1_power, e.spectrum[0]);
+    assert!(p < 0.0 && q < 0.0, "{e:?}");
+    assert!((p - q).abs() <= 0.05 * q.abs(), "power {p} vs QR {q}");
+    // The slowest modes are the estimator's (≈ −1 /s at hover, see docs/LYAPUNOV.md).
+    assert!((-1.2..-0.8).contains(&q), "{q}");
+}
+
+#[test]
+fn piecewise_lambda1_does_not_depend_on_the_perturbation_size() {
+    let l: Vec<f64> =
+        [1e-8, 1e-9, 1e-10].iter().map(|&eps| default_lyapunov(&Options::default(), eps).spectrum[0]).collect();
+    for v in &l {
+        assert!((v - l[1]).abs() <= 0.05 * l[1].abs(), "{l:?}");
+    }
+}
+
+#[test]
+fn without_the_estimator_lambda1_is_the_controllers_and_the_methods_agree() {
+    let e = default_lyapunov(&no_estimator(), 1e-9);
+    let (p, q) = (e.lambda1_power, e.spectrum[0]);
+    assert!((p - q).abs() <= 0.01 * q.abs(), "power {p} vs QR {q}");
+    assert!((-2.5..-1.5).contains(&q), "{q}");
+}
+
+fn no_estimator() -> Options {
+    let mut opts = Options::default();
+    opts.config.estimator.enabled = false;
+    opts.config.estimator.observer_gain = 0.0;
+    opts
+}
+
+#[test]
+fn converge_second_run_catches_up_inside_the_limits() {
+    let opts = Options::default();
+    let o = run(Scenario::Converge, &opts, |_, _| {});
+    let m = &o.metrics;
+    assert!(m.second_run_final_error_m.unwrap() < 1e-4, "{m:?}");
+    assert!(m.second_run_settle_time_0p1m_s.unwrap() < 4.0, "{m:?}");
+    // the attitude loop follows the tilt limit without overshooting it
+    assert!(m.second_run_max_abs_theta_rad.unwrap() <= opts.config.controller.tilt_max + 1e-3, "{m:?}");
+    inputs_within_limits(&o);
+    // the distance between the runs falls by more than five orders of magnitude
+    let (d0, d1) = (o.distance[0].1, o.distance.last().unwrap().1);
+    assert!(d1 < 1e-5 * d0, "{d0} -> {d1}");
+}
+
+#[test]
+fn converge_without_the_shaped_saturation_aware_position_level_oscillates_at_the_tilt_limit() {
+    let mut opts = Options::default();
+    let c = &mut opts.config.controller;
+    c.saturation_aware = false;
+    c.approach_accel = f64::INFINITY;
+    c.approach_speed = f64::INFINITY;
+    c.attitude_approach_fraction = f64::INFINITY;
+    let o = run(Scenario::Converge, &opts, |_, _| {});
+    let m = &o.metrics;
+    // the unshaped CLF demands more than the thrust can give and the run from
+    // (5,5) swings between the tilt limits for most of the run
+    assert!(m.second_run_settle_time_0p1m_s.unwrap() > 8.0, "{m:?}");
+    assert!(m.second_run_tilt_limited_steps.unwrap() > 300, "{m:?}");
+}
+
+#[test]
+fn converge_tail_decays_at_the_rate_of_the_controllers_lambda1() {
+    // The estimator's modes are not excited by the converge runs: without it
+    // the two runs are the same to rounding.
+    let (a, b) =
+        (run(Scenario::Converge, &Options::default(), |_, _| {}), run(Scenario::Converge, &no_estimator(), |_, _| {}));
+    for (p, q) in a.distance.iter().zip(&b.distance) {
+        assert!((p.1 - q.1).abs() <= 1e-9 * (1.0 + p.1), "t={}: {} vs {}", p.0, p.1, q.1);
+    }
+    // ...so the tail is to be compared with the controller's own exponent.
+    let rate = a.metrics.convergence_rate_per_s.unwrap();
+    let l1 = default_lyapunov(&no_estimator(), 1e-9).spectrum[0];
+    assert!(rate > 0.7 * -l1 && rate < 1.3 * -l1, "tail rate {rate} vs lambda_1 {l1}");
 }

@@ -3,10 +3,14 @@
 //! each, with bounds active and inactive.
 
 use nalgebra::{DMatrix, DVector, Vector2};
+use planar_offboard::config::ControllerConfig;
+use planar_offboard::control::cascade::thrust_polygon;
 use planar_offboard::control::clf::PositionClf;
 use planar_offboard::control::qp::clarabel::{ClarabelAttitude, ClarabelPosition};
 use planar_offboard::control::qp::exact::{solve_attitude, solve_position};
-use planar_offboard::control::qp::{AttitudeQp, AttitudeSolution, AttitudeSolver, Polygon, PositionQp, PositionSolver};
+use planar_offboard::control::qp::{
+    AttitudeQp, AttitudeSolution, AttitudeSolver, Polygon, PositionQp, PositionSolver, QpError,
+};
 use planar_offboard::reference::RefPoint;
 use proptest::prelude::*;
 use std::cell::RefCell;
@@ -20,8 +24,31 @@ fn v2(r: f64) -> impl Strategy<Value = Vector2<f64>> {
     (-r..r, -r..r).prop_map(|(a, b)| Vector2::new(a, b))
 }
 
-/// A position QP built from a random state and reference through the CLF.
+/// A position QP built from a random state and reference through the CLF,
+/// with (or without) a random thrust polygon (dropped again when the CLF row
+/// cannot be met inside it: the cascade then does not solve a QP).
 fn position_qp() -> impl Strategy<Value = PositionQp> {
+    (clf_position_qp(), any::<bool>(), 0.3..1.45f64, 0.2..3.0f64, 0.5..1.0f64).prop_map(
+        |(qp, with_polygon, tilt, floor, fraction)| {
+            if with_polygon {
+                let cfg = ControllerConfig {
+                    tilt_max: tilt,
+                    thrust_y_min: floor,
+                    thrust_fraction: fraction,
+                    ..Default::default()
+                };
+                let mut with = qp;
+                with.push_polygon(&thrust_polygon(&cfg, 40.0, 9.81));
+                if solve_position(&with) != Err(QpError::Infeasible) {
+                    return with;
+                }
+            }
+            qp
+        },
+    )
+}
+
+fn clf_position_qp() -> impl Strategy<Value = PositionQp> {
     (
         v2(60.0),
         v2(20.0),
@@ -34,7 +61,7 @@ fn position_qp() -> impl Strategy<Value = PositionQp> {
         any::<bool>(),
     )
         .prop_map(|(p, v, pr, vr, ar, d, (q1, q2), (k1, c, eta), ff)| {
-            let clf = PositionClf { mass: 1.0, k1, c };
+            let clf = PositionClf { mass: 1.0, k1, c, approach_accel: f64::INFINITY, approach_speed: f64::INFINITY };
             let r = RefPoint { p: pr, v: vr, a: ar, ..Default::default() };
             let row = clf.eval(p, v, &r, d);
             let (a, b) = row.as_row(eta);
@@ -58,71 +85,39 @@ fn attitude_qp() -> impl Strategy<Value = AttitudeQp> {
         })
 }
 
-/// KKT of the position QP at f.
-fn position_kkt(qp: &PositionQp, f: Vector2<f64>) -> Result<(), String> {
-    let r = qp.rows()[0];
-    let grad = (f - qp.f_ff).component_mul(&qp.q);
-    let viol = r.a.dot(&f) - r.b;
-    let scale = 1.0 + r.b.abs() + r.a.norm() * (1.0 + f.norm());
-    if viol > 1e-9 * scale {
-        return Err(format!("infeasible by {viol}"));
-    }
-    if viol < -1e-9 * scale {
-        // inactive: gradient must vanish
-        if grad.norm() > 1e-9 * (1.0 + qp.f_ff.norm()) {
-            return Err(format!("inactive row but gradient {grad}"));
-        }
-        return Ok(());
-    }
-    if r.a.norm() < 1e-300 {
-        return Ok(());
-    }
-    let lam = -grad.dot(&r.a) / r.a.norm_squared();
-    let res = grad + r.a * lam;
-    if lam < -1e-9 * (1.0 + grad.norm()) / r.a.norm() || res.norm() > 1e-8 * (1.0 + grad.norm()) {
-        return Err(format!("multiplier {lam} residual {res}"));
-    }
-    Ok(())
-}
-
-/// KKT of the orientation QP at (F, M, δ): multipliers of the active rows by
-/// least squares must be non-negative and make the Lagrangian stationary.
-fn attitude_kkt(qp: &AttitudeQp, s: &AttitudeSolution) -> Result<(), String> {
-    let x = [s.thrust, s.torque, s.slack];
-    let grad = DVector::from_vec(vec![qp.lambda1 * (x[0] - qp.thrust_c), x[1] - qp.torque_ff, qp.lambda2 * x[2]]);
-    let mut rows: Vec<([f64; 3], f64)> = vec![([0.0, qp.clf_a, -1.0], qp.clf_b)];
-    rows.extend(qp.polygon.sides().iter().map(|s| ([s[0], s[1], 0.0], s[2])));
+/// KKT conditions of `min ½xᵀdiag(p)x + qᵀx s.t. gᵢ·x ≤ bᵢ` at x: feasible,
+/// and non-negative multipliers of the active rows (found by least squares
+/// over the subsets of them, since at a degenerate vertex they are not
+/// unique) that make the Lagrangian stationary.
+fn dense_kkt(p: &[f64], q: &[f64], rows: &[(Vec<f64>, f64)], x: &[f64]) -> Result<(), String> {
+    let n = x.len();
+    let grad = DVector::from_iterator(n, (0..n).map(|j| p[j] * x[j] + q[j]));
+    let xs = 1.0 + x.iter().map(|v| v.abs()).fold(0.0, f64::max);
     let mut active = Vec::new();
-    for (g, b) in &rows {
-        let val = g[0] * x[0] + g[1] * x[1] + g[2] * x[2] - b;
-        let scale = 1.0 + b.abs() + g.iter().map(|v| v.abs()).sum::<f64>() * 60.0;
+    for (g, b) in rows {
+        let val: f64 = g.iter().zip(x).map(|(a, b)| a * b).sum::<f64>() - b;
+        let scale = 1.0 + b.abs() + g.iter().map(|v| v.abs()).sum::<f64>() * xs;
         if val > 1e-8 * scale {
             return Err(format!("row {g:?} violated by {val}"));
         }
         if val > -1e-7 * scale {
-            active.push(*g);
+            active.push(g.clone());
         }
     }
-    if active.is_empty() {
-        return if grad.norm() < 1e-7 * (1.0 + grad.amax()) {
-            Ok(())
-        } else {
-            Err(format!("no active row, gradient {grad}"))
-        };
+    let gs = 1.0 + grad.amax();
+    if grad.amax() <= 1e-7 * gs {
+        return Ok(());
     }
-    // At a degenerate vertex the multipliers are not unique: look for a
-    // non-negative set among the subsets of the active rows.
-    let g = 1.0 + grad.amax();
-    let mut best = String::new();
+    let mut best = format!("no active row, gradient {grad}");
     for mask in 1u32..(1 << active.len()) {
-        let rows: Vec<[f64; 3]> = (0..active.len()).filter(|k| mask & (1 << k) != 0).map(|k| active[k]).collect();
-        if rows.len() > 3 {
+        let sel: Vec<&Vec<f64>> = (0..active.len()).filter(|k| mask & (1 << k) != 0).map(|k| &active[k]).collect();
+        if sel.len() > n {
             continue;
         }
-        let a = DMatrix::from_fn(3, rows.len(), |i, j| rows[j][i]);
+        let a = DMatrix::from_fn(n, sel.len(), |i, j| sel[j][i]);
         let Ok(lam) = a.clone().svd(true, true).solve(&(-&grad), 1e-12) else { continue };
         let res = &a * &lam + &grad;
-        if lam.iter().all(|l| *l >= -1e-6 * g) && res.amax() <= 1e-6 * g {
+        if lam.iter().all(|l| *l >= -1e-6 * gs) && res.amax() <= 1e-6 * gs {
             return Ok(());
         }
         best = format!("multipliers {lam} residual {res}");
@@ -130,12 +125,31 @@ fn attitude_kkt(qp: &AttitudeQp, s: &AttitudeSolution) -> Result<(), String> {
     Err(format!("no non-negative multipliers for active {active:?}: {best}"))
 }
 
+/// KKT of the position QP at f.
+fn position_kkt(qp: &PositionQp, f: Vector2<f64>) -> Result<(), String> {
+    let q = [-qp.q.x * qp.f_ff.x, -qp.q.y * qp.f_ff.y];
+    let rows: Vec<(Vec<f64>, f64)> = qp.rows().iter().map(|r| (vec![r.a.x, r.a.y], r.b)).collect();
+    dense_kkt(&[qp.q.x, qp.q.y], &q, &rows, &[f.x, f.y])
+}
+
+/// KKT of the orientation QP at (F, M, δ).
+fn attitude_kkt(qp: &AttitudeQp, s: &AttitudeSolution) -> Result<(), String> {
+    let mut rows: Vec<(Vec<f64>, f64)> = vec![(vec![0.0, qp.clf_a, -1.0], qp.clf_b)];
+    rows.extend(qp.polygon.sides().iter().map(|s| (vec![s[0], s[1], 0.0], s[2])));
+    dense_kkt(
+        &[qp.lambda1, 1.0, qp.lambda2],
+        &[-qp.lambda1 * qp.thrust_c, -qp.torque_ff, 0.0],
+        &rows,
+        &[s.thrust, s.torque, s.slack],
+    )
+}
+
 proptest! {
     #![proptest_config(ProptestConfig { cases: 10_000, failure_persistence: None, ..ProptestConfig::default() })]
 
     #[test]
     fn position_solvers_agree_and_kkt_holds(qp in position_qp()) {
-        let exact = solve_position(&qp).expect("the CLF row alone is always feasible");
+        let exact = solve_position(&qp).expect("the CLF row alone is always feasible, and infeasible polygons were dropped");
         prop_assert!(qp.check(exact).is_ok());
         position_kkt(&qp, exact).map_err(TestCaseError::fail)?;
         let cl = CP.with(|c| c.borrow_mut().solve(&qp)).map_err(|e| TestCaseError::fail(format!("clarabel: {e} on {:?}", qp.rows())))?;

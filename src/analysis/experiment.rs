@@ -104,11 +104,23 @@ pub struct Metrics {
     pub max_tracking_error_m: Option<f64>,
     #[serde(skip_serializing_if = "Option::is_none")]
     pub torque_pp_last_lap_nm: Option<f64>,
-    /// converge: fitted decay rate of the distance between the two runs (1/s).
+    /// converge: fitted decay rate of the distance between the two runs over
+    /// its tail, where it is below 1e-3 of its start (1/s).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub convergence_rate_per_s: Option<f64>,
+    /// converge: the run from (5,5), its error at the end, the time after
+    /// which its tracking error stays below 0.1 m, its largest tilt, and its
+    /// steps with a limit shaping the thrust vector.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub second_run_final_error_m: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub second_run_settle_time_0p1m_s: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub second_run_max_abs_theta_rad: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub second_run_tilt_limited_steps: Option<usize>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub second_run_qp_fallbacks: Option<usize>,
 }
 
 pub struct Outcome {
@@ -138,6 +150,7 @@ fn closed_loop(scenario: Scenario, opts: &Options) -> ClosedLoop {
         dt: opts.dt,
         disturbances: Disturbances { wind: opts.wind },
         position_only_reference: opts.paper,
+        on_piece: None,
     }
 }
 
@@ -178,18 +191,26 @@ pub fn run(scenario: Scenario, opts: &Options, mut progress: impl FnMut(usize, u
     if scenario == Scenario::Converge {
         distance = runs[0].samples.iter().zip(&runs[1].samples).map(|(a, b)| (a.t, (a.x - b.x).norm())).collect();
         metrics.convergence_rate_per_s = Some(decay_rate(&distance));
-        let last = runs[1].samples.last().expect("non-empty run");
-        metrics.second_run_final_error_m = Some((last.x.fixed_rows::<2>(0) - P2P_TARGET).norm());
+        let m2 = metrics_of(&runs[1].samples, scenario, opts, &reference);
+        metrics.second_run_final_error_m = Some(m2.final_position_error_m);
+        metrics.second_run_settle_time_0p1m_s = Some(m2.settle_time_0p1m_s);
+        metrics.second_run_max_abs_theta_rad = Some(m2.max_abs_theta_rad);
+        metrics.second_run_tilt_limited_steps = Some(m2.tilt_limited_steps);
+        metrics.second_run_qp_fallbacks = Some(m2.qp_fallbacks);
     }
     Outcome { scenario, runs, metrics, distance }
 }
 
-/// Least-squares slope of ln(distance) over the part of the run where the
-/// distance is between 1e-1 and 1e-9 of its initial value (−slope: 1/s).
+/// Least-squares slope of ln(distance) over the tail of the run: from the
+/// first time the distance is below 1e-3 of its initial value (the runs are
+/// then close enough for the small-perturbation regime), leaving out what
+/// falls below 1e-12 of it (rounding) (−slope: 1/s).
 pub fn decay_rate(d: &[(f64, f64)]) -> f64 {
     let d0 = d.first().map(|p| p.1).unwrap_or(0.0);
-    let pts: Vec<(f64, f64)> =
-        d.iter().filter(|p| p.1 > 0.0 && p.1 < 1e-1 * d0 && p.1 > 1e-9 * d0).map(|p| (p.0, p.1.ln())).collect();
+    let Some(start) = d.iter().position(|p| p.1 < 1e-3 * d0) else {
+        return f64::NAN;
+    };
+    let pts: Vec<(f64, f64)> = d[start..].iter().filter(|p| p.1 > 1e-12 * d0).map(|p| (p.0, p.1.ln())).collect();
     if pts.len() < 10 {
         return f64::NAN;
     }

@@ -65,6 +65,15 @@ pub fn metric_rows(m: &Metrics) -> Vec<(&'static str, String, &'static str)> {
     if let Some(v) = m.second_run_final_error_m {
         rows.push(("second run final error", f(v), "m"));
     }
+    if let Some(v) = m.second_run_settle_time_0p1m_s {
+        rows.push(("second run within 0.1 m after", f(v), "s"));
+    }
+    if let Some(v) = m.second_run_max_abs_theta_rad {
+        rows.push(("second run max |theta|", f(v), "rad"));
+    }
+    if let Some(v) = m.second_run_tilt_limited_steps {
+        rows.push(("second run steps at a thrust limit", v.to_string(), ""));
+    }
     rows
 }
 

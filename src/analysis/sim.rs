@@ -2,7 +2,7 @@
 //! held over the step (Dormand–Prince 5(4), dt = 0.01 s by default).
 
 use crate::control::estimator::{estimate, FilterConfig, FilterState};
-use crate::control::{Cascade, Command};
+use crate::control::{Cascade, Command, Pieces};
 use crate::reference::{RefPoint, Reference};
 use planar_sim::disturbance::{Noise, Wind};
 use planar_sim::model::Held;
@@ -29,6 +29,9 @@ pub struct ClosedLoop {
     /// Feed the controller only positions and derivatives (the paper's step
     /// targets: velocity, acceleration, jerk, snap of the reference dropped).
     pub position_only_reference: bool,
+    /// Evaluate the controller on this smooth piece instead of solving its
+    /// QPs (linearisation along a trajectory; `None` in normal runs).
+    pub on_piece: Option<Pieces>,
 }
 
 impl ClosedLoop {
@@ -46,7 +49,7 @@ impl ClosedLoop {
     pub fn control(&mut self, t: f64, y: &State, cs: &ControllerState) -> (Command, ControllerState) {
         let r = self.reference_at(t);
         let est = estimate(&self.filter, &self.params, cs, y, self.dt);
-        let cmd = self.cascade.compute(&est.estimate, est.disturbance, &r);
+        let cmd = self.cascade.compute_on(&est.estimate, est.disturbance, &r, self.on_piece);
         let next = est.with_applied(cmd.input);
         (cmd, next)
     }

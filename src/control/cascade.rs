@@ -68,6 +68,25 @@ pub struct Command {
     pub limited: bool,
     /// A QP result was refused and the fallback law used.
     pub faults: Faults,
+    /// The smooth piece of the control law this command came from.
+    pub pieces: Pieces,
+}
+
+/// Which smooth piece of the cascade a command came from. The controller is
+/// piecewise smooth (the min-norm QPs switch their CLF rows on and off, the
+/// tilt limit clamps), and its derivative along a trajectory is the
+/// derivative of the piece in use. [`Cascade::compute_on`] evaluates one
+/// given piece; the Lyapunov analysis linearises with it (`docs/LYAPUNOV.md`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct Pieces {
+    /// The position CLF row is active (the force left the feed-forward).
+    pub position_active: bool,
+    /// The orientation CLF row is active (the torque left M_ff).
+    pub attitude_active: bool,
+    /// No clamp acted, no fallback was used, and the input lies inside the
+    /// actuator polygon: the two flags then identify the piece. When false,
+    /// [`Cascade::compute_on`] solves the QPs as [`Cascade::compute`] does.
+    pub interior: bool,
 }
 
 /// The cascaded CLF-QP controller.
@@ -77,6 +96,9 @@ pub struct Cascade {
     pos_clf: PositionClf,
     att_clf: OrientationClf,
     polygon: Polygon,
+    /// The forces f the position level may ask for (thrust vector f + [0, mg]
+    /// within the tilt limit, above the T_y floor, below thrust_fraction·F_max).
+    thrust_polygon: Polygon,
     pos_solver: Box<dyn PositionSolver>,
     att_solver: Box<dyn AttitudeSolver>,
 }
@@ -90,9 +112,16 @@ impl Cascade {
         let mut c = Self {
             params,
             cfg,
-            pos_clf: PositionClf { mass: 0.0, k1: 0.0, c: 0.0 },
-            att_clf: OrientationClf { inertia: 0.0, k2: 0.0 },
+            pos_clf: PositionClf {
+                mass: 0.0,
+                k1: 0.0,
+                c: 0.0,
+                approach_accel: f64::INFINITY,
+                approach_speed: f64::INFINITY,
+            },
+            att_clf: OrientationClf { inertia: 0.0, k2: 0.0, approach_accel: f64::INFINITY },
             polygon: Polygon::actuator_limits(0.0, 0.0, None),
+            thrust_polygon: Polygon::actuator_limits(0.0, 0.0, None),
             pos_solver,
             att_solver,
         };
@@ -104,10 +133,26 @@ impl Cascade {
     pub fn set_config(&mut self, params: PlanarParams, cfg: ControllerConfig) {
         self.params = params;
         self.cfg = cfg;
-        self.pos_clf = PositionClf { mass: params.mass, k1: cfg.k1, c: cfg.c };
-        self.att_clf = OrientationClf { inertia: params.inertia, k2: cfg.k2 };
+        self.pos_clf = PositionClf {
+            mass: params.mass,
+            k1: cfg.k1,
+            c: cfg.c,
+            approach_accel: cfg.approach_accel,
+            approach_speed: cfg.approach_speed,
+        };
+        self.att_clf = OrientationClf {
+            inertia: params.inertia,
+            k2: cfg.k2,
+            approach_accel: cfg.attitude_approach_fraction * params.torque_max / params.inertia,
+        };
         let rotors = cfg.rotor_limits.then_some((params.arm_length, params.rotor_thrust_max));
         self.polygon = Polygon::actuator_limits(params.thrust_max, params.torque_max, rotors);
+        self.thrust_polygon = thrust_polygon(&cfg, params.thrust_max, params.hover_thrust());
+    }
+
+    /// The forces the position level may ask for (see [`thrust_polygon`]).
+    pub fn thrust_polygon(&self) -> &Polygon {
+        &self.thrust_polygon
     }
 
     pub fn config(&self) -> &ControllerConfig {
@@ -124,6 +169,15 @@ impl Cascade {
 
     /// The control law at state estimate `x` with disturbance estimate `dist` (N).
     pub fn compute(&mut self, x: &State, dist: Vector2<f64>, r: &RefPoint) -> Command {
+        self.compute_on(x, dist, r, None)
+    }
+
+    /// [`Cascade::compute`] on a given smooth piece: with `Some(pieces)` whose
+    /// `interior` is set, the QPs are not solved; their solution on that
+    /// active set is evaluated in closed form, whether or not its rows would
+    /// switch at this state. Any other `on` is plain `compute`.
+    pub fn compute_on(&mut self, x: &State, dist: Vector2<f64>, r: &RefPoint, on: Option<Pieces>) -> Command {
+        let on = on.filter(|p| p.interior);
         let p = Vector2::new(x[idx::X], x[idx::Y]);
         let v = Vector2::new(x[idx::VX], x[idx::VY]);
         let (theta, omega) = (x[idx::THETA], x[idx::OMEGA]);
@@ -139,18 +193,48 @@ impl Cascade {
         let mut qp = PositionQp::new(Vector2::new(cfg.q[0], cfg.q[1]), f_ff);
         let (a, b) = row.as_row(cfg.eta1);
         qp.push(a, b);
+        if cfg.saturation_aware {
+            qp.push_polygon(&self.thrust_polygon);
+        }
         let mut faults = Faults::default();
-        let force = match self.pos_solver.solve(&qp).and_then(|f| qp.check(f)) {
-            Ok(f) => f,
-            Err(e) => {
-                faults.position = Some(e);
-                self.position_fallback(p, v, r, dist)
+        let mut out_of_reach = false;
+        let force = match on {
+            // The min-norm solution with the row held active (or not).
+            Some(pc) if pc.position_active => {
+                let qa = Vector2::new(a.x / cfg.q[0], a.y / cfg.q[1]);
+                let den = a.dot(&qa);
+                if den > 0.0 {
+                    f_ff + qa * ((b - a.dot(&f_ff)) / den)
+                } else {
+                    f_ff
+                }
+            }
+            Some(_) => f_ff,
+            None => {
+                match self.pos_solver.solve(&qp).and_then(|f| qp.check(f)) {
+                    Ok(f) => f,
+                    Err(QpError::Infeasible) if cfg.saturation_aware && a.iter().chain([&b]).all(|v| v.is_finite()) => {
+                        // The CLF decrease is out of reach within the thrust
+                        // limits: the force there with the largest decrease.
+                        out_of_reach = true;
+                        let s = self.thrust_polygon.support([a.x, a.y], [f_ff.x, f_ff.y], cfg.q);
+                        Vector2::new(s[0], s[1])
+                    }
+                    Err(e) => {
+                        faults.position = Some(e);
+                        self.position_fallback(p, v, r, dist)
+                    }
+                }
             }
         };
+        let position_active = force != f_ff;
+        // Did a thrust limit shape the force?
+        let saturated =
+            out_of_reach || qp.rows().iter().skip(1).any(|row| row.a.dot(&force) - row.b > -1e-9 * (1.0 + row.b.abs()));
 
         // --- thrust vector → F_c, θ_c ---------------------------------------
         let mut t = force + Vector2::new(0.0, mg);
-        let mut limited = false;
+        let mut limited = saturated && cfg.saturation_aware;
         if t.y < cfg.thrust_y_min {
             t.y = cfg.thrust_y_min;
             limited = true;
@@ -183,7 +267,21 @@ impl Cascade {
             clf_b: ab,
             polygon: self.polygon,
         };
-        let sol = match self.att_solver.solve(&aqp).and_then(|s| aqp.check(s)) {
+        let solved = match on {
+            // Interior of the polygon: F = F_c, and M from the CLF row held
+            // active (M = M_ff − μa, δ = μ/λ₂) or not (M = M_ff).
+            Some(pc) => {
+                let (ca, cb) = (aqp.clf_a, aqp.clf_b);
+                let m = if pc.attitude_active {
+                    torque_ff - ca * (ca * torque_ff - cb) / (ca * ca + 1.0 / cfg.lambda2)
+                } else {
+                    torque_ff
+                };
+                Ok(AttitudeSolution { thrust: thrust_c, torque: m, slack: (ca * m - cb).max(0.0) })
+            }
+            None => self.att_solver.solve(&aqp).and_then(|s| aqp.check(s)),
+        };
+        let sol = match solved {
             Ok(s) => s,
             Err(e) => {
                 faults.attitude = Some(e);
@@ -196,6 +294,15 @@ impl Cascade {
             }
         };
         let input = Input::new(sol.thrust, sol.torque);
+        let pieces = Pieces {
+            position_active,
+            attitude_active: sol.torque != torque_ff,
+            interior: !limited
+                && !faults.any()
+                && thrust_c > 0.0
+                && sol.thrust == thrust_c
+                && self.polygon.violation(sol.thrust, sol.torque) < 0.0,
+        };
 
         Command {
             input,
@@ -210,6 +317,7 @@ impl Cascade {
             disturbance: dist,
             limited,
             faults,
+            pieces,
         }
     }
 
@@ -257,6 +365,19 @@ impl Cascade {
 /// θ̇ and θ̈ of the thrust direction θ = atan2(T_x, T_y) from T and its first
 /// two time derivatives (differential flatness: T = m a_ref + [0, m g] − d̂,
 /// Ṫ = m j_ref, T̈ = m s_ref).
+/// The thrust polygon in force coordinates f = T − [0, mg]: thrust vectors T
+/// with T_y ≥ thrust_y_min, |T_x| ≤ T_y tan(tilt_max), and |T| ≤ thrust_fraction·F_max
+/// (the arc replaced by two chords, so the polygon lies inside the disc).
+pub fn thrust_polygon(cfg: &ControllerConfig, thrust_max: f64, mg: f64) -> Polygon {
+    let (s, c) = cfg.tilt_max.sin_cos();
+    let top = cfg.thrust_fraction * thrust_max;
+    let floor = cfg.thrust_y_min.min(0.5 * top * c);
+    let tan = s / c;
+    let t = [[-floor * tan, floor], [floor * tan, floor], [top * s, top * c], [0.0, top], [-top * s, top * c]];
+    let v: Vec<[f64; 2]> = t.iter().map(|p| [p[0], p[1] - mg]).collect();
+    Polygon::from_vertices(&v)
+}
+
 pub fn flat_attitude_rates(t: Vector2<f64>, td: Vector2<f64>, tdd: Vector2<f64>) -> (f64, f64) {
     let d = t.norm_squared();
     if d < 1e-12 {
@@ -271,6 +392,49 @@ pub fn flat_attitude_rates(t: Vector2<f64>, td: Vector2<f64>, tdd: Vector2<f64>)
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    fn off_reference() -> (State, RefPoint) {
+        let x = State::new(0.3, -0.2, 0.1, 0.5, -0.4, 0.2);
+        let r = RefPoint {
+            p: Vector2::new(0.0, 0.0),
+            v: Vector2::zeros(),
+            a: Vector2::new(0.5, -0.2),
+            j: Vector2::new(0.1, 0.0),
+            s: Vector2::new(0.0, 0.01),
+        };
+        (x, r)
+    }
+
+    #[test]
+    fn compute_on_its_own_piece_is_compute() {
+        let cfg = ControllerConfig::default();
+        let mut c = Cascade::new(PlanarParams::default(), cfg, SolverKind::Exact);
+        let (x, r) = off_reference();
+        for scale in [1e-2, 1e-3, 1e-6] {
+            let xs = State::from_iterator(x.iter().map(|v| v * scale));
+            let a = c.compute(&xs, Vector2::zeros(), &r);
+            assert!(a.pieces.interior, "{a:?}");
+            let b = c.compute_on(&xs, Vector2::zeros(), &r, Some(a.pieces));
+            assert!((a.input.thrust - b.input.thrust).abs() <= 1e-12 * a.input.thrust.abs(), "{a:?} {b:?}");
+            assert!((a.input.torque - b.input.torque).abs() <= 1e-12 * (1.0 + a.input.torque.abs()), "{a:?} {b:?}");
+        }
+    }
+
+    #[test]
+    fn compute_on_holds_a_piece_across_its_switch() {
+        let mut c = Cascade::new(PlanarParams::default(), ControllerConfig::default(), SolverKind::Exact);
+        let (x, r) = off_reference();
+        let x = x * 1e-2;
+        let active = c.compute(&x, Vector2::zeros(), &r);
+        assert!(active.pieces.interior && active.pieces.position_active, "{:?}", active.pieces);
+        // Held inactive, the force is the feed-forward alone.
+        let inactive = Pieces { position_active: false, ..active.pieces };
+        let b = c.compute_on(&x, Vector2::zeros(), &r, Some(inactive));
+        assert_eq!(b.force, r.a * PlanarParams::default().mass);
+        // A piece that is not interior means "solve".
+        let solve = Pieces { interior: false, ..inactive };
+        assert_eq!(c.compute_on(&x, Vector2::zeros(), &r, Some(solve)).input, active.input);
+    }
 
     #[test]
     fn flat_rates_match_finite_difference() {
@@ -320,6 +484,27 @@ mod tests {
         assert!(cmd.thrust_vector.y >= cfg.thrust_y_min);
         assert!(cmd.attitude_c.theta.abs() <= cfg.tilt_max + 1e-12);
         assert!(cmd.limited);
+    }
+
+    #[test]
+    fn far_from_the_reference_the_force_stays_in_the_thrust_polygon() {
+        let p = PlanarParams::default();
+        let cfg = ControllerConfig::default();
+        let mut c = Cascade::new(p, cfg, SolverKind::Exact);
+        for (x, y, vx, vy) in [(7.0, 7.0, 0.0, 0.0), (-30.0, 4.0, 5.0, -8.0), (0.0, -20.0, 0.0, -15.0)] {
+            let s = State::new(x, y, 0.0, vx, vy, 0.0);
+            let cmd = c.compute(&s, Vector2::zeros(), &RefPoint::still(Vector2::zeros()));
+            let f = cmd.force;
+            assert!(c.thrust_polygon().violation(f.x, f.y) <= 1e-9, "{f} outside");
+            let t = cmd.thrust_vector;
+            assert!(t.y >= cfg.thrust_y_min - 1e-9 && t.x.abs() <= t.y * cfg.tilt_max.tan() + 1e-9, "{t}");
+            assert!(t.norm() <= cfg.thrust_fraction * p.thrust_max + 1e-9, "{t}");
+            assert!(cmd.limited && !cmd.faults.any(), "{cmd:?}");
+            // at rest, the force points back toward the reference
+            if vx == 0.0 && vy == 0.0 {
+                assert!(f.dot(&Vector2::new(x, y)) < 0.0, "{f} at ({x}, {y})");
+            }
+        }
     }
 
     #[test]

@@ -21,31 +21,81 @@ impl<const M: usize> ClfRow<M> {
     }
 }
 
+/// The approach profile of a shaped CLF error, on a distance r ≥ 0: g(r) = r
+/// while the surface speed κr needs at most `accel` of deceleration
+/// (r ≤ r₁ = accel/κ²), then `φ/κ` with `φ = √(2·accel·(r − r₁/2))` (C¹ at
+/// r₁), φ capped at `speed`. Returns (g, g′).
+pub fn approach_profile(r: f64, kappa: f64, accel: f64, speed: f64) -> (f64, f64) {
+    let r1 = accel / (kappa * kappa);
+    if r.is_nan() || r <= r1 {
+        return (r, 1.0);
+    }
+    let mut phi = (2.0 * accel * (r - 0.5 * r1)).sqrt();
+    let mut dphi = accel / phi;
+    if phi > speed {
+        phi = speed;
+        dphi = 0.0;
+    }
+    (phi / kappa, dphi / kappa)
+}
+
 /// Position-level CLF on the "fully actuated" virtual system
 /// `ṗ = v, m v̇ = f + d̂` (d̂ the disturbance estimate):
 ///
 /// `V̂ = ½‖√m e_v + √k₁ e_x‖²`, `e_x = p − p_ref`, `e_v = v − v_d`,
 /// `v_d = v_ref − c e_x`.
+///
+/// Far from the reference the position error enters shaped: `e_x` is
+/// replaced by `σ(e_x) = ê g(‖e_x‖)`. On the surface `z = 0` the vehicle
+/// closes on the reference at speed `φ = κ g` (κ = c + √(k₁/m)); `g` is the
+/// identity while that needs at most `approach_accel` of deceleration
+/// (`‖e_x‖ ≤ r₁ = a/κ²`), then the square-root profile
+/// `φ = √(2a(r − r₁/2))` of constant deceleration (C¹ at r₁), capped at
+/// `approach_speed`. Within r₁ (all of normal tracking: 8 cm at the
+/// defaults) this is the CLF above, unchanged; beyond it the force the QP
+/// asks for stays within what the thrust and the attitude loop can give
+/// (unshaped, a 7 m error asks for ±60° of tilt, alternating).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct PositionClf {
     pub mass: f64,
     pub k1: f64,
     pub c: f64,
+    /// Deceleration a of the approach profile (m/s²), > 0; `f64::INFINITY`: unshaped.
+    pub approach_accel: f64,
+    /// Cap on the approach speed (m/s), > 0; `f64::INFINITY`: none.
+    pub approach_speed: f64,
 }
 
 impl PositionClf {
-    /// The composite error `z = √m e_v + √k₁ e_x`.
+    fn kappa(&self) -> f64 {
+        self.c + (self.k1 / self.mass).sqrt()
+    }
+
+    /// `σ(e)` and its derivative along `w`.
+    fn saturate(&self, e: Vector2<f64>, w: Vector2<f64>) -> (Vector2<f64>, Vector2<f64>) {
+        let r = e.norm();
+        let (g, dg) = approach_profile(r, self.kappa(), self.approach_accel, self.approach_speed);
+        if g == r {
+            return (e, w);
+        }
+        let u = e / r;
+        let radial = u * u.dot(&w);
+        (u * g, radial * dg + (w - radial) * (g / r))
+    }
+    /// The composite error `z = √m (v − v_ref) + (√m c + √k₁) σ(e_x)`
+    /// (= `√m e_v + √k₁ e_x` within r₁).
     pub fn composite(&self, p: Vector2<f64>, v: Vector2<f64>, r: &RefPoint) -> Vector2<f64> {
-        let ex = p - r.p;
-        let ev = v - (r.v - ex * self.c);
-        ev * self.mass.sqrt() + ex * self.k1.sqrt()
+        let sm = self.mass.sqrt();
+        let (sx, _) = self.saturate(p - r.p, Vector2::zeros());
+        (v - r.v) * sm + sx * (sm * self.c + self.k1.sqrt())
     }
 
     pub fn eval(&self, p: Vector2<f64>, v: Vector2<f64>, r: &RefPoint, disturbance: Vector2<f64>) -> ClfRow<2> {
         let sm = self.mass.sqrt();
         let z = self.composite(p, v, r);
-        // ż = (f + d̂)/√m − √m a_ref + (√m c + √k₁)(v − v_ref)
-        let drift = disturbance / sm - r.a * sm + (v - r.v) * (sm * self.c + self.k1.sqrt());
+        // ż = (f + d̂)/√m − √m a_ref + (√m c + √k₁) σ'(e_x)(v − v_ref)
+        let (_, dsx) = self.saturate(p - r.p, v - r.v);
+        let drift = disturbance / sm - r.a * sm + dsx * (sm * self.c + self.k1.sqrt());
         ClfRow { v: 0.5 * z.norm_squared(), lf_v: z.dot(&drift), lg_v: z / sm }
     }
 }
@@ -53,10 +103,18 @@ impl PositionClf {
 /// Orientation-level CLF on `J θ̈ = M`:
 /// `V_θ = ½(√J (θ̇ − θ̇_c) + √k₂ (θ − θ_c))²` (the square ERRATA.md restores).
 /// Its `L_g V` is over `u = [F, M]`.
+///
+/// As at the position level, a large angle error enters shaped by
+/// [`approach_profile`] with the angular deceleration `approach_accel`, so
+/// the surface the CLF drives to can be flown with the torque there is
+/// (unshaped, √(k₂/J) = 28 /s at the defaults asks 400 rad/s² to stop a
+/// 0.5 rad error on it; the torque gives 80).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct OrientationClf {
     pub inertia: f64,
     pub k2: f64,
+    /// Angular deceleration of the approach profile (rad/s²), > 0; `f64::INFINITY`: unshaped.
+    pub approach_accel: f64,
 }
 
 /// Commanded attitude and its derivatives.
@@ -68,15 +126,22 @@ pub struct AttitudeCommand {
 }
 
 impl OrientationClf {
+    /// The shaped angle error σ(θ − θ_c) and σ′.
+    fn shaped(&self, theta: f64, c: &AttitudeCommand) -> (f64, f64) {
+        let e = wrap_angle(theta - c.theta);
+        let (g, dg) = approach_profile(e.abs(), (self.k2 / self.inertia).sqrt(), self.approach_accel, f64::INFINITY);
+        (g.copysign(e), dg)
+    }
+
     pub fn composite(&self, theta: f64, omega: f64, c: &AttitudeCommand) -> f64 {
-        self.inertia.sqrt() * (omega - c.omega) + self.k2.sqrt() * wrap_angle(theta - c.theta)
+        self.inertia.sqrt() * (omega - c.omega) + self.k2.sqrt() * self.shaped(theta, c).0
     }
 
     pub fn eval(&self, theta: f64, omega: f64, c: &AttitudeCommand) -> ClfRow<2> {
         let sj = self.inertia.sqrt();
         let s = self.composite(theta, omega, c);
-        // ṡ = M/√J − √J θ̈_c + √k₂ (θ̇ − θ̇_c)
-        let drift = -sj * c.alpha + self.k2.sqrt() * (omega - c.omega);
+        // ṡ = M/√J − √J θ̈_c + √k₂ σ′ (θ̇ − θ̇_c)
+        let drift = -sj * c.alpha + self.k2.sqrt() * self.shaped(theta, c).1 * (omega - c.omega);
         ClfRow { v: 0.5 * s * s, lf_v: s * drift, lg_v: Vector2::new(0.0, s / sj) }
     }
 }
@@ -100,7 +165,19 @@ mod tests {
     /// L_f V + L_g V u must equal dV/dt along the virtual dynamics.
     #[test]
     fn position_lie_derivatives_match_finite_difference() {
-        let clf = PositionClf { mass: 1.3, k1: 7.0, c: 2.5 };
+        // unshaped; on the square-root profile; at the speed cap
+        for (accel, speed) in [(f64::INFINITY, f64::INFINITY), (0.5, f64::INFINITY), (0.5, 0.5)] {
+            position_lie_derivatives_at(PositionClf {
+                mass: 1.3,
+                k1: 7.0,
+                c: 2.5,
+                approach_accel: accel,
+                approach_speed: speed,
+            });
+        }
+    }
+
+    fn position_lie_derivatives_at(clf: PositionClf) {
         let r0 = RefPoint {
             p: Vector2::new(1.0, 2.0),
             v: Vector2::new(0.3, -0.2),
@@ -123,7 +200,27 @@ mod tests {
 
     #[test]
     fn orientation_lie_derivatives_match_finite_difference() {
-        let clf = OrientationClf { inertia: 0.25, k2: 30.0 };
+        for accel in [f64::INFINITY, 2.0] {
+            orientation_lie_derivatives_at(OrientationClf { inertia: 0.25, k2: 30.0, approach_accel: accel });
+        }
+    }
+
+    #[test]
+    fn approach_profile_is_the_identity_near_zero_and_c1_at_the_switch() {
+        let (k, a) = (8.0, 5.0);
+        let r1 = a / (k * k);
+        assert_eq!(approach_profile(0.5 * r1, k, a, 5.0), (0.5 * r1, 1.0));
+        let (below, above) =
+            (approach_profile(r1 * (1.0 - 1e-9), k, a, 5.0), approach_profile(r1 * (1.0 + 1e-9), k, a, 5.0));
+        assert!((below.0 - above.0).abs() < 1e-9 && (below.1 - above.1).abs() < 1e-6, "{below:?} {above:?}");
+        // far away the closing speed κ g is the cap
+        assert!((approach_profile(100.0, k, a, 5.0).0 * k - 5.0).abs() < 1e-12);
+        // on the profile the deceleration φφ' is the given one
+        let (g, dg) = approach_profile(0.3, k, a, f64::INFINITY);
+        assert!((k * g * k * dg - a).abs() < 1e-9);
+    }
+
+    fn orientation_lie_derivatives_at(clf: OrientationClf) {
         let c0 = AttitudeCommand { theta: 0.2, omega: -0.3, alpha: 0.7 };
         let (th, w, m) = (0.5, 0.4, 1.5);
         let row = clf.eval(th, w, &c0);
@@ -139,11 +236,12 @@ mod tests {
 
     #[test]
     fn clfs_are_positive_definite() {
-        let clf = PositionClf { mass: 1.0, k1: 4.0, c: 1.0 };
+        let clf =
+            PositionClf { mass: 1.0, k1: 4.0, c: 1.0, approach_accel: f64::INFINITY, approach_speed: f64::INFINITY };
         let r = RefPoint::still(Vector2::new(3.0, 4.0));
         assert_eq!(clf.eval(r.p, Vector2::zeros(), &r, Vector2::zeros()).v, 0.0);
         assert!(clf.eval(r.p + Vector2::new(0.1, 0.0), Vector2::zeros(), &r, Vector2::zeros()).v > 0.0);
-        let o = OrientationClf { inertia: 0.25, k2: 10.0 };
+        let o = OrientationClf { inertia: 0.25, k2: 10.0, approach_accel: f64::INFINITY };
         assert!(o.eval(0.1, 0.0, &AttitudeCommand::default()).v > 0.0);
     }
 

@@ -11,5 +11,5 @@ pub mod clf;
 pub mod estimator;
 pub mod qp;
 
-pub use cascade::{Cascade, Command, SolverKind};
+pub use cascade::{Cascade, Command, Pieces, SolverKind};
 pub use clf::{ClfRow, OrientationClf, PositionClf};

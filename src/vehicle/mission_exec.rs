@@ -98,7 +98,7 @@ impl Executor {
                         0
                     });
                     let target = it.params[0] as usize;
-                    if (*left > 0 || *left < 0) && target < plan.len() {
+                    if *left != 0 && target < plan.len() {
                         if *left > 0 {
                             *left -= 1;
                         }

@@ -107,7 +107,7 @@ pub fn parse_plan(text: &str) -> Result<MissionFile, FileError> {
             .and_then(|c| MavFrame::from_u8(c as u8))
             .ok_or(err("unknown or missing frame"))?;
         let p = it.get("params").and_then(|p| p.as_array()).ok_or(err("missing params"))?;
-        let pf = |i: usize| p.get(i).and_then(|x| x.as_f64()).unwrap_or(if i < 4 { 0.0 } else { 0.0 });
+        let pf = |i: usize| p.get(i).and_then(|x| x.as_f64()).unwrap_or(0.0);
         let (x, y) = scale(frame, pf(4), pf(5)).ok_or(err("latitude/longitude out of range"))?;
         let autocontinue = it.get("autoContinue").and_then(|a| a.as_bool()).unwrap_or(true) as u8;
         items.push(Item {

@@ -269,10 +269,15 @@ impl DenseQp<'_> {
             let lhs: f64 = (0..n).map(|j| self.a(i, j) * xp[j]).sum();
             (lhs - self.b[i]).abs() <= 1e-9 * (scale + self.b[i].abs())
         });
-        // ...and the polished point must not be worse than Clarabel's own.
+        // ...and the polished point must not be worse than Clarabel's own
+        // (when that is feasible: an infeasible point may cost less).
         let obj = |v: &[f64]| (0..n).map(|j| 0.5 * self.p[j] * v[j] * v[j] + self.q[j] * v[j]).sum::<f64>();
         let (op, ox) = (obj(&xp), obj(x));
-        let no_worse = !ox.is_finite() || op <= ox + 1e-6 * (1.0 + ox.abs());
+        let x_feasible = (0..m).all(|i| {
+            let lhs: f64 = (0..n).map(|j| self.a(i, j) * x[j]).sum();
+            lhs - self.b[i] <= 1e-9 * (scale + self.b[i].abs())
+        });
+        let no_worse = !ox.is_finite() || !x_feasible || op <= ox + 1e-6 * (1.0 + ox.abs());
         (feasible && duals_ok && active_hold && no_worse && xp.iter().all(|v| v.is_finite())).then_some(xp)
     }
 }
@@ -311,16 +316,11 @@ impl Default for Cache {
     }
 }
 
+#[derive(Default)]
 pub struct ClarabelPosition {
     cache: Cache,
     a_buf: Vec<f64>,
     b_buf: Vec<f64>,
-}
-
-impl Default for ClarabelPosition {
-    fn default() -> Self {
-        Self { cache: Cache::default(), a_buf: Vec::new(), b_buf: Vec::new() }
-    }
 }
 
 impl PositionSolver for ClarabelPosition {
@@ -342,16 +342,11 @@ impl PositionSolver for ClarabelPosition {
     }
 }
 
+#[derive(Default)]
 pub struct ClarabelAttitude {
     cache: Cache,
     a_buf: Vec<f64>,
     b_buf: Vec<f64>,
-}
-
-impl Default for ClarabelAttitude {
-    fn default() -> Self {
-        Self { cache: Cache::default(), a_buf: Vec::new(), b_buf: Vec::new() }
-    }
 }
 
 impl AttitudeSolver for ClarabelAttitude {

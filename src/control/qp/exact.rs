@@ -10,7 +10,7 @@
 //!   that lies outside the actuator polygon the minimum is on the boundary,
 //!   found edge by edge as the root of the monotone derivative along the edge.
 
-use super::{AttitudeQp, AttitudeSolution, AttitudeSolver, PositionQp, PositionSolver, QpError};
+use super::{AttitudeQp, AttitudeSolution, AttitudeSolver, Polygon, PositionQp, PositionSolver, QpError};
 use nalgebra::{Matrix2, Vector2};
 
 #[derive(Debug, Clone, Copy, Default)]
@@ -19,7 +19,7 @@ pub struct ExactPosition;
 #[derive(Debug, Clone, Copy, Default)]
 pub struct ExactAttitude;
 
-const FEAS_TOL: f64 = 1e-12;
+const FEAS_TOL: f64 = 1e-10;
 
 impl PositionSolver for ExactPosition {
     fn name(&self) -> &'static str {
@@ -74,7 +74,8 @@ pub fn solve_position(qp: &PositionQp) -> Result<Vector2<f64>, QpError> {
             };
             let g = minv * Vector2::new(bi, bj);
             let lam = minv.transpose() * (-g.component_mul(&qp.q));
-            if lam.x >= -1e-12 && lam.y >= -1e-12 && feasible(rows, g) {
+            let lam_tol = -1e-9 * (1.0 + lam.x.abs().max(lam.y.abs()));
+            if lam.x >= lam_tol && lam.y >= lam_tol && feasible(rows, g) {
                 return Ok(qp.f_ff + g);
             }
         }
@@ -125,42 +126,52 @@ fn edge_argmin(a: f64, b: f64, w: f64, h0: f64, h1: f64) -> f64 {
 }
 
 /// φ(F, M) after minimising out δ.
-fn phi(qp: &AttitudeQp, f: f64, m: f64) -> f64 {
-    let h = (qp.clf_a * m - qp.clf_b).max(0.0);
-    0.5 * qp.lambda1 * (f - qp.thrust_c).powi(2) + 0.5 * (m - qp.torque_ff).powi(2) + 0.5 * qp.lambda2 * h * h
-}
-
-pub fn solve_attitude(qp: &AttitudeQp) -> AttitudeSolution {
-    let (a, b, w) = (qp.clf_a, qp.clf_b, qp.lambda2);
-    let finish = |f: f64, m: f64| AttitudeSolution { thrust: f, torque: m, slack: (a * m - b).max(0.0) };
-    // Unconstrained: F = F_c; M from the 1-D convex problem in M.
-    let m_free = if a * qp.torque_ff <= b {
-        qp.torque_ff
-    } else {
-        // M = M_ff − μa, δ = μ/λ₂ with aM − δ = b.
-        let mu = (a * qp.torque_ff - b) / (a * a + 1.0 / w);
-        qp.torque_ff - mu * a
+/// `min ½ Σ wᵢ(xᵢ − cᵢ)² + ½ p max(0, a·x − b)²` over a convex polygon: the
+/// QP `min ½‖x − c‖²_W + ½pδ² s.t. a·x − δ ≤ b, x ∈ polygon` with δ
+/// minimised out. The objective is convex, C¹; its unconstrained minimiser
+/// is closed form, and if that lies outside the polygon the minimum is on
+/// the boundary, found edge by edge as the root of the monotone derivative.
+pub fn penalized_polygon(w: [f64; 2], c: [f64; 2], a: [f64; 2], b: f64, p: f64, polygon: &Polygon) -> [f64; 2] {
+    let phi = |x: [f64; 2]| {
+        let h = (a[0] * x[0] + a[1] * x[1] - b).max(0.0);
+        0.5 * w[0] * (x[0] - c[0]).powi(2) + 0.5 * w[1] * (x[1] - c[1]).powi(2) + 0.5 * p * h * h
     };
-    if qp.polygon.violation(qp.thrust_c, m_free) <= 0.0 {
-        return finish(qp.thrust_c, m_free);
+    let ac = a[0] * c[0] + a[1] * c[1];
+    let free = if ac <= b {
+        c
+    } else {
+        // x = c − μ W⁻¹a, δ = μ/p, with a·x − δ = b.
+        let (wa0, wa1) = (a[0] / w[0], a[1] / w[1]);
+        let mu = (ac - b) / (a[0] * wa0 + a[1] * wa1 + 1.0 / p);
+        [c[0] - mu * wa0, c[1] - mu * wa1]
+    };
+    if polygon.violation(free[0], free[1]) <= 0.0 {
+        return free;
     }
-    // On the boundary: best point over all edges.
-    let v = qp.polygon.vertices();
-    let mut best = (f64::INFINITY, v[0][0], v[0][1]);
+    let v = polygon.vertices();
+    let mut best = (f64::INFINITY, v[0]);
     for i in 0..v.len() {
         let p0 = v[i];
         let p1 = v[(i + 1) % v.len()];
-        let (df, dm) = (p1[0] - p0[0], p1[1] - p0[1]);
-        let aa = qp.lambda1 * df * df + dm * dm;
-        let bb = qp.lambda1 * df * (p0[0] - qp.thrust_c) + dm * (p0[1] - qp.torque_ff);
-        let t = edge_argmin(aa, bb, w, a * p0[1] - b, a * dm);
-        let (f, m) = (p0[0] + t * df, p0[1] + t * dm);
-        let val = phi(qp, f, m);
+        let d = [p1[0] - p0[0], p1[1] - p0[1]];
+        let aa = w[0] * d[0] * d[0] + w[1] * d[1] * d[1];
+        let bb = w[0] * d[0] * (p0[0] - c[0]) + w[1] * d[1] * (p0[1] - c[1]);
+        let h0 = a[0] * p0[0] + a[1] * p0[1] - b;
+        let h1 = a[0] * d[0] + a[1] * d[1];
+        let t = edge_argmin(aa, bb, p, h0, h1);
+        let x = [p0[0] + t * d[0], p0[1] + t * d[1]];
+        let val = phi(x);
         if val < best.0 {
-            best = (val, f, m);
+            best = (val, x);
         }
     }
-    finish(best.1, best.2)
+    best.1
+}
+
+pub fn solve_attitude(qp: &AttitudeQp) -> AttitudeSolution {
+    let (a, b) = (qp.clf_a, qp.clf_b);
+    let x = penalized_polygon([qp.lambda1, 1.0], [qp.thrust_c, qp.torque_ff], [0.0, a], b, qp.lambda2, &qp.polygon);
+    AttitudeSolution { thrust: x[0], torque: x[1], slack: (a * x[1] - b).max(0.0) }
 }
 
 #[cfg(test)]

@@ -10,8 +10,9 @@ pub mod exact;
 
 use nalgebra::Vector2;
 
-/// Most linear rows a position QP may carry (the CLF row and room for more).
-pub const MAX_POSITION_ROWS: usize = 4;
+/// Most linear rows a position QP may carry (the CLF row, the sides of the
+/// thrust polygon, and room for more).
+pub const MAX_POSITION_ROWS: usize = 8;
 /// Most half-planes of the (F, M) polygon (box plus rotor limits).
 pub const MAX_POLYGON_SIDES: usize = 8;
 
@@ -37,17 +38,36 @@ pub struct Row {
 }
 
 /// `min ½ (f − f_ff)ᵀ diag(q) (f − f_ff)  s.t.  a_i·f ≤ b_i`.
+///
+/// Row 0 is the CLF row; the others may be the sides of a polygon (the
+/// thrust limits). When the two cannot both hold the QP is infeasible, and
+/// the cascade takes [`Polygon::support`] instead: the force of the polygon
+/// with the largest decrease of V̂.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct PositionQp {
     pub q: Vector2<f64>,
     pub f_ff: Vector2<f64>,
     pub rows: [Row; MAX_POSITION_ROWS],
     pub n_rows: usize,
+    /// The region the rows after row 0 describe, when they are a polygon.
+    pub polygon: Option<Polygon>,
 }
 
 impl PositionQp {
     pub fn new(q: Vector2<f64>, f_ff: Vector2<f64>) -> Self {
-        Self { q, f_ff, rows: [Row::default(); MAX_POSITION_ROWS], n_rows: 0 }
+        Self { q, f_ff, rows: [Row::default(); MAX_POSITION_ROWS], n_rows: 0, polygon: None }
+    }
+
+    /// Add the sides of `polygon` as hard rows (after the CLF row) and keep it.
+    pub fn push_polygon(&mut self, polygon: &Polygon) -> bool {
+        if self.n_rows + polygon.n_sides > MAX_POSITION_ROWS {
+            return false;
+        }
+        for s in polygon.sides() {
+            self.push(Vector2::new(s[0], s[1]), s[2]);
+        }
+        self.polygon = Some(*polygon);
+        true
     }
 
     /// Add `a·f ≤ b`; returns false (and adds nothing) when full.
@@ -75,11 +95,12 @@ impl PositionQp {
         if !(f.x.is_finite() && f.y.is_finite()) {
             return Err(QpError::NonFinite);
         }
-        for r in self.rows() {
+        for (i, r) in self.rows().iter().enumerate() {
             let viol = r.a.dot(&f) - r.b;
             let tol = 1e-7 * (1.0 + r.b.abs() + r.a.norm() * (1.0 + f.norm()));
             if viol > tol {
-                return Err(QpError::Violation { what: "a position CLF row", amount: viol });
+                let what = if i == 0 { "the position CLF row" } else { "the thrust limits" };
+                return Err(QpError::Violation { what, amount: viol });
             }
         }
         Ok(f)
@@ -128,6 +149,27 @@ impl Polygon {
         p
     }
 
+    /// The convex polygon with these vertices, counter-clockwise (at most
+    /// [`MAX_POLYGON_SIDES`]; more are ignored).
+    pub fn from_vertices(vertices: &[[f64; 2]]) -> Self {
+        let n = vertices.len().min(MAX_POLYGON_SIDES);
+        let mut p = Polygon {
+            sides: [[0.0; 3]; MAX_POLYGON_SIDES],
+            n_sides: n,
+            vertices: [[0.0; 2]; MAX_POLYGON_SIDES],
+            n_vertices: n,
+        };
+        p.vertices[..n].copy_from_slice(&vertices[..n]);
+        for i in 0..n {
+            let (a, b) = (vertices[i], vertices[(i + 1) % n]);
+            // Outward normal of a counter-clockwise edge, normalised.
+            let (nx, ny) = (b[1] - a[1], a[0] - b[0]);
+            let len = nx.hypot(ny).max(f64::MIN_POSITIVE);
+            p.sides[i] = [nx / len, ny / len, (nx * a[0] + ny * a[1]) / len];
+        }
+        p
+    }
+
     /// Sutherland–Hodgman clip by one half-plane (fixed capacity).
     fn clip(&mut self, s: [f64; 3]) {
         let inside = |v: &[f64; 2]| s[0] * v[0] + s[1] * v[1] - s[2];
@@ -163,6 +205,44 @@ impl Polygon {
 
     pub fn vertices(&self) -> &[[f64; 2]] {
         &self.vertices[..self.n_vertices]
+    }
+
+    /// The point of the polygon that minimises `a·x`: a vertex, or, when an
+    /// edge is level with it (to 1e-9 relative), the point of that edge
+    /// nearest `x0` in the metric diag(w). Allocation-free.
+    pub fn support(&self, a: [f64; 2], x0: [f64; 2], w: [f64; 2]) -> [f64; 2] {
+        let v = self.vertices();
+        let n = v.len();
+        if n == 0 {
+            return x0;
+        }
+        let dot = |p: [f64; 2]| a[0] * p[0] + a[1] * p[1];
+        let k = (0..n).min_by(|&i, &j| dot(v[i]).total_cmp(&dot(v[j]))).expect("n > 0");
+        let best = dot(v[k]);
+        let scale = 1e-9 * (1.0 + a[0].hypot(a[1]) * v.iter().map(|p| p[0].hypot(p[1])).fold(0.0, f64::max));
+        let mut out = v[k];
+        let mut out_d = f64::INFINITY;
+        for other in [(k + 1) % n, (k + n - 1) % n] {
+            if other == k || dot(v[other]) - best > scale {
+                continue;
+            }
+            // The edge (v[k], v[other]) is level: nearest point to x0 on it.
+            let (p0, p1) = (v[k], v[other]);
+            let d = [p1[0] - p0[0], p1[1] - p0[1]];
+            let dd = w[0] * d[0] * d[0] + w[1] * d[1] * d[1];
+            let t = if dd > 0.0 {
+                ((w[0] * d[0] * (x0[0] - p0[0]) + w[1] * d[1] * (x0[1] - p0[1])) / dd).clamp(0.0, 1.0)
+            } else {
+                0.0
+            };
+            let x = [p0[0] + t * d[0], p0[1] + t * d[1]];
+            let dist = w[0] * (x[0] - x0[0]).powi(2) + w[1] * (x[1] - x0[1]).powi(2);
+            if dist < out_d {
+                out = x;
+                out_d = dist;
+            }
+        }
+        out
     }
 
     /// Largest violation of any side (≤ 0 inside).
@@ -235,6 +315,19 @@ pub trait AttitudeSolver: Send {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn support_is_the_lowest_vertex_or_the_nearest_point_of_a_level_edge() {
+        let sq = Polygon::from_vertices(&[[0.0, 0.0], [2.0, 0.0], [2.0, 2.0], [0.0, 2.0]]);
+        for s in sq.sides() {
+            assert!((s[0] * 1.0 + s[1] * 1.0 - s[2]) < 0.0, "centre inside side {s:?}");
+        }
+        assert_eq!(sq.support([1.0, 1.0], [5.0, 5.0], [1.0, 1.0]), [0.0, 0.0]);
+        assert_eq!(sq.support([-1.0, 0.5], [0.0, 0.0], [1.0, 1.0]), [2.0, 0.0]);
+        // a = (0, 1): the bottom edge is level; nearest to x0 = (1.5, 7) is (1.5, 0)
+        assert_eq!(sq.support([0.0, 1.0], [1.5, 7.0], [1.0, 1.0]), [1.5, 0.0]);
+        assert_eq!(sq.support([0.0, 1.0], [-3.0, 7.0], [1.0, 1.0]), [0.0, 0.0]);
+    }
 
     #[test]
     fn rotor_polygon_is_the_diamond_in_the_box() {
