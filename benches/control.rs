@@ -44,7 +44,7 @@ fn whole_runs(c: &mut Criterion) {
     });
     let mut g = c.benchmark_group("lyapunov");
     g.sample_size(20);
-    g.bench_function("spectrum_p2p/jacobian", |b| {
+    g.bench_function("spectrum_p2p/piecewise_3_windows", |b| {
         b.iter(|| black_box(scenario_exponents(Scenario::P2p, &opts, Method::Piecewise, 1e-9, 2).spectrum[0]))
     });
     g.finish();

@@ -165,7 +165,13 @@ pub fn plot_panels(
         b.margin(10).x_label_area_size(40).y_label_area_size(80);
         if *log_y {
             let mut chart = b.build_cartesian_2d(x0..x1, (y0..y1).log_scale())?;
-            chart.configure_mesh().x_desc(x_label).y_desc(*ylabel).label_style(("sans-serif", 14)).draw()?;
+            chart
+                .configure_mesh()
+                .x_desc(x_label)
+                .y_desc(*ylabel)
+                .y_label_formatter(&|v| format!("{v:.0e}"))
+                .label_style(("sans-serif", 14))
+                .draw()?;
             for s in series {
                 let pts: Vec<(f64, f64)> = s.points.iter().cloned().filter(|p| p.1 > 0.0 && p.1.is_finite()).collect();
                 let c = s.color;
