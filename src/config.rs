@@ -276,5 +276,17 @@ mod tests {
         assert!(e.to_string().contains("bogus"), "{e}");
         let e = Config::from_toml_str("[controller]\ntilt_max = 2.0\n", "t").unwrap_err();
         assert!(e.to_string().contains("tilt_max"), "{e}");
+        for bad in [
+            "thrust_fraction = 1.5",
+            "approach_accel = 0.0",
+            "approach_speed = nan",
+            "attitude_approach_fraction = -1.0",
+        ] {
+            let e = Config::from_toml_str(&format!("[controller]\n{bad}\n"), "t").unwrap_err();
+            let field = bad.split(' ').next().unwrap();
+            assert!(e.to_string().contains(&format!("controller.{field}")), "{bad}: {e}");
+        }
+        // inf turns the shaping off and is accepted
+        Config::from_toml_str("[controller]\napproach_accel = inf\napproach_speed = inf\n", "t").unwrap();
     }
 }

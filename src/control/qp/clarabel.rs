@@ -199,7 +199,21 @@ impl DenseQp<'_> {
     /// the KKT test, so a wrong guess can only cost time, never accuracy.
     fn polish(&self, x: &[f64], s: &[f64], z: &[f64]) -> Option<Vec<f64>> {
         let (n, m) = (self.n(), self.m());
-        let mut candidates: Vec<Vec<usize>> = vec![(0..m).filter(|&i| z[i] > s[i]).collect()];
+        let with_subsets = |active: &[usize]| {
+            self.polish_with(x, active).or_else(|| {
+                (0..active.len()).find_map(|skip| {
+                    let fewer: Vec<usize> =
+                        active.iter().enumerate().filter(|(k, _)| *k != skip).map(|(_, &i)| i).collect();
+                    self.polish_with(x, &fewer)
+                })
+            })
+        };
+        // The duals' guess first (almost always right), then the sets of the
+        // k rows nearest to binding.
+        let guess: Vec<usize> = (0..m).filter(|&i| z[i] > s[i]).collect();
+        if let Some(p) = with_subsets(&guess) {
+            return Some(p);
+        }
         let mut by_residual: Vec<(f64, usize)> = (0..m)
             .map(|i| {
                 let norm = (0..n).map(|j| self.a(i, j).powi(2)).sum::<f64>().sqrt().max(1e-300);
@@ -208,18 +222,7 @@ impl DenseQp<'_> {
             })
             .collect();
         by_residual.sort_by(|a, b| a.0.total_cmp(&b.0));
-        for k in 0..=n.min(m) {
-            candidates.push(by_residual[..k].iter().map(|p| p.1).collect());
-        }
-        candidates.iter().find_map(|active| {
-            self.polish_with(x, active).or_else(|| {
-                (0..active.len()).find_map(|skip| {
-                    let fewer: Vec<usize> =
-                        active.iter().enumerate().filter(|(k, _)| *k != skip).map(|(_, &i)| i).collect();
-                    self.polish_with(x, &fewer)
-                })
-            })
-        })
+        (0..=n.min(m)).find_map(|k| with_subsets(&by_residual[..k].iter().map(|p| p.1).collect::<Vec<_>>()))
     }
 
     fn polish_with(&self, x: &[f64], active: &[usize]) -> Option<Vec<f64>> {
