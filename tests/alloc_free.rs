@@ -1,0 +1,68 @@
+//! The control step (estimator + cascade with the exact solvers) does not
+//! allocate: counted by a global allocator, over states near and far from
+//! the reference (QP rows active and inactive, thrust polygon active, the
+//! out-of-reach case) and a non-finite measurement (the fallbacks).
+//! One test in its own binary, so no other thread allocates meanwhile.
+
+use nalgebra::Vector2;
+use planar_offboard::config::Config;
+use planar_offboard::control::estimator::{estimate, FilterState};
+use planar_offboard::control::{Cascade, SolverKind};
+use planar_offboard::reference::RefPoint;
+use planar_sim::State;
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::sync::atomic::{AtomicUsize, Ordering};
+
+struct Counting;
+static ALLOCATIONS: AtomicUsize = AtomicUsize::new(0);
+
+unsafe impl GlobalAlloc for Counting {
+    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+        ALLOCATIONS.fetch_add(1, Ordering::SeqCst);
+        unsafe { System.alloc(layout) }
+    }
+    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+        unsafe { System.dealloc(ptr, layout) }
+    }
+    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
+        ALLOCATIONS.fetch_add(1, Ordering::SeqCst);
+        unsafe { System.realloc(ptr, layout, new_size) }
+    }
+}
+
+#[global_allocator]
+static GLOBAL: Counting = Counting;
+
+#[test]
+fn the_exact_control_step_does_not_allocate() {
+    let cfg = Config::default();
+    let mut cascade = Cascade::new(cfg.model, cfg.controller, SolverKind::Exact);
+    let r = RefPoint {
+        p: Vector2::new(1.0, 2.0),
+        v: Vector2::new(1.0, 0.5),
+        a: Vector2::new(0.5, -0.2),
+        j: Vector2::new(0.1, 0.0),
+        s: Vector2::new(0.0, 0.01),
+    };
+    let states = [
+        State::new(1.0, 2.0, 0.0, 1.0, 0.5, 0.0),
+        State::new(1.001, 2.0, 0.01, 1.0, 0.5, 0.0),
+        State::new(8.0, 9.0, 0.0, 0.0, 0.0, 0.0),
+        State::new(-30.0, 4.0, 1.0, 5.0, -8.0, 3.0),
+        State::new(f64::NAN, 0.0, 0.0, 0.0, 0.0, 0.0),
+    ];
+    let mut mem = FilterState::default();
+    let mut outputs = 0.0;
+    let before = ALLOCATIONS.load(Ordering::SeqCst);
+    for _ in 0..10 {
+        for y in &states {
+            let est = estimate(&cfg.estimator, &cfg.model, &mem, y, 0.01);
+            let cmd = cascade.compute(&est.estimate, est.disturbance, &r);
+            mem = est.with_applied(cmd.input);
+            outputs += cmd.input.thrust + cmd.input.torque.abs();
+        }
+    }
+    let after = ALLOCATIONS.load(Ordering::SeqCst);
+    assert!(outputs.is_finite());
+    assert_eq!(after - before, 0, "the control step allocated {} times", after - before);
+}
