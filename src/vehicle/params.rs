@@ -65,6 +65,10 @@ pub static PARAMS: &[ParamDef] = &[
     p!("MPC_LAND_SPEED", "m/s", 0.1, 10.0, |c, v| v.land_speed),
     p!("MIS_PLANE_HDG", "deg", -360.0, 360.0, |c, v| v.geo.heading_deg),
     p!("MIS_PLANE_TOL", "m", 0.01, 1000.0, |c, v| v.geo.plane_tolerance),
+    p!("MPC_THR_FRAC", "", 0.1, 1.0, |c, v| c.controller.thrust_fraction),
+    p!("CLF_APPR_ACC", "m/s^2", 0.1, 1e6, |c, v| c.controller.approach_accel),
+    p!("CLF_APPR_SPD", "m/s", 0.1, 1e6, |c, v| c.controller.approach_speed),
+    p!("CLF_APPR_ATT", "", 0.01, 1e6, |c, v| c.controller.attitude_approach_fraction),
 ];
 
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
