@@ -174,6 +174,14 @@ impl Config {
             }
         })?;
         self.controller.validate()?;
+        let usable = self.controller.thrust_fraction * self.model.thrust_max;
+        if usable <= self.model.mass * self.model.gravity {
+            return Err(ConfigError::Invalid {
+                field: "controller.thrust_fraction".into(),
+                value: self.controller.thrust_fraction,
+                reason: "leaves the position level less than the hover thrust m·g of model.thrust_max",
+            });
+        }
         positive("reference.speed_max", self.reference.speed_max)?;
         positive("reference.accel_max", self.reference.accel_max)?;
         positive("reference.jerk_max", self.reference.jerk_max)?;
@@ -286,6 +294,8 @@ mod tests {
             let field = bad.split(' ').next().unwrap();
             assert!(e.to_string().contains(&format!("controller.{field}")), "{bad}: {e}");
         }
+        let e = Config::from_toml_str("[controller]\nthrust_fraction = 0.2\n", "t").unwrap_err();
+        assert!(e.to_string().contains("controller.thrust_fraction") && e.to_string().contains("hover"), "{e}");
         // inf turns the shaping off and is accepted
         Config::from_toml_str("[controller]\napproach_accel = inf\napproach_speed = inf\n", "t").unwrap();
     }
