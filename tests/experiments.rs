@@ -178,3 +178,50 @@ fn converge_tail_decays_at_the_rate_of_the_controllers_lambda1() {
     let l1 = default_lyapunov(&no_estimator(), 1e-9).spectrum[0];
     assert!(rate > 0.7 * -l1 && rate < 1.3 * -l1, "tail rate {rate} vs lambda_1 {l1}");
 }
+
+/// A raw step target 36 m away (no smooth path: the paper's kind of target,
+/// or a trajectory setpoint far from the vehicle): the shaped,
+/// saturation-aware cascade flies it within the tilt limit, without
+/// swinging, and settles on it.
+#[test]
+fn a_raw_step_target_far_away_is_flown_inside_the_limits() {
+    use planar_offboard::analysis::sim::{simulate, ClosedLoop, Disturbances};
+    use planar_offboard::control::{Cascade, SolverKind};
+    use planar_offboard::reference::Reference;
+    use planar_offboard::sim::disturbance::Noise;
+    use planar_sim::State;
+    let cfg = Config::default();
+    let target = nalgebra::Vector2::new(30.0, 20.0);
+    let mut cl = ClosedLoop {
+        params: cfg.model,
+        cascade: Cascade::new(cfg.model, cfg.controller, SolverKind::Exact),
+        filter: cfg.estimator,
+        reference: Reference::Step(target),
+        dt: 0.01,
+        disturbances: Disturbances::default(),
+        position_only_reference: false,
+        on_piece: None,
+    };
+    let samples = simulate(&mut cl, State::zeros(), 2000, &mut Noise::new(NoiseStd::default(), 1), |_| {});
+    let err = |s: &planar_offboard::analysis::sim::Sample| (s.x.fixed_rows::<2>(0) - target).norm();
+    let last = samples.last().unwrap();
+    assert!(err(last) < 1e-3, "{} m off at 20 s", err(last));
+    let tilt = samples.iter().map(|s| s.x[2].abs()).fold(0.0, f64::max);
+    assert!(tilt <= cfg.controller.tilt_max + 1e-3, "max tilt {tilt}");
+    for s in &samples {
+        let u = s.cmd.input;
+        assert!(u.thrust >= 0.0 && u.thrust <= cfg.model.thrust_max && u.torque.abs() <= cfg.model.torque_max);
+        assert!(!s.cmd.faults.any(), "{:?} at {}", s.cmd.faults, s.t);
+    }
+    // no swinging: the distance to the target never grows by more than 5 cm
+    // once it has started to fall, and the tilt changes sign at most twice
+    let mut best = f64::INFINITY;
+    for s in &samples {
+        let e = err(s);
+        assert!(e <= best + 0.05 || best == f64::INFINITY, "distance grew to {e} from {best} at {}", s.t);
+        best = best.min(e);
+    }
+    let flips =
+        samples.windows(2).filter(|w| w[0].x[2].abs() > 0.05 && w[0].x[2].signum() != w[1].x[2].signum()).count();
+    assert!(flips <= 2, "{flips} tilt reversals");
+}
