@@ -53,21 +53,35 @@ enum RefMode {
     },
 }
 
-/// A trajectory point extrapolated from its time.
+/// A trajectory point extrapolated from its time, with the jerk the stream
+/// implies: the difference of its last two accelerations over their time
+/// stamps, bounded by the path jerk limit. Setpoints carry no jerk, and
+/// without it the thrust direction's rate has no feed-forward: the attitude
+/// QP, whose feedback acts only when its CLF rate is missed, then turns the
+/// vehicle in bursts of torque.
 #[derive(Debug, Clone, Copy)]
 struct Traj {
     p: Vector2<f64>,
     v: Vector2<f64>,
     a: Vector2<f64>,
+    j: Vector2<f64>,
     t0: f64,
 }
 
 impl Traj {
     fn at(&self, t: f64) -> (Vector2<f64>, Vector2<f64>, Vector2<f64>) {
         let tau = (t - self.t0).clamp(-MAX_EXTRAPOLATION, MAX_EXTRAPOLATION);
-        (self.p + self.v * tau + self.a * (0.5 * tau * tau), self.v + self.a * tau, self.a)
+        let (t2, t3) = (tau * tau, tau * tau * tau);
+        (
+            self.p + self.v * tau + self.a * (0.5 * t2) + self.j * (t3 / 6.0),
+            self.v + self.a * tau + self.j * (0.5 * t2),
+            self.a + self.j * tau,
+        )
     }
 }
+
+/// Stream points further apart than this (s) give no jerk estimate.
+const JERK_GAP: f64 = 0.5;
 
 /// Bandwidth (rad/s) with which the reference converges onto a new
 /// trajectory point: a stream whose points disagree slightly (timing,
@@ -103,6 +117,7 @@ impl Guidance {
             RefMode::Velocity { p0, v, t0 } => RefPoint { p: p0 + v * (t - t0).max(0.0), v: *v, ..Default::default() },
             RefMode::Trajectory { new, e0, ed0, tb } => {
                 let (pn, vn, an) = new.at(t);
+                let jn = if (t - new.t0).abs() < MAX_EXTRAPOLATION { new.j } else { Vector2::zeros() };
                 let w = CONVERGE;
                 let dt = (t - tb).max(0.0);
                 let k = (-w * dt).exp();
@@ -112,7 +127,7 @@ impl Guidance {
                 // The correction's own acceleration is left out of the
                 // feed-forward: it would turn every disagreement between
                 // stream points into a kick of the thrust direction.
-                RefPoint { p: pn + e, v: vn + ed, a: an, ..Default::default() }
+                RefPoint { p: pn + e, v: vn + ed, a: an, j: jn, ..Default::default() }
             }
         };
         self.last = r;
@@ -158,7 +173,13 @@ impl Guidance {
                 self.then = None;
             }
             Target::Trajectory { p, v, a } => {
-                let new = Traj { p, v, a, t0: t };
+                let j = match &self.mode {
+                    RefMode::Trajectory { new: old, .. } if t > old.t0 + 1e-4 && t - old.t0 <= JERK_GAP => {
+                        clamp_norm((a - old.a) / (t - old.t0), self.limits.jerk_max)
+                    }
+                    _ => Vector2::zeros(),
+                };
+                let new = Traj { p, v, a, j, t0: t };
                 // Continuous in position and velocity with the reference now.
                 let tb = self.last_t;
                 let (pn, vn, _) = new.at(tb);
@@ -218,5 +239,59 @@ fn clamp_norm(v: Vector2<f64>, max: f64) -> Vector2<f64> {
         v * (max / n)
     } else {
         v
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::Config;
+
+    /// A circle streamed at 20 Hz as (p, v, a) points: between points the
+    /// reference follows the circle to the jerk the stream implies, so the
+    /// thrust direction gets its rate as feed-forward.
+    #[test]
+    fn a_streamed_circle_gets_its_jerk_and_stays_on_the_circle_between_points() {
+        let (r, w) = (10.0, 0.5);
+        let circle = |t: f64| {
+            let (s, c) = (w * t).sin_cos();
+            (
+                Vector2::new(r * s, -r * c),
+                Vector2::new(r * w * c, r * w * s),
+                Vector2::new(-r * w * w * s, r * w * w * c),
+                Vector2::new(-r * w * w * w * c, -r * w * w * w * s),
+            )
+        };
+        let mut g = Guidance::hold(circle(0.0).0, PathLimits::from_config(&Config::default()));
+        let mut worst = 0.0f64;
+        for k in 0..200 {
+            let t = k as f64 * 0.05;
+            let (p, v, a, _) = circle(t);
+            g.set(Target::Trajectory { p, v, a }, t);
+            for i in 0..5 {
+                let tt = t + i as f64 * 0.01;
+                let rp = g.at(tt);
+                if k > 60 {
+                    let (p, _, _, j) = circle(tt);
+                    worst = worst.max((rp.p - p).norm());
+                    // the jerk is the circle's, to the difference quotient's error
+                    assert!((rp.j - j).norm() < 0.05 * j.norm(), "t={tt}: {} vs {j}", rp.j);
+                }
+            }
+        }
+        assert!(worst < 1e-4, "{worst} m off the circle between points");
+    }
+
+    #[test]
+    fn the_jerk_estimate_is_bounded_and_needs_two_close_points() {
+        let lim = PathLimits::from_config(&Config::default());
+        let mut g = Guidance::hold(Vector2::zeros(), lim);
+        g.set(Target::Trajectory { p: Vector2::zeros(), v: Vector2::zeros(), a: Vector2::zeros() }, 1.0);
+        // an acceleration step between two points 10 ms apart: bounded
+        g.set(Target::Trajectory { p: Vector2::zeros(), v: Vector2::zeros(), a: Vector2::new(5.0, 0.0) }, 1.01);
+        assert!((g.at(1.01).j.norm() - lim.jerk_max).abs() < 1e-9);
+        // a point long after the last: no estimate
+        g.set(Target::Trajectory { p: Vector2::zeros(), v: Vector2::zeros(), a: Vector2::new(1.0, 0.0) }, 5.0);
+        assert_eq!(g.at(5.0).j, Vector2::zeros());
     }
 }
