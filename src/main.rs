@@ -3,9 +3,10 @@
 use anyhow::{Context, Result};
 use clap::{Args, Parser, Subcommand};
 use planar_offboard::analysis::experiment::{self, Options, Scenario};
-use planar_offboard::analysis::lyapunov::{scenario_exponents, Method};
+use planar_offboard::analysis::lyapunov::{scenario_exponents_with, Method};
 use planar_offboard::config::Config;
 use planar_offboard::control::SolverKind;
+use planar_offboard::control::SwitchRule;
 use planar_offboard::sim::disturbance::{NoiseStd, Wind};
 use planar_offboard::sim::emulator::shutdown_signal;
 use planar_offboard::sim::wire::Address;
@@ -111,6 +112,10 @@ struct LyapunovArgs {
     /// the tangent vectors (0: the window once, finite-time exponents only).
     #[arg(long, default_value_t = 2)]
     repeats: usize,
+    /// piecewise: the piece taken where the trajectory is on a QP row's
+    /// switching surface (within the solver's tolerance).
+    #[arg(long, value_enum, default_value = "in-use")]
+    at_switch: SwitchRule,
     /// Print the result as one JSON object.
     #[arg(long)]
     json: bool,
@@ -316,7 +321,7 @@ fn main() -> Result<()> {
             );
             let opts = a.common.options()?;
             anyhow::ensure!(a.repeats <= 1000, "--repeats must be at most 1000");
-            let e = scenario_exponents(a.scenario, &opts, a.method, a.eps, a.repeats);
+            let e = scenario_exponents_with(a.scenario, &opts, a.method, a.eps, a.repeats, a.at_switch);
             if a.json {
                 println!("{}", serde_json::to_string(&e)?);
             } else {

@@ -1,8 +1,9 @@
 //! The paper's experiments with the default config hold the targets.
 
 use planar_offboard::analysis::experiment::{run, Options, Scenario};
-use planar_offboard::analysis::lyapunov::{scenario_exponents, Method};
+use planar_offboard::analysis::lyapunov::{scenario_exponents, scenario_exponents_with, Method};
 use planar_offboard::config::Config;
+use planar_offboard::control::SwitchRule;
 use planar_offboard::sim::disturbance::{NoiseStd, Wind};
 
 fn inputs_within_limits(o: &planar_offboard::analysis::experiment::Outcome) {
@@ -110,6 +111,17 @@ fn p2p_lambda1_is_negative_and_power_iteration_agrees_with_qr() {
 }
 
 #[test]
+fn with_the_estimator_lambda1_does_not_depend_on_the_side_of_a_switch() {
+    // The slowest modes are the (smooth) estimator's: the other one-sided
+    // linearisation gives the same lambda_1 once its vectors have converged.
+    let a = default_lyapunov(&Options::default(), 1e-9).spectrum[0];
+    let e = scenario_exponents_with(Scenario::P2p, &Options::default(), Method::Piecewise, 1e-9, 8, SwitchRule::Active);
+    let (p, q) = (e.lambda1_power, e.spectrum[0]);
+    assert!((p - q).abs() <= 0.05 * q.abs(), "power {p} vs QR {q}");
+    assert!((q - a).abs() <= 0.05 * a.abs(), "{q} vs {a}");
+}
+
+#[test]
 fn piecewise_lambda1_does_not_depend_on_the_perturbation_size() {
     let l: Vec<f64> =
         [1e-8, 1e-9, 1e-10].iter().map(|&eps| default_lyapunov(&Options::default(), eps).spectrum[0]).collect();
@@ -173,10 +185,16 @@ fn converge_tail_decays_at_the_rate_of_the_controllers_lambda1() {
     for (p, q) in a.distance.iter().zip(&b.distance) {
         assert!((p.1 - q.1).abs() <= 1e-9 * (1.0 + p.1), "t={}: {} vs {}", p.0, p.1, q.1);
     }
-    // ...so the tail is to be compared with the controller's own exponent.
+    // ...so the tail is to be compared with the controller's own exponent,
+    // whose two one-sided values (the trajectory rides the position row's
+    // switching surface) bracket it, to 10%.
     let rate = a.metrics.convergence_rate_per_s.unwrap();
-    let l1 = default_lyapunov(&no_estimator(), 1e-9).spectrum[0];
-    assert!(rate > 0.7 * -l1 && rate < 1.3 * -l1, "tail rate {rate} vs lambda_1 {l1}");
+    let in_use = -default_lyapunov(&no_estimator(), 1e-9).spectrum[0];
+    let active =
+        -scenario_exponents_with(Scenario::P2p, &no_estimator(), Method::Piecewise, 1e-9, 2, SwitchRule::Active)
+            .spectrum[0];
+    let (lo, hi) = (in_use.min(active), in_use.max(active));
+    assert!(rate > 0.9 * lo && rate < 1.1 * hi, "tail rate {rate} vs one-sided lambda_1 {in_use}, {active}");
 }
 
 /// A raw step target 36 m away (no smooth path: the paper's kind of target,

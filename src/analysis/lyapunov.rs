@@ -17,6 +17,7 @@
 
 use super::experiment::{setup, Options, Scenario};
 use super::sim::{ClosedLoop, ControllerState};
+use crate::control::SwitchRule;
 use nalgebra::{DMatrix, DVector};
 use planar_sim::State;
 use serde::Serialize;
@@ -223,7 +224,21 @@ impl StepMap for ClosedLoopMap {
 /// Exponents of a scenario's closed loop over its whole run (after the
 /// first step, which initialises the estimator).
 pub fn scenario_exponents(scenario: Scenario, opts: &Options, method: Method, eps: f64, repeats: usize) -> Exponents {
+    scenario_exponents_with(scenario, opts, method, eps, repeats, SwitchRule::InUse)
+}
+
+/// [`scenario_exponents`] with the piece on a switching surface named by `rule`
+/// (used by [`Method::Piecewise`]).
+pub fn scenario_exponents_with(
+    scenario: Scenario,
+    opts: &Options,
+    method: Method,
+    eps: f64,
+    repeats: usize,
+    rule: SwitchRule,
+) -> Exponents {
     let (mut cl, x0, steps) = setup(scenario, opts);
+    cl.cascade.switch_rule = rule;
     // First step: the estimator starts from the measurement.
     let (x1, cs1, _) = cl.step(0.0, &x0, &x0, &ControllerState::default());
     let mut z0 = vec![0.0; 6 + ControllerState::DIM];

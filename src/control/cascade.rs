@@ -72,6 +72,18 @@ pub struct Command {
     pub pieces: Pieces,
 }
 
+/// How [`Pieces`] names the piece on the switching surface of a CLF row.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, clap::ValueEnum)]
+#[serde(rename_all = "kebab-case")]
+pub enum SwitchRule {
+    /// The piece the solver's answer is on (the row counts as active when
+    /// the answer left the feed-forward by more than rounding).
+    #[default]
+    InUse,
+    /// The row counts as active whenever the feed-forward alone misses it.
+    Active,
+}
+
 /// Which smooth piece of the cascade a command came from. The controller is
 /// piecewise smooth (the min-norm QPs switch their CLF rows on and off, the
 /// tilt limit clamps), and its derivative along a trajectory is the
@@ -100,6 +112,8 @@ pub struct Cascade {
     /// within the tilt limit, above the T_y floor, below thrust_fraction·F_max).
     thrust_polygon: Polygon,
     pos_solver: Box<dyn PositionSolver>,
+    /// How commands name their piece on a switching surface (Lyapunov analysis).
+    pub switch_rule: SwitchRule,
     att_solver: Box<dyn AttitudeSolver>,
 }
 
@@ -124,6 +138,7 @@ impl Cascade {
             thrust_polygon: Polygon::actuator_limits(0.0, 0.0, None),
             pos_solver,
             att_solver,
+            switch_rule: SwitchRule::default(),
         };
         c.set_config(params, cfg);
         c
@@ -227,7 +242,14 @@ impl Cascade {
                 }
             }
         };
-        let position_active = force != f_ff;
+        // The piece: the one the solver's answer is on (InUse), or read off
+        // the data (Active: the row is active when the feed-forward alone
+        // misses it). They differ only on the switching surface, within the
+        // solver's tolerance, where the two one-sided derivatives differ.
+        let position_active = match self.switch_rule {
+            SwitchRule::InUse => (force - f_ff).norm() > 1e-12 * (1.0 + f_ff.norm()),
+            SwitchRule::Active => a.dot(&f_ff) > b,
+        };
         // Did a thrust limit shape the force?
         let saturated =
             out_of_reach || qp.rows().iter().skip(1).any(|row| row.a.dot(&force) - row.b > -1e-9 * (1.0 + row.b.abs()));
@@ -294,14 +316,20 @@ impl Cascade {
             }
         };
         let input = Input::new(sol.thrust, sol.torque);
+        let attitude_active = match self.switch_rule {
+            SwitchRule::InUse => (sol.torque - torque_ff).abs() > 1e-12 * (1.0 + torque_ff.abs()),
+            SwitchRule::Active => aqp.clf_a * torque_ff > aqp.clf_b,
+        };
+        let m_piece = if attitude_active {
+            torque_ff - aqp.clf_a * (aqp.clf_a * torque_ff - aqp.clf_b) / (aqp.clf_a * aqp.clf_a + 1.0 / cfg.lambda2)
+        } else {
+            torque_ff
+        };
         let pieces = Pieces {
             position_active,
-            attitude_active: sol.torque != torque_ff,
-            interior: !limited
-                && !faults.any()
-                && thrust_c > 0.0
-                && sol.thrust == thrust_c
-                && self.polygon.violation(sol.thrust, sol.torque) < 0.0,
+            attitude_active,
+            // The piece's closed form is the QP's answer only inside the polygon.
+            interior: !limited && !faults.any() && thrust_c > 0.0 && self.polygon.violation(thrust_c, m_piece) < 0.0,
         };
 
         Command {

@@ -11,5 +11,5 @@ pub mod clf;
 pub mod estimator;
 pub mod qp;
 
-pub use cascade::{Cascade, Command, Pieces, SolverKind};
+pub use cascade::{Cascade, Command, Pieces, SolverKind, SwitchRule};
 pub use clf::{ClfRow, OrientationClf, PositionClf};
