@@ -73,14 +73,16 @@ fn clf_position_qp() -> impl Strategy<Value = PositionQp> {
 }
 
 fn attitude_qp() -> impl Strategy<Value = AttitudeQp> {
-    (-5.0..60.0f64, -30.0..30.0f64, -50.0..50.0f64, -2000.0..100.0f64, 1.0..1000.0f64, 10.0..1e6f64, any::<bool>())
-        .prop_map(|(fc, mff, a, b, l1, l2, rotors)| AttitudeQp {
+    // b down to −1e5: a saturated attitude (rates of 20+ rad/s off) asks
+    // for slacks in the thousands.
+    (-5.0..60.0f64, -30.0..30.0f64, -200.0..200.0f64, -5.0..2.0f64, 1.0..1000.0f64, 10.0..1e6f64, any::<bool>())
+        .prop_map(|(fc, mff, a, lb, l1, l2, rotors)| AttitudeQp {
             lambda1: l1,
             lambda2: l2,
             thrust_c: fc,
             torque_ff: mff,
             clf_a: a,
-            clf_b: b,
+            clf_b: if lb < 0.0 { -(10f64.powf(-lb)) } else { 100.0 * lb },
             polygon: Polygon::actuator_limits(40.0, 20.0, rotors.then_some((0.5, 20.0))),
         })
 }

@@ -179,11 +179,12 @@ impl DenseQp<'_> {
         let z: Vec<f64> = (0..m).map(|i| sol.z[i] * cache.e[i] / c).collect();
         // A polished point that passes the KKT test is optimal whatever the
         // status; otherwise only a solved status is taken.
-        let stalled = matches!(sol.status, SolverStatus::InsufficientProgress | SolverStatus::MaxIterations);
-        if matches!(sol.status, SolverStatus::Solved | SolverStatus::AlmostSolved) || stalled {
-            if let Some(xp) = self.polish(&x, &sl, &z) {
-                return Ok(xp);
-            }
+        // An "infeasible" verdict is polished too: on a badly scaled problem
+        // that a slack makes feasible (a saturated orientation QP, slack ~1e3,
+        // objective ~1e13) Clarabel can report infeasibility, and a KKT
+        // certificate overrules it.
+        if let Some(xp) = self.polish(&x, &sl, &z) {
+            return Ok(xp);
         }
         status_ok(sol.status)?;
         Ok(x)
@@ -222,7 +223,39 @@ impl DenseQp<'_> {
             })
             .collect();
         by_residual.sort_by(|a, b| a.0.total_cmp(&b.0));
-        (0..=n.min(m)).find_map(|k| with_subsets(&by_residual[..k].iter().map(|p| p.1).collect::<Vec<_>>()))
+        if let Some(p) =
+            (0..=n.min(m)).find_map(|k| with_subsets(&by_residual[..k].iter().map(|p| p.1).collect::<Vec<_>>()))
+        {
+            return Some(p);
+        }
+        // Last resort (Clarabel's point says little, e.g. after an
+        // infeasibility verdict): every active set of at most n rows. The
+        // problems are tiny (n ≤ 3, m ≤ 9: at most 130 sets).
+        let mut set = Vec::with_capacity(n);
+        fn each(m: usize, k: usize, from: usize, set: &mut Vec<usize>, f: &mut dyn FnMut(&[usize]) -> bool) -> bool {
+            if set.len() == k {
+                return f(set);
+            }
+            for i in from..m {
+                set.push(i);
+                if each(m, k, i + 1, set, f) {
+                    return true;
+                }
+                set.pop();
+            }
+            false
+        }
+        let mut found = None;
+        for k in 0..=n.min(m) {
+            set.clear();
+            if each(m, k, 0, &mut set, &mut |a| {
+                found = self.polish_with(x, a);
+                found.is_some()
+            }) {
+                break;
+            }
+        }
+        found
     }
 
     fn polish_with(&self, x: &[f64], active: &[usize]) -> Option<Vec<f64>> {
@@ -260,7 +293,9 @@ impl DenseQp<'_> {
             sol
         };
         let xp: Vec<f64> = sol.iter().take(n).cloned().collect();
-        let scale = 1.0 + x.iter().map(|v| v.abs()).fold(0.0, f64::max);
+        // Tolerances scale with the candidate, not with Clarabel's point (which
+        // may be far off after an infeasibility verdict).
+        let scale = 1.0 + xp.iter().map(|v| v.abs()).fold(0.0, f64::max);
         let feasible = (0..m).all(|i| {
             let lhs: f64 = (0..n).map(|j| self.a(i, j) * xp[j]).sum();
             lhs - self.b[i] <= 1e-9 * (scale + self.b[i].abs())

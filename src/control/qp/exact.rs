@@ -132,9 +132,12 @@ fn edge_argmin(a: f64, b: f64, w: f64, h0: f64, h1: f64) -> f64 {
 /// is closed form, and if that lies outside the polygon the minimum is on
 /// the boundary, found edge by edge as the root of the monotone derivative.
 pub fn penalized_polygon(w: [f64; 2], c: [f64; 2], a: [f64; 2], b: f64, p: f64, polygon: &Polygon) -> [f64; 2] {
-    let phi = |x: [f64; 2]| {
+    // φ as (slack h, quadratic part): candidates are compared by the
+    // difference ½p(h − h')(h + h') + (quad − quad'), which keeps the
+    // quadratic part's precision when a huge, equal penalty swamps the sum.
+    let parts = |x: [f64; 2]| {
         let h = (a[0] * x[0] + a[1] * x[1] - b).max(0.0);
-        0.5 * w[0] * (x[0] - c[0]).powi(2) + 0.5 * w[1] * (x[1] - c[1]).powi(2) + 0.5 * p * h * h
+        (h, 0.5 * w[0] * (x[0] - c[0]).powi(2) + 0.5 * w[1] * (x[1] - c[1]).powi(2))
     };
     let ac = a[0] * c[0] + a[1] * c[1];
     let free = if ac <= b {
@@ -149,7 +152,10 @@ pub fn penalized_polygon(w: [f64; 2], c: [f64; 2], a: [f64; 2], b: f64, p: f64, 
         return free;
     }
     let v = polygon.vertices();
-    let mut best = (f64::INFINITY, v[0]);
+    if v.is_empty() {
+        return free;
+    }
+    let mut best: Option<((f64, f64), [f64; 2])> = None;
     for i in 0..v.len() {
         let p0 = v[i];
         let p1 = v[(i + 1) % v.len()];
@@ -160,12 +166,16 @@ pub fn penalized_polygon(w: [f64; 2], c: [f64; 2], a: [f64; 2], b: f64, p: f64, 
         let h1 = a[0] * d[0] + a[1] * d[1];
         let t = edge_argmin(aa, bb, p, h0, h1);
         let x = [p0[0] + t * d[0], p0[1] + t * d[1]];
-        let val = phi(x);
-        if val < best.0 {
-            best = (val, x);
+        let (h, q) = parts(x);
+        let better = match best {
+            None => true,
+            Some(((hb, qb), _)) => 0.5 * p * (h - hb) * (h + hb) + (q - qb) < 0.0,
+        };
+        if better {
+            best = Some(((h, q), x));
         }
     }
-    best.1
+    best.map(|b| b.1).unwrap_or(v[0])
 }
 
 pub fn solve_attitude(qp: &AttitudeQp) -> AttitudeSolution {
