@@ -178,6 +178,7 @@ async fn fly(
     let t_end = c.time_of_laps(opts.laps);
     let mut last_report = (ms0, std::time::Instant::now());
     let mut sent = 0usize;
+    let mut last_stamp = f64::NEG_INFINITY;
     let mut offboard = false;
     progress(0.1, "circle");
     loop {
@@ -185,8 +186,13 @@ async fn fly(
         if ms != last_report.0 {
             last_report = (ms, std::time::Instant::now());
         }
-        // Plant time now, from the last report and the wall time since.
-        let t_est = last_report.0 as f64 * 1e-3 + last_report.1.elapsed().as_secs_f64() * opts.speed;
+        // Plant time now, from the last report and the wall time since, and
+        // never earlier than the last stamp: a lockstep plant can stall while
+        // wall time runs on, and a stamp that then jumps back is a step in
+        // the feed-forward the vehicle extrapolates.
+        let ahead = last_report.1.elapsed().as_secs_f64() * opts.speed;
+        let t_est = (last_report.0 as f64 * 1e-3 + ahead).max(last_stamp);
+        last_stamp = t_est;
         let t_ms = (t_est * 1000.0).round();
         let t = t_ms * 1e-3;
         if t > t_end {
