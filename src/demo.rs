@@ -273,10 +273,7 @@ fn mission_report(
     };
     plot_panels(&png, "demo: mission flight (lockstep over UDP)", "x (m)", &[("y (m)", false, vec![path])], true)
         .map_err(|e| anyhow::anyhow!("plot: {e}"))?;
-    let (fmin, fmax, mmax) =
-        records.iter().map(|r| r.input).fold((f64::INFINITY, f64::NEG_INFINITY, 0.0f64), |(a, b, c), u| {
-            (a.min(u.thrust), b.max(u.thrust), c.max(u.torque.abs()))
-        });
+    let (fmin, fmax, mmax) = input_extremes(records);
     Ok(DemoReport {
         rms_tracking_error_m: f64::NAN,
         max_tracking_error_m: f64::NAN,
@@ -289,6 +286,13 @@ fn mission_report(
         mission_items_reached: Some((reached, expected)),
         passed: landed && reached >= expected,
         files: [tlog.to_path_buf(), csv, png].iter().map(|p| p.display().to_string()).collect(),
+    })
+}
+
+/// Smallest and largest thrust and largest |torque| the plant received.
+fn input_extremes(records: &[Record]) -> (f64, f64, f64) {
+    records.iter().map(|r| r.input).fold((f64::INFINITY, f64::NEG_INFINITY, 0.0f64), |(a, b, c), u| {
+        (a.min(u.thrust), b.max(u.thrust), c.max(u.torque.abs()))
     })
 }
 
@@ -347,10 +351,7 @@ fn report(
         true,
     )
     .map_err(|e| anyhow::anyhow!("plot: {e}"))?;
-    let inputs = records.iter().map(|r| r.input);
-    let (fmin, fmax, mmax) = inputs.fold((f64::INFINITY, f64::NEG_INFINITY, 0.0f64), |(a, b, c), u| {
-        (a.min(u.thrust), b.max(u.thrust), c.max(u.torque.abs()))
-    });
+    let (fmin, fmax, mmax) = input_extremes(records);
     let passed = rms <= opts.rms_tolerance && landed;
     Ok(DemoReport {
         rms_tracking_error_m: rms,

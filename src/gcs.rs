@@ -33,6 +33,23 @@ pub struct GcsClient {
     reader: tokio::task::JoinHandle<()>,
 }
 
+/// COMMAND_LONG to the vehicle (system 1, component 1) with params 1–7.
+pub fn command_long(command: MavCmd, p: [f32; 7], confirmation: u8) -> MavMessage {
+    MavMessage::COMMAND_LONG(COMMAND_LONG_DATA {
+        param1: p[0],
+        param2: p[1],
+        param3: p[2],
+        param4: p[3],
+        param5: p[4],
+        param6: p[5],
+        param7: p[6],
+        command,
+        target_system: 1,
+        target_component: 1,
+        confirmation,
+    })
+}
+
 impl Drop for GcsClient {
     fn drop(&mut self) {
         self.reader.abort();
@@ -124,20 +141,7 @@ impl GcsClient {
     pub async fn command(&mut self, command: MavCmd, p: [f32; 7]) -> Option<MavResult> {
         for confirmation in 0..5u8 {
             let before = self.heard.lock().expect("heard").acks.len();
-            self.send(&MavMessage::COMMAND_LONG(COMMAND_LONG_DATA {
-                param1: p[0],
-                param2: p[1],
-                param3: p[2],
-                param4: p[3],
-                param5: p[4],
-                param6: p[5],
-                param7: p[6],
-                command,
-                target_system: 1,
-                target_component: 1,
-                confirmation,
-            }))
-            .await;
+            self.send(&command_long(command, p, confirmation)).await;
             let mut result = None;
             self.wait_for(Duration::from_millis(500), |h| {
                 result = h.acks[before..].iter().find(|a| a.command == command).map(|a| a.result);

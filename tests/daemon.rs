@@ -83,31 +83,28 @@ async fn fly_to_10_5(
     (false, seen)
 }
 
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn lockstep_udp_reaches_the_target() {
-    let mut rig =
-        Rig::start(Pacing::Lockstep { speed: 0.0 }, EmulatorConfig::default(), DaemonOptions::default()).await;
+/// Lockstep over UDP at plant step `dt`: the target is reached, and plant
+/// time advances in exact steps, one setpoint each.
+async fn lockstep_reaches_the_target_at(dt: f64) {
+    let emu = EmulatorConfig { dt, ..Default::default() };
+    let mut rig = Rig::start(Pacing::Lockstep { speed: 0.0 }, emu, DaemonOptions::default()).await;
     let mut gcs = GcsClient::connect(rig.gcs_addr).await.unwrap();
     let (ok, seen) = fly_to_10_5(&mut gcs, &mut rig.records, Duration::from_secs(30)).await;
     let last = seen.last().expect("plant ran");
     assert!(ok, "not within 5 cm for 1 s: last {:?} at t={}", last.x, last.t);
-    // lockstep: plant time advanced in exact steps, one setpoint each
-    assert!(seen.windows(2).all(|w| ((w[1].t - w[0].t) - 0.01).abs() < 1e-9));
+    assert!(seen.windows(2).all(|w| ((w[1].t - w[0].t) - dt).abs() < 1e-9));
     drop(gcs);
     rig.stop().await;
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn lockstep_udp_reaches_the_target() {
+    lockstep_reaches_the_target_at(EmulatorConfig::default().dt).await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn lockstep_at_250hz_reaches_the_target() {
-    let emu = EmulatorConfig { dt: 0.004, ..Default::default() };
-    let mut rig = Rig::start(Pacing::Lockstep { speed: 0.0 }, emu, DaemonOptions::default()).await;
-    let mut gcs = GcsClient::connect(rig.gcs_addr).await.unwrap();
-    let (ok, seen) = fly_to_10_5(&mut gcs, &mut rig.records, Duration::from_secs(30)).await;
-    let last = seen.last().expect("plant ran");
-    assert!(ok, "not within 5 cm: last {:?} at t={}", last.x, last.t);
-    assert!(seen.windows(2).all(|w| ((w[1].t - w[0].t) - 0.004).abs() < 1e-9));
-    drop(gcs);
-    rig.stop().await;
+    lockstep_reaches_the_target_at(0.004).await;
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]

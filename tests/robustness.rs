@@ -46,10 +46,7 @@ proptest! {
             v.on_gcs(0, &h, &msg, 0.01 * k as f64);
         }
         let Some(command) = mavcmd(cmd) else { return Ok(()) };
-        let msg = MavMessage::COMMAND_LONG(COMMAND_LONG_DATA {
-            param1: p[0], param2: p[1], param3: p[2], param4: p[3], param5: p[4], param6: p[5], param7: p[6],
-            command, target_system: 1, target_component: 1, confirmation: 0,
-        });
+        let msg = planar_offboard::gcs::command_long(command, p, 0);
         let out = v.on_gcs(0, &h, &msg, 0.1);
         let acks = out.iter().filter(|o| matches!(&o.msg, MavMessage::COMMAND_ACK(a) if a.command == command)).count();
         prop_assert_eq!(acks, 1);

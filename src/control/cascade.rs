@@ -215,15 +215,7 @@ impl Cascade {
         let mut out_of_reach = false;
         let force = match on {
             // The min-norm solution with the row held active (or not).
-            Some(pc) if pc.position_active => {
-                let qa = Vector2::new(a.x / cfg.q[0], a.y / cfg.q[1]);
-                let den = a.dot(&qa);
-                if den > 0.0 {
-                    f_ff + qa * ((b - a.dot(&f_ff)) / den)
-                } else {
-                    f_ff
-                }
-            }
+            Some(pc) if pc.position_active => qp.on_row(0),
             Some(_) => f_ff,
             None => {
                 match self.pos_solver.solve(&qp).and_then(|f| qp.check(f)) {
@@ -256,7 +248,7 @@ impl Cascade {
 
         // --- thrust vector → F_c, θ_c ---------------------------------------
         let mut t = force + Vector2::new(0.0, mg);
-        let mut limited = saturated && cfg.saturation_aware;
+        let mut limited = saturated;
         if t.y < cfg.thrust_y_min {
             t.y = cfg.thrust_y_min;
             limited = true;
@@ -292,15 +284,7 @@ impl Cascade {
         let solved = match on {
             // Interior of the polygon: F = F_c, and M from the CLF row held
             // active (M = M_ff − μa, δ = μ/λ₂) or not (M = M_ff).
-            Some(pc) => {
-                let (ca, cb) = (aqp.clf_a, aqp.clf_b);
-                let m = if pc.attitude_active {
-                    torque_ff - ca * (ca * torque_ff - cb) / (ca * ca + 1.0 / cfg.lambda2)
-                } else {
-                    torque_ff
-                };
-                Ok(AttitudeSolution { thrust: thrust_c, torque: m, slack: (ca * m - cb).max(0.0) })
-            }
+            Some(pc) => Ok(aqp.interior(pc.attitude_active)),
             None => self.att_solver.solve(&aqp).and_then(|s| aqp.check(s)),
         };
         let sol = match solved {
@@ -320,11 +304,7 @@ impl Cascade {
             SwitchRule::InUse => (sol.torque - torque_ff).abs() > 1e-12 * (1.0 + torque_ff.abs()),
             SwitchRule::Active => aqp.clf_a * torque_ff > aqp.clf_b,
         };
-        let m_piece = if attitude_active {
-            torque_ff - aqp.clf_a * (aqp.clf_a * torque_ff - aqp.clf_b) / (aqp.clf_a * aqp.clf_a + 1.0 / cfg.lambda2)
-        } else {
-            torque_ff
-        };
+        let m_piece = aqp.interior(attitude_active).torque;
         let pieces = Pieces {
             position_active,
             attitude_active,

@@ -14,19 +14,7 @@ fn vehicle() -> Vehicle {
 }
 
 fn cmd(v: &mut Vehicle, command: MavCmd, p: [f32; 7], now: f64) -> (MavResult, Vec<Out>) {
-    let msg = MavMessage::COMMAND_LONG(COMMAND_LONG_DATA {
-        param1: p[0],
-        param2: p[1],
-        param3: p[2],
-        param4: p[3],
-        param5: p[4],
-        param6: p[5],
-        param7: p[6],
-        command,
-        target_system: 1,
-        target_component: 1,
-        confirmation: 0,
-    });
+    let msg = crate::gcs::command_long(command, p, 0);
     let out = v.on_gcs(GCS, &hdr(), &msg, now);
     let ack = out
         .iter()

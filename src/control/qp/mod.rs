@@ -49,16 +49,14 @@ pub struct PositionQp {
     pub f_ff: Vector2<f64>,
     pub rows: [Row; MAX_POSITION_ROWS],
     pub n_rows: usize,
-    /// The region the rows after row 0 describe, when they are a polygon.
-    pub polygon: Option<Polygon>,
 }
 
 impl PositionQp {
     pub fn new(q: Vector2<f64>, f_ff: Vector2<f64>) -> Self {
-        Self { q, f_ff, rows: [Row::default(); MAX_POSITION_ROWS], n_rows: 0, polygon: None }
+        Self { q, f_ff, rows: [Row::default(); MAX_POSITION_ROWS], n_rows: 0 }
     }
 
-    /// Add the sides of `polygon` as hard rows (after the CLF row) and keep it.
+    /// Add the sides of `polygon` as rows (after the CLF row).
     pub fn push_polygon(&mut self, polygon: &Polygon) -> bool {
         if self.n_rows + polygon.n_sides > MAX_POSITION_ROWS {
             return false;
@@ -66,8 +64,20 @@ impl PositionQp {
         for s in polygon.sides() {
             self.push(Vector2::new(s[0], s[1]), s[2]);
         }
-        self.polygon = Some(*polygon);
         true
+    }
+
+    /// The minimiser with row `i` held active and the others left out:
+    /// `f_ff + Q⁻¹a (b − a·f_ff)/(aᵀQ⁻¹a)` (`f_ff` for a zero row).
+    pub fn on_row(&self, i: usize) -> Vector2<f64> {
+        let r = self.rows[i];
+        let qa = r.a.component_div(&self.q);
+        let den = r.a.dot(&qa);
+        if den > 0.0 {
+            self.f_ff + qa * ((r.b - r.a.dot(&self.f_ff)) / den)
+        } else {
+            self.f_ff
+        }
     }
 
     /// Add `a·f ≤ b`; returns false (and adds nothing) when full.
@@ -273,6 +283,18 @@ pub struct AttitudeSolution {
 }
 
 impl AttitudeQp {
+    /// The minimiser with the polygon left out: F = F_c, and M = M_ff with
+    /// the CLF row inactive, or `M = M_ff − μa`, `δ = μ/λ₂` with it active.
+    pub fn interior(&self, clf_active: bool) -> AttitudeSolution {
+        let (a, b) = (self.clf_a, self.clf_b);
+        let m = if clf_active {
+            self.torque_ff - a * (a * self.torque_ff - b) / (a * a + 1.0 / self.lambda2)
+        } else {
+            self.torque_ff
+        };
+        AttitudeSolution { thrust: self.thrust_c, torque: m, slack: (a * m - b).max(0.0) }
+    }
+
     pub fn objective(&self, s: &AttitudeSolution) -> f64 {
         0.5 * self.lambda1 * (s.thrust - self.thrust_c).powi(2)
             + 0.5 * (s.torque - self.torque_ff).powi(2)
