@@ -73,13 +73,20 @@ def download(m, timeout=20.0):
     raise AssertionError("download did not complete")
 
 
-def test_square_is_flown_with_items_reached_in_order(procs, ports):
+def start_flying_rig(procs, ports):
+    """Daemon and a lockstep plant paced at 2x real time, positions at 50 Hz
+    (so that the position heard with MISSION_ITEM_REACHED is fresh)."""
     gcs_port, plant_port = ports
     procs.daemon(gcs_port, plant_port)
     procs.sim(plant_port, "--speed", "2")
     m = gcs(gcs_port)
     assert wait_position(m, 10) is not None
     assert mavcommon.command(m, A.MAV_CMD_SET_MESSAGE_INTERVAL, A.MAVLINK_MSG_ID_LOCAL_POSITION_NED, 20000) == A.MAV_RESULT_ACCEPTED
+    return m
+
+
+def test_square_is_flown_with_items_reached_in_order(procs, ports):
+    m = start_flying_rig(procs, ports)
     assert upload(m, SQUARE) == A.MAV_MISSION_ACCEPTED
     assert mavcommon.command(m, A.MAV_CMD_COMPONENT_ARM_DISARM, 1) == A.MAV_RESULT_ACCEPTED
     assert mavcommon.command(m, A.MAV_CMD_MISSION_START, 0, 0) == A.MAV_RESULT_ACCEPTED
@@ -190,15 +197,7 @@ def test_aborted_upload_keeps_the_old_mission_flyable(procs, ports):
 
 
 def test_global_frame_mission_relative_to_home(procs, ports):
-    import math
-    gcs_port, plant_port = ports
-    procs.daemon(gcs_port, plant_port)
-    # lockstep paced at 2x real time, and positions at 50 Hz, so that the
-    # position heard with MISSION_ITEM_REACHED is fresh
-    procs.sim(plant_port, "--speed", "2")
-    m = gcs(gcs_port)
-    assert wait_position(m, 10) is not None
-    assert mavcommon.command(m, A.MAV_CMD_SET_MESSAGE_INTERVAL, A.MAVLINK_MSG_ID_LOCAL_POSITION_NED, 20000) == A.MAV_RESULT_ACCEPTED
+    m = start_flying_rig(procs, ports)
     assert mavcommon.command(m, A.MAV_CMD_GET_HOME_POSITION) == A.MAV_RESULT_ACCEPTED
     home = m.recv_match(type="HOME_POSITION", blocking=True, timeout=3)
     assert home is not None
