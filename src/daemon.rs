@@ -96,17 +96,17 @@ pub async fn run(
         }),
         None => None,
     };
-    let (mut config, mut vcfg) = (opts.config, opts.vehicle);
+    let mut config = opts.config;
     if let Some(p) = &opts.params {
         if p.exists() {
             let text =
                 std::fs::read_to_string(p).map_err(|e| anyhow::anyhow!("cannot read params {}: {e}", p.display()))?;
-            crate::vehicle::params::apply_text(&text, &mut config, &mut vcfg)
+            crate::vehicle::params::apply_text(&text, &mut config)
                 .map_err(|e| anyhow::anyhow!("params {}: {e}", p.display()))?;
             tracing::info!("parameters loaded from {}", p.display());
         }
     }
-    let mut vehicle = Vehicle::new(config, vcfg, opts.solver);
+    let mut vehicle = Vehicle::new(config, opts.vehicle, opts.solver);
     if let Some(m) = &opts.mission {
         vehicle.load_mission(m).map_err(|e| anyhow::anyhow!("mission: {e}"))?;
         tracing::info!("mission loaded: {} items", m.items.len());

@@ -67,9 +67,10 @@ struct RunArgs {
     /// QP solver.
     #[arg(long, default_value = "exact")]
     solver: SolverKind,
-    /// Offboard target stream loss timeout (s), PX4's COM_OF_LOSS_T.
-    #[arg(long, default_value_t = 1.0)]
-    offboard_loss_timeout: f64,
+    /// Offboard target stream loss timeout (s), PX4's COM_OF_LOSS_T
+    /// (overrides the config's `vehicle.offboard_loss_timeout`, default 1).
+    #[arg(long)]
+    offboard_loss_timeout: Option<f64>,
     /// Keep MAVLink parameters across restarts in this file (loaded at start, saved on change).
     #[arg(long)]
     params: Option<PathBuf>,
@@ -229,11 +230,10 @@ fn main() -> Result<()> {
                 opts.gcs = a.gcs;
             }
             opts.vehicle.sysid = a.sysid;
-            anyhow::ensure!(
-                a.offboard_loss_timeout.is_finite() && (0.1..=60.0).contains(&a.offboard_loss_timeout),
-                "--offboard-loss-timeout must be in [0.1, 60] s"
-            );
-            opts.vehicle.offboard_loss_timeout = a.offboard_loss_timeout;
+            if let Some(t) = a.offboard_loss_timeout {
+                opts.config.vehicle.offboard_loss_timeout = t;
+                opts.config.validate().context("--offboard-loss-timeout")?;
+            }
             let rt = tokio::runtime::Runtime::new()?;
             rt.block_on(async move {
                 let (stop, stop_rx) = tokio::sync::watch::channel(false);

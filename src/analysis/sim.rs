@@ -1,7 +1,8 @@
 //! Closed-loop simulation: controller at every step of the plant, control
 //! held over the step (Dormand–Prince 5(4), dt = 0.01 s by default).
 
-use crate::control::estimator::{estimate, FilterConfig, FilterState};
+use crate::config::FilterConfig;
+use crate::control::estimator::{estimate, FilterState};
 use crate::control::{Cascade, Command, Pieces};
 use crate::reference::{RefPoint, Reference};
 use planar_sim::disturbance::{Noise, Wind};

@@ -26,51 +26,11 @@
 //! is the same Dormand–Prince step as the plant's, the zero-order hold of the
 //! input is not mistaken for a disturbance. The clamp is the anti-windup.
 
+use crate::config::FilterConfig;
 use crate::control::clf::wrap_angle;
 use nalgebra::Vector2;
 use planar_sim::model::{External, Held};
 use planar_sim::{DormandPrince, Input, PlanarParams, State};
-use serde::{Deserialize, Serialize};
-
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-#[serde(default, deny_unknown_fields)]
-pub struct FilterConfig {
-    /// Use the filter (false: the controller sees the raw measurement).
-    pub enabled: bool,
-    /// Correction gain on x, y (per step, in (0, 1]).
-    pub position_gain: f64,
-    /// Correction gain on θ.
-    pub angle_gain: f64,
-    /// Correction gain on ẋ, ẏ.
-    pub velocity_gain: f64,
-    /// Correction gain on θ̇.
-    pub rate_gain: f64,
-    /// Bandwidth L of the disturbance observer (1/s); 0 disables it.
-    pub observer_gain: f64,
-    /// Bound on each component of the disturbance estimate (N), > 0.
-    pub disturbance_max: f64,
-}
-
-impl Default for FilterConfig {
-    fn default() -> Self {
-        Self {
-            enabled: true,
-            position_gain: 0.05,
-            angle_gain: 0.05,
-            velocity_gain: 0.02,
-            rate_gain: 0.02,
-            observer_gain: 2.0,
-            disturbance_max: 5.0,
-        }
-    }
-}
-
-impl FilterConfig {
-    pub fn gains(&self) -> [f64; 6] {
-        let (p, a, v, r) = (self.position_gain, self.angle_gain, self.velocity_gain, self.rate_gain);
-        [p, p, a, v, v, r]
-    }
-}
 
 /// Filter memory: the estimate and the input applied since it was made.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]

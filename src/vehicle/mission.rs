@@ -8,6 +8,7 @@
 //! request, 1.5 s otherwise, 5 retries, then idle. Fence and rally types are
 //! answered UNSUPPORTED.
 
+use crate::config::VehicleSettings;
 use mavlink::dialects::common::*;
 
 /// Most items a plan may hold (more: MAV_MISSION_NO_SPACE).
@@ -34,14 +35,31 @@ pub struct Geo {
 
 impl Default for Geo {
     fn default() -> Self {
-        // PX4 SITL's default home.
-        Self { lat: 47.397742, lon: 8.545594, alt: 488.0, heading_deg: 0.0, plane_tolerance: 1.0 }
+        Self::of(&VehicleSettings::default())
     }
 }
 
 const EARTH_RADIUS: f64 = 6_371_000.0;
 
 impl Geo {
+    /// The plane the vehicle's settings describe.
+    pub fn of(v: &VehicleSettings) -> Self {
+        Self {
+            lat: v.home_lat,
+            lon: v.home_lon,
+            alt: v.home_alt,
+            heading_deg: v.plane_heading_deg,
+            plane_tolerance: v.plane_tolerance,
+        }
+    }
+
+    /// Write this geo's home into the settings (heading and tolerance stay).
+    pub fn set_home_of(&self, v: &mut VehicleSettings) {
+        v.home_lat = self.lat;
+        v.home_lon = self.lon;
+        v.home_alt = self.alt;
+    }
+
     /// (north, east) of a lat/lon (degE7) relative to home, equirectangular
     /// (good to millimetres over the few kilometres a planar mission spans).
     pub fn north_east(&self, lat_e7: i32, lon_e7: i32) -> (f64, f64) {

@@ -42,45 +42,19 @@ pub struct Out {
     pub msg: MavMessage,
 }
 
-/// Ground-station-side settings (wall-clock rules).
+/// Who the vehicle is on the link (the settings that are not parameters;
+/// those are in [`Config::vehicle`](crate::config::VehicleSettings)).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct VehicleConfig {
     pub sysid: u8,
     pub compid: u8,
-    /// Offboard target stream loss timeout (s), PX4's COM_OF_LOSS_T.
-    pub offboard_loss_timeout: f64,
-    /// A plant state older than this (s) is not fresh enough to arm on.
-    pub plant_stale: f64,
-    pub takeoff_altitude: f64,
-    pub takeoff_speed: f64,
-    pub land_speed: f64,
-    /// Targets farther than this from home (m), or faster than
-    /// `target_speed_max`, are refused as absurd.
-    pub target_distance_max: f64,
-    pub target_speed_max: f64,
-    pub target_accel_max: f64,
     /// Set HIL_ACTUATOR_CONTROLS' LOCKSTEP flag.
     pub lockstep: bool,
-    /// Home in geodetic coordinates and the vertical plane (missions).
-    pub geo: mission::Geo,
 }
 
 impl Default for VehicleConfig {
     fn default() -> Self {
-        Self {
-            sysid: 1,
-            compid: 1,
-            offboard_loss_timeout: 1.0,
-            plant_stale: 0.5,
-            takeoff_altitude: 2.5,
-            takeoff_speed: 1.5,
-            land_speed: 0.7,
-            target_distance_max: 10_000.0,
-            target_speed_max: 50.0,
-            target_accel_max: 50.0,
-            lockstep: true,
-            geo: mission::Geo::default(),
-        }
+        Self { sysid: 1, compid: 1, lockstep: true }
     }
 }
 
@@ -200,7 +174,7 @@ impl Vehicle {
             status: VecDeque::new(),
             last_attitude: None,
             params_dirty: false,
-            mission: mission::MissionProtocol::new(cfg.geo),
+            mission: mission::MissionProtocol::new(mission::Geo::of(&config.vehicle)),
             exec: None,
             exec_version: 0,
         }
@@ -244,6 +218,11 @@ impl Vehicle {
         }
     }
 
+    /// Where the plane is (home and heading), for missions.
+    pub fn geo(&self) -> mission::Geo {
+        mission::Geo::of(&self.config.vehicle)
+    }
+
     fn plant_time(&self) -> f64 {
         self.plant.map(|p| p.time_usec as f64 * 1e-6).unwrap_or(0.0)
     }
@@ -253,7 +232,7 @@ impl Vehicle {
     }
 
     fn plant_fresh(&self, now: f64) -> bool {
-        self.plant.is_some_and(|p| now - p.wall <= self.cfg.plant_stale)
+        self.plant.is_some_and(|p| now - p.wall <= self.config.vehicle.plant_stale)
     }
 
     fn stream_active(&self, now: f64) -> bool {
@@ -286,8 +265,8 @@ impl Vehicle {
                 }
                 let t = self.plant_time();
                 let p = self.guidance.at(t).p;
-                let goal = Vector2::new(p.x, self.home.y + self.cfg.takeoff_altitude);
-                self.guidance.go_to_with_speed(goal, t, self.cfg.takeoff_speed);
+                let goal = Vector2::new(p.x, self.home.y + self.config.vehicle.takeoff_altitude);
+                self.guidance.go_to_with_speed(goal, t, self.config.vehicle.takeoff_speed);
             }
             Mode::Mission => {
                 if !self.armed {
@@ -375,10 +354,10 @@ impl Vehicle {
 
     fn param_value(&self, i: usize) -> MavMessage {
         MavMessage::PARAM_VALUE(PARAM_VALUE_DATA {
-            param_value: params::get(i, &self.config, &self.cfg) as f32,
-            param_count: params::PARAMS.len() as u16,
+            param_value: params::get(i, &self.config) as f32,
+            param_count: params::count() as u16,
             param_index: i as u16,
-            param_id: params::PARAMS[i].name.into(),
+            param_id: params::name(i).into(),
             param_type: MavParamType::MAV_PARAM_TYPE_REAL32,
         })
     }
@@ -386,11 +365,10 @@ impl Vehicle {
     /// Load a mission file as the stored plan (its planned home, if any,
     /// becomes the vehicle's geodetic home).
     pub fn load_mission(&mut self, file: &mission_file::MissionFile) -> Result<(), String> {
-        let geo = mission_file::check(file, &self.cfg.geo).map_err(|e| e.to_string())?;
-        let mut v = self.cfg;
-        v.geo = geo;
-        let c = self.config;
-        self.apply_config(c, v);
+        let geo = mission_file::check(file, &self.geo()).map_err(|e| e.to_string())?;
+        let mut c = self.config;
+        geo.set_home_of(&mut c.vehicle);
+        self.apply_config(c, self.cfg);
         self.mission.load(file.items.clone()).map_err(|(i, e)| format!("item {i}: refused: {e:?}"))
     }
 
@@ -405,9 +383,9 @@ impl Vehicle {
 
     /// Set parameter `i`; accepted values take effect at the next control step.
     pub fn set_param(&mut self, i: usize, value: f64) -> Result<(), params::ParamError> {
-        let (mut c, mut v) = (self.config, self.cfg);
-        params::set(i, value, &mut c, &mut v)?;
-        self.apply_config(c, v);
+        let mut c = self.config;
+        params::set(i, value, &mut c)?;
+        self.apply_config(c, self.cfg);
         Ok(())
     }
 
@@ -420,14 +398,14 @@ impl Vehicle {
         self.cfg = v;
         self.cascade.set_config(c.model, c.controller);
         self.guidance.limits = PathLimits::from_config(&c);
-        self.mission.geo = v.geo;
+        self.mission.geo = mission::Geo::of(&c.vehicle);
         self.params_dirty = true;
     }
 
     /// The parameters as `NAME = value` text when they changed since the
     /// last call (for `--params FILE`).
     pub fn take_changed_params(&mut self) -> Option<String> {
-        std::mem::take(&mut self.params_dirty).then(|| params::to_text(&self.config, &self.cfg))
+        std::mem::take(&mut self.params_dirty).then(|| params::to_text(&self.config))
     }
 
     fn for_us(&self, system: u8, component: u8) -> bool {
@@ -459,11 +437,11 @@ impl Vehicle {
                 self.offboard(s, now);
             }
             MavMessage::PARAM_REQUEST_LIST(m) if self.for_us(m.target_system, m.target_component) => {
-                out.extend((0..params::PARAMS.len()).map(|i| Out { dest: Dest::Peer(peer), msg: self.param_value(i) }));
+                out.extend((0..params::count()).map(|i| Out { dest: Dest::Peer(peer), msg: self.param_value(i) }));
             }
             MavMessage::PARAM_REQUEST_READ(m) if self.for_us(m.target_system, m.target_component) => {
                 let i = if m.param_index >= 0 {
-                    Some(m.param_index as usize).filter(|&i| i < params::PARAMS.len())
+                    Some(m.param_index as usize).filter(|&i| i < params::count())
                 } else {
                     params::index_of(&param_name(&m.param_id))
                 };
@@ -557,7 +535,7 @@ impl Vehicle {
             }
             MAV_CMD_NAV_TAKEOFF => {
                 if p[6].is_finite() && p[6] > 0.5 && p[6] < 1000.0 {
-                    self.cfg.takeoff_altitude = p[6] as f64;
+                    self.config.vehicle.takeoff_altitude = p[6] as f64;
                 }
                 match self.set_mode(Mode::Takeoff, now) {
                     Ok(()) => MAV_RESULT_ACCEPTED,
@@ -609,7 +587,7 @@ impl Vehicle {
                 }
             }
             MAV_CMD_DO_SET_HOME => {
-                let mut v = self.cfg;
+                let mut c = self.config;
                 if p[0] >= 0.5 {
                     // use the current position: home moves to it in the plane
                     let here = self.position();
@@ -627,11 +605,10 @@ impl Vehicle {
                     {
                         return MAV_RESULT_DENIED;
                     }
-                    v.geo.lat = lat;
-                    v.geo.lon = lon;
-                    v.geo.alt = p[6] as f64;
-                    let c = self.config;
-                    self.apply_config(c, v);
+                    c.vehicle.home_lat = lat;
+                    c.vehicle.home_lon = lon;
+                    c.vehicle.home_alt = p[6] as f64;
+                    self.apply_config(c, self.cfg);
                 }
                 out.push(Out { dest: Dest::AllGcs, msg: self.home_position() });
                 MAV_RESULT_ACCEPTED
@@ -684,9 +661,9 @@ impl Vehicle {
                 return;
             }
         }
-        let absurd = (use_pos && (p - self.home).norm() > self.cfg.target_distance_max)
-            || (use_vel && v.norm() > self.cfg.target_speed_max)
-            || (use_acc && a.norm() > self.cfg.target_accel_max);
+        let absurd = (use_pos && (p - self.home).norm() > self.config.vehicle.target_distance_max)
+            || (use_vel && v.norm() > self.config.vehicle.target_speed_max)
+            || (use_acc && a.norm() > self.config.vehicle.target_accel_max);
         if absurd {
             self.say(MavSeverity::MAV_SEVERITY_WARNING, "Target refused: out of range");
             return;
@@ -795,7 +772,7 @@ impl Vehicle {
     /// Land at `x` (descending from where a smooth stop ends).
     fn land_at(&mut self, x: f64, t: f64) {
         self.guidance.at(t);
-        self.guidance.go_to_with_speed(Vector2::new(x, self.home.y - 0.3), t, self.cfg.land_speed);
+        self.guidance.go_to_with_speed(Vector2::new(x, self.home.y - 0.3), t, self.config.vehicle.land_speed);
     }
 
     /// Takeoff completion, mission progress and landing detection (plant time).
@@ -810,7 +787,7 @@ impl Vehicle {
             let vel = Vector2::new(x[3], x[4]);
             let mut landing = false;
             let settled = self.guidance.settled();
-            for a in exec.step(self.mission.plan(), &self.cfg.geo, self.home, pos, vel, settled, t) {
+            for a in exec.step(self.mission.plan(), &self.mission.geo, self.home, pos, vel, settled, t) {
                 match a {
                     mission_exec::Action::GoTo { goal, speed } => {
                         let sp = speed.unwrap_or(self.guidance.limits.speed_max);
@@ -887,7 +864,7 @@ impl Vehicle {
         let mut out = Vec::new();
         if self.mode == Mode::Offboard {
             let age = self.target_times.back().map(|&t| now - t).unwrap_or(f64::INFINITY);
-            if age > self.cfg.offboard_loss_timeout {
+            if age > self.config.vehicle.offboard_loss_timeout {
                 self.say(MavSeverity::MAV_SEVERITY_WARNING, "Offboard target lost: holding position");
                 let _ = self.set_mode(Mode::Hold, now);
             }
@@ -937,7 +914,7 @@ impl Vehicle {
     }
 
     fn home_position(&self) -> MavMessage {
-        let g = self.cfg.geo;
+        let g = self.geo();
         MavMessage::HOME_POSITION(HOME_POSITION_DATA {
             latitude: (g.lat * 1e7).round() as i32,
             longitude: (g.lon * 1e7).round() as i32,

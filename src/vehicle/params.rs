@@ -1,131 +1,106 @@
-//! MAVLink parameters: every controller gain and limit and every failsafe
-//! timeout, by a name of at most 16 characters, with unit and range
-//! (documented in `docs/PARAMETERS.md`). Pure: get, set with validation,
-//! and a text form for `--params FILE`.
+//! The MAVLink parameter protocol's view of the settings table
+//! ([`crate::config::table`]): the rows with a MAVLink name, by
+//! `param_index`; get, set with validation, and a text form for
+//! `--params FILE`. Pure.
 
-use crate::config::Config;
-use crate::vehicle::VehicleConfig;
+use crate::config::table::{self, Setting};
+use crate::config::{Config, ConfigError};
+use std::sync::OnceLock;
 
-/// One parameter: where it lives and what it may be.
-pub struct ParamDef {
-    pub name: &'static str,
-    pub unit: &'static str,
-    pub min: f64,
-    pub max: f64,
-    get: fn(&Config, &VehicleConfig) -> f64,
-    set: fn(&mut Config, &mut VehicleConfig, f64),
+/// The MAVLink parameters, in `param_index` order.
+pub fn all() -> &'static [&'static Setting] {
+    static P: OnceLock<Vec<&'static Setting>> = OnceLock::new();
+    P.get_or_init(|| table::params().collect())
 }
 
-macro_rules! p {
-    ($name:literal, $unit:literal, $min:expr, $max:expr, |$c:ident, $v:ident| $field:expr) => {
-        ParamDef {
-            name: $name,
-            unit: $unit,
-            min: $min,
-            max: $max,
-            get: |$c: &Config, $v: &VehicleConfig| {
-                let _ = (&$c, &$v);
-                $field
-            },
-            set: |$c: &mut Config, $v: &mut VehicleConfig, x: f64| {
-                let _ = (&$c, &$v);
-                $field = x;
-            },
-        }
-    };
+/// Number of MAVLink parameters.
+pub fn count() -> usize {
+    all().len()
 }
 
-/// The parameter table (index order is the MAVLink `param_index`).
-pub static PARAMS: &[ParamDef] = &[
-    p!("CLF_K1", "N/m", 1e-3, 1e4, |c, v| c.controller.k1),
-    p!("CLF_C", "1/s", 1e-3, 100.0, |c, v| c.controller.c),
-    p!("CLF_ETA1", "1/s", 1e-3, 1000.0, |c, v| c.controller.eta1),
-    p!("CLF_Q_X", "", 1e-6, 1e6, |c, v| c.controller.q[0]),
-    p!("CLF_Q_Y", "", 1e-6, 1e6, |c, v| c.controller.q[1]),
-    p!("CLF_K2", "N.m/rad", 1e-3, 1e5, |c, v| c.controller.k2),
-    p!("CLF_ETA2", "1/s", 1e-3, 1000.0, |c, v| c.controller.eta2),
-    p!("QP_LAMBDA1", "", 1e-6, 1e9, |c, v| c.controller.lambda1),
-    p!("QP_LAMBDA2", "", 1e-3, 1e12, |c, v| c.controller.lambda2),
-    p!("MPC_TILTMAX", "rad", 0.01, 1.5, |c, v| c.controller.tilt_max),
-    p!("MPC_TY_MIN", "N", 0.01, 100.0, |c, v| c.controller.thrust_y_min),
-    p!("REF_SPEED_MAX", "m/s", 0.1, 100.0, |c, v| c.reference.speed_max),
-    p!("REF_ACC_MAX", "m/s^2", 0.1, 100.0, |c, v| c.reference.accel_max),
-    p!("REF_JERK_MAX", "m/s^3", 0.1, 1000.0, |c, v| c.reference.jerk_max),
-    p!("REF_MARGIN", "", 0.05, 1.0, |c, v| c.reference.limit_margin),
-    p!("EST_POS_K", "", 1e-4, 1.0, |c, v| c.estimator.position_gain),
-    p!("EST_ANG_K", "", 1e-4, 1.0, |c, v| c.estimator.angle_gain),
-    p!("EST_VEL_K", "", 1e-4, 1.0, |c, v| c.estimator.velocity_gain),
-    p!("EST_RATE_K", "", 1e-4, 1.0, |c, v| c.estimator.rate_gain),
-    p!("EST_OBS_L", "1/s", 0.0, 50.0, |c, v| c.estimator.observer_gain),
-    p!("EST_DIST_MAX", "N", 0.01, 100.0, |c, v| c.estimator.disturbance_max),
-    p!("COM_OF_LOSS_T", "s", 0.1, 60.0, |c, v| v.offboard_loss_timeout),
-    p!("COM_PLANT_STALE", "s", 0.05, 10.0, |c, v| v.plant_stale),
-    p!("MIS_TAKEOFF_ALT", "m", 0.5, 1000.0, |c, v| v.takeoff_altitude),
-    p!("MPC_TKO_SPEED", "m/s", 0.1, 10.0, |c, v| v.takeoff_speed),
-    p!("MPC_LAND_SPEED", "m/s", 0.1, 10.0, |c, v| v.land_speed),
-    p!("MIS_PLANE_HDG", "deg", -360.0, 360.0, |c, v| v.geo.heading_deg),
-    p!("MIS_PLANE_TOL", "m", 0.01, 1000.0, |c, v| v.geo.plane_tolerance),
-    p!("MPC_THR_FRAC", "", 0.1, 1.0, |c, v| c.controller.thrust_fraction),
-    p!("CLF_APPR_ACC", "m/s^2", 0.1, 1e6, |c, v| c.controller.approach_accel),
-    p!("CLF_APPR_SPD", "m/s", 0.1, 1e6, |c, v| c.controller.approach_speed),
-    p!("CLF_APPR_ATT", "", 0.01, 1e6, |c, v| c.controller.attitude_approach_fraction),
-];
+/// The MAVLink name of parameter `i`.
+pub fn name(i: usize) -> &'static str {
+    all()[i].param.unwrap_or("")
+}
 
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum ParamError {
     #[error("unknown parameter `{0}`")]
     Unknown(String),
-    #[error("{name} = {value} is outside [{min}, {max}]")]
-    Range { name: &'static str, value: f64, min: f64, max: f64 },
-    #[error("{name} = {value} refused: {reason}")]
-    Invalid { name: &'static str, value: f64, reason: String },
+    /// Outside the row's range, or breaking a rule between fields (`field`
+    /// names the field that refused: the parameter's own or another's).
+    #[error("{name} = {value} refused: {field} {reason}")]
+    Refused { name: &'static str, value: f64, field: &'static str, reason: String },
+}
+
+/// A `--params FILE` line that cannot be applied.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum ParamsFileError {
+    #[error("line {line}: expected NAME = value")]
+    Syntax { line: usize },
+    #[error("line {line}: {value:?} is not a number")]
+    Number { line: usize, value: String },
+    #[error("line {line}: {source}")]
+    Param {
+        line: usize,
+        #[source]
+        source: ParamError,
+    },
 }
 
 pub fn index_of(name: &str) -> Option<usize> {
-    PARAMS.iter().position(|p| p.name == name)
+    all().iter().position(|p| p.param == Some(name))
 }
 
-pub fn get(i: usize, c: &Config, v: &VehicleConfig) -> f64 {
-    (PARAMS[i].get)(c, v)
+pub fn get(i: usize, c: &Config) -> f64 {
+    all()[i].get(c)
 }
 
-/// Set parameter `i` to `value` if it is in range and the whole config stays
-/// valid (CLFs positive definite, limits positive); otherwise nothing changes.
-pub fn set(i: usize, value: f64, c: &mut Config, v: &mut VehicleConfig) -> Result<(), ParamError> {
-    let d = &PARAMS[i];
-    if !(value.is_finite() && value >= d.min && value <= d.max) {
-        return Err(ParamError::Range { name: d.name, value, min: d.min, max: d.max });
+/// Set parameter `i` to `value` if the whole config stays valid (the row's
+/// range, then the rules between fields); otherwise nothing changes.
+pub fn set(i: usize, value: f64, c: &mut Config) -> Result<(), ParamError> {
+    let d = all()[i];
+    let name = d.param.unwrap_or("");
+    let refused = |e: ConfigError| match e {
+        ConfigError::Invalid { field, reason, .. } => ParamError::Refused { name, value, field, reason },
+        other => ParamError::Refused { name, value, field: d.key, reason: other.to_string() },
+    };
+    // MAVLink carries finite values only; `inf` is a TOML spelling.
+    if !value.is_finite() {
+        return Err(refused(ConfigError::Invalid { field: d.key, value, reason: "must be finite".into() }));
     }
-    let (mut c2, mut v2) = (*c, *v);
-    (d.set)(&mut c2, &mut v2, value);
-    c2.validate().map_err(|e| ParamError::Invalid { name: d.name, value, reason: e.to_string() })?;
+    d.check(value).map_err(refused)?;
+    let mut c2 = *c;
+    d.set_unchecked(&mut c2, value);
+    c2.validate().map_err(refused)?;
     *c = c2;
-    *v = v2;
     Ok(())
 }
 
 /// `NAME = value` lines, one per parameter.
-pub fn to_text(c: &Config, v: &VehicleConfig) -> String {
-    PARAMS.iter().enumerate().map(|(i, p)| format!("{} = {}\n", p.name, get(i, c, v))).collect()
+pub fn to_text(c: &Config) -> String {
+    all().iter().map(|p| format!("{} = {}\n", p.param.unwrap_or(""), p.get(c))).collect()
 }
 
 /// Apply `NAME = value` lines (blank lines and `#` comments allowed); an
 /// error names the line and leaves nothing applied.
-pub fn apply_text(text: &str, c: &mut Config, v: &mut VehicleConfig) -> Result<(), String> {
-    let (mut c2, mut v2) = (*c, *v);
+pub fn apply_text(text: &str, c: &mut Config) -> Result<(), ParamsFileError> {
+    let mut c2 = *c;
     for (n, line) in text.lines().enumerate() {
+        let line_no = n + 1;
         let line = line.trim();
         if line.is_empty() || line.starts_with('#') {
             continue;
         }
-        let (name, val) = line.split_once('=').ok_or_else(|| format!("line {}: expected NAME = value", n + 1))?;
+        let (name, val) = line.split_once('=').ok_or(ParamsFileError::Syntax { line: line_no })?;
         let name = name.trim();
-        let i = index_of(name).ok_or_else(|| format!("line {}: unknown parameter `{name}`", n + 1))?;
-        let x: f64 = val.trim().parse().map_err(|e| format!("line {}: {e}", n + 1))?;
-        set(i, x, &mut c2, &mut v2).map_err(|e| format!("line {}: {e}", n + 1))?;
+        let param = |source| ParamsFileError::Param { line: line_no, source };
+        let i = index_of(name).ok_or_else(|| param(ParamError::Unknown(name.into())))?;
+        let x: f64 =
+            val.trim().parse().map_err(|_| ParamsFileError::Number { line: line_no, value: val.trim().into() })?;
+        set(i, x, &mut c2).map_err(param)?;
     }
     *c = c2;
-    *v = v2;
     Ok(())
 }
 
@@ -134,34 +109,36 @@ mod tests {
     use super::*;
 
     #[test]
-    fn names_fit_mavlink_and_defaults_are_in_range() {
-        let (c, v) = (Config::default(), VehicleConfig::default());
-        for (i, p) in PARAMS.iter().enumerate() {
-            assert!(p.name.len() <= 16, "{}", p.name);
-            let x = get(i, &c, &v);
-            assert!(x >= p.min && x <= p.max, "{} default {x}", p.name);
+    fn the_mavlink_index_order_is_kept() {
+        // Ground stations cache parameters by index: these must never move.
+        let first = ["CLF_K1", "CLF_C", "CLF_ETA1", "CLF_Q_X", "CLF_Q_Y", "CLF_K2", "CLF_ETA2"];
+        for (i, n) in first.iter().enumerate() {
+            assert_eq!(name(i), *n);
         }
-        let mut names: Vec<&str> = PARAMS.iter().map(|p| p.name).collect();
-        names.sort();
-        names.dedup();
-        assert_eq!(names.len(), PARAMS.len());
+        assert_eq!(index_of("MIS_PLANE_TOL"), Some(27));
+        assert_eq!(index_of("CLF_APPR_ATT"), Some(31));
+        assert_eq!(count(), 32);
     }
 
     #[test]
     fn set_validates_and_round_trips_through_text() {
-        let (mut c, mut v) = (Config::default(), VehicleConfig::default());
+        let mut c = Config::default();
         let k1 = index_of("CLF_K1").unwrap();
-        set(k1, 9.0, &mut c, &mut v).unwrap();
+        set(k1, 9.0, &mut c).unwrap();
         assert_eq!(c.controller.k1, 9.0);
-        assert!(set(k1, -1.0, &mut c, &mut v).is_err());
-        assert!(set(k1, f64::NAN, &mut c, &mut v).is_err());
+        assert!(set(k1, -1.0, &mut c).is_err());
+        assert!(set(k1, f64::NAN, &mut c).is_err());
+        assert!(set(index_of("CLF_APPR_ACC").unwrap(), f64::INFINITY, &mut c).is_err());
         assert_eq!(c.controller.k1, 9.0, "a refused set changes nothing");
-        let text = to_text(&c, &v);
-        let (mut c2, mut v2) = (Config::default(), VehicleConfig::default());
-        apply_text(&text, &mut c2, &mut v2).unwrap();
+        let e = set(index_of("MPC_THR_FRAC").unwrap(), 0.2, &mut c).unwrap_err();
+        assert!(e.to_string().contains("hover"), "a rule between fields: {e}");
+        let text = to_text(&c);
+        let mut c2 = Config::default();
+        apply_text(&text, &mut c2).unwrap();
         assert_eq!(c2, c);
-        let e = apply_text("CLF_K1 = 3\nBOGUS = 1\n", &mut c2, &mut v2).unwrap_err();
-        assert!(e.contains("line 2"), "{e}");
+        let e = apply_text("CLF_K1 = 3\nBOGUS = 1\n", &mut c2).unwrap_err();
+        assert!(matches!(e, ParamsFileError::Param { line: 2, source: ParamError::Unknown(_) }), "{e}");
         assert_eq!(c2.controller.k1, 9.0, "nothing applied on error");
+        assert!(matches!(apply_text("CLF_K1 = x", &mut c2), Err(ParamsFileError::Number { line: 1, .. })));
     }
 }

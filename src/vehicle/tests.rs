@@ -339,7 +339,7 @@ fn parameters_list_read_set_and_refuse() {
             _ => None,
         })
         .collect();
-    assert_eq!(values.len(), params::PARAMS.len());
+    assert_eq!(values.len(), params::count());
     assert!(values
         .iter()
         .enumerate()
@@ -492,7 +492,7 @@ fn the_square_mission_is_flown_in_order() {
 #[test]
 fn a_global_frame_mission_relative_to_home_is_flown_the_same() {
     let mut v = vehicle();
-    let geo = v.cfg.geo;
+    let geo = v.geo();
     let g = MavFrame::MAV_FRAME_GLOBAL_RELATIVE_ALT_INT;
     let wp = MavCmd::MAV_CMD_NAV_WAYPOINT;
     let at = |n: f64| geo.lat_lon(n, 0.0);
@@ -556,9 +556,9 @@ fn set_home_moves_the_global_frame_and_legacy_set_current_works() {
         .any(|o| matches!(&o.msg, MavMessage::COMMAND_ACK(a) if a.result == MavResult::MAV_RESULT_ACCEPTED)));
     assert!(out.iter().any(|o| matches!(&o.msg, MavMessage::HOME_POSITION(h) if h.latitude == 470_000_000 && h.longitude == 80_000_000 && h.altitude == 400_000)));
     // an item 10 m north of the new home, in the GLOBAL frame (AMSL altitude)
-    let (lat, lon) = v.cfg.geo.lat_lon(10.0, 0.0);
+    let (lat, lon) = v.geo().lat_lon(10.0, 0.0);
     let it = item(0, MavCmd::MAV_CMD_NAV_WAYPOINT, MavFrame::MAV_FRAME_GLOBAL_INT, lat, lon, 405.0, 0.0, 0.0);
-    let (x, alt, off) = v.cfg.geo.planar(&it).unwrap();
+    let (x, alt, off) = v.geo().planar(&it).unwrap();
     // degE7 resolves 1.1 cm of latitude
     assert!((x - 10.0).abs() < 0.012 && (alt - 5.0).abs() < 1e-4 && off.abs() < 0.012, "{x} {alt} {off}");
     upload_plan(&mut v, &[it, mission::Item { seq: 1, ..it }, mission::Item { seq: 2, ..it }]);

@@ -1,9 +1,13 @@
-//! Every gain and limit, with units and defaults, loaded from TOML.
+//! Every gain and limit, with units and defaults, loaded from TOML: a leaf
+//! of the crate (it imports only the model).
 //!
-//! `docs/PARAMETERS.md` is the human-readable table of what is here; the
-//! defaults below are the only place the numbers are written.
+//! The defaults are written once, in the `Default` impls below; each field's
+//! key, MAVLink name, unit, range and meaning once, in [`table`], which
+//! drives validation (TOML and MAVLink alike), the MAVLink parameter
+//! protocol and the generated `docs/PARAMETERS.md`.
 
-use crate::control::estimator::FilterConfig;
+pub mod table;
+
 use planar_sim::PlanarParams;
 use serde::{Deserialize, Serialize};
 use std::path::Path;
@@ -14,8 +18,9 @@ pub enum ConfigError {
     Read { path: String, source: std::io::Error },
     #[error("config {path}: {source}")]
     Parse { path: String, source: toml::de::Error },
+    /// A field outside its range (the table's), or a rule between fields.
     #[error("config field `{field}` = {value}: {reason}")]
-    Invalid { field: String, value: f64, reason: &'static str },
+    Invalid { field: &'static str, value: f64, reason: String },
 }
 
 /// Gains of the cascaded CLF-QP controller.
@@ -106,6 +111,96 @@ impl Default for ReferenceConfig {
     }
 }
 
+/// The state estimator in front of the cascade (`control::estimator`).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct FilterConfig {
+    /// Use the filter (false: the controller sees the raw measurement).
+    pub enabled: bool,
+    /// Correction gain on x, y (per step, in (0, 1]).
+    pub position_gain: f64,
+    /// Correction gain on θ.
+    pub angle_gain: f64,
+    /// Correction gain on ẋ, ẏ.
+    pub velocity_gain: f64,
+    /// Correction gain on θ̇.
+    pub rate_gain: f64,
+    /// Bandwidth L of the disturbance observer (1/s); 0 disables it.
+    pub observer_gain: f64,
+    /// Bound on each component of the disturbance estimate (N), > 0.
+    pub disturbance_max: f64,
+}
+
+impl Default for FilterConfig {
+    fn default() -> Self {
+        Self {
+            enabled: true,
+            position_gain: 0.05,
+            angle_gain: 0.05,
+            velocity_gain: 0.02,
+            rate_gain: 0.02,
+            observer_gain: 2.0,
+            disturbance_max: 5.0,
+        }
+    }
+}
+
+impl FilterConfig {
+    pub fn gains(&self) -> [f64; 6] {
+        let (p, a, v, r) = (self.position_gain, self.angle_gain, self.velocity_gain, self.rate_gain);
+        [p, p, a, v, v, r]
+    }
+}
+
+/// Ground-station-side settings of the vehicle: failsafe timeouts, takeoff
+/// and landing, target sanity limits, and where its plane is on the Earth.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct VehicleSettings {
+    /// Offboard target stream loss timeout (s), PX4's COM_OF_LOSS_T.
+    pub offboard_loss_timeout: f64,
+    /// A plant state older than this (s) is not fresh enough to arm on.
+    pub plant_stale: f64,
+    /// Takeoff height above home (m), PX4's MIS_TAKEOFF_ALT.
+    pub takeoff_altitude: f64,
+    pub takeoff_speed: f64,
+    pub land_speed: f64,
+    /// Targets farther than this from home (m), or faster than
+    /// `target_speed_max`, are refused as absurd.
+    pub target_distance_max: f64,
+    pub target_speed_max: f64,
+    pub target_accel_max: f64,
+    /// Home latitude, longitude (deg) and altitude AMSL (m).
+    pub home_lat: f64,
+    pub home_lon: f64,
+    pub home_alt: f64,
+    /// Heading of the vertical plane (deg from north): planar +x points this way.
+    pub plane_heading_deg: f64,
+    /// Largest distance of a mission item from the plane (m).
+    pub plane_tolerance: f64,
+}
+
+impl Default for VehicleSettings {
+    fn default() -> Self {
+        Self {
+            offboard_loss_timeout: 1.0,
+            plant_stale: 0.5,
+            takeoff_altitude: 2.5,
+            takeoff_speed: 1.5,
+            land_speed: 0.7,
+            target_distance_max: 10_000.0,
+            target_speed_max: 50.0,
+            target_accel_max: 50.0,
+            // PX4 SITL's default home.
+            home_lat: 47.397742,
+            home_lon: 8.545594,
+            home_alt: 488.0,
+            plane_heading_deg: 0.0,
+            plane_tolerance: 1.0,
+        }
+    }
+}
+
 /// The whole configuration file.
 #[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -114,109 +209,29 @@ pub struct Config {
     pub controller: ControllerConfig,
     pub reference: ReferenceConfig,
     pub estimator: FilterConfig,
-}
-
-fn positive(field: &str, value: f64) -> Result<(), ConfigError> {
-    if value.is_finite() && value > 0.0 {
-        Ok(())
-    } else {
-        Err(ConfigError::Invalid { field: field.into(), value, reason: "must be finite and > 0" })
-    }
-}
-
-impl ControllerConfig {
-    pub fn validate(&self) -> Result<(), ConfigError> {
-        let pd = "must be finite and > 0 for the CLF to be positive definite";
-        for (f, v) in [("controller.k1", self.k1), ("controller.k2", self.k2), ("controller.c", self.c)] {
-            if !(v.is_finite() && v > 0.0) {
-                return Err(ConfigError::Invalid { field: f.into(), value: v, reason: pd });
-            }
-        }
-        positive("controller.eta1", self.eta1)?;
-        positive("controller.q[0]", self.q[0])?;
-        positive("controller.q[1]", self.q[1])?;
-        positive("controller.eta2", self.eta2)?;
-        positive("controller.lambda1", self.lambda1)?;
-        positive("controller.lambda2", self.lambda2)?;
-        positive("controller.thrust_y_min", self.thrust_y_min)?;
-        for (f, v) in [
-            ("controller.approach_accel", self.approach_accel),
-            ("controller.approach_speed", self.approach_speed),
-            ("controller.attitude_approach_fraction", self.attitude_approach_fraction),
-        ] {
-            if v.is_nan() || v <= 0.0 {
-                return Err(ConfigError::Invalid { field: f.into(), value: v, reason: "must be > 0 (inf: none)" });
-            }
-        }
-        if !(self.thrust_fraction.is_finite() && self.thrust_fraction > 0.0 && self.thrust_fraction <= 1.0) {
-            return Err(ConfigError::Invalid {
-                field: "controller.thrust_fraction".into(),
-                value: self.thrust_fraction,
-                reason: "must be in (0, 1]",
-            });
-        }
-        if !(self.tilt_max.is_finite() && self.tilt_max > 0.0 && self.tilt_max < std::f64::consts::FRAC_PI_2) {
-            return Err(ConfigError::Invalid {
-                field: "controller.tilt_max".into(),
-                value: self.tilt_max,
-                reason: "must be in (0, π/2) rad",
-            });
-        }
-        Ok(())
-    }
+    pub vehicle: VehicleSettings,
 }
 
 impl Config {
+    /// Every field in its range ([`table::SETTINGS`]), then the rules
+    /// between fields; the first violation names its field.
     pub fn validate(&self) -> Result<(), ConfigError> {
-        self.model.validate().map_err(|e| match e {
-            planar_sim::ModelError::NotPositive { field, value } => {
-                ConfigError::Invalid { field: format!("model.{field}"), value, reason: "must be finite and > 0" }
-            }
-        })?;
-        self.controller.validate()?;
-        let usable = self.controller.thrust_fraction * self.model.thrust_max;
-        if usable <= self.model.mass * self.model.gravity {
-            return Err(ConfigError::Invalid {
-                field: "controller.thrust_fraction".into(),
-                value: self.controller.thrust_fraction,
-                reason: "leaves the position level less than the hover thrust m·g of model.thrust_max",
-            });
+        for s in table::SETTINGS {
+            s.check(s.get(self))?;
         }
-        positive("reference.speed_max", self.reference.speed_max)?;
-        positive("reference.accel_max", self.reference.accel_max)?;
-        positive("reference.jerk_max", self.reference.jerk_max)?;
-        let m = self.reference.limit_margin;
-        if !(m.is_finite() && m > 0.0 && m <= 1.0) {
+        let hover = self.model.hover_thrust();
+        if hover >= self.model.thrust_max {
             return Err(ConfigError::Invalid {
-                field: "reference.limit_margin".into(),
-                value: m,
-                reason: "must be in (0, 1]",
-            });
-        }
-        for (f, v) in [
-            ("estimator.position_gain", self.estimator.position_gain),
-            ("estimator.angle_gain", self.estimator.angle_gain),
-            ("estimator.velocity_gain", self.estimator.velocity_gain),
-            ("estimator.rate_gain", self.estimator.rate_gain),
-        ] {
-            if !(v.is_finite() && v > 0.0 && v <= 1.0) {
-                return Err(ConfigError::Invalid { field: f.into(), value: v, reason: "must be in (0, 1]" });
-            }
-        }
-        positive("estimator.disturbance_max", self.estimator.disturbance_max)?;
-        let l = self.estimator.observer_gain;
-        if !(l.is_finite() && (0.0..=50.0).contains(&l)) {
-            return Err(ConfigError::Invalid {
-                field: "estimator.observer_gain".into(),
-                value: l,
-                reason: "must be in [0, 50] 1/s",
-            });
-        }
-        if self.model.hover_thrust() >= self.model.thrust_max {
-            return Err(ConfigError::Invalid {
-                field: "model.thrust_max".into(),
+                field: "model.thrust_max",
                 value: self.model.thrust_max,
-                reason: "must exceed the hover thrust m·g",
+                reason: "must exceed the hover thrust m·g".into(),
+            });
+        }
+        if self.controller.thrust_fraction * self.model.thrust_max <= hover {
+            return Err(ConfigError::Invalid {
+                field: "controller.thrust_fraction",
+                value: self.controller.thrust_fraction,
+                reason: "leaves the position level less than the hover thrust m·g of model.thrust_max".into(),
             });
         }
         Ok(())
@@ -298,5 +313,17 @@ mod tests {
         assert!(e.to_string().contains("controller.thrust_fraction") && e.to_string().contains("hover"), "{e}");
         // inf turns the shaping off and is accepted
         Config::from_toml_str("[controller]\napproach_accel = inf\napproach_speed = inf\n", "t").unwrap();
+        // the same range in TOML as over MAVLink (CLF_K1 ≤ 1e4)
+        let e = Config::from_toml_str("[controller]\nk1 = 2e4\n", "t").unwrap_err();
+        assert!(e.to_string().contains("controller.k1") && e.to_string().contains("1e4"), "{e}");
+    }
+
+    #[test]
+    fn vehicle_settings_load_from_toml() {
+        let c = Config::from_toml_str("[vehicle]\ntakeoff_altitude = 5.0\nhome_lat = -33.9\n", "t").unwrap();
+        assert_eq!(c.vehicle.takeoff_altitude, 5.0);
+        assert_eq!(c.vehicle.home_lat, -33.9);
+        let e = Config::from_toml_str("[vehicle]\noffboard_loss_timeout = 0.01\n", "t").unwrap_err();
+        assert!(e.to_string().contains("vehicle.offboard_loss_timeout"), "{e}");
     }
 }
