@@ -4,6 +4,7 @@ import time
 from pymavlink import mavutil
 
 import mavcommon
+import mission_upload
 from conftest import gcs, wait_position
 
 A = mavutil.mavlink
@@ -91,8 +92,7 @@ def test_mission_clear_and_set_current(procs, ports):
     for _ in range(2):
         req = m.recv_match(type="MISSION_REQUEST_INT", blocking=True, timeout=3)
         assert req is not None
-        m.mav.mission_item_int_send(m.target_system, m.target_component, req.seq, A.MAV_FRAME_LOCAL_NED,
-                                    A.MAV_CMD_NAV_WAYPOINT, 0, 1, 0, 0, 0, 0, req.seq * 50000, 0, -5.0, 0)
+        mission_upload.send_item(m, mission_upload.item(req.seq, A.MAV_CMD_NAV_WAYPOINT, x=req.seq * 5.0, z=-5.0))
     ack = m.recv_match(type="MISSION_ACK", blocking=True, timeout=3)
     assert ack is not None and ack.type == A.MAV_MISSION_ACCEPTED
     # set current: the command and MISSION_CURRENT

@@ -3,15 +3,14 @@ upload/download through a lossy relay, an aborted upload keeps the old plan."""
 import math
 import random
 import socket
-import subprocess
-import sys
 import threading
 import time
 
 from pymavlink import mavutil
 
 import mavcommon
-from conftest import SCRIPTS, free_udp_port, gcs, wait_position
+import mission_upload
+from conftest import free_udp_port, gcs, wait_position
 
 A = mavutil.mavlink
 
@@ -25,52 +24,23 @@ SQUARE = [  # (command, x north m, altitude m, p1 hold s, p2 acceptance m)
 ]
 
 
+def plan(square):
+    """SQUARE-style tuples as LOCAL_NED items."""
+    return [mission_upload.item(seq, cmd, x=x, z=-alt, param1=p1, param2=p2)
+            for seq, (cmd, x, alt, p1, p2) in enumerate(square)]
+
+
 def upload(m, items, timeout=20.0):
-    """Upload with MISSION_ITEM_INT, answering every request (a client with its own retries)."""
-    m.mav.mission_count_send(m.target_system, m.target_component, len(items), 0)
-    deadline = time.time() + timeout
-    last = time.time()
-    while time.time() < deadline:
-        msg = m.recv_match(type=["MISSION_REQUEST_INT", "MISSION_REQUEST", "MISSION_ACK"], blocking=True, timeout=0.3)
-        if msg is None:
-            if time.time() - last > 1.5:  # the vehicle went idle: start again
-                m.mav.mission_count_send(m.target_system, m.target_component, len(items), 0)
-                last = time.time()
-            continue
-        last = time.time()
-        if msg.get_type() == "MISSION_ACK":
-            if msg.type == A.MAV_MISSION_ACCEPTED:
-                return msg.type
-            if msg.type != A.MAV_MISSION_OPERATION_CANCELLED:
-                return msg.type
-            m.mav.mission_count_send(m.target_system, m.target_component, len(items), 0)
-            continue
-        cmd, x, alt, p1, p2 = items[msg.seq]
-        m.mav.mission_item_int_send(m.target_system, m.target_component, msg.seq, A.MAV_FRAME_LOCAL_NED, cmd, 0, 1,
-                                    p1, p2, 0, 0, int(x * 1e4), 0, -alt, 0)
-    raise AssertionError("upload did not complete")
+    """Upload with MISSION_ITEM_INT, answering every request (a client with its own
+    retries: MISSION_COUNT again when the vehicle goes idle or cancels)."""
+    return mission_upload.upload(m, plan(items), timeout=timeout, total=timeout, restart_cancelled=True)
 
 
 def download(m, timeout=20.0):
-    deadline = time.time() + timeout
-    count = None
-    got = {}
-    while time.time() < deadline:
-        if count is None:
-            m.mav.mission_request_list_send(m.target_system, m.target_component, 0)
-            msg = m.recv_match(type="MISSION_COUNT", blocking=True, timeout=0.3)
-            if msg is not None:
-                count = msg.count
-            continue
-        missing = [s for s in range(count) if s not in got]
-        if not missing:
-            m.mav.mission_ack_send(m.target_system, m.target_component, A.MAV_MISSION_ACCEPTED, 0)
-            return [got[s] for s in range(count)]
-        m.mav.mission_request_int_send(m.target_system, m.target_component, missing[0], 0)
-        msg = m.recv_match(type="MISSION_ITEM_INT", blocking=True, timeout=0.3)
-        if msg is not None:
-            got[msg.seq] = msg
-    raise AssertionError("download did not complete")
+    """Download with requests repeated every 0.3 s, within timeout."""
+    result, back = mission_upload.download(m, timeout=timeout, resend=0.3)
+    assert back is not None, f"download refused: MAV_MISSION_RESULT {result}"
+    return back
 
 
 def start_flying_rig(procs, ports):
@@ -85,13 +55,11 @@ def start_flying_rig(procs, ports):
     return m
 
 
-def test_square_is_flown_with_items_reached_in_order(procs, ports):
-    m = start_flying_rig(procs, ports)
-    assert upload(m, SQUARE) == A.MAV_MISSION_ACCEPTED
-    assert mavcommon.command(m, A.MAV_CMD_COMPONENT_ARM_DISARM, 1) == A.MAV_RESULT_ACCEPTED
-    assert mavcommon.command(m, A.MAV_CMD_MISSION_START, 0, 0) == A.MAV_RESULT_ACCEPTED
+def fly(m, timeout):
+    """(seq, last position (x, alt) heard) for each MISSION_ITEM_REACHED, until
+    the vehicle disarms after one or the timeout."""
     reached, pos = [], None
-    deadline = time.time() + 120
+    deadline = time.time() + timeout
     while time.time() < deadline:
         msg = m.recv_match(type=["MISSION_ITEM_REACHED", "LOCAL_POSITION_NED", "HEARTBEAT"], blocking=True, timeout=0.5)
         if msg is None:
@@ -103,6 +71,15 @@ def test_square_is_flown_with_items_reached_in_order(procs, ports):
             reached.append((msg.seq, pos))
         elif t == "HEARTBEAT" and msg.get_srcComponent() == 1 and reached and not (msg.base_mode & A.MAV_MODE_FLAG_SAFETY_ARMED):
             break
+    return reached
+
+
+def test_square_is_flown_with_items_reached_in_order(procs, ports):
+    m = start_flying_rig(procs, ports)
+    assert upload(m, SQUARE) == A.MAV_MISSION_ACCEPTED
+    assert mavcommon.command(m, A.MAV_CMD_COMPONENT_ARM_DISARM, 1) == A.MAV_RESULT_ACCEPTED
+    assert mavcommon.command(m, A.MAV_CMD_MISSION_START, 0, 0) == A.MAV_RESULT_ACCEPTED
+    reached = fly(m, 120)
     assert [r[0] for r in reached] == [0, 1, 2, 3, 4], reached
     for (seq, p), (_, x, alt, _, acc) in zip(reached, SQUARE):
         # the position heard last (50 Hz, vehicle slower than 0.3 m/s): within the radius + 1 cm
@@ -124,33 +101,25 @@ class LossyRelay:
         self.rng = random.Random(seed)
         self.stop = False
         self.dropped = [0, 0]
-        for target in (self._down, self._upward):
-            threading.Thread(target=target, daemon=True).start()
+        for way in (0, 1):
+            threading.Thread(target=self._pump, args=(way,), daemon=True).start()
 
-    def _down(self):
-        self.sock.settimeout(0.2)
+    def _pump(self, way):
+        """Way 0: GCS -> daemon (and learn the GCS's address); way 1: daemon -> GCS."""
+        src, dst = (self.sock, self.up) if way == 0 else (self.up, self.sock)
+        src.settimeout(0.2)
         while not self.stop:
             try:
-                data, addr = self.sock.recvfrom(65536)
+                data, addr = src.recvfrom(65536)
             except socket.timeout:
                 continue
-            self.client = addr
-            if self.rng.random() < self.loss:
-                self.dropped[0] += 1
+            if way == 0:
+                self.client = addr
+            to = self.daemon if way == 0 else self.client
+            if to is None or self.rng.random() < self.loss:
+                self.dropped[way] += 1
                 continue
-            self.up.sendto(data, self.daemon)
-
-    def _upward(self):
-        self.up.settimeout(0.2)
-        while not self.stop:
-            try:
-                data, _ = self.up.recvfrom(65536)
-            except socket.timeout:
-                continue
-            if self.client is None or self.rng.random() < self.loss:
-                self.dropped[1] += 1
-                continue
-            self.sock.sendto(data, self.client)
+            dst.sendto(data, to)
 
 
 def test_upload_and_download_under_30_percent_loss(procs, ports):
@@ -179,8 +148,7 @@ def test_aborted_upload_keeps_the_old_mission_flyable(procs, ports):
     # start a second upload and walk away after one item
     m.mav.mission_count_send(m.target_system, m.target_component, 4, 0)
     req = m.recv_match(type="MISSION_REQUEST_INT", blocking=True, timeout=3)
-    m.mav.mission_item_int_send(m.target_system, m.target_component, req.seq, A.MAV_FRAME_LOCAL_NED, A.MAV_CMD_NAV_WAYPOINT,
-                                0, 1, 0, 0, 0, 0, 999 * 10000, 0, -50, 0)
+    mission_upload.send_item(m, mission_upload.item(req.seq, A.MAV_CMD_NAV_WAYPOINT, x=999, z=-50))
     ack = m.recv_match(type="MISSION_ACK", blocking=True, timeout=5)
     assert ack is not None and ack.type == A.MAV_MISSION_OPERATION_CANCELLED
     back = download(m)
@@ -203,35 +171,18 @@ def test_global_frame_mission_relative_to_home(procs, ports):
     assert home is not None
     lat0, lon0 = home.latitude * 1e-7, home.longitude * 1e-7
 
-    def north(n):
-        return int(round((lat0 + math.degrees(n / 6371000.0)) * 1e7)), int(round(lon0 * 1e7))
+    def at(seq, cmd, n, alt):  # n m north of home
+        return mission_upload.item(seq, cmd, x=lat0 + math.degrees(n / 6371000.0), y=lon0, z=alt,
+                                   frame=A.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
+                                   param2=0.05 if cmd == A.MAV_CMD_NAV_WAYPOINT else 0)
 
-    items = [(A.MAV_CMD_NAV_TAKEOFF, north(0), 5.0), (A.MAV_CMD_NAV_WAYPOINT, north(8), 5.0),
-             (A.MAV_CMD_NAV_WAYPOINT, north(8), 12.0), (A.MAV_CMD_NAV_LAND, north(0), 0.0)]
-    m.mav.mission_count_send(m.target_system, m.target_component, len(items), 0)
-    while True:
-        msg = m.recv_match(type=["MISSION_REQUEST_INT", "MISSION_ACK"], blocking=True, timeout=3)
-        assert msg is not None
-        if msg.get_type() == "MISSION_ACK":
-            assert msg.type == A.MAV_MISSION_ACCEPTED
-            break
-        cmd, (lat, lon), alt = items[msg.seq]
-        m.mav.mission_item_int_send(m.target_system, m.target_component, msg.seq, A.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, cmd,
-                                    0, 1, 0, 0.05 if cmd == A.MAV_CMD_NAV_WAYPOINT else 0, 0, 0, lat, lon, alt, 0)
+    items = [at(0, A.MAV_CMD_NAV_TAKEOFF, 0, 5.0), at(1, A.MAV_CMD_NAV_WAYPOINT, 8, 5.0),
+             at(2, A.MAV_CMD_NAV_WAYPOINT, 8, 12.0), at(3, A.MAV_CMD_NAV_LAND, 0, 0.0)]
+    # no retries: every request and the final ack within 3 s
+    assert mission_upload.upload(m, items, timeout=3.0, restart_after=None) == A.MAV_MISSION_ACCEPTED
     assert mavcommon.command(m, A.MAV_CMD_COMPONENT_ARM_DISARM, 1) == A.MAV_RESULT_ACCEPTED
     assert mavcommon.command(m, A.MAV_CMD_DO_SET_MODE, 1, 4, 4) == A.MAV_RESULT_ACCEPTED
-    reached, pos = [], None
-    deadline = time.time() + 90
-    while time.time() < deadline:
-        msg = m.recv_match(type=["MISSION_ITEM_REACHED", "LOCAL_POSITION_NED", "HEARTBEAT"], blocking=True, timeout=0.5)
-        if msg is None:
-            continue
-        if msg.get_type() == "LOCAL_POSITION_NED":
-            pos = (msg.x, -msg.z)
-        elif msg.get_type() == "MISSION_ITEM_REACHED":
-            reached.append((msg.seq, pos))
-        elif msg.get_srcComponent() == 1 and reached and not (msg.base_mode & A.MAV_MODE_FLAG_SAFETY_ARMED):
-            break
+    reached = fly(m, 90)
     assert [r[0] for r in reached] == [0, 1, 2], reached
     assert math.hypot(reached[1][1][0] - 8.0, reached[1][1][1] - 5.0) < 0.06, reached
     assert math.hypot(reached[2][1][0] - 8.0, reached[2][1][1] - 12.0) < 0.06, reached
