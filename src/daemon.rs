@@ -168,7 +168,7 @@ pub async fn run(
                     }
                     let t0 = Instant::now();
                     let o = vehicle.on_plant(&inc.msg, now);
-                    vehicle.set_qp_time_us(t0.elapsed().as_secs_f64() * 1e6);
+                    vehicle.set_step_time_us(t0.elapsed().as_secs_f64() * 1e6);
                     o
                 } else {
                     let key = (inc.link, inc.peer);

@@ -6,8 +6,8 @@
 
 use nalgebra::Vector2;
 use planar_offboard::config::Config;
-use planar_offboard::control::estimator::{estimate, FilterState};
-use planar_offboard::control::{Cascade, SolverKind};
+use planar_offboard::control::estimator::FilterState;
+use planar_offboard::control::{ControlStep, SolverKind};
 use planar_offboard::reference::RefPoint;
 use planar_sim::State;
 use std::alloc::{GlobalAlloc, Layout, System};
@@ -36,7 +36,7 @@ static GLOBAL: Counting = Counting;
 #[test]
 fn the_exact_control_step_does_not_allocate() {
     let cfg = Config::default();
-    let mut cascade = Cascade::new(cfg.model, cfg.controller, SolverKind::Exact);
+    let mut step = ControlStep::new(&cfg, SolverKind::Exact);
     let r = RefPoint {
         p: Vector2::new(1.0, 2.0),
         v: Vector2::new(1.0, 0.5),
@@ -56,9 +56,8 @@ fn the_exact_control_step_does_not_allocate() {
     let before = ALLOCATIONS.load(Ordering::SeqCst);
     for _ in 0..10 {
         for y in &states {
-            let est = estimate(&cfg.estimator, &cfg.model, &mem, y, 0.01);
-            let cmd = cascade.compute(&est.estimate, est.disturbance, &r);
-            mem = est.with_applied(cmd.input);
+            let (cmd, next) = step.run(&mem, y, 0.01, &r, None, true);
+            mem = next;
             outputs += cmd.input.thrust + cmd.input.torque.abs();
         }
     }

@@ -203,23 +203,14 @@ fn converge_tail_decays_at_the_rate_of_the_controllers_lambda1() {
 /// swinging, and settles on it.
 #[test]
 fn a_raw_step_target_far_away_is_flown_inside_the_limits() {
-    use planar_offboard::analysis::sim::{simulate, ClosedLoop, Disturbances};
-    use planar_offboard::control::{Cascade, SolverKind};
+    use planar_offboard::analysis::sim::{simulate, ClosedLoop};
+    use planar_offboard::control::SolverKind;
     use planar_offboard::reference::Reference;
     use planar_offboard::sim::disturbance::Noise;
     use planar_sim::State;
     let cfg = Config::default();
     let target = nalgebra::Vector2::new(30.0, 20.0);
-    let mut cl = ClosedLoop {
-        params: cfg.model,
-        cascade: Cascade::new(cfg.model, cfg.controller, SolverKind::Exact),
-        filter: cfg.estimator,
-        reference: Reference::Step(target),
-        dt: 0.01,
-        disturbances: Disturbances::default(),
-        position_only_reference: false,
-        on_piece: None,
-    };
+    let mut cl = ClosedLoop::new(&cfg, SolverKind::Exact, Reference::Step(target));
     let samples = simulate(&mut cl, State::zeros(), 2000, &mut Noise::new(NoiseStd::default(), 1), |_| {});
     let err = |s: &planar_offboard::analysis::sim::Sample| (s.x.fixed_rows::<2>(0) - target).norm();
     let last = samples.last().unwrap();

@@ -2,7 +2,7 @@
 
 use super::sim::{simulate, ClosedLoop, Disturbances, Sample};
 use crate::config::Config;
-use crate::control::{Cascade, SolverKind};
+use crate::control::SolverKind;
 use crate::reference::{Circle, PathLimits, Reference};
 use nalgebra::Vector2;
 use planar_sim::disturbance::{Noise, NoiseStd, Wind};
@@ -143,14 +143,10 @@ fn reference_for(scenario: Scenario, opts: &Options) -> Reference {
 fn closed_loop(scenario: Scenario, opts: &Options) -> ClosedLoop {
     let cfg = if opts.paper { opts.config.paper() } else { opts.config };
     ClosedLoop {
-        params: cfg.model,
-        cascade: Cascade::new(cfg.model, cfg.controller, opts.solver),
-        filter: cfg.estimator,
-        reference: reference_for(scenario, opts),
         dt: opts.dt,
         disturbances: Disturbances { wind: opts.wind },
         position_only_reference: opts.paper,
-        on_piece: None,
+        ..ClosedLoop::new(&cfg, opts.solver, reference_for(scenario, opts))
     }
 }
 

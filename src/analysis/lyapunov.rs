@@ -238,7 +238,7 @@ pub fn scenario_exponents_with(
     rule: SwitchRule,
 ) -> Exponents {
     let (mut cl, x0, steps) = setup(scenario, opts);
-    cl.cascade.switch_rule = rule;
+    cl.controller.cascade.switch_rule = rule;
     // First step: the estimator starts from the measurement.
     let (x1, cs1, _) = cl.step(0.0, &x0, &x0, &ControllerState::default());
     let mut z0 = vec![0.0; 6 + ControllerState::DIM];

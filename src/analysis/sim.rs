@@ -1,9 +1,8 @@
 //! Closed-loop simulation: controller at every step of the plant, control
 //! held over the step (Dormand–Prince 5(4), dt = 0.01 s by default).
 
-use crate::config::FilterConfig;
-use crate::control::estimator::{estimate, FilterState};
-use crate::control::{Cascade, Command, Pieces};
+use crate::control::estimator::FilterState;
+use crate::control::{Command, ControlStep, Pieces};
 use crate::reference::{RefPoint, Reference};
 use planar_sim::disturbance::{Noise, Wind};
 use planar_sim::model::Held;
@@ -21,9 +20,10 @@ pub type ControllerState = FilterState;
 
 /// The closed-loop step map `(x, controller state) → (x', state')`.
 pub struct ClosedLoop {
+    /// The plant's parameters.
     pub params: PlanarParams,
-    pub cascade: Cascade,
-    pub filter: FilterConfig,
+    /// The controller (with its own copy of the model).
+    pub controller: ControlStep,
     pub reference: Reference,
     pub dt: f64,
     pub disturbances: Disturbances,
@@ -36,6 +36,20 @@ pub struct ClosedLoop {
 }
 
 impl ClosedLoop {
+    /// The plant of `cfg.model` under its controller, following `reference`
+    /// with dt = 0.01 s, undisturbed.
+    pub fn new(cfg: &crate::config::Config, solver: crate::control::SolverKind, reference: Reference) -> Self {
+        Self {
+            params: cfg.model,
+            controller: ControlStep::new(cfg, solver),
+            reference,
+            dt: 0.01,
+            disturbances: Disturbances::default(),
+            position_only_reference: false,
+            on_piece: None,
+        }
+    }
+
     pub fn reference_at(&self, t: f64) -> RefPoint {
         let r = self.reference.at(t);
         if self.position_only_reference {
@@ -49,17 +63,14 @@ impl ClosedLoop {
     /// cascade; returns the command and the next controller state.
     pub fn control(&mut self, t: f64, y: &State, cs: &ControllerState) -> (Command, ControllerState) {
         let r = self.reference_at(t);
-        let est = estimate(&self.filter, &self.params, cs, y, self.dt);
-        let cmd = self.cascade.compute_on(&est.estimate, est.disturbance, &r, self.on_piece);
-        let next = est.with_applied(cmd.input);
-        (cmd, next)
+        self.controller.run(cs, y, self.dt, &r, self.on_piece, true)
     }
 
     /// One step from time `t` with measured state `y` (the true state is `x`).
     pub fn step(&mut self, t: f64, x: &State, y: &State, cs: &ControllerState) -> (State, ControllerState, Command) {
         let (cmd, next) = self.control(t, y, cs);
         let held =
-            Held { params: &self.params, input: cmd.input, external: self.disturbances.wind.at(t + 0.5 * self.dt) };
+            Held { params: &self.params, input: next.applied, external: self.disturbances.wind.at(t + 0.5 * self.dt) };
         let x_next = DormandPrince::step(&held, x, self.dt);
         (x_next, next, cmd)
     }

@@ -10,6 +10,8 @@ pub mod cascade;
 pub mod clf;
 pub mod estimator;
 pub mod qp;
+pub mod step;
 
 pub use cascade::{Cascade, Command, Pieces, SolverKind, SwitchRule};
 pub use clf::{ClfRow, OrientationClf, PositionClf};
+pub use step::ControlStep;

@@ -3,8 +3,10 @@
 //! `param_index`; get, set with validation, and a text form for
 //! `--params FILE`. Pure.
 
+use super::{Dest, Out, PeerId, Vehicle};
 use crate::config::table::{self, Setting};
 use crate::config::{Config, ConfigError};
+use mavlink::dialects::common::*;
 use std::sync::OnceLock;
 
 /// The MAVLink parameters, in `param_index` order.
@@ -102,6 +104,54 @@ pub fn apply_text(text: &str, c: &mut Config) -> Result<(), ParamsFileError> {
     }
     *c = c2;
     Ok(())
+}
+
+impl Vehicle {
+    /// PARAM_REQUEST_LIST (every parameter to the asker), PARAM_REQUEST_READ
+    /// (one, by index or name), PARAM_SET (to everyone: the value now in
+    /// force, the old one when refused, with a STATUSTEXT saying why).
+    pub(super) fn on_param(&mut self, peer: PeerId, msg: &MavMessage, out: &mut Vec<Out>) {
+        match msg {
+            MavMessage::PARAM_REQUEST_LIST(_) => {
+                out.extend((0..count()).map(|i| Out { dest: Dest::Peer(peer), msg: self.param_value(i) }));
+            }
+            MavMessage::PARAM_REQUEST_READ(m) => {
+                let name = m.param_id.to_str().unwrap_or("");
+                let i = if m.param_index >= 0 {
+                    Some(m.param_index as usize).filter(|&i| i < count())
+                } else {
+                    index_of(name)
+                };
+                match i {
+                    Some(i) => out.push(Out { dest: Dest::Peer(peer), msg: self.param_value(i) }),
+                    None => self.say(MavSeverity::MAV_SEVERITY_WARNING, format!("Unknown parameter {name}")),
+                }
+            }
+            MavMessage::PARAM_SET(m) => {
+                let name = m.param_id.to_str().unwrap_or("");
+                match index_of(name) {
+                    Some(i) => {
+                        if let Err(e) = self.set_param(i, m.param_value as f64) {
+                            self.say(MavSeverity::MAV_SEVERITY_WARNING, format!("Param refused: {e}"));
+                        }
+                        out.push(Out { dest: Dest::AllGcs, msg: self.param_value(i) });
+                    }
+                    None => self.say(MavSeverity::MAV_SEVERITY_WARNING, format!("Unknown parameter {name}")),
+                }
+            }
+            _ => {}
+        }
+    }
+
+    fn param_value(&self, i: usize) -> MavMessage {
+        MavMessage::PARAM_VALUE(PARAM_VALUE_DATA {
+            param_value: get(i, &self.config) as f32,
+            param_count: count() as u16,
+            param_index: i as u16,
+            param_id: name(i).into(),
+            param_type: MavParamType::MAV_PARAM_TYPE_REAL32,
+        })
+    }
 }
 
 #[cfg(test)]

@@ -2,6 +2,7 @@
 
 use super::params;
 use super::*;
+use planar_sim::ned;
 
 const GCS: PeerId = 7;
 
@@ -316,7 +317,7 @@ fn param_set(v: &mut Vehicle, name: &str, value: f32, now: f64) -> (f32, Vec<Out
     let val = out
         .iter()
         .find_map(|o| match &o.msg {
-            MavMessage::PARAM_VALUE(p) if param_name(&p.param_id) == name => Some(p.param_value),
+            MavMessage::PARAM_VALUE(p) if p.param_id.to_str() == Ok(name) => Some(p.param_value),
             _ => None,
         })
         .expect("PARAM_SET is always answered with PARAM_VALUE");

@@ -1,0 +1,56 @@
+//! One control step, the same wherever the controller runs (the vehicle,
+//! the offline closed loop, the allocation test): measurement → estimator →
+//! cascade → the input actually applied, which the estimator remembers.
+
+use super::cascade::{Cascade, Command, Pieces, SolverKind};
+use super::estimator::{estimate, FilterState};
+use crate::config::{Config, FilterConfig};
+use crate::reference::RefPoint;
+use planar_sim::{Input, PlanarParams, State};
+
+/// The controller: the cascade and its estimator's settings, with the
+/// model the controller believes in (which need not be the plant's).
+pub struct ControlStep {
+    pub cascade: Cascade,
+    pub filter: FilterConfig,
+    pub model: PlanarParams,
+}
+
+impl ControlStep {
+    pub fn new(config: &Config, solver: SolverKind) -> Self {
+        Self {
+            cascade: Cascade::new(config.model, config.controller, solver),
+            filter: config.estimator,
+            model: config.model,
+        }
+    }
+
+    /// Change gains, limits and model; takes effect at the next step.
+    pub fn set_config(&mut self, config: &Config) {
+        self.cascade.set_config(config.model, config.controller);
+        self.filter = config.estimator;
+        self.model = config.model;
+    }
+
+    /// One step from the controller's memory `mem`, measurement `y` taken
+    /// `dt` after the last one, and reference `r`. `enabled` false (a
+    /// disarmed vehicle) applies zero input while the estimator runs on.
+    /// `on`: evaluate the QPs on that smooth piece (see
+    /// [`Cascade::compute_on`]). Returns the command and the next memory,
+    /// whose `applied` is the input to send. Allocation-free with the exact
+    /// solvers (`tests/alloc_free.rs`).
+    pub fn run(
+        &mut self,
+        mem: &FilterState,
+        y: &State,
+        dt: f64,
+        r: &RefPoint,
+        on: Option<Pieces>,
+        enabled: bool,
+    ) -> (Command, FilterState) {
+        let est = estimate(&self.filter, &self.model, mem, y, dt);
+        let cmd = self.cascade.compute_on(&est.estimate, est.disturbance, r, on);
+        let input = if enabled { cmd.input } else { Input::ZERO };
+        (cmd, est.with_applied(input))
+    }
+}

@@ -1,0 +1,345 @@
+//! COMMAND_LONG and COMMAND_INT: parsed into a [`VehicleCommand`] (pure,
+//! refusing malformed parameters with the result PX4 gives), then applied;
+//! modes and arming, which other paths (SET_MODE, failsafes, mission logic)
+//! share.
+
+use super::{guidance, mission_exec, Dest, Mode, Out, PeerId, Vehicle};
+use crate::control::estimator::FilterState;
+use mavlink::dialects::common::*;
+use nalgebra::Vector2;
+
+/// PX4's magic number in ARM_DISARM's param2 that forces a disarm in flight.
+pub const FORCE_DISARM: f32 = 21196.0;
+
+/// A command the vehicle understands, with its parameters checked.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum VehicleCommand {
+    Arm {
+        arm: bool,
+        force: bool,
+    },
+    SetMode(Mode),
+    /// NAV_TAKEOFF; param7 a takeoff altitude (m above home) when given.
+    Takeoff {
+        altitude: Option<f64>,
+    },
+    Land,
+    SetMessageInterval {
+        id: u32,
+        interval_us: f32,
+    },
+    RequestMessage {
+        id: u32,
+    },
+    /// MISSION_START from item `first` when given.
+    MissionStart {
+        first: Option<u16>,
+    },
+    /// DO_SET_HOME: here, or at a geodetic point.
+    SetHome(HomeAt),
+    SetMissionCurrent(u16),
+    GetHomePosition,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum HomeAt {
+    Here,
+    Point { lat: f64, lon: f64, alt: f64 },
+}
+
+/// Parse a command's seven parameters (COMMAND_INT's x, y as degE7 in
+/// `xy`). Err is the COMMAND_ACK result: UNSUPPORTED for what the vehicle
+/// does not do, DENIED for parameters it cannot take.
+pub fn parse(cmd: MavCmd, p: [f32; 7], xy: Option<(i32, i32)>) -> Result<VehicleCommand, MavResult> {
+    use MavCmd::*;
+    use MavResult::*;
+    use VehicleCommand as C;
+    if p.iter().take(4).any(|v| v.is_infinite()) {
+        return Err(MAV_RESULT_DENIED);
+    }
+    let index = |v: f32| if v.is_finite() && v >= 0.0 { Ok(v as u32) } else { Err(MAV_RESULT_DENIED) };
+    Ok(match cmd {
+        MAV_CMD_COMPONENT_ARM_DISARM => {
+            if !p[0].is_finite() {
+                return Err(MAV_RESULT_DENIED);
+            }
+            C::Arm { arm: p[0] >= 0.5, force: p[1] == FORCE_DISARM }
+        }
+        MAV_CMD_DO_SET_MODE => {
+            // param1 must have MAV_MODE_FLAG_CUSTOM_MODE_ENABLED: PX4 modes are custom modes.
+            if !(p[1].is_finite() && p[2].is_finite()) || (p[0] as u32) & 1 == 0 {
+                return Err(MAV_RESULT_UNSUPPORTED);
+            }
+            C::SetMode(Mode::from_px4(p[1] as u32, p[2] as u32).ok_or(MAV_RESULT_UNSUPPORTED)?)
+        }
+        MAV_CMD_NAV_TAKEOFF => {
+            let alt = p[6] as f64;
+            C::Takeoff { altitude: (p[6].is_finite() && alt > 0.5 && alt < 1000.0).then_some(alt) }
+        }
+        MAV_CMD_NAV_LAND => C::Land,
+        MAV_CMD_SET_MESSAGE_INTERVAL => {
+            if !p[1].is_finite() {
+                return Err(MAV_RESULT_DENIED);
+            }
+            C::SetMessageInterval { id: index(p[0])?, interval_us: p[1] }
+        }
+        MAV_CMD_REQUEST_MESSAGE => C::RequestMessage { id: index(p[0])? },
+        MAV_CMD_MISSION_START => C::MissionStart { first: index(p[0]).ok().map(|i| i.min(u16::MAX as u32) as u16) },
+        MAV_CMD_DO_SET_HOME => {
+            if p[0] >= 0.5 {
+                C::SetHome(HomeAt::Here)
+            } else {
+                let (lat, lon) = match xy {
+                    Some((x, y)) => (x as f64 * 1e-7, y as f64 * 1e-7),
+                    None => (p[4] as f64, p[5] as f64),
+                };
+                let alt = p[6] as f64;
+                if !(lat.is_finite() && lon.is_finite() && lat.abs() <= 90.0 && lon.abs() <= 180.0 && alt.is_finite()) {
+                    return Err(MAV_RESULT_DENIED);
+                }
+                C::SetHome(HomeAt::Point { lat, lon, alt })
+            }
+        }
+        MAV_CMD_DO_SET_MISSION_CURRENT => C::SetMissionCurrent(index(p[0])?.min(u16::MAX as u32) as u16),
+        MAV_CMD_GET_HOME_POSITION => C::GetHomePosition,
+        _ => return Err(MAV_RESULT_UNSUPPORTED),
+    })
+}
+
+fn result(r: Result<(), MavResult>) -> MavResult {
+    r.err().unwrap_or(MavResult::MAV_RESULT_ACCEPTED)
+}
+
+impl Vehicle {
+    /// Parse and apply a command; the result for its COMMAND_ACK. Replies
+    /// other than the ACK go to `out`.
+    pub(super) fn command(
+        &mut self,
+        cmd: MavCmd,
+        p: [f32; 7],
+        xy: Option<(i32, i32)>,
+        peer: PeerId,
+        out: &mut Vec<Out>,
+        now: f64,
+    ) -> MavResult {
+        use MavResult::*;
+        use VehicleCommand as C;
+        let c = match parse(cmd, p, xy) {
+            Ok(c) => c,
+            Err(r) => return r,
+        };
+        match c {
+            C::Arm { arm, force } => self.arm(arm, force, now),
+            C::SetMode(m) => result(self.set_mode(m, now)),
+            C::Takeoff { altitude } => {
+                if let Some(a) = altitude {
+                    self.config.vehicle.takeoff_altitude = a;
+                }
+                result(self.set_mode(Mode::Takeoff, now))
+            }
+            C::Land => result(self.set_mode(Mode::Land, now)),
+            C::SetMessageInterval { id, interval_us } => {
+                if self.set_interval(id, interval_us, now) {
+                    MAV_RESULT_ACCEPTED
+                } else {
+                    MAV_RESULT_UNSUPPORTED
+                }
+            }
+            C::RequestMessage { id } => match self.message(id) {
+                Some(m) => {
+                    out.push(Out { dest: Dest::Peer(peer), msg: m });
+                    MAV_RESULT_ACCEPTED
+                }
+                None => MAV_RESULT_UNSUPPORTED,
+            },
+            C::MissionStart { first } => {
+                if let Some(i) = first.filter(|&i| (i as usize) < self.mission.plan().len()) {
+                    self.mission.set_current(i);
+                }
+                result(self.set_mode(Mode::Mission, now))
+            }
+            C::SetHome(at) => {
+                match at {
+                    // home moves to the current position in the plane
+                    HomeAt::Here => self.home = Vector2::new(self.position().x, self.home.y),
+                    HomeAt::Point { lat, lon, alt } => {
+                        let mut c = self.config;
+                        c.vehicle.home_lat = lat;
+                        c.vehicle.home_lon = lon;
+                        c.vehicle.home_alt = alt;
+                        self.apply_config(c, self.cfg);
+                    }
+                }
+                out.push(Out { dest: Dest::AllGcs, msg: self.home_position() });
+                MAV_RESULT_ACCEPTED
+            }
+            C::SetMissionCurrent(seq) => {
+                if self.mission.set_current(seq) {
+                    out.push(Out { dest: Dest::AllGcs, msg: self.mission.current_msg() });
+                    MAV_RESULT_ACCEPTED
+                } else {
+                    MAV_RESULT_DENIED
+                }
+            }
+            C::GetHomePosition => {
+                out.push(Out { dest: Dest::Peer(peer), msg: self.home_position() });
+                MAV_RESULT_ACCEPTED
+            }
+        }
+    }
+
+    /// Enter `mode`, or say why not (the COMMAND_ACK result).
+    pub(super) fn set_mode(&mut self, mode: Mode, now: f64) -> Result<(), MavResult> {
+        match mode {
+            Mode::Offboard => {
+                if !self.stream_active(now) || self.offboard_target.is_none() {
+                    self.say(MavSeverity::MAV_SEVERITY_WARNING, "Offboard refused: no target stream (> 2 Hz)");
+                    return Err(MavResult::MAV_RESULT_TEMPORARILY_REJECTED);
+                }
+                if let Some((tg, ms)) = self.offboard_target.as_ref().map(|t| (t.target, t.echo.time_boot_ms)) {
+                    let t = self.target_time(ms);
+                    self.guidance.set(tg, t);
+                }
+            }
+            Mode::Hold => {
+                // Brake smoothly from the current reference and hold.
+                let t = self.plant_time();
+                self.guidance.at(t);
+                self.guidance.stop(t);
+            }
+            Mode::Takeoff => {
+                if !self.armed {
+                    return Err(MavResult::MAV_RESULT_DENIED);
+                }
+                let t = self.plant_time();
+                let p = self.guidance.at(t).p;
+                let goal = Vector2::new(p.x, self.home.y + self.config.vehicle.takeoff_altitude);
+                self.guidance.go_to_with_speed(goal, t, self.config.vehicle.takeoff_speed);
+            }
+            Mode::Mission => {
+                if !self.armed {
+                    self.say(MavSeverity::MAV_SEVERITY_WARNING, "Mission refused: not armed");
+                    return Err(MavResult::MAV_RESULT_DENIED);
+                }
+                if self.mission.plan().is_empty() {
+                    self.say(MavSeverity::MAV_SEVERITY_WARNING, "Mission refused: no mission");
+                    return Err(MavResult::MAV_RESULT_DENIED);
+                }
+                self.exec = Some(mission_exec::Executor::start(self.mission.plan().len(), self.mission.current()));
+                self.exec_version = self.mission.version;
+            }
+            Mode::Land => {
+                // Where a smooth stop from the current reference ends, then
+                // straight down to a little below the ground so that the
+                // vehicle settles on it.
+                let t = self.plant_time();
+                let r = self.guidance.at(t);
+                let stop = crate::reference::Brake::new(
+                    r.p,
+                    r.v,
+                    t,
+                    self.guidance.limits.accel_max * guidance::BRAKE_FRACTION,
+                );
+                let x = if r.v.norm() > guidance::MOVING { stop.end_point().x } else { r.p.x };
+                self.land_at(x, t);
+            }
+        }
+        if self.mode != mode {
+            self.say(MavSeverity::MAV_SEVERITY_INFO, format!("Mode {}", mode.name()));
+        }
+        if mode != Mode::Mission {
+            self.exec = None;
+        }
+        self.mode = mode;
+        Ok(())
+    }
+
+    pub(super) fn arm(&mut self, arm: bool, force: bool, now: f64) -> MavResult {
+        if arm {
+            if self.armed {
+                return MavResult::MAV_RESULT_ACCEPTED;
+            }
+            if !self.plant_fresh(now) {
+                self.say(MavSeverity::MAV_SEVERITY_CRITICAL, "Arming denied: no fresh plant state");
+                return MavResult::MAV_RESULT_DENIED;
+            }
+            let p = self.position();
+            self.home = Vector2::new(p.x, p.y);
+            self.guidance.hold_at(p);
+            self.estimator = FilterState::default();
+            self.armed = true;
+            self.mode = Mode::Hold;
+            self.landed_since = None;
+            self.say(MavSeverity::MAV_SEVERITY_INFO, "Armed");
+        } else {
+            if !self.armed {
+                return MavResult::MAV_RESULT_ACCEPTED;
+            }
+            let airborne = self.position().y > self.home.y + 0.2;
+            if airborne && !force {
+                self.say(MavSeverity::MAV_SEVERITY_WARNING, "Disarm refused in flight (param2 21196 forces)");
+                return MavResult::MAV_RESULT_DENIED;
+            }
+            self.armed = false;
+            self.say(MavSeverity::MAV_SEVERITY_INFO, "Disarmed");
+        }
+        MavResult::MAV_RESULT_ACCEPTED
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const Z: [f32; 7] = [0.0; 7];
+
+    fn with(i: usize, v: f32) -> [f32; 7] {
+        let mut p = Z;
+        p[i] = v;
+        p
+    }
+
+    #[test]
+    fn commands_parse_as_px4_reads_them() {
+        use MavCmd::*;
+        assert_eq!(
+            parse(MAV_CMD_COMPONENT_ARM_DISARM, [0.0, FORCE_DISARM, 0.0, 0.0, 0.0, 0.0, 0.0], None),
+            Ok(VehicleCommand::Arm { arm: false, force: true })
+        );
+        assert_eq!(
+            parse(MAV_CMD_DO_SET_MODE, [1.0, 6.0, 0.0, 0.0, 0.0, 0.0, 0.0], None),
+            Ok(VehicleCommand::SetMode(Mode::Offboard))
+        );
+        // base mode without the custom-mode flag, or an unknown PX4 mode
+        assert_eq!(
+            parse(MAV_CMD_DO_SET_MODE, [0.0, 6.0, 0.0, 0.0, 0.0, 0.0, 0.0], None),
+            Err(MavResult::MAV_RESULT_UNSUPPORTED)
+        );
+        assert_eq!(
+            parse(MAV_CMD_DO_SET_MODE, [1.0, 2.0, 0.0, 0.0, 0.0, 0.0, 0.0], None),
+            Err(MavResult::MAV_RESULT_UNSUPPORTED)
+        );
+        assert_eq!(parse(MAV_CMD_NAV_TAKEOFF, with(6, 7.5), None), Ok(VehicleCommand::Takeoff { altitude: Some(7.5) }));
+        assert_eq!(parse(MAV_CMD_NAV_TAKEOFF, with(6, f32::NAN), None), Ok(VehicleCommand::Takeoff { altitude: None }));
+        assert_eq!(
+            parse(MAV_CMD_DO_SET_HOME, [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 488.0], Some((473_977_420, 85_455_940))),
+            Ok(VehicleCommand::SetHome(HomeAt::Point { lat: 47.397742, lon: 8.545594, alt: 488.0 }))
+        );
+        assert_eq!(parse(MAV_CMD_DO_SET_HOME, with(4, 91.0), None), Err(MavResult::MAV_RESULT_DENIED));
+        assert_eq!(parse(MAV_CMD_DO_REPOSITION, Z, None), Err(MavResult::MAV_RESULT_UNSUPPORTED));
+    }
+
+    #[test]
+    fn malformed_parameters_are_denied_not_guessed() {
+        use MavCmd::*;
+        for cmd in [MAV_CMD_COMPONENT_ARM_DISARM, MAV_CMD_SET_MESSAGE_INTERVAL, MAV_CMD_REQUEST_MESSAGE] {
+            assert_eq!(parse(cmd, with(0, f32::NAN), None), Err(MavResult::MAV_RESULT_DENIED), "{cmd:?}");
+            assert_eq!(parse(cmd, with(0, f32::INFINITY), None), Err(MavResult::MAV_RESULT_DENIED), "{cmd:?}");
+        }
+        assert_eq!(parse(MAV_CMD_DO_SET_MISSION_CURRENT, with(0, -1.0), None), Err(MavResult::MAV_RESULT_DENIED));
+        assert_eq!(
+            parse(MAV_CMD_MISSION_START, with(0, f32::NAN), None),
+            Ok(VehicleCommand::MissionStart { first: None })
+        );
+    }
+}

@@ -1,0 +1,166 @@
+//! The plant side: a state in, the control step, HIL_ACTUATOR_CONTROLS
+//! out; then what depends on where the vehicle is (takeoff complete,
+//! mission progress, landing detection), all on plant time.
+
+use super::{mission_exec, Dest, Mode, Out, PlantSample, Vehicle};
+use crate::control::estimator::FilterState;
+use mavlink::dialects::common::*;
+use nalgebra::Vector2;
+use planar_sim::ned;
+use planar_sim::State;
+
+impl Vehicle {
+    /// A frame from the plant: a state gets the control step's setpoint.
+    pub fn on_plant(&mut self, msg: &MavMessage, now: f64) -> Vec<Out> {
+        let (x, time_usec) = match msg {
+            MavMessage::ODOMETRY(o) => match ned::from_odometry(o) {
+                Ok(x) => (x, o.time_usec),
+                Err(e) => {
+                    self.say(MavSeverity::MAV_SEVERITY_ERROR, format!("Plant state refused: {e}"));
+                    return self.drain_status();
+                }
+            },
+            MavMessage::ATTITUDE(a) => {
+                self.last_attitude = Some(a.clone());
+                return Vec::new();
+            }
+            MavMessage::LOCAL_POSITION_NED(p) => {
+                let Some(a) = self.last_attitude.clone() else { return Vec::new() };
+                match ned::from_position_attitude(p, &a) {
+                    Ok(x) => (x, p.time_boot_ms as u64 * 1000),
+                    Err(e) => {
+                        self.say(MavSeverity::MAV_SEVERITY_ERROR, format!("Plant state refused: {e}"));
+                        return self.drain_status();
+                    }
+                }
+            }
+            _ => return Vec::new(),
+        };
+        self.control(x, time_usec, now)
+    }
+
+    /// Run the cascade on a plant state (also used for LOCAL_POSITION_NED + ATTITUDE plants).
+    pub fn control(&mut self, x: State, time_usec: u64, now: f64) -> Vec<Out> {
+        let prev = self.plant.map(|p| p.time_usec);
+        self.plant = Some(PlantSample { x, time_usec, wall: now });
+        let t = time_usec as f64 * 1e-6;
+        let dt = match prev {
+            Some(p) if time_usec > p && time_usec - p <= 500_000 => (time_usec - p) as f64 * 1e-6,
+            _ => {
+                // First state, or a restart / jump of plant time: start the estimator afresh.
+                self.estimator = FilterState::default();
+                0.01
+            }
+        };
+        let r = self.guidance.at(t);
+        let (cmd, mem) = self.controller.run(&self.estimator, &x, dt, &r, None, self.armed);
+        let input = mem.applied;
+        self.estimator = mem;
+        self.last_cmd = cmd;
+        self.last_input = input;
+        let logic = self.mode_logic(x, t, now);
+        let mut out = vec![Out {
+            dest: Dest::Plant,
+            msg: MavMessage::HIL_ACTUATOR_CONTROLS(ned::actuator_controls(
+                input,
+                &self.config.model,
+                time_usec,
+                self.armed,
+                self.cfg.lockstep,
+            )),
+        }];
+        out.extend(logic);
+        out.extend(self.drain_status());
+        out
+    }
+
+    /// Land at `x` (descending from where a smooth stop ends).
+    pub(super) fn land_at(&mut self, x: f64, t: f64) {
+        self.guidance.at(t);
+        self.guidance.go_to_with_speed(Vector2::new(x, self.home.y - 0.3), t, self.config.vehicle.land_speed);
+    }
+
+    /// Takeoff completion, mission progress and landing detection (plant time).
+    fn mode_logic(&mut self, x: State, t: f64, now: f64) -> Vec<Out> {
+        let mut out = Vec::new();
+        if self.mode == Mode::Mission && self.exec.is_some() && self.mission.version != self.exec_version {
+            self.say(MavSeverity::MAV_SEVERITY_WARNING, "Mission changed in flight: holding");
+            let _ = self.set_mode(Mode::Hold, now);
+        }
+        if let (Mode::Mission, Some(mut exec)) = (self.mode, self.exec.take()) {
+            let pos = Vector2::new(x[0], x[1]);
+            let vel = Vector2::new(x[3], x[4]);
+            let mut landing = false;
+            let settled = self.guidance.settled();
+            for a in exec.step(self.mission.plan(), &self.mission.geo, self.home, pos, vel, settled, t) {
+                match a {
+                    mission_exec::Action::GoTo { goal, speed } => {
+                        let sp = speed.unwrap_or(self.guidance.limits.speed_max);
+                        self.guidance.at(t);
+                        self.guidance.go_to_with_speed(goal, t, sp);
+                    }
+                    mission_exec::Action::Land { x } => {
+                        self.land_at(x, t);
+                        landing = true;
+                    }
+                    mission_exec::Action::Current(seq) => {
+                        self.mission.set_current(seq);
+                        out.push(Out {
+                            dest: Dest::AllGcs,
+                            msg: self.mission.current_msg_with(MissionState::MISSION_STATE_ACTIVE),
+                        });
+                    }
+                    mission_exec::Action::Reached(seq) => {
+                        out.push(Out {
+                            dest: Dest::AllGcs,
+                            msg: MavMessage::MISSION_ITEM_REACHED(MISSION_ITEM_REACHED_DATA { seq }),
+                        });
+                    }
+                    mission_exec::Action::Finished => {
+                        self.say(MavSeverity::MAV_SEVERITY_INFO, "Mission finished: holding");
+                        out.push(Out {
+                            dest: Dest::AllGcs,
+                            msg: self.mission.current_msg_with(MissionState::MISSION_STATE_COMPLETE),
+                        });
+                    }
+                }
+            }
+            let finished = exec.finished;
+            self.exec = Some(exec);
+            if landing {
+                // A land item: the landing logic below takes over (and disarms).
+                self.mode = Mode::Land;
+                self.exec = None;
+                self.say(MavSeverity::MAV_SEVERITY_INFO, "Mode AUTO.LAND");
+            } else if finished {
+                let _ = self.set_mode(Mode::Hold, now);
+            }
+        }
+        match self.mode {
+            Mode::Takeoff => {
+                if let Some(goal) = self.guidance.goal() {
+                    if (Vector2::new(x[0], x[1]) - goal).norm() < 0.1 && x[4].abs() < 0.2 {
+                        self.say(MavSeverity::MAV_SEVERITY_INFO, "Takeoff complete");
+                        let _ = self.set_mode(Mode::Hold, now);
+                    }
+                }
+            }
+            Mode::Land if self.armed => {
+                let on_ground = x[1] <= self.home.y + 0.05 && x[4].abs() < 0.1;
+                match (on_ground, self.landed_since) {
+                    (true, None) => self.landed_since = Some(t),
+                    (true, Some(t0)) if t - t0 > 1.0 => {
+                        self.say(MavSeverity::MAV_SEVERITY_INFO, "Landed");
+                        self.armed = false;
+                        self.say(MavSeverity::MAV_SEVERITY_INFO, "Disarmed");
+                        self.landed_since = None;
+                    }
+                    (false, _) => self.landed_since = None,
+                    _ => {}
+                }
+            }
+            _ => {}
+        }
+        out
+    }
+}

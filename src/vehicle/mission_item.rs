@@ -1,0 +1,294 @@
+//! Mission items: the stored form ([`Item`], MISSION_ITEM_INT's fields),
+//! which commands and frames a plan may hold, each item's validation, and
+//! the frame they are given in ([`Geo`]: home, the vertical plane through
+//! it, and the planar coordinates of an item). Pure.
+
+use crate::config::VehicleSettings;
+use mavlink::dialects::common::*;
+
+/// Items farther than this from the origin (m, local frames) are refused.
+pub const LOCAL_RANGE: f64 = 5_000.0;
+
+/// Where the plane is: home in geodetic coordinates, the heading of the
+/// vertical plane, and how far off it an item may be.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Geo {
+    /// Home latitude, longitude (deg) and altitude AMSL (m).
+    pub lat: f64,
+    pub lon: f64,
+    pub alt: f64,
+    /// Heading of the plane (deg from north): planar +x points this way.
+    pub heading_deg: f64,
+    /// Largest distance of an item from the plane (m).
+    pub plane_tolerance: f64,
+}
+
+impl Default for Geo {
+    fn default() -> Self {
+        Self::of(&VehicleSettings::default())
+    }
+}
+
+const EARTH_RADIUS: f64 = 6_371_000.0;
+
+impl Geo {
+    /// The plane the vehicle's settings describe.
+    pub fn of(v: &VehicleSettings) -> Self {
+        Self {
+            lat: v.home_lat,
+            lon: v.home_lon,
+            alt: v.home_alt,
+            heading_deg: v.plane_heading_deg,
+            plane_tolerance: v.plane_tolerance,
+        }
+    }
+
+    /// Write this geo's home into the settings (heading and tolerance stay).
+    pub fn set_home_of(&self, v: &mut VehicleSettings) {
+        v.home_lat = self.lat;
+        v.home_lon = self.lon;
+        v.home_alt = self.alt;
+    }
+
+    /// (north, east) of a lat/lon (degE7) relative to home, equirectangular
+    /// (good to millimetres over the few kilometres a planar mission spans).
+    pub fn north_east(&self, lat_e7: i32, lon_e7: i32) -> (f64, f64) {
+        let (lat, lon) = (lat_e7 as f64 * 1e-7, lon_e7 as f64 * 1e-7);
+        let n = (lat - self.lat).to_radians() * EARTH_RADIUS;
+        let e = (lon - self.lon).to_radians() * EARTH_RADIUS * self.lat.to_radians().cos();
+        (n, e)
+    }
+
+    /// degE7 of a (north, east) offset from home (inverse of `north_east`).
+    pub fn lat_lon(&self, n: f64, e: f64) -> (i32, i32) {
+        let lat = self.lat + (n / EARTH_RADIUS).to_degrees();
+        let lon = self.lon + (e / (EARTH_RADIUS * self.lat.to_radians().cos())).to_degrees();
+        ((lat * 1e7).round() as i32, (lon * 1e7).round() as i32)
+    }
+
+    /// (along the plane, off the plane) of a (north, east) offset.
+    pub fn in_plane(&self, n: f64, e: f64) -> (f64, f64) {
+        let (s, c) = self.heading_deg.to_radians().sin_cos();
+        (n * c + e * s, -n * s + e * c)
+    }
+
+    /// An item's planar (x, altitude) and its distance off the plane;
+    /// None for items without a position.
+    pub fn planar(&self, it: &Item) -> Option<(f64, f64, f64)> {
+        #[allow(deprecated)]
+        match it.frame {
+            MavFrame::MAV_FRAME_LOCAL_NED => {
+                let (x, off) = self.in_plane(it.x as f64 * 1e-4, it.y as f64 * 1e-4);
+                Some((x, -(it.z as f64), off))
+            }
+            MavFrame::MAV_FRAME_GLOBAL_RELATIVE_ALT | MavFrame::MAV_FRAME_GLOBAL_RELATIVE_ALT_INT => {
+                let (n, e) = self.north_east(it.x, it.y);
+                let (x, off) = self.in_plane(n, e);
+                Some((x, it.z as f64, off))
+            }
+            MavFrame::MAV_FRAME_GLOBAL | MavFrame::MAV_FRAME_GLOBAL_INT => {
+                let (n, e) = self.north_east(it.x, it.y);
+                let (x, off) = self.in_plane(n, e);
+                Some((x, it.z as f64 - self.alt, off))
+            }
+            _ => None,
+        }
+    }
+}
+
+/// One stored item, in MISSION_ITEM_INT form (local x, y in m × 1e4; global
+/// in degE7).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Item {
+    pub seq: u16,
+    pub frame: MavFrame,
+    pub command: MavCmd,
+    pub autocontinue: u8,
+    pub params: [f32; 4],
+    pub x: i32,
+    pub y: i32,
+    pub z: f32,
+}
+
+fn is_local(f: MavFrame) -> bool {
+    matches!(f, MavFrame::MAV_FRAME_LOCAL_NED)
+}
+
+#[allow(deprecated)]
+fn is_global(f: MavFrame) -> bool {
+    matches!(
+        f,
+        MavFrame::MAV_FRAME_GLOBAL
+            | MavFrame::MAV_FRAME_GLOBAL_INT
+            | MavFrame::MAV_FRAME_GLOBAL_RELATIVE_ALT
+            | MavFrame::MAV_FRAME_GLOBAL_RELATIVE_ALT_INT
+    )
+}
+
+/// Commands a plan may hold.
+pub fn supported(cmd: MavCmd) -> bool {
+    use MavCmd::*;
+    matches!(
+        cmd,
+        MAV_CMD_NAV_WAYPOINT
+            | MAV_CMD_NAV_LOITER_TIME
+            | MAV_CMD_NAV_LOITER_UNLIM
+            | MAV_CMD_NAV_TAKEOFF
+            | MAV_CMD_NAV_LAND
+            | MAV_CMD_NAV_RETURN_TO_LAUNCH
+            | MAV_CMD_DO_CHANGE_SPEED
+            | MAV_CMD_DO_JUMP
+    )
+}
+
+impl Item {
+    pub(super) fn from_int(m: &MISSION_ITEM_INT_DATA) -> Self {
+        Item {
+            seq: m.seq,
+            frame: m.frame,
+            command: m.command,
+            autocontinue: m.autocontinue,
+            params: [m.param1, m.param2, m.param3, m.param4],
+            x: m.x,
+            y: m.y,
+            z: m.z,
+        }
+    }
+
+    /// A legacy float item, scaled to the INT form (None if x or y do not fit).
+    pub(super) fn from_float(m: &MISSION_ITEM_DATA) -> Option<Self> {
+        let k = if is_local(m.frame) { 1e4 } else { 1e7 };
+        let (x, y) = (m.x as f64 * k, m.y as f64 * k);
+        let fits = |v: f64| v.is_finite() && v.abs() < i32::MAX as f64;
+        (fits(x) && fits(y)).then(|| Item {
+            seq: m.seq,
+            frame: m.frame,
+            command: m.command,
+            autocontinue: m.autocontinue,
+            params: [m.param1, m.param2, m.param3, m.param4],
+            x: x.round() as i32,
+            y: y.round() as i32,
+            z: m.z,
+        })
+    }
+
+    /// Validate against the plane; the error is the MISSION_ACK code that
+    /// names what is wrong.
+    pub fn check_in(&self, geo: &Geo) -> Result<(), MavMissionResult> {
+        self.check()?;
+        if self.has_position() {
+            if let Some((x, _, off)) = geo.planar(self) {
+                if x.abs() > LOCAL_RANGE {
+                    return Err(MavMissionResult::MAV_MISSION_INVALID_PARAM5_X);
+                }
+                if off.abs() > geo.plane_tolerance {
+                    // off the plane (east of it for the default heading north)
+                    return Err(MavMissionResult::MAV_MISSION_INVALID_PARAM6_Y);
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// Whether x, y are a position (not for DO_ commands, RTL, or takeoff/land
+    /// items that leave them zero meaning "here").
+    pub fn has_position(&self) -> bool {
+        match self.command {
+            MavCmd::MAV_CMD_NAV_WAYPOINT | MavCmd::MAV_CMD_NAV_LOITER_TIME | MavCmd::MAV_CMD_NAV_LOITER_UNLIM => true,
+            MavCmd::MAV_CMD_NAV_TAKEOFF | MavCmd::MAV_CMD_NAV_LAND => self.x != 0 || self.y != 0,
+            _ => false,
+        }
+    }
+
+    /// Validate the item on its own; the error is the MISSION_ACK code.
+    pub fn check(&self) -> Result<(), MavMissionResult> {
+        use MavMissionResult::*;
+        if !supported(self.command) {
+            return Err(MAV_MISSION_UNSUPPORTED);
+        }
+        let nav = !matches!(
+            self.command,
+            MavCmd::MAV_CMD_DO_CHANGE_SPEED | MavCmd::MAV_CMD_DO_JUMP | MavCmd::MAV_CMD_NAV_RETURN_TO_LAUNCH
+        );
+        if nav && !(is_local(self.frame) || is_global(self.frame)) {
+            return Err(MAV_MISSION_UNSUPPORTED_FRAME);
+        }
+        let codes = [
+            MAV_MISSION_INVALID_PARAM1,
+            MAV_MISSION_INVALID_PARAM2,
+            MAV_MISSION_INVALID_PARAM3,
+            MAV_MISSION_INVALID_PARAM4,
+        ];
+        for (p, code) in self.params.iter().zip(codes) {
+            // NaN is allowed where the spec uses it for "unchanged"; infinities never.
+            if p.is_infinite() {
+                return Err(code);
+            }
+        }
+        if !self.z.is_finite() || self.z.abs() > 100_000.0 {
+            return Err(MAV_MISSION_INVALID_PARAM7);
+        }
+        if nav && is_local(self.frame) {
+            // m × 1e4: MAVProxy's 1e7 scaling of local items lands here.
+            if (self.x as f64 * 1e-4).abs() > LOCAL_RANGE {
+                return Err(MAV_MISSION_INVALID_PARAM5_X);
+            }
+            if (self.y as f64 * 1e-4).abs() > LOCAL_RANGE {
+                return Err(MAV_MISSION_INVALID_PARAM6_Y);
+            }
+        }
+        if nav && is_global(self.frame) {
+            if self.x.unsigned_abs() > 900_000_000 {
+                return Err(MAV_MISSION_INVALID_PARAM5_X);
+            }
+            if self.y.unsigned_abs() > 1_800_000_000 {
+                return Err(MAV_MISSION_INVALID_PARAM6_Y);
+            }
+        }
+        if self.command == MavCmd::MAV_CMD_DO_JUMP && !(self.params[0].is_finite() && self.params[0] >= 0.0) {
+            return Err(MAV_MISSION_INVALID_PARAM1);
+        }
+        Ok(())
+    }
+
+    pub fn as_int(&self, target: (u8, u8)) -> MISSION_ITEM_INT_DATA {
+        MISSION_ITEM_INT_DATA {
+            param1: self.params[0],
+            param2: self.params[1],
+            param3: self.params[2],
+            param4: self.params[3],
+            x: self.x,
+            y: self.y,
+            z: self.z,
+            seq: self.seq,
+            command: self.command,
+            target_system: target.0,
+            target_component: target.1,
+            frame: self.frame,
+            current: 0,
+            autocontinue: self.autocontinue,
+            mission_type: MavMissionType::MAV_MISSION_TYPE_MISSION,
+        }
+    }
+
+    pub fn as_float(&self, target: (u8, u8)) -> MISSION_ITEM_DATA {
+        let k = if is_local(self.frame) { 1e-4 } else { 1e-7 };
+        MISSION_ITEM_DATA {
+            param1: self.params[0],
+            param2: self.params[1],
+            param3: self.params[2],
+            param4: self.params[3],
+            x: (self.x as f64 * k) as f32,
+            y: (self.y as f64 * k) as f32,
+            z: self.z,
+            seq: self.seq,
+            command: self.command,
+            target_system: target.0,
+            target_component: target.1,
+            frame: self.frame,
+            current: 0,
+            autocontinue: self.autocontinue,
+            mission_type: MavMissionType::MAV_MISSION_TYPE_MISSION,
+        }
+    }
+}

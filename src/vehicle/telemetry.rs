@@ -1,0 +1,235 @@
+//! What the vehicle tells ground stations: HEARTBEAT, the telemetry streams
+//! (intervals settable with SET_MESSAGE_INTERVAL), messages on request
+//! (REQUEST_MESSAGE), the controller's NAMED_VALUE_FLOATs, STATUSTEXT.
+
+use super::{Dest, Mode, Out, Vehicle};
+use mavlink::dialects::common::*;
+use mavlink::MessageData;
+use planar_sim::ned;
+
+/// Telemetry streams with default intervals (s); 0 = off.
+pub const STREAMS: [(u32, f64); 9] = [
+    (LOCAL_POSITION_NED_DATA::ID, 0.1),
+    (ATTITUDE_DATA::ID, 0.1),
+    (ATTITUDE_QUATERNION_DATA::ID, 0.1),
+    (POSITION_TARGET_LOCAL_NED_DATA::ID, 0.25),
+    (EXTENDED_SYS_STATE_DATA::ID, 1.0),
+    (SYS_STATUS_DATA::ID, 1.0),
+    (HOME_POSITION_DATA::ID, 2.0),
+    // the controller's values, sent as a group by `named_values`
+    (NAMED_VALUE_FLOAT_DATA::ID, 0.25),
+    (MISSION_CURRENT_DATA::ID, 1.0),
+];
+
+/// One telemetry stream and when it is next due (wall time).
+#[derive(Debug, Clone, Copy)]
+pub(super) struct Stream {
+    pub id: u32,
+    pub interval: f64,
+    pub next: f64,
+}
+
+pub(super) fn default_streams() -> Vec<Stream> {
+    STREAMS.iter().map(|&(id, interval)| Stream { id, interval, next: 0.0 }).collect()
+}
+
+/// A STATUSTEXT (cut at 50 bytes, as the field is).
+pub fn statustext(severity: MavSeverity, text: &str) -> MavMessage {
+    MavMessage::STATUSTEXT(STATUSTEXT_DATA { severity, text: text.into(), id: 0, chunk_seq: 0 })
+}
+
+impl Vehicle {
+    /// SET_MESSAGE_INTERVAL: `us` < 0 stops the stream, 0 restores its
+    /// default, > 0 sets it (at most 1 kHz). False for a message that is
+    /// not a stream.
+    pub(super) fn set_interval(&mut self, id: u32, us: f32, now: f64) -> bool {
+        let Some(s) = self.streams.iter_mut().find(|s| s.id == id) else {
+            return false;
+        };
+        let default = STREAMS.iter().find(|d| d.0 == id).map_or(1.0, |d| d.1);
+        s.interval = if us < 0.0 {
+            0.0
+        } else if us == 0.0 {
+            default
+        } else {
+            (us as f64 * 1e-6).max(0.001)
+        };
+        s.next = now;
+        true
+    }
+
+    /// The heartbeat and the streams that are due.
+    pub(super) fn telemetry(&mut self, now: f64, out: &mut Vec<Out>) {
+        if now >= self.next_heartbeat {
+            out.push(Out { dest: Dest::AllGcs, msg: self.heartbeat() });
+            self.next_heartbeat = if self.next_heartbeat == 0.0 { now + 1.0 } else { self.next_heartbeat + 1.0 };
+            if self.next_heartbeat < now {
+                self.next_heartbeat = now + 1.0;
+            }
+        }
+        for i in 0..self.streams.len() {
+            let s = self.streams[i];
+            if s.interval > 0.0 && now >= s.next {
+                if s.id == NAMED_VALUE_FLOAT_DATA::ID {
+                    out.extend(self.named_values().into_iter().map(|m| Out { dest: Dest::AllGcs, msg: m }));
+                } else if let Some(m) = self.message(s.id) {
+                    out.push(Out { dest: Dest::AllGcs, msg: m });
+                }
+                let next = s.next + s.interval;
+                self.streams[i].next = if next < now { now + s.interval } else { next };
+            }
+        }
+    }
+
+    pub fn heartbeat(&self) -> MavMessage {
+        let mut base = MavModeFlag::MAV_MODE_FLAG_CUSTOM_MODE_ENABLED;
+        if self.armed {
+            base |= MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED;
+        }
+        MavMessage::HEARTBEAT(HEARTBEAT_DATA {
+            custom_mode: self.mode.custom_mode(),
+            mavtype: MavType::MAV_TYPE_QUADROTOR,
+            autopilot: MavAutopilot::MAV_AUTOPILOT_PX4,
+            base_mode: base,
+            system_status: if self.armed { MavState::MAV_STATE_ACTIVE } else { MavState::MAV_STATE_STANDBY },
+            mavlink_version: 3,
+        })
+    }
+
+    pub(super) fn home_position(&self) -> MavMessage {
+        let g = self.geo();
+        MavMessage::HOME_POSITION(HOME_POSITION_DATA {
+            latitude: (g.lat * 1e7).round() as i32,
+            longitude: (g.lon * 1e7).round() as i32,
+            altitude: (g.alt * 1000.0).round() as i32,
+            x: self.home.x as f32,
+            z: -self.home.y as f32,
+            q: [1.0, 0.0, 0.0, 0.0],
+            ..Default::default()
+        })
+    }
+
+    pub(super) fn mission_current(&self) -> MavMessage {
+        match (&self.exec, self.mode) {
+            (Some(e), Mode::Mission) if !e.finished => {
+                self.mission.current_msg_with(MissionState::MISSION_STATE_ACTIVE)
+            }
+            _ => self.mission.current_msg(),
+        }
+    }
+
+    /// One message by id (telemetry or on request); None if the vehicle
+    /// does not have it (or not yet: no plant state).
+    pub(super) fn message(&self, id: u32) -> Option<MavMessage> {
+        let ms = (self.plant_time() * 1000.0) as u32;
+        let x = self.plant.map(|p| p.x);
+        Some(match id {
+            HEARTBEAT_DATA::ID => self.heartbeat(),
+            AUTOPILOT_VERSION_DATA::ID => MavMessage::AUTOPILOT_VERSION(AUTOPILOT_VERSION_DATA {
+                capabilities: MavProtocolCapability::MAV_PROTOCOL_CAPABILITY_MISSION_INT
+                    | MavProtocolCapability::MAV_PROTOCOL_CAPABILITY_COMMAND_INT
+                    | MavProtocolCapability::MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED
+                    | MavProtocolCapability::MAV_PROTOCOL_CAPABILITY_MAVLINK2
+                    | MavProtocolCapability::MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_C_CAST,
+                flight_sw_version: 0x0001_0000,
+                uid: 0x504c_414e_4152, // "PLANAR"
+                ..Default::default()
+            }),
+            HOME_POSITION_DATA::ID => self.home_position(),
+            LOCAL_POSITION_NED_DATA::ID => {
+                let x = x?;
+                MavMessage::LOCAL_POSITION_NED(LOCAL_POSITION_NED_DATA {
+                    time_boot_ms: ms,
+                    x: x[0] as f32,
+                    y: 0.0,
+                    z: -x[1] as f32,
+                    vx: x[3] as f32,
+                    vy: 0.0,
+                    vz: -x[4] as f32,
+                })
+            }
+            ATTITUDE_DATA::ID => {
+                let x = x?;
+                MavMessage::ATTITUDE(ATTITUDE_DATA {
+                    time_boot_ms: ms,
+                    pitch: ned::pitch_of(x[2]) as f32,
+                    pitchspeed: -x[5] as f32,
+                    ..Default::default()
+                })
+            }
+            ATTITUDE_QUATERNION_DATA::ID => {
+                let x = x?;
+                let pitch = ned::pitch_of(x[2]);
+                MavMessage::ATTITUDE_QUATERNION(ATTITUDE_QUATERNION_DATA {
+                    time_boot_ms: ms,
+                    q1: (pitch / 2.0).cos() as f32,
+                    q3: (pitch / 2.0).sin() as f32,
+                    pitchspeed: -x[5] as f32,
+                    ..Default::default()
+                })
+            }
+            POSITION_TARGET_LOCAL_NED_DATA::ID => {
+                let echo = &self.offboard_target.as_ref()?.echo;
+                MavMessage::POSITION_TARGET_LOCAL_NED(POSITION_TARGET_LOCAL_NED_DATA {
+                    time_boot_ms: ms,
+                    x: echo.x,
+                    y: echo.y,
+                    z: echo.z,
+                    vx: echo.vx,
+                    vy: echo.vy,
+                    vz: echo.vz,
+                    afx: echo.afx,
+                    afy: echo.afy,
+                    afz: echo.afz,
+                    yaw: echo.yaw,
+                    yaw_rate: echo.yaw_rate,
+                    type_mask: echo.type_mask,
+                    coordinate_frame: MavFrame::MAV_FRAME_LOCAL_NED,
+                })
+            }
+            EXTENDED_SYS_STATE_DATA::ID => {
+                let landed = match (self.armed, self.mode) {
+                    (false, _) => MavLandedState::MAV_LANDED_STATE_ON_GROUND,
+                    (true, Mode::Takeoff) => MavLandedState::MAV_LANDED_STATE_TAKEOFF,
+                    (true, Mode::Land) => MavLandedState::MAV_LANDED_STATE_LANDING,
+                    (true, _) => MavLandedState::MAV_LANDED_STATE_IN_AIR,
+                };
+                MavMessage::EXTENDED_SYS_STATE(EXTENDED_SYS_STATE_DATA {
+                    vtol_state: MavVtolState::MAV_VTOL_STATE_UNDEFINED,
+                    landed_state: landed,
+                })
+            }
+            SYS_STATUS_DATA::ID => MavMessage::SYS_STATUS(SYS_STATUS_DATA {
+                load: 0,
+                voltage_battery: u16::MAX,
+                current_battery: -1,
+                battery_remaining: -1,
+                ..Default::default()
+            }),
+            MISSION_CURRENT_DATA::ID => self.mission_current(),
+            _ => return None,
+        })
+    }
+
+    /// The controller's inner values as NAMED_VALUE_FLOATs: the two CLFs,
+    /// the attitude QP's slack, and `step_us`, the wall time of the last
+    /// control step (estimator, cascade and mode logic) as the shell timed it.
+    pub fn named_values(&self) -> Vec<MavMessage> {
+        let ms = (self.plant_time() * 1000.0) as u32;
+        [
+            ("V_pos", self.last_cmd.v_pos),
+            ("V_att", self.last_cmd.v_att),
+            ("slack", self.last_cmd.slack),
+            ("step_us", self.step_time_us),
+        ]
+        .iter()
+        .map(|(n, v)| {
+            MavMessage::NAMED_VALUE_FLOAT(NAMED_VALUE_FLOAT_DATA {
+                time_boot_ms: ms,
+                value: *v as f32,
+                name: (*n).into(),
+            })
+        })
+        .collect()
+    }
+}
