@@ -67,6 +67,76 @@ impl Tlog {
     }
 }
 
+/// Where the vehicle's outputs go: the links, each with its own sequence
+/// number, the ground-station peers numbered as the vehicle knows them, and
+/// the .tlog, which records every frame sent and received.
+struct Router {
+    links: Vec<Link>,
+    plant: usize,
+    seqs: Vec<u8>,
+    peers: HashMap<(usize, Peer), PeerId>,
+    peer_list: Vec<(usize, Peer)>,
+    tlog: Option<Tlog>,
+    sysid: u8,
+    compid: u8,
+}
+
+impl Router {
+    fn new(links: Vec<Link>, plant: usize, tlog: Option<Tlog>, sysid: u8, compid: u8) -> Self {
+        let seqs = vec![0; links.len()];
+        Self { links, plant, seqs, peers: HashMap::new(), peer_list: Vec::new(), tlog, sysid, compid }
+    }
+
+    /// The vehicle's number for a ground-station peer (new peers get the next).
+    fn peer_id(&mut self, link: usize, peer: Peer) -> PeerId {
+        let list = &mut self.peer_list;
+        *self.peers.entry((link, peer)).or_insert_with(|| {
+            list.push((link, peer));
+            list.len() - 1
+        })
+    }
+
+    fn record(&mut self, bytes: &[u8]) {
+        if let Some(t) = self.tlog.as_mut() {
+            t.record(bytes);
+        }
+    }
+
+    /// Send each output where it belongs. The plant learns where the vehicle
+    /// is from its heartbeat, so HEARTBEATs to all ground stations go to the
+    /// plant link too.
+    async fn send(&mut self, outs: impl IntoIterator<Item = Out>) {
+        for Out { dest, msg } in outs {
+            let targets: Vec<(usize, Option<Peer>)> = match dest {
+                Dest::Peer(id) => self.peer_list.get(id).map(|&(l, p)| vec![(l, Some(p))]).unwrap_or_default(),
+                Dest::AllGcs => {
+                    let mut t: Vec<(usize, Option<Peer>)> = (0..self.plant).map(|l| (l, None)).collect();
+                    if matches!(msg, MavMessage::HEARTBEAT(_)) {
+                        t.push((self.plant, None));
+                    }
+                    t
+                }
+                Dest::Plant => vec![(self.plant, None)],
+            };
+            for (l, p) in targets {
+                self.seqs[l] = self.seqs[l].wrapping_add(1);
+                let header =
+                    MavHeader { system_id: self.sysid as u32, component_id: self.compid, sequence: self.seqs[l] };
+                let bytes = encode(header, &msg);
+                self.record(&bytes);
+                self.links[l].send(p, &bytes).await;
+            }
+        }
+    }
+
+    fn flush(&mut self) -> std::io::Result<()> {
+        match self.tlog.as_mut() {
+            Some(t) => t.w.flush(),
+            None => Ok(()),
+        }
+    }
+}
+
 /// Run the daemon until `shutdown` turns true. On shutdown the plant gets a
 /// zero-thrust setpoint first, then the .tlog is flushed.
 pub async fn run(
@@ -88,7 +158,7 @@ pub async fn run(
             plant: links[plant_index].local_addr(),
         });
     }
-    let mut tlog = match &opts.tlog {
+    let tlog = match &opts.tlog {
         Some(p) => Some(Tlog {
             w: std::io::BufWriter::new(
                 std::fs::File::create(p).map_err(|e| anyhow::anyhow!("cannot create tlog {}: {e}", p.display()))?,
@@ -111,56 +181,22 @@ pub async fn run(
         vehicle.load_mission(m).map_err(|e| anyhow::anyhow!("mission: {e}"))?;
         tracing::info!("mission loaded: {} items", m.items.len());
     }
-    let header =
-        |seq: u8| MavHeader { system_id: opts.vehicle.sysid as u32, component_id: opts.vehicle.compid, sequence: seq };
-    let mut seqs = vec![0u8; links.len()];
-    let mut peers: HashMap<(usize, Peer), PeerId> = HashMap::new();
-    let mut peer_list: Vec<(usize, Peer)> = Vec::new();
+    let mut router = Router::new(links, plant_index, tlog, opts.vehicle.sysid, opts.vehicle.compid);
     let start = Instant::now();
     let mut tick = tokio::time::interval(Duration::from_millis(10));
     tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
     let mut last_plant_time: u64 = 0;
-
-    // Send one output where it belongs.
-    macro_rules! route {
-        ($outs:expr) => {
-            for Out { dest, msg } in $outs {
-                let targets: Vec<(usize, Option<Peer>)> = match dest {
-                    Dest::Peer(id) => peer_list.get(id).map(|&(l, p)| vec![(l, Some(p))]).unwrap_or_default(),
-                    Dest::AllGcs => {
-                        let mut t: Vec<(usize, Option<Peer>)> = (0..plant_index).map(|l| (l, None)).collect();
-                        // The plant learns where the vehicle is from its heartbeat.
-                        if matches!(msg, MavMessage::HEARTBEAT(_)) {
-                            t.push((plant_index, None));
-                        }
-                        t
-                    }
-                    Dest::Plant => vec![(plant_index, None)],
-                };
-                for (l, p) in targets {
-                    seqs[l] = seqs[l].wrapping_add(1);
-                    let bytes = encode(header(seqs[l]), &msg);
-                    if let Some(t) = tlog.as_mut() {
-                        t.record(&bytes);
-                    }
-                    links[l].send(p, &bytes).await;
-                }
-            }
-        };
-    }
 
     loop {
         tokio::select! {
             _ = shutdown.changed() => break,
             _ = tick.tick() => {
                 let outs = vehicle.tick(start.elapsed().as_secs_f64());
-                route!(outs);
+                router.send(outs).await;
             }
             inc = rx.recv() => {
                 let Some(inc) = inc else { break };
-                if let Some(t) = tlog.as_mut() {
-                    t.record(&inc.raw);
-                }
+                router.record(&inc.raw);
                 let now = start.elapsed().as_secs_f64();
                 let outs = if inc.link == plant_index {
                     if let MavMessage::ODOMETRY(o) = &inc.msg {
@@ -171,14 +207,10 @@ pub async fn run(
                     vehicle.set_step_time_us(t0.elapsed().as_secs_f64() * 1e6);
                     o
                 } else {
-                    let key = (inc.link, inc.peer);
-                    let id = *peers.entry(key).or_insert_with(|| {
-                        peer_list.push(key);
-                        peer_list.len() - 1
-                    });
+                    let id = router.peer_id(inc.link, inc.peer);
                     vehicle.on_gcs(id, &inc.header, &inc.msg, now)
                 };
-                route!(outs);
+                router.send(outs).await;
             }
         }
         if let (Some(path), Some(text)) = (&opts.params, vehicle.take_changed_params()) {
@@ -189,10 +221,8 @@ pub async fn run(
     }
     // Thrust to zero first.
     let zero = ned::actuator_controls(Input::ZERO, &opts.config.model, last_plant_time, false, opts.vehicle.lockstep);
-    route!([Out { dest: Dest::Plant, msg: MavMessage::HIL_ACTUATOR_CONTROLS(zero) }]);
-    if let Some(mut t) = tlog {
-        t.w.flush()?;
-    }
+    router.send([Out { dest: Dest::Plant, msg: MavMessage::HIL_ACTUATOR_CONTROLS(zero) }]).await;
+    router.flush()?;
     tracing::info!("daemon stopped: thrust zeroed, logs flushed");
     Ok(())
 }

@@ -77,12 +77,10 @@ impl GcsClient {
                         MavMessage::COMMAND_ACK(a) => h.acks.push(a),
                         MavMessage::POSITION_TARGET_LOCAL_NED(t) => h.target = Some(t),
                         MavMessage::PARAM_VALUE(p) => {
-                            let name: String = p.param_id.iter().take_while(|b| **b != 0).map(|b| *b as char).collect();
-                            h.params.insert(name, p.param_value);
+                            h.params.insert(p.param_id.to_str().unwrap_or("").to_string(), p.param_value);
                         }
                         MavMessage::STATUSTEXT(t) => {
-                            let s: String = t.text.iter().take_while(|b| **b != 0).map(|b| *b as char).collect();
-                            h.statustext.push(s);
+                            h.statustext.push(t.text.to_str().unwrap_or("").to_string());
                         }
                         _ => {}
                     }
@@ -163,13 +161,18 @@ impl GcsClient {
     /// The same, stamped with `time_boot_ms` (the vehicle's clock, as a
     /// ground station that knows it in lockstep sends it).
     pub async fn target_at(&mut self, time_boot_ms: u32, p: [f32; 2], v: Option<[f32; 2]>, a: Option<[f32; 2]>) {
-        // ignore bits: y, vy, ay, yaw, yaw rate always; v and a unless given
-        let mut mask: u16 = 2 | 16 | 128 | 1024 | 2048;
+        use PositionTargetTypemask as M;
+        // y, vy, ay, yaw, yaw rate always ignored; v and a unless given
+        let mut mask = M::POSITION_TARGET_TYPEMASK_Y_IGNORE
+            | M::POSITION_TARGET_TYPEMASK_VY_IGNORE
+            | M::POSITION_TARGET_TYPEMASK_AY_IGNORE
+            | M::POSITION_TARGET_TYPEMASK_YAW_IGNORE
+            | M::POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE;
         if v.is_none() {
-            mask |= 8 | 32;
+            mask |= M::POSITION_TARGET_TYPEMASK_VX_IGNORE | M::POSITION_TARGET_TYPEMASK_VZ_IGNORE;
         }
         if a.is_none() {
-            mask |= 64 | 256;
+            mask |= M::POSITION_TARGET_TYPEMASK_AX_IGNORE | M::POSITION_TARGET_TYPEMASK_AZ_IGNORE;
         }
         let v = v.unwrap_or([0.0; 2]);
         let a = a.unwrap_or([0.0; 2]);
@@ -181,7 +184,7 @@ impl GcsClient {
             vz: -v[1],
             afx: a[0],
             afz: -a[1],
-            type_mask: PositionTargetTypemask::from_bits_truncate(mask),
+            type_mask: mask,
             coordinate_frame: MavFrame::MAV_FRAME_LOCAL_NED,
             target_system: 1,
             target_component: 1,

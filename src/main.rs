@@ -7,6 +7,7 @@ use planar_offboard::analysis::lyapunov::{scenario_exponents_with, Method};
 use planar_offboard::config::Config;
 use planar_offboard::control::SolverKind;
 use planar_offboard::control::SwitchRule;
+use planar_offboard::sim::cli::{init_logging, parse_pair};
 use planar_offboard::sim::disturbance::{NoiseStd, Wind};
 use planar_offboard::sim::emulator::shutdown_signal;
 use planar_offboard::sim::wire::Address;
@@ -161,19 +162,6 @@ struct ExperimentArgs {
     json: bool,
 }
 
-fn parse_pair(s: &str) -> Result<[f64; 2], String> {
-    let v: Vec<&str> = s.split(',').collect();
-    if v.len() != 2 {
-        return Err(format!("expected FX,FY, got `{s}`"));
-    }
-    let a: f64 = v[0].trim().parse().map_err(|e| format!("`{}`: {e}", v[0]))?;
-    let b: f64 = v[1].trim().parse().map_err(|e| format!("`{}`: {e}", v[1]))?;
-    if !(a.is_finite() && b.is_finite()) {
-        return Err("wind must be finite".into());
-    }
-    Ok([a, b])
-}
-
 impl CommonArgs {
     fn options(&self) -> Result<Options> {
         let config = Config::load_or_default(self.config.as_deref()).context("loading the config")?;
@@ -192,10 +180,7 @@ impl CommonArgs {
 }
 
 fn main() -> Result<()> {
-    tracing_subscriber::fmt()
-        .with_env_filter(tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "info".into()))
-        .with_writer(std::io::stderr)
-        .init();
+    init_logging();
     let cli = Cli::parse();
     match cli.cmd {
         Cmd::Experiment(a) => {

@@ -94,11 +94,6 @@ fn smoothstep(tau: f64) -> [f64; 5] {
     ]
 }
 
-/// The quintic smoothstep and its derivatives 0..=4 (τ clamped to [0, 1]).
-pub fn smoothstep_public(tau: f64) -> [f64; 5] {
-    smoothstep(tau)
-}
-
 /// A rest-to-rest minimum-jerk segment.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Segment {

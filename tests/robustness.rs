@@ -7,7 +7,7 @@ use mavlink::MavHeader;
 use planar_offboard::config::Config;
 use planar_offboard::control::SolverKind;
 use planar_offboard::vehicle::{Dest, Vehicle, VehicleConfig};
-use planar_sim::wire::{decode_all, StreamDecoder};
+use planar_sim::wire::decode_all;
 use planar_sim::{ned, State};
 use proptest::prelude::*;
 
@@ -21,9 +21,12 @@ proptest! {
     #[test]
     fn codec_survives_garbage(bytes in proptest::collection::vec(any::<u8>(), 0..600)) {
         let _ = decode_all(&bytes);
-        let mut d = StreamDecoder::default();
-        for chunk in bytes.chunks(7) {
-            let _ = d.push(chunk);
+        // the serial path: the mavlink crate's stream reader, to the end
+        let mut r = mavlink::MavlinkReader::new(&bytes[..]);
+        for _ in 0..bytes.len() + 1 {
+            if let Err(mavlink::error::MessageReadError::Io(_)) = r.read_any_message::<MavMessage>() {
+                break;
+            }
         }
     }
 

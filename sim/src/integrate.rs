@@ -9,11 +9,9 @@
 use crate::model::Plant;
 use nalgebra::SVector;
 
-// Butcher tableau (Dormand & Prince 1980).
-const C2: f64 = 1.0 / 5.0;
-const C3: f64 = 3.0 / 10.0;
-const C4: f64 = 4.0 / 5.0;
-const C5: f64 = 8.0 / 9.0;
+// Butcher tableau (Dormand & Prince 1980). The nodes c (1/5, 3/10, 4/5,
+// 8/9, 1, 1) are not needed: the right-hand side is autonomous over a step
+// (input and external force held).
 const A21: f64 = 1.0 / 5.0;
 const A31: f64 = 3.0 / 40.0;
 const A32: f64 = 9.0 / 40.0;
@@ -42,9 +40,6 @@ const E4: f64 = 71.0 / 1920.0;
 const E5: f64 = -17253.0 / 339200.0;
 const E6: f64 = 22.0 / 525.0;
 const E7: f64 = -1.0 / 40.0;
-
-/// Nodes `c` of the tableau (for time-dependent right-hand sides).
-pub const NODES: [f64; 7] = [0.0, C2, C3, C4, C5, 1.0, 1.0];
 
 /// Fixed-step Dormand–Prince 5(4).
 #[derive(Debug, Clone, Copy, Default)]

@@ -5,10 +5,16 @@
 //! * [`integrate`]: Dormand–Prince 5(4), fixed step (control held over the step)
 //!   and adaptive with error control.
 //! * [`disturbance`]: wind, gusts and measurement noise, all from a seed.
+//! * [`ned`]: the one place where planar ↔ NED and the actuator
+//!   normalisation live (`docs/CONVENTIONS.md`).
+//! * [`wire`]: the MAVLink codec and the link address syntax.
 //!
-//! Everything here is pure: no sockets, no clocks. The MAVLink emulator shell
-//! lives in the binary.
+//! Those are pure: no sockets, no clocks. The I/O shell is here too, because
+//! both binaries use it: [`link`] (UDP and serial links), [`emulator`]
+//! (the pure `Emulator` and `serve`, its lockstep / real-time loop), and
+//! [`cli`] (what both command lines share).
 
+pub mod cli;
 pub mod disturbance;
 pub mod emulator;
 pub mod integrate;

@@ -2,11 +2,12 @@
 //! sending to a fixed peer) and serial. Each link forwards decoded frames to
 //! one channel and sends raw frames where it is told.
 
-use crate::wire::{decode_all, Address, StreamDecoder};
+use crate::wire::{decode_all, Address};
 use mavlink::dialects::common::MavMessage;
+use mavlink::error::MessageReadError;
 use mavlink::MavHeader;
 use std::collections::HashMap;
-use std::io::{Read, Write};
+use std::io::Write;
 use std::net::SocketAddr;
 use std::sync::{Arc, Mutex};
 use tokio::net::UdpSocket;
@@ -116,7 +117,7 @@ impl Link {
                     .timeout(std::time::Duration::from_millis(50))
                     .open()
                     .map_err(|e| anyhow::anyhow!("cannot open serial {path}: {e}"))?;
-                let mut reader = port.try_clone().map_err(|e| anyhow::anyhow!("serial {path}: {e}"))?;
+                let reader = port.try_clone().map_err(|e| anyhow::anyhow!("serial {path}: {e}"))?;
                 let mut writer = port;
                 let (tx, rx) = std::sync::mpsc::channel::<Vec<u8>>();
                 std::thread::spawn(move || {
@@ -127,22 +128,22 @@ impl Link {
                     }
                 });
                 std::thread::spawn(move || {
-                    let mut dec = StreamDecoder::default();
-                    let mut buf = [0u8; 1024];
+                    // The crate's reader keeps a partial frame across the
+                    // port's read timeouts and skips bytes that are not one.
+                    let mut reader = mavlink::MavlinkReader::new(reader);
                     loop {
-                        match reader.read(&mut buf) {
-                            Ok(0) => continue,
-                            Ok(n) => {
-                                for (header, msg) in dec.push(&buf[..n]) {
-                                    let raw = crate::wire::encode(header, &msg);
-                                    let inc = Incoming { link: index, peer: Peer::Serial, header, msg, raw };
-                                    if incoming.blocking_send(inc).is_err() {
-                                        return;
-                                    }
+                        match reader.read_any_message::<MavMessage>() {
+                            Ok((header, msg)) => {
+                                let raw = crate::wire::encode(header, &msg);
+                                let inc = Incoming { link: index, peer: Peer::Serial, header, msg, raw };
+                                if incoming.blocking_send(inc).is_err() {
+                                    return;
                                 }
                             }
-                            Err(e) if e.kind() == std::io::ErrorKind::TimedOut => continue,
-                            Err(_) => std::thread::sleep(std::time::Duration::from_millis(20)),
+                            Err(MessageReadError::Io(e)) if e.kind() == std::io::ErrorKind::TimedOut => continue,
+                            Err(MessageReadError::Io(_)) => std::thread::sleep(std::time::Duration::from_millis(20)),
+                            // A bad CRC or an unknown message: skipped.
+                            Err(_) => continue,
                         }
                     }
                 });

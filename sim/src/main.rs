@@ -3,6 +3,7 @@
 
 use anyhow::{Context, Result};
 use clap::Parser;
+use planar_sim::cli::{init_logging, parse_pair};
 use planar_sim::disturbance::{NoiseStd, Wind};
 use planar_sim::emulator::{serve, shutdown_signal, EmulatorConfig, Pacing, Record};
 use planar_sim::wire::Address;
@@ -39,10 +40,10 @@ struct Cli {
     #[arg(long, default_value_t = 0.0, allow_hyphen_values = true)]
     theta0: f64,
     /// Constant wind force FX,FY (N).
-    #[arg(long, value_parser = pair, allow_hyphen_values = true)]
+    #[arg(long, value_parser = parse_pair, allow_hyphen_values = true)]
     wind: Option<[f64; 2]>,
     /// Periodic gust along the wind: AMPLITUDE,PERIOD (N, s).
-    #[arg(long, value_parser = pair)]
+    #[arg(long, value_parser = parse_pair)]
     gust: Option<[f64; 2]>,
     /// Gaussian noise on the reported state: S or P,THETA,V,OMEGA std devs.
     #[arg(long, value_parser = NoiseStd::parse)]
@@ -57,15 +58,6 @@ struct Cli {
     log_csv: Option<PathBuf>,
 }
 
-fn pair(s: &str) -> Result<[f64; 2], String> {
-    let v: Vec<f64> =
-        s.split(',').map(|p| p.trim().parse::<f64>().map_err(|e| format!("`{s}`: {e}"))).collect::<Result<_, _>>()?;
-    match v.as_slice() {
-        [a, b] if a.is_finite() && b.is_finite() => Ok([*a, *b]),
-        _ => Err(format!("expected two finite numbers A,B, got `{s}`")),
-    }
-}
-
 #[derive(serde::Deserialize, Default)]
 #[serde(default)]
 struct ConfigFile {
@@ -74,10 +66,7 @@ struct ConfigFile {
 
 #[tokio::main]
 async fn main() -> Result<()> {
-    tracing_subscriber::fmt()
-        .with_env_filter(tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "info".into()))
-        .with_writer(std::io::stderr)
-        .init();
+    init_logging();
     let cli = Cli::parse();
     anyhow::ensure!(cli.rate.is_finite() && cli.rate >= 1.0 && cli.rate <= 2000.0, "--rate must be in [1, 2000] Hz");
     anyhow::ensure!(cli.speed.is_finite() && cli.speed >= 0.0, "--speed must be >= 0");

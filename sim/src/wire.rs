@@ -29,52 +29,9 @@ pub fn decode_all(buf: &[u8]) -> Vec<(MavHeader, MavMessage)> {
     out
 }
 
-/// Incremental decoder for byte streams (serial): feed bytes, get frames.
-#[derive(Default)]
-pub struct StreamDecoder {
-    buf: Vec<u8>,
-}
-
-impl StreamDecoder {
-    pub fn push(&mut self, bytes: &[u8]) -> Vec<(MavHeader, MavMessage)> {
-        self.buf.extend_from_slice(bytes);
-        let mut out = Vec::new();
-        loop {
-            // Find the next start-of-frame.
-            let Some(start) = self.buf.iter().position(|&b| b == 0xFD || b == 0xFE) else {
-                self.buf.clear();
-                break;
-            };
-            self.buf.drain(..start);
-            if self.buf.len() < 3 {
-                break;
-            }
-            let len = self.buf[1] as usize;
-            let total = if self.buf[0] == 0xFD {
-                let signed = self.buf.get(2).is_some_and(|f| f & 1 != 0);
-                12 + len + if signed { 13 } else { 0 }
-            } else {
-                8 + len
-            };
-            if self.buf.len() < total {
-                break;
-            }
-            let frame: Vec<u8> = self.buf[..total].to_vec();
-            let mut got = decode_all(&frame);
-            if got.is_empty() {
-                // Not a valid frame here: skip the magic byte and resync.
-                self.buf.drain(..1);
-            } else {
-                out.append(&mut got);
-                self.buf.drain(..total);
-            }
-        }
-        if self.buf.len() > 4096 {
-            self.buf.clear();
-        }
-        out
-    }
-}
+// Byte streams (serial) are read with the mavlink crate's own
+// `MavlinkReader`, which keeps a partial frame across reads and read
+// timeouts and resynchronises after garbage (tested below); see `link.rs`.
 
 /// Where a link goes.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -139,11 +96,45 @@ mod tests {
         assert_eq!(got.len(), 2);
         assert_eq!(got[0].0, h);
         assert_eq!(got[0].1, msg);
-        let mut dec = StreamDecoder::default();
-        let bytes = encode(h, &msg);
-        let (a, b) = bytes.split_at(5);
-        assert!(dec.push(a).is_empty());
-        assert_eq!(dec.push(b).len(), 1);
+    }
+
+    /// A serial port: bytes in chunks, a read timeout between them.
+    struct Trickle(std::collections::VecDeque<Vec<u8>>, bool);
+
+    impl std::io::Read for Trickle {
+        fn read(&mut self, buf: &mut [u8]) -> std::io::Result<usize> {
+            self.1 = !self.1;
+            if self.1 {
+                return Err(std::io::ErrorKind::TimedOut.into());
+            }
+            let Some(c) = self.0.pop_front() else { return Err(std::io::ErrorKind::UnexpectedEof.into()) };
+            buf[..c.len()].copy_from_slice(&c);
+            Ok(c.len())
+        }
+    }
+
+    #[test]
+    fn the_stream_reader_keeps_a_frame_across_read_timeouts_and_skips_garbage() {
+        let h = MavHeader { system_id: 1, component_id: 1, sequence: 3 };
+        let msg = MavMessage::HEARTBEAT(HEARTBEAT_DATA::default());
+        let mut bytes = vec![0xFD, 0x09, 0x00, 0x55];
+        bytes.extend(encode(h, &msg));
+        // a false start whose length runs over the next two frames
+        bytes.extend([0xFE, 0x22, 0x00]);
+        bytes.extend(encode(h, &msg));
+        bytes.extend(encode(h, &msg));
+        bytes.extend([0u8; 64]);
+        let chunks = bytes.chunks(5).map(|c| c.to_vec()).collect();
+        let mut r = mavlink::MavlinkReader::new(Trickle(chunks, false));
+        let mut got = Vec::new();
+        for _ in 0..200 {
+            match r.read_any_message::<MavMessage>() {
+                Ok(m) => got.push(m),
+                Err(mavlink::error::MessageReadError::Io(e)) if e.kind() == std::io::ErrorKind::UnexpectedEof => break,
+                Err(_) => continue,
+            }
+        }
+        assert_eq!(got, vec![(h, msg.clone()), (h, msg.clone()), (h, msg)]);
     }
 
     #[test]

@@ -370,9 +370,6 @@ impl Cascade {
     }
 }
 
-/// θ̇ and θ̈ of the thrust direction θ = atan2(T_x, T_y) from T and its first
-/// two time derivatives (differential flatness: T = m a_ref + [0, m g] − d̂,
-/// Ṫ = m j_ref, T̈ = m s_ref).
 /// The thrust polygon in force coordinates f = T − [0, mg]: thrust vectors T
 /// with T_y ≥ thrust_y_min, |T_x| ≤ T_y tan(tilt_max), and |T| ≤ thrust_fraction·F_max
 /// (the arc replaced by two chords, so the polygon lies inside the disc).
@@ -386,6 +383,9 @@ pub fn thrust_polygon(cfg: &ControllerConfig, thrust_max: f64, mg: f64) -> Polyg
     Polygon::from_vertices(&v)
 }
 
+/// θ̇ and θ̈ of the thrust direction θ = atan2(T_x, T_y) from T and its first
+/// two time derivatives (differential flatness: T = m a_ref + [0, m g] − d̂,
+/// Ṫ = m j_ref, T̈ = m s_ref).
 pub fn flat_attitude_rates(t: Vector2<f64>, td: Vector2<f64>, tdd: Vector2<f64>) -> (f64, f64) {
     let d = t.norm_squared();
     if d < 1e-12 {

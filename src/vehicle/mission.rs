@@ -219,7 +219,6 @@ impl MissionProtocol {
         enum Next {
             Ignore,
             Deny,
-            Rerequest(u16, bool),
             Fail(MavMissionResult),
             Done,
             Request(u16, bool),
@@ -230,7 +229,7 @@ impl MissionProtocol {
                     Next::Deny
                 } else if seq != items.len() as u16 {
                     // duplicate or out of order: drop it, ask again for the one expected
-                    Next::Rerequest(items.len() as u16, *legacy)
+                    Next::Request(items.len() as u16, *legacy)
                 } else {
                     *legacy = legacy_item;
                     match item.map(|it| it.check_in(&geo).map(|_| it)) {
@@ -254,7 +253,7 @@ impl MissionProtocol {
         match next {
             Next::Ignore => vec![],
             Next::Deny => vec![ack(peer, MavMissionResult::MAV_MISSION_DENIED)],
-            Next::Rerequest(n, l) | Next::Request(n, l) => vec![request(peer, n, l)],
+            Next::Request(n, l) => vec![request(peer, n, l)],
             Next::Fail(code) => {
                 self.state = State::Idle;
                 vec![ack(peer, code)]

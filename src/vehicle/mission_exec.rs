@@ -53,10 +53,6 @@ impl Executor {
         Self { idx: first as usize, jumps: vec![None; plan_len], ..Default::default() }
     }
 
-    pub fn index(&self) -> usize {
-        self.idx
-    }
-
     /// One step on plant time `t` with the vehicle at `pos` moving at `vel`.
     /// `settled`: the reference has come to rest at the commanded goal (paths are
     /// rest to rest, so an item counts as reached only then, with the vehicle
@@ -207,18 +203,24 @@ mod tests {
     /// Drive the executor with a vehicle that is always exactly at the goal
     /// it was last sent to (an ideal follower), collecting actions.
     fn run(plan: &[Item], steps: usize) -> Vec<Action> {
+        run_timed(plan, steps).into_iter().map(|(_, a)| a).collect()
+    }
+
+    /// The same, each action with the plant time it was taken at.
+    fn run_timed(plan: &[Item], steps: usize) -> Vec<(f64, Action)> {
         let geo = Geo::default();
         let mut e = Executor::start(plan.len(), 0);
         let mut pos = Vector2::new(0.0, 0.0);
         let mut all = Vec::new();
         for k in 0..steps {
-            let acts = e.step(plan, &geo, Vector2::zeros(), pos, Vector2::zeros(), true, k as f64 * 0.1);
+            let t = k as f64 * 0.1;
+            let acts = e.step(plan, &geo, Vector2::zeros(), pos, Vector2::zeros(), true, t);
             for a in &acts {
                 if let Action::GoTo { goal, .. } = a {
                     pos = *goal;
                 }
             }
-            all.extend(acts);
+            all.extend(acts.into_iter().map(|a| (t, a)));
             if e.finished {
                 break;
             }
@@ -238,13 +240,21 @@ mod tests {
             it(2, MavCmd::MAV_CMD_DO_JUMP, 0.0, 0.0, 0.0, 2.0), // back to 0, twice
             it(3, MavCmd::MAV_CMD_NAV_WAYPOINT, 3.0, 5.0, 0.0, 0.0),
         ];
-        let a = run(&plan, 500);
+        let timed = run_timed(&plan, 500);
+        let a: Vec<Action> = timed.iter().map(|(_, a)| a.clone()).collect();
         assert_eq!(reached(&a), vec![0, 1, 0, 1, 0, 1, 3]);
         assert_eq!(a.last(), Some(&Action::Finished));
-        // the loiter held about 1 s (10 steps of 0.1 s) each time
-        let first_loiter = a.iter().position(|x| *x == Action::Reached(1)).unwrap();
-        let next_current = a[first_loiter..].iter().position(|x| matches!(x, Action::Current(2))).unwrap();
-        assert!(next_current > 0);
+        // each pass: the loiter holds its 1 s, then the jump goes back to item 0
+        // (twice), the third time on to item 3
+        let loiters: Vec<usize> = (0..a.len()).filter(|&i| a[i] == Action::Reached(1)).collect();
+        assert_eq!(loiters.len(), 3);
+        for (pass, &i) in loiters.iter().enumerate() {
+            let j = i + a[i..].iter().position(|x| *x == Action::Current(2)).unwrap();
+            let held = timed[j].0 - timed[i].0;
+            assert!((held - 1.0).abs() < 0.15, "pass {pass}: loiter held {held} s");
+            let after = if pass < 2 { Action::Current(0) } else { Action::Current(3) };
+            assert_eq!(a[j + 1], after, "pass {pass}: after the jump item");
+        }
     }
 
     #[test]

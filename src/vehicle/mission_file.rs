@@ -91,8 +91,12 @@ pub fn parse_plan(text: &str) -> Result<MissionFile, FileError> {
     let list =
         mission.get("items").and_then(|i| i.as_array()).ok_or(FileError::Format(".plan: no `mission.items`".into()))?;
     let mut items = Vec::new();
+    // QGC names items by `doJumpId` (1 for the first item: its home is 0),
+    // and a DO_JUMP's param1 in a .plan is such an id, not a sequence number.
+    let mut jump_ids = Vec::new();
     for (k, it) in list.iter().enumerate() {
         let err = |msg: &str| FileError::Item { item: k, msg: msg.into() };
+        jump_ids.push(it.get("doJumpId").and_then(|j| j.as_i64()).unwrap_or(k as i64 + 1));
         if it.get("type").and_then(|t| t.as_str()) != Some("SimpleItem") {
             return Err(err("only SimpleItem is supported (complex items: survey, structure scan, …)"));
         }
@@ -120,6 +124,16 @@ pub fn parse_plan(text: &str) -> Result<MissionFile, FileError> {
             y,
             z: pf(6) as f32,
         });
+    }
+    for (k, it) in items.iter_mut().enumerate() {
+        if it.command == MavCmd::MAV_CMD_DO_JUMP {
+            let id = it.params[0];
+            let seq = jump_ids
+                .iter()
+                .position(|&j| j as f32 == id)
+                .ok_or_else(|| FileError::Item { item: k, msg: format!("DO_JUMP to doJumpId {id}: no item has it") })?;
+            it.params[0] = seq as f32;
+        }
     }
     Ok(MissionFile { items, home })
 }
@@ -191,6 +205,23 @@ mod tests {
         let g = check(&f, &Geo::default()).unwrap();
         let (x, alt, off) = g.planar(&f.items[1]).unwrap();
         assert!((x - 10.0).abs() < 0.05 && (alt - 5.0).abs() < 1e-6 && off.abs() < 1e-6, "{x} {alt} {off}");
+        // DO_JUMP's param1 is a doJumpId (QGC renumbers them from 1 when it
+        // saves), converted to the sequence number of the item that has it
+        let jump = r#"{"mission":{"items":[
+            {"type":"SimpleItem","command":22,"frame":3,"doJumpId":11,"params":[0,0,0,null,47.0,8.0,5]},
+            {"type":"SimpleItem","command":16,"frame":3,"doJumpId":12,"params":[0,0,0,null,47.00009,8.0,5]},
+            {"type":"SimpleItem","command":177,"frame":2,"doJumpId":13,"params":[12,3,0,0,0,0,0]}]}}"#;
+        let f = parse(jump).unwrap();
+        assert_eq!(
+            (f.items[2].command, f.items[2].params[0], f.items[2].params[1]),
+            (MavCmd::MAV_CMD_DO_JUMP, 1.0, 3.0)
+        );
+        let dangling = jump.replace("[12,3,", "[14,3,");
+        assert!(matches!(parse(&dangling).unwrap_err(), FileError::Item { item: 2, .. }));
+        // without doJumpIds, QGC's numbering (item k has k + 1)
+        let plain =
+            jump.replace(r#""doJumpId":11,"#, "").replace(r#""doJumpId":12,"#, "").replace(r#""doJumpId":13,"#, "");
+        assert_eq!(parse(&plain.replace("[12,3,", "[2,3,")).unwrap().items[2].params[0], 1.0);
         let bad = r#"{"mission":{"items":[{"type":"ComplexItem"}]}}"#;
         assert!(matches!(parse(bad).unwrap_err(), FileError::Item { item: 0, .. }));
     }

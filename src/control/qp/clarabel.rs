@@ -362,10 +362,6 @@ pub struct ClarabelPosition {
 }
 
 impl PositionSolver for ClarabelPosition {
-    fn name(&self) -> &'static str {
-        "clarabel"
-    }
-
     fn solve(&mut self, qp: &PositionQp) -> Result<Vector2<f64>, QpError> {
         if qp.n_rows == 0 {
             return Ok(qp.f_ff);
@@ -388,10 +384,6 @@ pub struct ClarabelAttitude {
 }
 
 impl AttitudeSolver for ClarabelAttitude {
-    fn name(&self) -> &'static str {
-        "clarabel"
-    }
-
     fn solve(&mut self, qp: &AttitudeQp) -> Result<AttitudeSolution, QpError> {
         // Variables (F, M, δ). Rows: the CLF row [0, a, −1] ≤ b, then the
         // polygon sides [α, β, 0] ≤ γ.

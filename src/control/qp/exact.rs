@@ -22,10 +22,6 @@ pub struct ExactAttitude;
 const FEAS_TOL: f64 = 1e-10;
 
 impl PositionSolver for ExactPosition {
-    fn name(&self) -> &'static str {
-        "exact"
-    }
-
     fn solve(&mut self, qp: &PositionQp) -> Result<Vector2<f64>, QpError> {
         solve_position(qp)
     }
@@ -84,10 +80,6 @@ pub fn solve_position(qp: &PositionQp) -> Result<Vector2<f64>, QpError> {
 }
 
 impl AttitudeSolver for ExactAttitude {
-    fn name(&self) -> &'static str {
-        "exact"
-    }
-
     fn solve(&mut self, qp: &AttitudeQp) -> Result<AttitudeSolution, QpError> {
         Ok(solve_attitude(qp))
     }

@@ -324,13 +324,11 @@ impl AttitudeQp {
 
 /// A solver of the position QP.
 pub trait PositionSolver: Send {
-    fn name(&self) -> &'static str;
     fn solve(&mut self, qp: &PositionQp) -> Result<Vector2<f64>, QpError>;
 }
 
 /// A solver of the orientation QP.
 pub trait AttitudeSolver: Send {
-    fn name(&self) -> &'static str;
     fn solve(&mut self, qp: &AttitudeQp) -> Result<AttitudeSolution, QpError>;
 }
 

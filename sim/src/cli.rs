@@ -1,0 +1,38 @@
+//! What both binaries' command lines share: number-pair arguments and the
+//! log set-up.
+
+use std::io::IsTerminal;
+
+/// `A,B` as two finite numbers (`--wind FX,FY`, `--gust AMPLITUDE,PERIOD`).
+pub fn parse_pair(s: &str) -> Result<[f64; 2], String> {
+    let v: Vec<f64> =
+        s.split(',').map(|p| p.trim().parse::<f64>().map_err(|e| format!("`{s}`: {e}"))).collect::<Result<_, _>>()?;
+    match v.as_slice() {
+        [a, b] if a.is_finite() && b.is_finite() => Ok([*a, *b]),
+        _ => Err(format!("expected two finite numbers A,B, got `{s}`")),
+    }
+}
+
+/// Log to stderr at `RUST_LOG` (default `info`), in colour only when stderr
+/// is a terminal (no ANSI codes in files and pipes).
+pub fn init_logging() {
+    tracing_subscriber::fmt()
+        .with_env_filter(tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "info".into()))
+        .with_writer(std::io::stderr)
+        .with_ansi(std::io::stderr().is_terminal())
+        .init();
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn pairs() {
+        assert_eq!(parse_pair("1,-2.5"), Ok([1.0, -2.5]));
+        assert_eq!(parse_pair(" 3 , 4 "), Ok([3.0, 4.0]));
+        for bad in ["1", "1,2,3", "a,1", "inf,0", "1,nan"] {
+            assert!(parse_pair(bad).is_err(), "{bad}");
+        }
+    }
+}
