@@ -7,6 +7,7 @@ use crate::daemon::{run, DaemonOptions, Ready};
 use crate::gcs::GcsClient;
 use crate::reference::{Circle, RefPoint, Reference};
 use mavlink::dialects::common::*;
+use mavlink::MessageData;
 use nalgebra::Vector2;
 use planar_sim::emulator::{serve, EmulatorConfig, Pacing, Record};
 use planar_sim::wire::Address;
@@ -249,7 +250,7 @@ async fn fly_mission(
             h.heartbeat.as_ref().is_some_and(|hb| !hb.base_mode.contains(MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED))
         })
         .await;
-    let reached = gcs.snapshot().count.get(&46).copied().unwrap_or(0);
+    let reached = gcs.snapshot().count.get(&MISSION_ITEM_REACHED_DATA::ID).copied().unwrap_or(0);
     progress(1.0, &format!("{reached}/{items} items reached"));
     Ok((reached, landed))
 }
@@ -263,6 +264,24 @@ fn mission_report(
     wall: f64,
     tlog: &Path,
 ) -> anyhow::Result<DemoReport> {
+    let mut r = flight_report(opts, records, "demo: mission flight (lockstep over UDP)", None, landed, wall, tlog)?;
+    r.mission_items_reached = Some((reached, expected));
+    r.passed = landed && reached >= expected;
+    Ok(r)
+}
+
+/// What every demo flight reports: `flight.csv`, `flight.png` (the path
+/// flown, over `reference` if given), the input extremes and the times; the
+/// tracking figures are NaN and `passed` false until the caller sets them.
+fn flight_report(
+    opts: &DemoOptions,
+    records: &[Record],
+    title: &str,
+    reference: Option<Series>,
+    landed: bool,
+    wall: f64,
+    tlog: &Path,
+) -> anyhow::Result<DemoReport> {
     anyhow::ensure!(!records.is_empty(), "the plant recorded nothing");
     let csv = write_csv(&opts.out, records)?;
     let png = opts.out.join("flight.png");
@@ -271,8 +290,8 @@ fn mission_report(
         color: RGBColor(31, 119, 180),
         points: records.iter().map(|r| (r.x[0], r.x[1])).collect(),
     };
-    plot_panels(&png, "demo: mission flight (lockstep over UDP)", "x (m)", &[("y (m)", false, vec![path])], true)
-        .map_err(|e| anyhow::anyhow!("plot: {e}"))?;
+    let series: Vec<Series> = reference.into_iter().chain([path]).collect();
+    plot_panels(&png, title, "x (m)", &[("y (m)", false, series)], true).map_err(|e| anyhow::anyhow!("plot: {e}"))?;
     let (fmin, fmax, mmax) = input_extremes(records);
     Ok(DemoReport {
         rms_tracking_error_m: f64::NAN,
@@ -283,8 +302,8 @@ fn mission_report(
         plant_time_s: records.last().map(|r| r.t).unwrap_or(0.0),
         wall_time_s: wall,
         landed_and_disarmed: landed,
-        mission_items_reached: Some((reached, expected)),
-        passed: landed && reached >= expected,
+        mission_items_reached: None,
+        passed: false,
         files: [tlog.to_path_buf(), csv, png].iter().map(|p| p.display().to_string()).collect(),
     })
 }
@@ -328,13 +347,6 @@ fn report(
     anyhow::ensure!(!errs.is_empty(), "the flight never completed lap 1");
     let rms = (errs.iter().map(|e| e * e).sum::<f64>() / errs.len() as f64).sqrt();
     let max = errs.iter().cloned().fold(0.0, f64::max);
-    let csv = write_csv(&opts.out, records)?;
-    let png = opts.out.join("flight.png");
-    let path = Series {
-        label: "flown",
-        color: RGBColor(31, 119, 180),
-        points: records.iter().map(|r| (r.x[0], r.x[1])).collect(),
-    };
     let refp = Series {
         label: "circle reference",
         color: RGBColor(0, 0, 0),
@@ -343,27 +355,10 @@ fn report(
             .map(|p| (p.x, p.y))
             .collect(),
     };
-    plot_panels(
-        &png,
-        "demo: takeoff, three laps of the circle, landing (lockstep over UDP)",
-        "x (m)",
-        &[("y (m)", false, vec![refp, path])],
-        true,
-    )
-    .map_err(|e| anyhow::anyhow!("plot: {e}"))?;
-    let (fmin, fmax, mmax) = input_extremes(records);
-    let passed = rms <= opts.rms_tolerance && landed;
-    Ok(DemoReport {
-        rms_tracking_error_m: rms,
-        max_tracking_error_m: max,
-        thrust_min_n: fmin,
-        thrust_max_n: fmax,
-        torque_max_abs_nm: mmax,
-        plant_time_s: records.last().map(|r| r.t).unwrap_or(0.0),
-        wall_time_s: wall,
-        landed_and_disarmed: landed,
-        mission_items_reached: None,
-        passed,
-        files: [tlog.to_path_buf(), csv, png].iter().map(|p| p.display().to_string()).collect(),
-    })
+    let title = "demo: takeoff, three laps of the circle, landing (lockstep over UDP)";
+    let mut r = flight_report(opts, records, title, Some(refp), landed, wall, tlog)?;
+    r.rms_tracking_error_m = rms;
+    r.max_tracking_error_m = max;
+    r.passed = rms <= opts.rms_tolerance && landed;
+    Ok(r)
 }

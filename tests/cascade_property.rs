@@ -26,7 +26,7 @@ proptest! {
 
     #[test]
     fn any_finite_state_gives_a_command_within_the_limits(
-        p in wide(3), v in wide(2), th in -3.14..3.14f64, om in -30.0..30.0f64,
+        p in wide(3), v in wide(2), th in -std::f64::consts::PI..std::f64::consts::PI, om in -30.0..30.0f64,
         d in v2(5.0), rp in wide(3), rv in v2(20.0), ra in v2(12.0), rj in v2(10.0), rs in v2(10.0),
         clarabel in proptest::bool::weighted(0.1), rotors in any::<bool>(),
     ) {

@@ -1,6 +1,7 @@
-//! Generated documentation is current: `docs/PARAMETERS.md`'s tables are
-//! made from the settings table (`config::table::markdown`). Regenerate with
-//! `PLANAR_UPDATE_DOCS=1 cargo test --test docs`.
+//! Documentation that must follow the code: `docs/PARAMETERS.md`'s tables
+//! are made from the settings table (`config::table::markdown`; regenerate
+//! with `PLANAR_UPDATE_DOCS=1 cargo test --test docs`), and
+//! `docs/ARCHITECTURE.md` names every source file of both crates.
 
 use planar_offboard::config::table;
 
@@ -27,4 +28,36 @@ fn parameters_md_is_generated_from_the_table() {
             );
         }
     }
+}
+
+fn sources(dir: &std::path::Path, out: &mut Vec<std::path::PathBuf>) {
+    for e in std::fs::read_dir(dir).unwrap() {
+        let p = e.unwrap().path();
+        if p.is_dir() {
+            sources(&p, out);
+        } else if p.extension().is_some_and(|x| x == "rs") {
+            out.push(p);
+        }
+    }
+}
+
+#[test]
+fn architecture_md_names_every_source_file() {
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
+    let doc = std::fs::read_to_string(root.join("docs/ARCHITECTURE.md")).unwrap();
+    let mut files = Vec::new();
+    sources(&root.join("src"), &mut files);
+    sources(&root.join("sim/src"), &mut files);
+    assert!(files.len() > 30);
+    let missing: Vec<String> = files
+        .iter()
+        .filter_map(|f| {
+            let name = f.file_name().unwrap().to_string_lossy().to_string();
+            // a mod.rs is named by its folder (`config/`, or `qp/mod.rs`)
+            let dir = f.parent().unwrap().file_name().unwrap().to_string_lossy().to_string();
+            let found = if name == "mod.rs" { doc.contains(&format!("{dir}/")) } else { doc.contains(&name) };
+            (!found).then(|| f.strip_prefix(root).unwrap().display().to_string())
+        })
+        .collect();
+    assert!(missing.is_empty(), "docs/ARCHITECTURE.md does not name: {missing:?}");
 }

@@ -50,30 +50,19 @@ pub fn metric_rows(m: &Metrics) -> Vec<(&'static str, String, &'static str)> {
         ("QP fallbacks", m.qp_fallbacks.to_string(), "steps"),
         ("tilt/floor limited", m.tilt_limited_steps.to_string(), "steps"),
     ];
-    if let Some(v) = m.rms_tracking_error_m {
-        rows.push(("RMS tracking error after lap 1", f(v), "m"));
-    }
-    if let Some(v) = m.max_tracking_error_m {
-        rows.push(("max tracking error after lap 1", f(v), "m"));
-    }
-    if let Some(v) = m.torque_pp_last_lap_nm {
-        rows.push(("torque p-p, last lap", f(v), "N·m"));
-    }
-    if let Some(v) = m.convergence_rate_per_s {
-        rows.push(("distance decay rate of the two runs", f(v), "1/s"));
-    }
-    if let Some(v) = m.second_run_final_error_m {
-        rows.push(("second run final error", f(v), "m"));
-    }
-    if let Some(v) = m.second_run_settle_time_0p1m_s {
-        rows.push(("second run within 0.1 m after", f(v), "s"));
-    }
-    if let Some(v) = m.second_run_max_abs_theta_rad {
-        rows.push(("second run max |theta|", f(v), "rad"));
-    }
-    if let Some(v) = m.second_run_tilt_limited_steps {
-        rows.push(("second run steps at a thrust limit", v.to_string(), ""));
-    }
+    // the scenario's own rows, where it has them
+    let optional: [(&'static str, Option<String>, &'static str); 9] = [
+        ("RMS tracking error after lap 1", m.rms_tracking_error_m.map(f), "m"),
+        ("max tracking error after lap 1", m.max_tracking_error_m.map(f), "m"),
+        ("torque p-p, last lap", m.torque_pp_last_lap_nm.map(f), "N·m"),
+        ("distance decay rate of the two runs", m.convergence_rate_per_s.map(f), "1/s"),
+        ("second run final error", m.second_run_final_error_m.map(f), "m"),
+        ("second run within 0.1 m after", m.second_run_settle_time_0p1m_s.map(f), "s"),
+        ("second run max |theta|", m.second_run_max_abs_theta_rad.map(f), "rad"),
+        ("second run steps at a thrust limit", m.second_run_tilt_limited_steps.map(|v| v.to_string()), ""),
+        ("second run QP fallbacks", m.second_run_qp_fallbacks.map(|v| v.to_string()), ""),
+    ];
+    rows.extend(optional.into_iter().filter_map(|(name, v, unit)| v.map(|v| (name, v, unit))));
     rows
 }
 
@@ -107,6 +96,14 @@ pub struct Series<'a> {
     pub points: Vec<(f64, f64)>,
 }
 
+type Line<'a> = (&'a str, RGBColor, Vec<(f64, f64)>);
+
+/// A panel of a quantity and what it follows (reference, command).
+fn followed<'a>(axis: &'a str, a: Line<'a>, b: Line<'a>) -> (&'a str, bool, Vec<Series<'a>>) {
+    let s = |(label, color, points): Line<'a>| Series { label, color, points };
+    (axis, false, vec![s(a), s(b)])
+}
+
 fn bounds(series: &[Series], log_y: bool) -> (f64, f64, f64, f64) {
     let mut b = (f64::INFINITY, f64::NEG_INFINITY, f64::INFINITY, f64::NEG_INFINITY);
     for s in series {
@@ -134,6 +131,35 @@ fn bounds(series: &[Series], log_y: bool) -> (f64, f64, f64, f64) {
         b.3 += pad;
     }
     b
+}
+
+/// The series as lines with a legend, the points `keep` keeps (a log axis
+/// cannot show y ≤ 0).
+fn draw_lines<'a, DB, X, Y>(
+    chart: &mut ChartContext<'a, DB, Cartesian2d<X, Y>>,
+    series: &[Series],
+    keep: impl Fn(&(f64, f64)) -> bool,
+) -> PlotResult<()>
+where
+    DB: DrawingBackend + 'a,
+    DB::ErrorType: 'static,
+    X: Ranged<ValueType = f64>,
+    Y: Ranged<ValueType = f64>,
+{
+    for s in series {
+        let c = s.color;
+        chart
+            .draw_series(LineSeries::new(s.points.iter().cloned().filter(|p| keep(p)), c.stroke_width(2)))?
+            .label(s.label)
+            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(2)));
+    }
+    chart
+        .configure_series_labels()
+        .background_style(WHITE.mix(0.8))
+        .border_style(BLACK)
+        .label_font(("sans-serif", 14))
+        .draw()?;
+    Ok(())
 }
 
 /// Draw panels stacked vertically (each with its own y axis) into one PNG.
@@ -172,20 +198,7 @@ pub fn plot_panels(
                 .y_label_formatter(&|v| format!("{v:.0e}"))
                 .label_style(("sans-serif", 14))
                 .draw()?;
-            for s in series {
-                let pts: Vec<(f64, f64)> = s.points.iter().cloned().filter(|p| p.1 > 0.0 && p.1.is_finite()).collect();
-                let c = s.color;
-                chart
-                    .draw_series(LineSeries::new(pts, c.stroke_width(2)))?
-                    .label(s.label)
-                    .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(2)));
-            }
-            chart
-                .configure_series_labels()
-                .background_style(WHITE.mix(0.8))
-                .border_style(BLACK)
-                .label_font(("sans-serif", 14))
-                .draw()?;
+            draw_lines(&mut chart, series, |p| p.1 > 0.0 && p.1.is_finite())?;
         } else {
             let mut chart = b.build_cartesian_2d(x0..x1, y0..y1)?;
             chart
@@ -194,22 +207,7 @@ pub fn plot_panels(
                 .y_desc(*ylabel)
                 .label_style(("sans-serif", 14))
                 .draw()?;
-            for s in series {
-                let c = s.color;
-                chart
-                    .draw_series(LineSeries::new(
-                        s.points.iter().cloned().filter(|p| p.1.is_finite()),
-                        c.stroke_width(2),
-                    ))?
-                    .label(s.label)
-                    .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(2)));
-            }
-            chart
-                .configure_series_labels()
-                .background_style(WHITE.mix(0.8))
-                .border_style(BLACK)
-                .label_font(("sans-serif", 14))
-                .draw()?;
+            draw_lines(&mut chart, series, |p| p.1.is_finite())?;
         }
     }
     root.present()?;
@@ -262,29 +260,12 @@ pub fn write_all(outcome: &Outcome, dir: &Path) -> PlotResult<Vec<PathBuf>> {
         &format!("{scen}: states ({})", r0.label),
         "t (s)",
         &[
-            (
-                "x (m)",
-                false,
-                vec![
-                    Series { label: "x", color: BLUE_, points: col(r0, |s| s.x[0]) },
-                    Series { label: "x_ref", color: BLACK, points: col(r0, |s| s.reference.p.x) },
-                ],
-            ),
-            (
-                "y (m)",
-                false,
-                vec![
-                    Series { label: "y", color: BLUE_, points: col(r0, |s| s.x[1]) },
-                    Series { label: "y_ref", color: BLACK, points: col(r0, |s| s.reference.p.y) },
-                ],
-            ),
-            (
+            followed("x (m)", ("x", BLUE_, col(r0, |s| s.x[0])), ("x_ref", BLACK, col(r0, |s| s.reference.p.x))),
+            followed("y (m)", ("y", BLUE_, col(r0, |s| s.x[1])), ("y_ref", BLACK, col(r0, |s| s.reference.p.y))),
+            followed(
                 "theta (rad)",
-                false,
-                vec![
-                    Series { label: "theta", color: BLUE_, points: col(r0, |s| s.x[2]) },
-                    Series { label: "theta_c", color: RED_, points: col(r0, |s| s.cmd.attitude_c.theta) },
-                ],
+                ("theta", BLUE_, col(r0, |s| s.x[2])),
+                ("theta_c", RED_, col(r0, |s| s.cmd.attitude_c.theta)),
             ),
         ],
         false,
@@ -297,13 +278,10 @@ pub fn write_all(outcome: &Outcome, dir: &Path) -> PlotResult<Vec<PathBuf>> {
         &format!("{scen}: inputs ({})", r0.label),
         "t (s)",
         &[
-            (
+            followed(
                 "F (N)",
-                false,
-                vec![
-                    Series { label: "F", color: BLUE_, points: col(r0, |s| s.cmd.input.thrust) },
-                    Series { label: "F_c", color: RED_, points: col(r0, |s| s.cmd.thrust_c) },
-                ],
+                ("F", BLUE_, col(r0, |s| s.cmd.input.thrust)),
+                ("F_c", RED_, col(r0, |s| s.cmd.thrust_c)),
             ),
             ("M (N·m)", false, vec![Series { label: "M", color: GREEN_, points: col(r0, |s| s.cmd.input.torque) }]),
         ],

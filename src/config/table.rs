@@ -9,6 +9,9 @@
 //! MAVLink name, in table order, are the `param_index` order, so new rows
 //! are appended), and `docs/PARAMETERS.md` ([`markdown`], with a test that
 //! the committed file is current).
+//!
+//! Longer than 500 lines because it is the table: one row per setting
+//! (about 45), kept in one place on purpose.
 
 use super::{Config, ConfigError};
 use std::fmt::Write;
@@ -550,7 +553,7 @@ mod tests {
         names.dedup();
         assert_eq!(names.len(), n);
         for s in SETTINGS {
-            assert!(s.param.map_or(true, |p| p.len() <= 16), "{}", s.key);
+            assert!(s.param.is_none_or(|p| p.len() <= 16), "{}", s.key);
             s.check(s.get(&d)).unwrap_or_else(|e| panic!("default of {}: {e}", s.key));
         }
         // The MAVLink rows come first (param_index order), then the TOML-only ones.

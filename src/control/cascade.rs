@@ -4,6 +4,10 @@
 //! [`Cascade::compute`] is a pure function of (state estimate, disturbance
 //! estimate, reference) apart from solver caches: all memory lives in the
 //! estimator ([`super::estimator`]). Allocation-free with the exact solvers.
+//!
+//! About 400 lines of code and 130 of unit tests: the cascade is one
+//! computation (its levels share the thrust vector, the pieces and the
+//! fallbacks), so it stays in one file.
 
 use super::clf::{AttitudeCommand, OrientationClf, PositionClf};
 use super::qp::clarabel::{ClarabelAttitude, ClarabelPosition};

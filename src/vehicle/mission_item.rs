@@ -96,6 +96,29 @@ impl Geo {
     }
 }
 
+/// MISSION_ITEM_INT and MISSION_ITEM have the same fields but for x and y.
+macro_rules! item_message {
+    ($ty:ident, $it:expr, $target:expr, $x:expr, $y:expr) => {
+        $ty {
+            param1: $it.params[0],
+            param2: $it.params[1],
+            param3: $it.params[2],
+            param4: $it.params[3],
+            x: $x,
+            y: $y,
+            z: $it.z,
+            seq: $it.seq,
+            command: $it.command,
+            target_system: $target.0,
+            target_component: $target.1,
+            frame: $it.frame,
+            current: 0,
+            autocontinue: $it.autocontinue,
+            mission_type: MavMissionType::MAV_MISSION_TYPE_MISSION,
+        }
+    };
+}
+
 /// One stored item, in MISSION_ITEM_INT form (local x, y in m × 1e4; global
 /// in degE7).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -252,43 +275,12 @@ impl Item {
     }
 
     pub fn as_int(&self, target: (u8, u8)) -> MISSION_ITEM_INT_DATA {
-        MISSION_ITEM_INT_DATA {
-            param1: self.params[0],
-            param2: self.params[1],
-            param3: self.params[2],
-            param4: self.params[3],
-            x: self.x,
-            y: self.y,
-            z: self.z,
-            seq: self.seq,
-            command: self.command,
-            target_system: target.0,
-            target_component: target.1,
-            frame: self.frame,
-            current: 0,
-            autocontinue: self.autocontinue,
-            mission_type: MavMissionType::MAV_MISSION_TYPE_MISSION,
-        }
+        item_message!(MISSION_ITEM_INT_DATA, self, target, self.x, self.y)
     }
 
+    /// The legacy float form: local x, y in m, global in degrees.
     pub fn as_float(&self, target: (u8, u8)) -> MISSION_ITEM_DATA {
         let k = if is_local(self.frame) { 1e-4 } else { 1e-7 };
-        MISSION_ITEM_DATA {
-            param1: self.params[0],
-            param2: self.params[1],
-            param3: self.params[2],
-            param4: self.params[3],
-            x: (self.x as f64 * k) as f32,
-            y: (self.y as f64 * k) as f32,
-            z: self.z,
-            seq: self.seq,
-            command: self.command,
-            target_system: target.0,
-            target_component: target.1,
-            frame: self.frame,
-            current: 0,
-            autocontinue: self.autocontinue,
-            mission_type: MavMissionType::MAV_MISSION_TYPE_MISSION,
-        }
+        item_message!(MISSION_ITEM_DATA, self, target, (self.x as f64 * k) as f32, (self.y as f64 * k) as f32)
     }
 }

@@ -1,4 +1,5 @@
 //! Unit tests of the vehicle state machine (no sockets: events in, frames out).
+//! Over 500 lines: one scenario per test, sharing the helpers at the top.
 
 use super::params;
 use super::*;
@@ -135,8 +136,7 @@ fn unknown_commands_are_unsupported_and_intervals_change_rates() {
     state(&mut v, State::zeros(), 10_000, 0.0);
     let count = |v: &mut Vehicle, from: f64| -> usize {
         (0..100)
-            .map(|k| v.tick(from + 0.01 * k as f64))
-            .flatten()
+            .flat_map(|k| v.tick(from + 0.01 * k as f64))
             .filter(|o| matches!(o.msg, MavMessage::LOCAL_POSITION_NED(_)))
             .count()
     };
