@@ -179,6 +179,13 @@ impl CommonArgs {
     }
 }
 
+/// One thread for the daemon's tasks: a plant state and its setpoint then
+/// never cross threads (a wake-up across threads costs more than the whole
+/// control step), and lockstep runs as fast as the link allows.
+fn runtime() -> std::io::Result<tokio::runtime::Runtime> {
+    tokio::runtime::Builder::new_current_thread().enable_all().build()
+}
+
 fn main() -> Result<()> {
     init_logging();
     let cli = Cli::parse();
@@ -209,6 +216,8 @@ fn main() -> Result<()> {
                 solver: a.solver,
                 plant: a.plant,
                 tlog: a.tlog,
+                params: a.params,
+                mission: a.mission.as_deref().map(load_mission_file).transpose()?,
                 ..Default::default()
             };
             if !a.gcs.is_empty() {
@@ -219,7 +228,7 @@ fn main() -> Result<()> {
                 opts.config.vehicle.offboard_loss_timeout = t;
                 opts.config.validate().context("--offboard-loss-timeout")?;
             }
-            let rt = tokio::runtime::Runtime::new()?;
+            let rt = runtime()?;
             rt.block_on(async move {
                 let (stop, stop_rx) = tokio::sync::watch::channel(false);
                 tracing::info!("planar-offboard run: gcs {:?}, plant {:?}", opts.gcs, opts.plant);
@@ -253,7 +262,7 @@ fn main() -> Result<()> {
                     .expect("template")
                     .progress_chars("=> "),
             );
-            let rt = tokio::runtime::Runtime::new()?;
+            let rt = runtime()?;
             let report = rt.block_on(planar_offboard::demo::demo(opts, |f, what| {
                 bar.set_position((f * 1000.0) as u64);
                 bar.set_message(what.to_string());

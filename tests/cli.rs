@@ -43,3 +43,132 @@ fn a_bad_config_is_refused_naming_the_field() {
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("controller.k1"), "{}", String::from_utf8_lossy(&out.stderr));
 }
+
+/// `planar-offboard run` as a user starts it, spoken to over UDP.
+mod run {
+    use mavlink::dialects::common::*;
+    use mavlink::MavHeader;
+    use planar_sim::wire::{decode_all, encode};
+    use std::net::UdpSocket;
+    use std::process::{Child, Command};
+    use std::time::{Duration, Instant};
+
+    struct Daemon(Child);
+
+    impl Drop for Daemon {
+        fn drop(&mut self) {
+            let _ = self.0.kill();
+            let _ = self.0.wait();
+        }
+    }
+
+    fn free_port() -> u16 {
+        UdpSocket::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port()
+    }
+
+    fn start(extra: &[&str]) -> (Daemon, UdpSocket, std::net::SocketAddr) {
+        let (gcs, plant) = (free_port(), free_port());
+        let mut args = vec![
+            "run".to_string(),
+            "--gcs".into(),
+            format!("udpin:127.0.0.1:{gcs}"),
+            "--plant".into(),
+            format!("udpout:127.0.0.1:{plant}"),
+        ];
+        args.extend(extra.iter().map(|s| s.to_string()));
+        let child = Command::new(env!("CARGO_BIN_EXE_planar-offboard"))
+            .args(&args)
+            .current_dir(env!("CARGO_MANIFEST_DIR"))
+            .env("RUST_LOG", "warn")
+            .spawn()
+            .unwrap();
+        let sock = UdpSocket::bind("127.0.0.1:0").unwrap();
+        sock.set_read_timeout(Some(Duration::from_millis(100))).unwrap();
+        (Daemon(child), sock, format!("127.0.0.1:{gcs}").parse().unwrap())
+    }
+
+    /// Send `msg` (again every 0.5 s) until a reply `pick` accepts arrives.
+    fn ask<T>(
+        sock: &UdpSocket,
+        to: std::net::SocketAddr,
+        msg: &MavMessage,
+        pick: impl Fn(&MavMessage) -> Option<T>,
+    ) -> T {
+        let h = MavHeader { system_id: 255, component_id: 190, sequence: 0 };
+        let deadline = Instant::now() + Duration::from_secs(10);
+        let mut buf = [0u8; 4096];
+        let mut sent = Instant::now() - Duration::from_secs(1);
+        while Instant::now() < deadline {
+            if sent.elapsed() > Duration::from_millis(500) {
+                sock.send_to(&encode(h, msg), to).unwrap();
+                sent = Instant::now();
+            }
+            if let Ok((n, _)) = sock.recv_from(&mut buf) {
+                if let Some(t) = decode_all(&buf[..n]).iter().find_map(|(_, m)| pick(m)) {
+                    return t;
+                }
+            }
+        }
+        panic!("no answer to {msg:?}");
+    }
+
+    fn mission_count(sock: &UdpSocket, to: std::net::SocketAddr) -> u16 {
+        let req = MavMessage::MISSION_REQUEST_LIST(MISSION_REQUEST_LIST_DATA {
+            target_system: 1,
+            target_component: 1,
+            mission_type: MavMissionType::MAV_MISSION_TYPE_MISSION,
+        });
+        ask(sock, to, &req, |m| match m {
+            MavMessage::MISSION_COUNT(c) => Some(c.count),
+            _ => None,
+        })
+    }
+
+    fn param(sock: &UdpSocket, to: std::net::SocketAddr, set: Option<f32>) -> f32 {
+        let msg = match set {
+            Some(v) => MavMessage::PARAM_SET(PARAM_SET_DATA {
+                param_value: v,
+                target_system: 1,
+                target_component: 1,
+                param_id: "CLF_K1".into(),
+                param_type: MavParamType::MAV_PARAM_TYPE_REAL32,
+            }),
+            None => MavMessage::PARAM_REQUEST_READ(PARAM_REQUEST_READ_DATA {
+                param_index: -1,
+                target_system: 1,
+                target_component: 1,
+                param_id: "CLF_K1".into(),
+            }),
+        };
+        ask(sock, to, &msg, |m| match m {
+            MavMessage::PARAM_VALUE(p) if p.param_id.to_str() == Ok("CLF_K1") => Some(p.param_value),
+            _ => None,
+        })
+    }
+
+    #[test]
+    fn run_loads_its_mission_and_keeps_its_parameters() {
+        let dir = tempfile::tempdir().unwrap();
+        let params = dir.path().join("params.txt");
+        let p = params.to_str().unwrap();
+        {
+            let (_d, sock, to) = start(&["--mission", "examples/square.waypoints", "--params", p]);
+            let items = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/examples/square.waypoints"))
+                .unwrap()
+                .lines()
+                .skip(1)
+                .filter(|l| !l.trim().is_empty())
+                .count();
+            assert_eq!(mission_count(&sock, to) as usize, items, "run --mission loads the plan");
+            assert_eq!(param(&sock, to, Some(9.0)), 9.0);
+            let deadline = Instant::now() + Duration::from_secs(5);
+            while !std::fs::read_to_string(&params).is_ok_and(|t| t.contains("CLF_K1 = 9")) {
+                assert!(Instant::now() < deadline, "run --params saves a change");
+                std::thread::sleep(Duration::from_millis(20));
+            }
+        }
+        let (_d, sock, to) = start(&["--params", p]);
+        assert_eq!(param(&sock, to, None), 9.0, "and loads it at the next start");
+        assert_eq!(mission_count(&sock, to), 0, "no --mission: no plan");
+    }
+}
