@@ -144,13 +144,16 @@ pub async fn run(
     mut shutdown: watch::Receiver<bool>,
     ready: Option<oneshot::Sender<Ready>>,
 ) -> anyhow::Result<()> {
+    // Plant states have their own channel and are served first: a busy
+    // ground station never delays a setpoint.
     let (tx, mut rx) = mpsc::channel::<Incoming>(4096);
+    let (ptx, mut prx) = mpsc::channel::<Incoming>(64);
     let mut links = Vec::new();
     for (i, a) in opts.gcs.iter().enumerate() {
         links.push(Link::open(i, a, tx.clone()).await?);
     }
     let plant_index = links.len();
-    links.push(Link::open(plant_index, &opts.plant, tx.clone()).await?);
+    links.push(Link::open_polling(plant_index, &opts.plant, ptx, planar_sim::link::PLANT_LINK_POLL).await?);
     drop(tx);
     if let Some(r) = ready {
         let _ = r.send(Ready {
@@ -189,7 +192,19 @@ pub async fn run(
 
     loop {
         tokio::select! {
+            biased;
             _ = shutdown.changed() => break,
+            inc = prx.recv() => {
+                let Some(inc) = inc else { break };
+                router.record(&inc.raw);
+                if let MavMessage::ODOMETRY(o) = &inc.msg {
+                    last_plant_time = o.time_usec;
+                }
+                let t0 = Instant::now();
+                let outs = vehicle.on_plant(&inc.msg, start.elapsed().as_secs_f64());
+                vehicle.set_step_time_us(t0.elapsed().as_secs_f64() * 1e6);
+                router.send(outs).await;
+            }
             _ = tick.tick() => {
                 let outs = vehicle.tick(start.elapsed().as_secs_f64());
                 router.send(outs).await;
@@ -197,19 +212,8 @@ pub async fn run(
             inc = rx.recv() => {
                 let Some(inc) = inc else { break };
                 router.record(&inc.raw);
-                let now = start.elapsed().as_secs_f64();
-                let outs = if inc.link == plant_index {
-                    if let MavMessage::ODOMETRY(o) = &inc.msg {
-                        last_plant_time = o.time_usec;
-                    }
-                    let t0 = Instant::now();
-                    let o = vehicle.on_plant(&inc.msg, now);
-                    vehicle.set_step_time_us(t0.elapsed().as_secs_f64() * 1e6);
-                    o
-                } else {
-                    let id = router.peer_id(inc.link, inc.peer);
-                    vehicle.on_gcs(id, &inc.header, &inc.msg, now)
-                };
+                let id = router.peer_id(inc.link, inc.peer);
+                let outs = vehicle.on_gcs(id, &inc.header, &inc.msg, start.elapsed().as_secs_f64());
                 router.send(outs).await;
             }
         }

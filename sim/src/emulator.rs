@@ -197,7 +197,12 @@ pub async fn serve(
     ready: Option<tokio::sync::oneshot::Sender<Option<std::net::SocketAddr>>>,
 ) -> anyhow::Result<()> {
     let (tx, mut rx) = mpsc::channel::<Incoming>(1024);
-    let link = Link::open(0, &address, tx).await?;
+    // In lockstep the answer to each state comes within microseconds: poll for it.
+    let poll = match pacing {
+        Pacing::Lockstep { .. } => crate::link::PLANT_LINK_POLL,
+        Pacing::RealTime => Duration::ZERO,
+    };
+    let link = Link::open_polling(0, &address, tx, poll).await?;
     if let Some(r) = ready {
         let _ = r.send(link.local_addr());
     }
@@ -222,6 +227,14 @@ pub async fn serve(
     let dt = emu.cfg.dt;
     let mut tick = tokio::time::interval(Duration::from_secs_f64(dt));
     tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
+    // Lockstep: the state is sent again when no answer came for this long,
+    // so that a late-starting controller still gets one. One timer, re-armed
+    // per step: a new tokio interval per step would complete its first tick
+    // only at the timer wheel's next millisecond, and that would pace the
+    // whole loop at about 1 ms a step.
+    let resend_every = Duration::from_millis(100);
+    let resend = tokio::time::sleep(resend_every);
+    tokio::pin!(resend);
     loop {
         if *shutdown.borrow() {
             return Ok(());
@@ -238,12 +251,12 @@ pub async fn serve(
                 // Wait for the answer to this state; resend the state every
                 // 100 ms so that a late-starting controller still gets one.
                 let want = emu.time_usec;
-                let mut resend = tokio::time::interval(Duration::from_millis(100));
-                resend.tick().await;
+                resend.as_mut().reset(tokio::time::Instant::now() + resend_every);
                 loop {
                     tokio::select! {
                         _ = shutdown.changed() => return Ok(()),
-                        _ = resend.tick() => {
+                        _ = &mut resend => {
+                            resend.as_mut().reset(tokio::time::Instant::now() + resend_every);
                             link.send(None, &send(&state)).await;
                             if Instant::now() >= next_heartbeat {
                                 link.send(None, &send(&heartbeat)).await;

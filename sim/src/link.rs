@@ -47,9 +47,63 @@ pub struct Link {
     kind: Kind,
 }
 
+/// How long a UDP link keeps polling its socket after a datagram before it
+/// sleeps in the kernel again. A lockstep peer answers within microseconds,
+/// and waking a sleeping core costs tens of them on a virtual machine (the
+/// two processes of a lockstep pair on two cores ran at 65x real time
+/// instead of 600x): polling keeps the core awake for the answer. Between
+/// polls the thread yields its core to any other runnable process, so
+/// polling costs CPU only when nothing else wants it, and at a 100 Hz real
+/// time rate it is 2% of a core.
+pub const PLANT_LINK_POLL: std::time::Duration = std::time::Duration::from_micros(200);
+
+/// Receive one datagram; after a datagram keep polling for `poll` before
+/// waiting on the socket (see [`PLANT_LINK_POLL`]).
+async fn recv_polling(
+    sock: &UdpSocket,
+    buf: &mut [u8],
+    poll: std::time::Duration,
+    last: &mut std::time::Instant,
+) -> std::io::Result<(usize, SocketAddr)> {
+    if poll.is_zero() {
+        // A link that does not poll (a ground station's) lets the others
+        // run between its datagrams: a burst from it never holds a plant
+        // state back for more than one datagram.
+        tokio::task::yield_now().await;
+    }
+    loop {
+        match sock.try_recv_from(buf) {
+            Ok(r) => {
+                *last = std::time::Instant::now();
+                return Ok(r);
+            }
+            Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => {
+                if last.elapsed() < poll {
+                    std::thread::yield_now();
+                    tokio::task::yield_now().await;
+                } else {
+                    sock.readable().await?;
+                }
+            }
+            Err(e) => return Err(e),
+        }
+    }
+}
+
 impl Link {
     /// Open `address` and start forwarding its frames into `incoming`.
     pub async fn open(index: usize, address: &Address, incoming: mpsc::Sender<Incoming>) -> anyhow::Result<Link> {
+        Self::open_polling(index, address, incoming, std::time::Duration::ZERO).await
+    }
+
+    /// [`Link::open`], a UDP link polling for `poll` after each datagram
+    /// (the plant link: [`PLANT_LINK_POLL`]).
+    pub async fn open_polling(
+        index: usize,
+        address: &Address,
+        incoming: mpsc::Sender<Incoming>,
+        poll: std::time::Duration,
+    ) -> anyhow::Result<Link> {
         let kind = match address {
             Address::UdpIn(hp) => {
                 let sock =
@@ -58,8 +112,9 @@ impl Link {
                 let (s, p) = (sock.clone(), peers.clone());
                 tokio::spawn(async move {
                     let mut buf = vec![0u8; 65536];
+                    let mut last = std::time::Instant::now();
                     loop {
-                        let Ok((n, from)) = s.recv_from(&mut buf).await else { continue };
+                        let Ok((n, from)) = recv_polling(&s, &mut buf, poll, &mut last).await else { continue };
                         {
                             let mut p = p.lock().expect("peer table");
                             if !p.contains_key(&from) && p.len() >= MAX_PEERS {
@@ -92,16 +147,16 @@ impl Link {
                 let s = sock.clone();
                 tokio::spawn(async move {
                     let mut buf = vec![0u8; 65536];
+                    let mut last = std::time::Instant::now();
                     loop {
                         // Errors (e.g. ICMP port unreachable before the peer is up) are retried.
-                        let n = match s.recv(&mut buf).await {
-                            Ok(n) => n,
+                        let (n, from) = match recv_polling(&s, &mut buf, poll, &mut last).await {
+                            Ok((n, a)) => (n, Peer::Udp(a)),
                             Err(_) => {
                                 tokio::time::sleep(std::time::Duration::from_millis(5)).await;
                                 continue;
                             }
                         };
-                        let from = s.peer_addr().map(Peer::Udp).unwrap_or(Peer::Serial);
                         for (header, msg) in decode_all(&buf[..n]) {
                             let inc = Incoming { link: index, peer: from, header, msg, raw: buf[..n].to_vec() };
                             if incoming.send(inc).await.is_err() {

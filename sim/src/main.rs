@@ -64,7 +64,9 @@ struct ConfigFile {
     model: PlanarParams,
 }
 
-#[tokio::main]
+// One thread: lockstep waits on the link, and a wake-up across threads costs
+// more than a plant step.
+#[tokio::main(flavor = "current_thread")]
 async fn main() -> Result<()> {
     init_logging();
     let cli = Cli::parse();

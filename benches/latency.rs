@@ -1,0 +1,218 @@
+//! Daemon latency over loopback UDP, beside its baseline:
+//! `cargo bench --bench latency [-- --samples N --flood RATE]`.
+//!
+//! 1. Baseline: a bare rust-mavlink UDP echo (decode the ODOMETRY, answer a
+//!    HIL_ACTUATOR_CONTROLS) in a thread of this process, polling its
+//!    socket: one loopback round trip plus the codec, the least any plant
+//!    link can cost. The client polls too, so that no measurement includes
+//!    the wake-up of a sleeping core (tens of µs on this VM).
+//! 2. The daemon (`planar-offboard run`, the release binary, its own
+//!    process): plant state in → HIL_ACTUATOR_CONTROLS out, timed from the
+//!    send of each ODOMETRY to the receipt of the setpoint that echoes its
+//!    `time_usec`. The vehicle is disarmed (the control step runs all the
+//!    same: the estimator and the cascade run on every state).
+//! 3. The same while a ground station floods the daemon's GCS port with
+//!    valid messages (HEARTBEAT and SET_POSITION_TARGET_LOCAL_NED, `--flood`
+//!    per second, default 10,000).
+//!
+//! Prints median, p90, p99 and max of each (µs), and the ratios the issue
+//! asks about. Timings belong here, never in tests.
+
+use mavlink::dialects::common::*;
+use mavlink::MavHeader;
+use planar_sim::ned;
+use planar_sim::wire::{decode_all, encode};
+use planar_sim::State;
+use std::net::UdpSocket;
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+fn hdr(seq: u8) -> MavHeader {
+    MavHeader { system_id: 1, component_id: 160, sequence: seq }
+}
+
+fn odometry(t_usec: u64) -> Vec<u8> {
+    let x = State::new(0.0, 0.0, 0.0, 0.0, 0.0, 0.0);
+    encode(hdr(t_usec as u8), &MavMessage::ODOMETRY(ned::odometry(&x, t_usec)))
+}
+
+/// Send states to `to` from `sock`, one at a time, and time each answer.
+fn measure(sock: &UdpSocket, to: std::net::SocketAddr, samples: usize, t0_usec: u64) -> Vec<f64> {
+    let mut buf = [0u8; 2048];
+    let mut out = Vec::with_capacity(samples);
+    let mut t_usec = t0_usec;
+    let warmup = samples / 10;
+    for i in 0..samples + warmup {
+        t_usec += 10_000;
+        let frame = odometry(t_usec);
+        let start = Instant::now();
+        sock.send_to(&frame, to).expect("send");
+        let mut resend = start + Duration::from_millis(200);
+        'wait: loop {
+            // Polled, not blocking: a sleeping core's wake-up is not the link's latency.
+            let Ok((n, _)) = sock.recv_from(&mut buf) else {
+                if Instant::now() > resend {
+                    // a lost datagram: send the state again
+                    sock.send_to(&frame, to).expect("send");
+                    resend = Instant::now() + Duration::from_millis(200);
+                }
+                std::hint::spin_loop();
+                continue;
+            };
+            for (_, msg) in decode_all(&buf[..n]) {
+                if let MavMessage::HIL_ACTUATOR_CONTROLS(c) = msg {
+                    if c.time_usec == t_usec {
+                        break 'wait;
+                    }
+                }
+            }
+        }
+        if i >= warmup {
+            out.push(start.elapsed().as_secs_f64() * 1e6);
+        }
+    }
+    out
+}
+
+/// The echo, until `stop` is set (a spinning thread left behind would take
+/// a core from the daemon).
+fn echo_server(stop: std::sync::Arc<std::sync::atomic::AtomicBool>) -> std::net::SocketAddr {
+    let sock = UdpSocket::bind("127.0.0.1:0").unwrap();
+    sock.set_nonblocking(true).unwrap();
+    let addr = sock.local_addr().unwrap();
+    // polls its socket, as the client does: the least a round trip costs
+    std::thread::spawn(move || {
+        let mut buf = [0u8; 2048];
+        let p = planar_sim::PlanarParams::default();
+        let mut seq = 0u8;
+        while !stop.load(std::sync::atomic::Ordering::Relaxed) {
+            let Ok((n, from)) = sock.recv_from(&mut buf) else {
+                std::hint::spin_loop();
+                continue;
+            };
+            for (_, msg) in decode_all(&buf[..n]) {
+                if let MavMessage::ODOMETRY(o) = msg {
+                    seq = seq.wrapping_add(1);
+                    let c = ned::actuator_controls(planar_sim::Input::ZERO, &p, o.time_usec, false, true);
+                    let _ = sock.send_to(&encode(hdr(seq), &MavMessage::HIL_ACTUATOR_CONTROLS(c)), from);
+                }
+            }
+        }
+    });
+    addr
+}
+
+struct Daemon(Child);
+
+impl Drop for Daemon {
+    fn drop(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}
+
+fn stats(name: &str, v: &mut [f64]) -> (f64, f64) {
+    v.sort_by(|a, b| a.total_cmp(b));
+    let q = |p: f64| v[((v.len() - 1) as f64 * p).round() as usize];
+    println!("{name:<42} {:>9.1} {:>9.1} {:>9.1} {:>9.1} {:>8}", q(0.5), q(0.9), q(0.99), v[v.len() - 1], v.len());
+    (q(0.5), q(0.99))
+}
+
+fn arg(name: &str, default: f64) -> f64 {
+    let args: Vec<String> = std::env::args().collect();
+    args.iter().position(|a| a == name).and_then(|i| args.get(i + 1)).and_then(|v| v.parse().ok()).unwrap_or(default)
+}
+
+fn main() {
+    // `cargo bench` passes --bench; nothing else of libtest applies here.
+    let samples = arg("--samples", 20_000.0) as usize;
+    let flood_rate = arg("--flood", 10_000.0);
+    let client = UdpSocket::bind("127.0.0.1:0").unwrap();
+    client.set_nonblocking(true).unwrap();
+
+    // 1. the bare echo
+    let echo_stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let echo = echo_server(echo_stop.clone());
+    let mut base = measure(&client, echo, samples, 0);
+    echo_stop.store(true, std::sync::atomic::Ordering::Relaxed);
+
+    // 2. the daemon, as its own process, its plant link pointed at us
+    let plant = client.local_addr().unwrap();
+    let gcs_sock = UdpSocket::bind("127.0.0.1:0").unwrap();
+    let gcs_port = {
+        let s = UdpSocket::bind("127.0.0.1:0").unwrap();
+        s.local_addr().unwrap().port()
+    };
+    let bin = env!("CARGO_BIN_EXE_planar-offboard");
+    let _daemon = Daemon(
+        Command::new(bin)
+            .args(["run", "--gcs", &format!("udpin:127.0.0.1:{gcs_port}"), "--plant", &format!("udpout:{plant}")])
+            .env("RUST_LOG", "warn")
+            .stdout(Stdio::null())
+            .spawn()
+            .expect("start planar-offboard"),
+    );
+    // The daemon's plant link is a udpout: its address is learnt from its first datagram.
+    let mut buf = [0u8; 2048];
+    let daemon_addr = loop {
+        if let Ok((_, from)) = client.recv_from(&mut buf) {
+            break from;
+        }
+    };
+    let mut quiet = measure(&client, daemon_addr, samples, 1_000_000);
+
+    // 3. the same under a ground-station flood
+    let gcs_to: std::net::SocketAddr = format!("127.0.0.1:{gcs_port}").parse().unwrap();
+    let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let flood = {
+        let stop = stop.clone();
+        std::thread::spawn(move || {
+            // bursts every millisecond, sleeping between them (a spinning
+            // flooder would take the daemon's core on this 2-core machine)
+            let per_ms = (flood_rate / 1000.0).max(1.0) as u64;
+            let hb = MavMessage::HEARTBEAT(HEARTBEAT_DATA {
+                mavtype: MavType::MAV_TYPE_GCS,
+                autopilot: MavAutopilot::MAV_AUTOPILOT_INVALID,
+                ..Default::default()
+            });
+            let sp = MavMessage::SET_POSITION_TARGET_LOCAL_NED(SET_POSITION_TARGET_LOCAL_NED_DATA {
+                x: 1.0,
+                z: -2.0,
+                type_mask: PositionTargetTypemask::from_bits_truncate(2552),
+                target_system: 1,
+                target_component: 1,
+                coordinate_frame: MavFrame::MAV_FRAME_LOCAL_NED,
+                ..Default::default()
+            });
+            let h = MavHeader { system_id: 255, component_id: 190, sequence: 0 };
+            let (a, b) = (encode(h, &hb), encode(h, &sp));
+            let start = Instant::now();
+            let mut k = 0u64;
+            while !stop.load(std::sync::atomic::Ordering::Relaxed) {
+                let due = (k as f64 / flood_rate * 1e6) as u64;
+                let now = start.elapsed().as_micros() as u64;
+                if now >= due {
+                    for _ in 0..per_ms {
+                        let _ = gcs_sock.send_to(if k % 10 == 0 { &a } else { &b }, gcs_to);
+                        k += 1;
+                    }
+                } else {
+                    std::thread::sleep(Duration::from_micros(due - now));
+                }
+            }
+            k as f64 / start.elapsed().as_secs_f64()
+        })
+    };
+    std::thread::sleep(Duration::from_millis(300));
+    let mut flooded = measure(&client, daemon_addr, samples, 100_000_000);
+    stop.store(true, std::sync::atomic::Ordering::Relaxed);
+    let rate = flood.join().unwrap();
+
+    println!("latency over loopback UDP (µs), state in → setpoint out, {samples} samples each");
+    println!("{:<42} {:>9} {:>9} {:>9} {:>9} {:>8}", "", "median", "p90", "p99", "max", "n");
+    let (b50, b99) = stats("bare rust-mavlink echo (baseline)", &mut base);
+    let (q50, q99) = stats("planar-offboard run", &mut quiet);
+    let (f50, f99) = stats(&format!("planar-offboard run, GCS flood {rate:.0}/s"), &mut flooded);
+    println!("median vs baseline: {:.2}x quiet, {:.2}x flooded (target ≤ 2x)", q50 / b50, f50 / b50);
+    println!("p99: {q99:.1} µs quiet, {f99:.1} µs flooded (target ≤ 100 µs); baseline p99 {b99:.1} µs");
+}
