@@ -80,7 +80,7 @@ pub async fn demo(opts: DemoOptions, mut progress: impl FnMut(f64, &str)) -> any
     std::fs::create_dir_all(&opts.out)?;
     let wall0 = std::time::Instant::now();
     let (stop, stop_rx) = watch::channel(false);
-    let (rec_tx, mut rec_rx) = mpsc::unbounded_channel::<Record>();
+    let (rec_tx, rec_rx) = mpsc::unbounded_channel::<Record>();
     let (etx, erx) = oneshot::channel();
     let emu = tokio::spawn(serve(
         EmulatorConfig::default(),
@@ -101,6 +101,7 @@ pub async fn demo(opts: DemoOptions, mut progress: impl FnMut(f64, &str)) -> any
     let daemon = tokio::spawn(run(dopts, stop_rx, Some(dtx)));
     let ready = drx.await?;
     let mut gcs = GcsClient::connect(ready.gcs[0].ok_or_else(|| anyhow::anyhow!("no GCS address"))?).await?;
+    let mut plant = PlantClock { rx: rec_rx, records: Vec::new() };
 
     // Fly, then stop both tasks and collect what the plant recorded.
     let flight = match &opts.mission {
@@ -118,18 +119,51 @@ pub async fn demo(opts: DemoOptions, mut progress: impl FnMut(f64, &str)) -> any
                 .count();
             fly_mission(&mut gcs, m.items.len(), &mut progress).await.map(|(r, l)| Flight::Mission((r, expected, l)))
         }
-        None => fly(&mut gcs, &opts, &mut progress).await.map(Flight::Circle),
+        None => fly(&mut gcs, &opts, &mut plant, &mut progress).await.map(Flight::Circle),
     };
     let _ = stop.send(true);
     let _ = tokio::time::timeout(Duration::from_secs(5), emu).await;
     let _ = tokio::time::timeout(Duration::from_secs(5), daemon).await;
-    let records: Vec<Record> = std::iter::from_fn(|| rec_rx.try_recv().ok()).collect();
+    plant.drain();
+    let records = plant.records;
     let wall = wall0.elapsed().as_secs_f64();
     match flight? {
         Flight::Mission((reached, expected, landed)) => {
             mission_report(&opts, &records, reached, expected, landed, wall, &tlog)
         }
         Flight::Circle((circle_start, landed)) => report(&opts, &records, circle_start, landed, wall, &tlog),
+    }
+}
+
+/// Trajectory setpoints every this much plant time (20 Hz).
+const SETPOINT_PERIOD: f64 = 0.05;
+
+/// The plant's clock as the built-in ground station reads it: the
+/// emulator's record of every step, in this process. Trajectory setpoints
+/// are stamped with it, so that they are right at any lockstep speed (the
+/// vehicle's telemetry streams run on the wall clock and, far faster than
+/// real time, come seconds of plant time apart).
+struct PlantClock {
+    rx: mpsc::UnboundedReceiver<Record>,
+    records: Vec<Record>,
+}
+
+impl PlantClock {
+    fn drain(&mut self) {
+        while let Ok(r) = self.rx.try_recv() {
+            self.records.push(r);
+        }
+    }
+
+    /// The plant time of the latest step, waiting for a step later than `after`.
+    async fn next_after(&mut self, after: f64) -> Option<f64> {
+        loop {
+            self.drain();
+            match self.records.last() {
+                Some(r) if r.t > after => return Some(r.t),
+                _ => self.records.push(self.rx.recv().await?),
+            }
+        }
     }
 }
 
@@ -145,6 +179,7 @@ enum Flight {
 async fn fly(
     gcs: &mut GcsClient,
     opts: &DemoOptions,
+    plant: &mut PlantClock,
     progress: &mut impl FnMut(f64, &str),
 ) -> anyhow::Result<(f64, bool)> {
     let long = Duration::from_secs(30);
@@ -171,46 +206,37 @@ async fn fly(
         .await,
         "takeoff did not complete"
     );
-    // Stream the circle as trajectory setpoints stamped with plant time.
-    let (_, _, ms0) = gcs.position().expect("position heard");
-    let t_start = ms0 as f64 * 1e-3 + 1.0;
+    // Trajectory setpoints, one every 50 ms of plant time, stamped with the
+    // plant's clock: first the hover point until OFFBOARD is accepted (the
+    // command's round trip can take seconds of plant time far faster than
+    // real time), then the circle, which starts 1 s after that.
+    let stopped = || anyhow::anyhow!("the plant stopped");
+    let f = |v: Vector2<f64>| [v.x as f32, v.y as f32];
+    let mut t_now = plant.next_after(f64::NEG_INFINITY).await.ok_or_else(stopped)?;
+    let bottom = circle(alt, 0.0).center - Vector2::new(0.0, circle(alt, 0.0).radius);
+    for _ in 0..10 {
+        let t_ms = (t_now * 1000.0).round();
+        gcs.target_at(t_ms as u32, f(bottom), Some([0.0; 2]), Some([0.0; 2])).await;
+        t_now = plant.next_after(t_now + SETPOINT_PERIOD - 1e-9).await.ok_or_else(stopped)?;
+    }
+    let res = gcs.command(MavCmd::MAV_CMD_DO_SET_MODE, [1.0, 6.0, 0.0, 0.0, 0.0, 0.0, 0.0]).await;
+    anyhow::ensure!(res == Some(MavResult::MAV_RESULT_ACCEPTED), "OFFBOARD refused: {res:?}");
+    t_now = plant.next_after(t_now).await.ok_or_else(stopped)?;
+    let t_start = (t_now * 1000.0).round() * 1e-3 + 1.0;
     let c = circle(alt, t_start);
     let reference = Reference::Circle(c);
     let t_end = c.time_of_laps(opts.laps);
-    let mut last_report = (ms0, std::time::Instant::now());
-    let mut sent = 0usize;
-    let mut last_stamp = f64::NEG_INFINITY;
-    let mut offboard = false;
     progress(0.1, "circle");
     loop {
-        let (_, _, ms) = gcs.position().expect("position heard");
-        if ms != last_report.0 {
-            last_report = (ms, std::time::Instant::now());
-        }
-        // Plant time now, from the last report and the wall time since, and
-        // never earlier than the last stamp: a lockstep plant can stall while
-        // wall time runs on, and a stamp that then jumps back is a step in
-        // the feed-forward the vehicle extrapolates.
-        let ahead = last_report.1.elapsed().as_secs_f64() * opts.speed;
-        let t_est = (last_report.0 as f64 * 1e-3 + ahead).max(last_stamp);
-        last_stamp = t_est;
-        let t_ms = (t_est * 1000.0).round();
+        let t_ms = (t_now * 1000.0).round();
         let t = t_ms * 1e-3;
         if t > t_end {
             break;
         }
-        let r: RefPoint =
-            if t < t_start { RefPoint::still(c.center - Vector2::new(0.0, c.radius)) } else { reference.at(t) };
-        let f = |v: Vector2<f64>| [v.x as f32, v.y as f32];
+        let r: RefPoint = if t < t_start { RefPoint::still(bottom) } else { reference.at(t) };
         gcs.target_at(t_ms as u32, f(r.p), Some(f(r.v)), Some(f(r.a))).await;
-        sent += 1;
-        if !offboard && sent >= 10 {
-            let res = gcs.command(MavCmd::MAV_CMD_DO_SET_MODE, [1.0, 6.0, 0.0, 0.0, 0.0, 0.0, 0.0]).await;
-            anyhow::ensure!(res == Some(MavResult::MAV_RESULT_ACCEPTED), "OFFBOARD refused: {res:?}");
-            offboard = true;
-        }
         progress(0.1 + 0.8 * ((t - t_start).max(0.0) / (t_end - t_start)).min(1.0), "circle");
-        tokio::time::sleep(Duration::from_millis(10)).await;
+        t_now = plant.next_after(t + SETPOINT_PERIOD - 1e-9).await.ok_or_else(stopped)?;
     }
     progress(0.9, "landing");
     let r = gcs.command(MavCmd::MAV_CMD_NAV_LAND, [0.0; 7]).await;

@@ -85,7 +85,7 @@ struct DemoArgs {
     /// Output directory (flight.tlog, flight.csv, flight.png).
     #[arg(long, default_value = "out/demo")]
     out: PathBuf,
-    /// Plant time per wall time in lockstep.
+    /// Plant time per wall time in lockstep (0: as fast as lockstep allows).
     #[arg(long, default_value_t = 5.0)]
     speed: f64,
     #[arg(long)]
@@ -247,7 +247,7 @@ fn main() -> Result<()> {
             })?;
         }
         Cmd::Demo(a) => {
-            anyhow::ensure!(a.speed.is_finite() && a.speed > 0.0 && a.speed <= 50.0, "--speed must be in (0, 50]");
+            anyhow::ensure!(a.speed.is_finite() && a.speed >= 0.0, "--speed must be >= 0 (0: as fast as lockstep allows)");
             let config = Config::load_or_default(a.config.as_deref()).context("loading the config")?;
             let opts = planar_offboard::demo::DemoOptions {
                 out: a.out,
