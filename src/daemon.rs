@@ -153,7 +153,7 @@ pub async fn run(
         links.push(Link::open(i, a, tx.clone()).await?);
     }
     let plant_index = links.len();
-    links.push(Link::open_polling(plant_index, &opts.plant, ptx, planar_sim::link::PLANT_LINK_POLL).await?);
+    links.push(Link::open_polling(plant_index, &opts.plant, ptx, planar_sim::link::plant_link_poll()).await?);
     drop(tx);
     if let Some(r) = ready {
         let _ = r.send(Ready {

@@ -199,7 +199,7 @@ pub async fn serve(
     let (tx, mut rx) = mpsc::channel::<Incoming>(1024);
     // In lockstep the answer to each state comes within microseconds: poll for it.
     let poll = match pacing {
-        Pacing::Lockstep { .. } => crate::link::PLANT_LINK_POLL,
+        Pacing::Lockstep { .. } => crate::link::plant_link_poll(),
         Pacing::RealTime => Duration::ZERO,
     };
     let link = Link::open_polling(0, &address, tx, poll).await?;

@@ -52,18 +52,41 @@ pub struct Link {
 /// and waking a sleeping core costs tens of them on a virtual machine (the
 /// two processes of a lockstep pair on two cores ran at 65x real time
 /// instead of 600x): polling keeps the core awake for the answer. Between
-/// polls the thread yields its core to any other runnable process, so
-/// polling costs CPU only when nothing else wants it, and at a 100 Hz real
-/// time rate it is 2% of a core.
+/// polls the thread yields its core to any other runnable process, and a
+/// link polls only while its peer answers within this time: a real-time
+/// plant (10 ms apart) or a crowded host (many lockstep pairs per core)
+/// makes it sleep at once, as a link that never polls.
 pub const PLANT_LINK_POLL: std::time::Duration = std::time::Duration::from_micros(200);
 
-/// Receive one datagram; after a datagram keep polling for `poll` before
-/// waiting on the socket (see [`PLANT_LINK_POLL`]).
+/// [`PLANT_LINK_POLL`], or `PLANAR_LINK_POLL_US` from the environment
+/// (0: never poll, as on a host shared with other busy work).
+pub fn plant_link_poll() -> std::time::Duration {
+    std::env::var("PLANAR_LINK_POLL_US")
+        .ok()
+        .and_then(|v| v.parse::<u64>().ok())
+        .map_or(PLANT_LINK_POLL, std::time::Duration::from_micros)
+}
+
+/// When a link last received, and how long it had waited for it.
+struct PollState {
+    last: std::time::Instant,
+    gap: std::time::Duration,
+}
+
+impl PollState {
+    fn new() -> Self {
+        Self { last: std::time::Instant::now(), gap: std::time::Duration::MAX }
+    }
+}
+
+/// Receive one datagram; while datagrams come less than `poll` apart, poll
+/// for the next one for up to `poll` before waiting on the socket (see
+/// [`PLANT_LINK_POLL`]).
 async fn recv_polling(
     sock: &UdpSocket,
     buf: &mut [u8],
     poll: std::time::Duration,
-    last: &mut std::time::Instant,
+    st: &mut PollState,
 ) -> std::io::Result<(usize, SocketAddr)> {
     if poll.is_zero() {
         // A link that does not poll (a ground station's) lets the others
@@ -71,14 +94,17 @@ async fn recv_polling(
         // state back for more than one datagram.
         tokio::task::yield_now().await;
     }
+    let polling = st.gap < poll;
     loop {
         match sock.try_recv_from(buf) {
             Ok(r) => {
-                *last = std::time::Instant::now();
+                let now = std::time::Instant::now();
+                st.gap = now - st.last;
+                st.last = now;
                 return Ok(r);
             }
             Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => {
-                if last.elapsed() < poll {
+                if polling && st.last.elapsed() < poll {
                     std::thread::yield_now();
                     tokio::task::yield_now().await;
                 } else {
@@ -112,9 +138,9 @@ impl Link {
                 let (s, p) = (sock.clone(), peers.clone());
                 tokio::spawn(async move {
                     let mut buf = vec![0u8; 65536];
-                    let mut last = std::time::Instant::now();
+                    let mut st = PollState::new();
                     loop {
-                        let Ok((n, from)) = recv_polling(&s, &mut buf, poll, &mut last).await else { continue };
+                        let Ok((n, from)) = recv_polling(&s, &mut buf, poll, &mut st).await else { continue };
                         {
                             let mut p = p.lock().expect("peer table");
                             if !p.contains_key(&from) && p.len() >= MAX_PEERS {
@@ -147,10 +173,10 @@ impl Link {
                 let s = sock.clone();
                 tokio::spawn(async move {
                     let mut buf = vec![0u8; 65536];
-                    let mut last = std::time::Instant::now();
+                    let mut st = PollState::new();
                     loop {
                         // Errors (e.g. ICMP port unreachable before the peer is up) are retried.
-                        let (n, from) = match recv_polling(&s, &mut buf, poll, &mut last).await {
+                        let (n, from) = match recv_polling(&s, &mut buf, poll, &mut st).await {
                             Ok((n, a)) => (n, Peer::Udp(a)),
                             Err(_) => {
                                 tokio::time::sleep(std::time::Duration::from_millis(5)).await;
