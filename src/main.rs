@@ -247,7 +247,10 @@ fn main() -> Result<()> {
             })?;
         }
         Cmd::Demo(a) => {
-            anyhow::ensure!(a.speed.is_finite() && a.speed >= 0.0, "--speed must be >= 0 (0: as fast as lockstep allows)");
+            anyhow::ensure!(
+                a.speed.is_finite() && a.speed >= 0.0,
+                "--speed must be >= 0 (0: as fast as lockstep allows)"
+            );
             let config = Config::load_or_default(a.config.as_deref()).context("loading the config")?;
             let opts = planar_offboard::demo::DemoOptions {
                 out: a.out,
