@@ -9,6 +9,13 @@ use nalgebra::Vector2;
 use planar_sim::ned;
 use planar_sim::State;
 
+/// Plant time going back by more than this (µs) is a restart of the plant;
+/// less is a reordered, stale state.
+pub const RESTART_BACK_USEC: u64 = 1_000_000;
+/// Plant time jumping forward by more than this (µs) is a restart too: the
+/// estimator cannot predict over it.
+pub const GAP_USEC: u64 = 500_000;
+
 impl Vehicle {
     /// A frame from the plant: a state gets the control step's setpoint.
     pub fn on_plant(&mut self, msg: &MavMessage, now: f64) -> Vec<Out> {
@@ -40,18 +47,34 @@ impl Vehicle {
     }
 
     /// Run the cascade on a plant state (also used for LOCAL_POSITION_NED + ATTITUDE plants).
+    ///
+    /// Plant time decides what a state is: the same `time_usec` again (a
+    /// lockstep plant resends its state when no answer came; UDP can
+    /// duplicate) gets the setpoint already computed for it, and changes
+    /// nothing; an older one (reordered) is dropped; a jump back of more than
+    /// [`RESTART_BACK_USEC`] or forward of more than [`GAP_USEC`] is a restart
+    /// of the plant, and only that starts the estimator afresh.
     pub fn control(&mut self, x: State, time_usec: u64, now: f64) -> Vec<Out> {
         let prev = self.plant.map(|p| p.time_usec);
-        self.plant = Some(PlantSample { x, time_usec, wall: now });
-        let t = time_usec as f64 * 1e-6;
         let dt = match prev {
-            Some(p) if time_usec > p && time_usec - p <= 500_000 => (time_usec - p) as f64 * 1e-6,
+            Some(p) if time_usec == p => {
+                if let Some(s) = self.plant.as_mut() {
+                    s.wall = now;
+                }
+                let mut out = vec![self.setpoint(self.last_input, time_usec)];
+                out.extend(self.drain_status());
+                return out;
+            }
+            Some(p) if time_usec < p && p - time_usec <= RESTART_BACK_USEC => return self.drain_status(),
+            Some(p) if time_usec > p && time_usec - p <= GAP_USEC => (time_usec - p) as f64 * 1e-6,
             _ => {
                 // First state, or a restart / jump of plant time: start the estimator afresh.
                 self.estimator = FilterState::default();
                 0.01
             }
         };
+        self.plant = Some(PlantSample { x, time_usec, wall: now });
+        let t = time_usec as f64 * 1e-6;
         let r = self.guidance.at(t);
         let (cmd, mem) = self.controller.run(&self.estimator, &x, dt, &r, None, self.armed);
         let input = mem.applied;
@@ -59,7 +82,15 @@ impl Vehicle {
         self.last_cmd = cmd;
         self.last_input = input;
         let logic = self.mode_logic(x, t, now);
-        let mut out = vec![Out {
+        let mut out = vec![self.setpoint(input, time_usec)];
+        out.extend(logic);
+        out.extend(self.drain_status());
+        out
+    }
+
+    /// The HIL_ACTUATOR_CONTROLS for the state at `time_usec`.
+    fn setpoint(&self, input: planar_sim::Input, time_usec: u64) -> Out {
+        Out {
             dest: Dest::Plant,
             msg: MavMessage::HIL_ACTUATOR_CONTROLS(ned::actuator_controls(
                 input,
@@ -68,10 +99,7 @@ impl Vehicle {
                 self.armed,
                 self.cfg.lockstep,
             )),
-        }];
-        out.extend(logic);
-        out.extend(self.drain_status());
-        out
+        }
     }
 
     /// Land at `x` (descending from where a smooth stop ends).

@@ -572,3 +572,43 @@ fn set_home_moves_the_global_frame_and_legacy_set_current_works() {
     assert!(out.iter().any(|o| matches!(&o.msg, MavMessage::MISSION_CURRENT(c) if c.seq == 2 && c.total == 3)));
     assert_eq!(v.mission.current(), 2);
 }
+
+/// A repeated plant state (a lockstep plant resends it when no answer came;
+/// UDP can duplicate) gets the setpoint already computed and changes
+/// nothing, an older one is dropped, and only a restart of plant time
+/// resets the estimator: the vehicle that saw duplicates and a stale state
+/// commands exactly what the one that did not commands.
+#[test]
+fn duplicate_and_stale_plant_states_change_nothing() {
+    let states: Vec<State> = (0..80)
+        .map(|k| {
+            let t = k as f64 * 0.01;
+            // off the hold point and moving: the filter and the observer have work
+            State::new(0.3 * t, 0.2 + 0.1 * t, 0.02, 0.3, 0.1, -0.01)
+        })
+        .collect();
+    let (mut a, mut b) = (vehicle(), vehicle());
+    for v in [&mut a, &mut b] {
+        state(v, states[0], 10_000, 0.0);
+        assert_eq!(cmd(v, MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, ARM, 0.0).0, MavResult::MAV_RESULT_ACCEPTED);
+    }
+    for (k, x) in states.iter().enumerate().skip(1) {
+        let t = 10_000 + 10_000 * k as u64;
+        let now = k as f64 * 0.01;
+        let ua = state(&mut a, *x, t, now);
+        let ub = state(&mut b, *x, t, now);
+        assert_eq!(ua, ub, "step {k}");
+        if k == 30 {
+            // the same time again, even with another state in it: the same setpoint
+            let moved = State::new(9.0, 9.0, 0.5, 0.0, 0.0, 0.0);
+            assert_eq!(state(&mut b, moved, t, now), ub, "a duplicate gets the setpoint already sent");
+            // an older state: no setpoint at all
+            let out = b.on_plant(&MavMessage::ODOMETRY(ned::odometry(&moved, t - 20_000)), now);
+            assert!(!out.iter().any(|o| o.dest == Dest::Plant), "a stale state is dropped");
+        }
+    }
+    assert!(a.last_input().thrust > 0.0);
+    // a restart of plant time (here a jump of 10 s) is taken: flown on again
+    let out = b.on_plant(&MavMessage::ODOMETRY(ned::odometry(&states[0], 10_810_000)), 1.0);
+    assert!(out.iter().any(|o| o.dest == Dest::Plant));
+}
