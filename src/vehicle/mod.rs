@@ -112,6 +112,7 @@ pub struct Vehicle {
     next_heartbeat: f64,
     step_time_us: f64,
     status: VecDeque<(MavSeverity, String)>,
+    statustext_id: u16,
     /// Plants without ODOMETRY: the last ATTITUDE, paired with the next LOCAL_POSITION_NED.
     last_attitude: Option<ATTITUDE_DATA>,
     /// Parameters changed since the shell last saved them.
@@ -145,6 +146,7 @@ impl Vehicle {
             next_heartbeat: 0.0,
             step_time_us: 0.0,
             status: VecDeque::new(),
+            statustext_id: 0,
             last_attitude: None,
             params_dirty: false,
             mission: mission::MissionProtocol::new(mission::Geo::of(&config.vehicle)),
@@ -197,7 +199,14 @@ impl Vehicle {
     }
 
     fn drain_status(&mut self) -> Vec<Out> {
-        self.status.drain(..).map(|(sev, t)| Out { dest: Dest::AllGcs, msg: telemetry::statustext(sev, &t) }).collect()
+        let mut out = Vec::new();
+        while let Some((sev, t)) = self.status.pop_front() {
+            // ids of chunked texts: 1, 2, … (0 is "not chunked")
+            self.statustext_id = self.statustext_id.checked_add(1).unwrap_or(1);
+            let msgs = telemetry::statustext(sev, &t, self.statustext_id);
+            out.extend(msgs.into_iter().map(|msg| Out { dest: Dest::AllGcs, msg }));
+        }
+        out
     }
 
     fn plant_time(&self) -> f64 {

@@ -33,9 +33,26 @@ pub(super) fn default_streams() -> Vec<Stream> {
     STREAMS.iter().map(|&(id, interval)| Stream { id, interval, next: 0.0 }).collect()
 }
 
-/// A STATUSTEXT (cut at 50 bytes, as the field is).
-pub fn statustext(severity: MavSeverity, text: &str) -> MavMessage {
-    MavMessage::STATUSTEXT(STATUSTEXT_DATA { severity, text: text.into(), id: 0, chunk_seq: 0 })
+/// A text as STATUSTEXT messages: one (id 0) when it fits the 50-byte field,
+/// else chunks of 50 bytes under one non-zero `id` with `chunk_seq` 0, 1, …,
+/// the last shorter than 50 (an empty one when the text is a multiple of
+/// 50), as the MAVLink spec has receivers reassemble them.
+pub fn statustext(severity: MavSeverity, text: &str, id: u16) -> Vec<MavMessage> {
+    let bytes = text.as_bytes();
+    let msg = |chunk: &[u8], id: u16, seq: u8| {
+        let mut t = [0u8; 50];
+        t[..chunk.len()].copy_from_slice(chunk);
+        MavMessage::STATUSTEXT(STATUSTEXT_DATA { severity, text: t.into(), id, chunk_seq: seq })
+    };
+    if bytes.len() <= 50 {
+        return vec![msg(bytes, 0, 0)];
+    }
+    let mut out: Vec<MavMessage> =
+        bytes.chunks(50).enumerate().map(|(k, c)| msg(c, id, k.min(255) as u8)).take(256).collect();
+    if bytes.len() % 50 == 0 && out.len() < 256 {
+        out.push(msg(&[], id, out.len() as u8));
+    }
+    out
 }
 
 impl Vehicle {
@@ -231,5 +248,35 @@ impl Vehicle {
             })
         })
         .collect()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn text_of(m: &MavMessage) -> (u16, u8, Vec<u8>) {
+        let MavMessage::STATUSTEXT(s) = m else { panic!("{m:?}") };
+        (s.id, s.chunk_seq, s.text.iter().copied().take_while(|b| *b != 0).collect())
+    }
+
+    #[test]
+    fn long_texts_are_chunked_as_the_spec_says() {
+        let sev = MavSeverity::MAV_SEVERITY_WARNING;
+        assert_eq!(
+            statustext(sev, "short", 9).iter().map(text_of).collect::<Vec<_>>(),
+            vec![(0, 0, b"short".to_vec())]
+        );
+        let long: String = (0..130).map(|i| (b'a' + (i % 26) as u8) as char).collect();
+        let parts: Vec<_> = statustext(sev, &long, 7).iter().map(text_of).collect();
+        assert_eq!(parts.len(), 3);
+        assert!(parts.iter().enumerate().all(|(k, p)| p.0 == 7 && p.1 == k as u8));
+        let joined: Vec<u8> = parts.iter().flat_map(|p| p.2.clone()).collect();
+        assert_eq!(joined, long.as_bytes());
+        // a multiple of 50 ends with an empty chunk
+        let hundred = "x".repeat(100);
+        let parts: Vec<_> = statustext(sev, &hundred, 3).iter().map(text_of).collect();
+        assert_eq!(parts.len(), 3);
+        assert!(parts[2].2.is_empty());
     }
 }
