@@ -97,6 +97,9 @@ impl Router {
     }
 
     fn record(&mut self, bytes: &[u8]) {
+        if bytes.is_empty() {
+            return;
+        }
         if let Some(t) = self.tlog.as_mut() {
             t.record(bytes);
         }
@@ -185,6 +188,27 @@ pub async fn run(
         tracing::info!("mission loaded: {} items", m.items.len());
     }
     let mut router = Router::new(links, plant_index, tlog, opts.vehicle.sysid, opts.vehicle.compid);
+    // Parameter changes are saved by their own task, off the control loop
+    // (a write with fsync takes milliseconds); the latest text wins.
+    let (params_writer, params_task) = match opts.params.clone() {
+        Some(path) => {
+            let (tx, mut rx) = mpsc::unbounded_channel::<String>();
+            let task = tokio::spawn(async move {
+                while let Some(mut text) = rx.recv().await {
+                    while let Ok(newer) = rx.try_recv() {
+                        text = newer;
+                    }
+                    let p = path.clone();
+                    let r = tokio::task::spawn_blocking(move || write_atomically(&p, &text)).await;
+                    if let Ok(Err(e)) = r {
+                        tracing::error!("cannot save parameters to {}: {e}", path.display());
+                    }
+                }
+            });
+            (Some(tx), Some(task))
+        }
+        None => (None, None),
+    };
     let start = Instant::now();
     let mut tick = tokio::time::interval(Duration::from_millis(10));
     tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
@@ -217,11 +241,14 @@ pub async fn run(
                 router.send(outs).await;
             }
         }
-        if let (Some(path), Some(text)) = (&opts.params, vehicle.take_changed_params()) {
-            if let Err(e) = write_atomically(path, &text) {
-                tracing::error!("cannot save parameters to {}: {e}", path.display());
-            }
+        if let (Some(w), Some(text)) = (&params_writer, vehicle.take_changed_params()) {
+            let _ = w.send(text);
         }
+    }
+    // The last parameter change is on disk before the daemon returns.
+    drop(params_writer);
+    if let Some(t) = params_task {
+        let _ = t.await;
     }
     // Thrust to zero first.
     let zero = ned::actuator_controls(Input::ZERO, &opts.config.model, last_plant_time, false, opts.vehicle.lockstep);

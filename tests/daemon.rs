@@ -355,3 +355,44 @@ async fn several_gcs_links_at_once() {
     let _ = stop.send(true);
     d.await.unwrap().unwrap();
 }
+
+/// A datagram holding several frames is one record of the .tlog, not one
+/// per frame; every frame in it is still handled.
+#[tokio::test]
+async fn a_datagram_of_two_frames_is_logged_once_and_both_are_handled() {
+    use mavlink::dialects::common::*;
+    let dir = tempfile::tempdir().unwrap();
+    let tlog = dir.path().join("t.tlog");
+    let opts = DaemonOptions { tlog: Some(tlog.clone()), ..Default::default() };
+    let rig = Rig::start(Pacing::Lockstep { speed: 10.0 }, EmulatorConfig::default(), opts).await;
+    let sock = tokio::net::UdpSocket::bind("127.0.0.1:0").await.unwrap();
+    let h = mavlink::MavHeader { system_id: 255, component_id: 190, sequence: 1 };
+    let read = |name: &str| {
+        MavMessage::PARAM_REQUEST_READ(PARAM_REQUEST_READ_DATA {
+            param_index: -1,
+            target_system: 1,
+            target_component: 1,
+            param_id: name.into(),
+        })
+    };
+    let mut datagram = planar_sim::wire::encode(h, &read("CLF_K1"));
+    datagram.extend(planar_sim::wire::encode(h, &read("CLF_K2")));
+    sock.send_to(&datagram, rig.gcs_addr).await.unwrap();
+    let mut names = std::collections::HashSet::new();
+    let mut buf = [0u8; 4096];
+    let deadline = tokio::time::Instant::now() + Duration::from_secs(5);
+    while names.len() < 2 && tokio::time::Instant::now() < deadline {
+        if let Ok(Ok((n, _))) = tokio::time::timeout(Duration::from_millis(200), sock.recv_from(&mut buf)).await {
+            for (_, m) in planar_sim::wire::decode_all(&buf[..n]) {
+                if let MavMessage::PARAM_VALUE(p) = m {
+                    names.insert(p.param_id.to_str().unwrap().to_string());
+                }
+            }
+        }
+    }
+    assert_eq!(names.len(), 2, "both frames answered: {names:?}");
+    rig.stop().await;
+    let log = std::fs::read(&tlog).unwrap();
+    let count = log.windows(datagram.len()).filter(|w| *w == &datagram[..]).count();
+    assert_eq!(count, 1, "the datagram is in the .tlog once");
+}

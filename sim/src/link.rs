@@ -27,15 +27,43 @@ pub struct Incoming {
     pub peer: Peer,
     pub header: MavHeader,
     pub msg: MavMessage,
-    /// The raw bytes of the datagram or frame (for the .tlog).
+    /// The raw bytes of the datagram or frame (for the .tlog): a datagram
+    /// holding several frames comes with the first of them, empty with the rest.
     pub raw: Vec<u8>,
 }
 
 /// Most peers one listening UDP link keeps (oldest dropped first).
 pub const MAX_PEERS: usize = 16;
+/// A peer of a listening link silent for this long is dropped: it gets no
+/// more telemetry until it sends again.
+pub const PEER_TIMEOUT: std::time::Duration = std::time::Duration::from_secs(10);
+
+/// The peers of a listening UDP link and when each was last heard (pure:
+/// the time is passed in).
+#[derive(Debug, Default)]
+pub struct Peers(HashMap<SocketAddr, std::time::Instant>);
+
+impl Peers {
+    /// `from` sent a datagram at `now`; a new peer beyond [`MAX_PEERS`]
+    /// pushes out the one heard from longest ago.
+    pub fn seen(&mut self, from: SocketAddr, now: std::time::Instant) {
+        if !self.0.contains_key(&from) && self.0.len() >= MAX_PEERS {
+            if let Some(oldest) = self.0.iter().min_by_key(|(_, t)| **t).map(|(a, _)| *a) {
+                self.0.remove(&oldest);
+            }
+        }
+        self.0.insert(from, now);
+    }
+
+    /// The peers heard within [`PEER_TIMEOUT`] of `now`; the others are dropped.
+    pub fn live(&mut self, now: std::time::Instant) -> Vec<SocketAddr> {
+        self.0.retain(|_, t| now.saturating_duration_since(*t) <= PEER_TIMEOUT);
+        self.0.keys().cloned().collect()
+    }
+}
 
 enum Kind {
-    UdpIn { sock: Arc<UdpSocket>, peers: Arc<Mutex<HashMap<SocketAddr, std::time::Instant>>> },
+    UdpIn { sock: Arc<UdpSocket>, peers: Arc<Mutex<Peers>> },
     UdpOut { sock: Arc<UdpSocket> },
     Serial { tx: std::sync::mpsc::Sender<Vec<u8>> },
 }
@@ -116,6 +144,28 @@ async fn recv_polling(
     }
 }
 
+/// Read frames from a byte stream (a serial port) until `forward` returns
+/// false. The crate's reader keeps a partial frame across the port's read
+/// timeouts and skips bytes that are not one; at the end of the stream (a
+/// closed pty, an unplugged adapter) or on another error it waits 20 ms
+/// before it reads again, so a dead port never spins.
+pub fn read_stream<R: std::io::Read>(reader: R, mut forward: impl FnMut(MavHeader, MavMessage) -> bool) {
+    let mut reader = mavlink::MavlinkReader::new(reader);
+    loop {
+        match reader.read_any_message::<MavMessage>() {
+            Ok((header, msg)) => {
+                if !forward(header, msg) {
+                    return;
+                }
+            }
+            Err(MessageReadError::Io(e)) if e.kind() == std::io::ErrorKind::TimedOut => continue,
+            Err(MessageReadError::Io(_)) => std::thread::sleep(std::time::Duration::from_millis(20)),
+            // A bad CRC or an unknown message: skipped.
+            Err(_) => continue,
+        }
+    }
+}
+
 impl Link {
     /// Open `address` and start forwarding its frames into `incoming`.
     pub async fn open(index: usize, address: &Address, incoming: mpsc::Sender<Incoming>) -> anyhow::Result<Link> {
@@ -134,25 +184,18 @@ impl Link {
             Address::UdpIn(hp) => {
                 let sock =
                     Arc::new(UdpSocket::bind(hp).await.map_err(|e| anyhow::anyhow!("cannot listen on udp {hp}: {e}"))?);
-                let peers: Arc<Mutex<HashMap<SocketAddr, std::time::Instant>>> = Arc::default();
+                let peers: Arc<Mutex<Peers>> = Arc::default();
                 let (s, p) = (sock.clone(), peers.clone());
                 tokio::spawn(async move {
                     let mut buf = vec![0u8; 65536];
                     let mut st = PollState::new();
                     loop {
                         let Ok((n, from)) = recv_polling(&s, &mut buf, poll, &mut st).await else { continue };
-                        {
-                            let mut p = p.lock().expect("peer table");
-                            if !p.contains_key(&from) && p.len() >= MAX_PEERS {
-                                if let Some(oldest) = p.iter().min_by_key(|(_, t)| **t).map(|(a, _)| *a) {
-                                    p.remove(&oldest);
-                                }
-                            }
-                            p.insert(from, std::time::Instant::now());
-                        }
-                        for (header, msg) in decode_all(&buf[..n]) {
-                            let inc =
-                                Incoming { link: index, peer: Peer::Udp(from), header, msg, raw: buf[..n].to_vec() };
+                        p.lock().expect("peer table").seen(from, std::time::Instant::now());
+                        for (k, (header, msg)) in decode_all(&buf[..n]).into_iter().enumerate() {
+                            // the datagram once, with its first frame (the .tlog records it once)
+                            let raw = if k == 0 { buf[..n].to_vec() } else { Vec::new() };
+                            let inc = Incoming { link: index, peer: Peer::Udp(from), header, msg, raw };
                             if incoming.send(inc).await.is_err() {
                                 return;
                             }
@@ -183,8 +226,9 @@ impl Link {
                                 continue;
                             }
                         };
-                        for (header, msg) in decode_all(&buf[..n]) {
-                            let inc = Incoming { link: index, peer: from, header, msg, raw: buf[..n].to_vec() };
+                        for (k, (header, msg)) in decode_all(&buf[..n]).into_iter().enumerate() {
+                            let raw = if k == 0 { buf[..n].to_vec() } else { Vec::new() };
+                            let inc = Incoming { link: index, peer: from, header, msg, raw };
                             if incoming.send(inc).await.is_err() {
                                 return;
                             }
@@ -209,24 +253,10 @@ impl Link {
                     }
                 });
                 std::thread::spawn(move || {
-                    // The crate's reader keeps a partial frame across the
-                    // port's read timeouts and skips bytes that are not one.
-                    let mut reader = mavlink::MavlinkReader::new(reader);
-                    loop {
-                        match reader.read_any_message::<MavMessage>() {
-                            Ok((header, msg)) => {
-                                let raw = crate::wire::encode(header, &msg);
-                                let inc = Incoming { link: index, peer: Peer::Serial, header, msg, raw };
-                                if incoming.blocking_send(inc).is_err() {
-                                    return;
-                                }
-                            }
-                            Err(MessageReadError::Io(e)) if e.kind() == std::io::ErrorKind::TimedOut => continue,
-                            Err(MessageReadError::Io(_)) => std::thread::sleep(std::time::Duration::from_millis(20)),
-                            // A bad CRC or an unknown message: skipped.
-                            Err(_) => continue,
-                        }
-                    }
+                    read_stream(reader, |header, msg| {
+                        let raw = crate::wire::encode(header, &msg);
+                        incoming.blocking_send(Incoming { link: index, peer: Peer::Serial, header, msg, raw }).is_ok()
+                    })
                 });
                 Kind::Serial { tx }
             }
@@ -242,7 +272,7 @@ impl Link {
                 let targets: Vec<SocketAddr> = match peer {
                     Some(Peer::Udp(a)) => vec![a],
                     Some(Peer::Serial) => vec![],
-                    None => peers.lock().expect("peer table").keys().cloned().collect(),
+                    None => peers.lock().expect("peer table").live(std::time::Instant::now()),
                 };
                 for t in targets {
                     let _ = sock.send_to(bytes, t).await;
@@ -263,5 +293,61 @@ impl Link {
             Kind::UdpIn { sock, .. } | Kind::UdpOut { sock } => sock.local_addr().ok(),
             Kind::Serial { .. } => None,
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::time::{Duration, Instant};
+
+    /// A port at its end: every read returns 0 bytes.
+    struct Eof(std::sync::Arc<std::sync::atomic::AtomicUsize>);
+
+    impl std::io::Read for Eof {
+        fn read(&mut self, _: &mut [u8]) -> std::io::Result<usize> {
+            self.0.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+            Ok(0)
+        }
+    }
+
+    #[test]
+    fn a_stream_at_its_end_does_not_spin() {
+        let reads = std::sync::Arc::new(std::sync::atomic::AtomicUsize::new(0));
+        let r = reads.clone();
+        let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+        let s = stop.clone();
+        let t = std::thread::spawn(move || {
+            // `forward` is never called at EOF, so the reader runs until the test ends it
+            read_stream(Eof(r), |_, _| !s.load(std::sync::atomic::Ordering::Relaxed));
+        });
+        std::thread::sleep(Duration::from_millis(200));
+        let n = reads.load(std::sync::atomic::Ordering::Relaxed);
+        stop.store(true, std::sync::atomic::Ordering::Relaxed);
+        drop(t); // detached: it sleeps between reads and dies with the test binary
+                 // 200 ms at one read per 20 ms; a spinning reader does millions
+        assert!(n <= 20, "{n} reads in 200 ms at EOF");
+    }
+
+    #[test]
+    fn silent_peers_age_out_and_the_table_is_bounded() {
+        let t0 = Instant::now();
+        let addr = |p: u16| SocketAddr::from(([127, 0, 0, 1], p));
+        let mut peers = Peers::default();
+        peers.seen(addr(1), t0);
+        peers.seen(addr(2), t0 + Duration::from_secs(5));
+        assert_eq!(peers.live(t0 + Duration::from_secs(9)).len(), 2);
+        // peer 1 silent for 11 s: gone; peer 2 (6 s) stays
+        assert_eq!(peers.live(t0 + Duration::from_secs(11)), vec![addr(2)]);
+        // it comes back when it sends again
+        peers.seen(addr(1), t0 + Duration::from_secs(12));
+        assert_eq!(peers.live(t0 + Duration::from_secs(12)).len(), 2);
+        // at most MAX_PEERS: the one heard from longest ago goes first
+        for p in 10..10 + MAX_PEERS as u16 {
+            peers.seen(addr(p), t0 + Duration::from_secs(13));
+        }
+        let live = peers.live(t0 + Duration::from_secs(13));
+        assert_eq!(live.len(), MAX_PEERS);
+        assert!(!live.contains(&addr(2)) && !live.contains(&addr(1)));
     }
 }
