@@ -21,18 +21,9 @@ import sys
 import time
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from mavcommon import Failure, command, connect, mavutil, wait_vehicle  # noqa: E402
+from mavcommon import Failure, command, connect, free_udp_port, mavutil, run_main, wait_vehicle  # noqa: E402
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-
-
-def free_port():
-    import socket
-    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    s.bind(("127.0.0.1", 0))
-    p = s.getsockname()[1]
-    s.close()
-    return p
 
 
 def long_mission(src, repeats, path):
@@ -50,7 +41,7 @@ def long_mission(src, repeats, path):
 
 def run(args, mission, csv):
     bindir = args.bin_dir
-    gcs_port, plant_port = free_port(), free_port()
+    gcs_port, plant_port = free_udp_port(), free_udp_port()
     env = dict(os.environ, RUST_LOG="warn")
     sim = subprocess.Popen([os.path.join(bindir, "planar-sim"), "--lockstep", "--speed", "0",
                             "--link", f"udpin:127.0.0.1:{plant_port}", "--log-csv", csv], env=env)
@@ -129,8 +120,4 @@ def main(argv=None):
 
 
 if __name__ == "__main__":
-    try:
-        sys.exit(main())
-    except Failure as e:
-        print(f"error: {e}", file=sys.stderr)
-        sys.exit(1)
+    run_main(main)

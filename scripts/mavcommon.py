@@ -60,6 +60,28 @@ def position_target(m, x, alt, vx=None, valt=None):
         x, 0, -alt, vx, 0, -(valt or 0.0), 0, 0, 0, 0, 0)
 
 
+def free_udp_port():
+    """A UDP port on 127.0.0.1 that nobody uses right now."""
+    import socket
+    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    s.bind(("127.0.0.1", 0))
+    port = s.getsockname()[1]
+    s.close()
+    return port
+
+
+def run_main(main):
+    """Exit with main()'s status; a Failure or ^C is one `error:` line and 1."""
+    try:
+        sys.exit(main())
+    except Failure as e:
+        print(f"error: {e}", file=sys.stderr)
+        sys.exit(1)
+    except KeyboardInterrupt:
+        print("error: interrupted", file=sys.stderr)
+        sys.exit(1)
+
+
 def fail(msg):
     print(f"error: {msg}", file=sys.stderr)
     sys.exit(1)

@@ -13,13 +13,12 @@ Used by tests/python/test_multi_vehicle.py and scripts/bench_multi.py.
 import errno
 import math
 import os
-import socket
 import sys
 import time
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 import mavcommon  # noqa: E402
-from mavcommon import Failure, mavutil  # noqa: E402
+from mavcommon import Failure, free_udp_port, mavutil  # noqa: E402,F401
 
 A = mavutil.mavlink
 
@@ -183,9 +182,3 @@ class Fleet:
         return self.command(target, A.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, math.nan, 0, 0, altitude, to=to)
 
 
-def free_udp_port():
-    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    s.bind(("127.0.0.1", 0))
-    port = s.getsockname()[1]
-    s.close()
-    return port

@@ -1,7 +1,6 @@
 """Fixtures: free ports, the project's binaries, processes that are always cleaned up."""
 import os
 import signal
-import socket
 import subprocess
 import sys
 import time
@@ -13,6 +12,8 @@ SCRIPTS = os.path.join(ROOT, "scripts")
 sys.path.insert(0, SCRIPTS)
 os.environ["MAVLINK20"] = "1"
 
+from mavcommon import free_udp_port  # noqa: E402,F401  (re-exported for the tests)
+
 
 def bin_path(name):
     d = os.environ.get("PLANAR_BIN_DIR", os.path.join(ROOT, "target", "debug"))
@@ -20,14 +21,6 @@ def bin_path(name):
     if not os.path.exists(p):
         subprocess.run(["cargo", "build", "--workspace", "--bins"], cwd=ROOT, check=True)
     return p
-
-
-def free_udp_port():
-    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    s.bind(("127.0.0.1", 0))
-    port = s.getsockname()[1]
-    s.close()
-    return port
 
 
 class Procs:
