@@ -178,6 +178,9 @@ pub struct VehicleSettings {
     pub plane_heading_deg: f64,
     /// Largest distance of a mission item from the plane (m).
     pub plane_tolerance: f64,
+    /// A plant state farther than this (m) from where the last one could
+    /// have got to in the time between them is a fault, not flown on.
+    pub position_jump_max: f64,
 }
 
 impl Default for VehicleSettings {
@@ -197,6 +200,7 @@ impl Default for VehicleSettings {
             home_alt: 488.0,
             plane_heading_deg: 0.0,
             plane_tolerance: 1.0,
+            position_jump_max: 1.0,
         }
     }
 }

@@ -335,7 +335,7 @@ pub static SETTINGS: &[Setting] = &[
         Some("COM_PLANT_STALE"),
         "s",
         closed(0.05, 10.0),
-        "age of the last plant state that still allows arming",
+        "age of the last plant state that still allows arming; older, the plant link counts as lost (HEARTBEAT CRITICAL, STATUSTEXT)",
         "",
         |c| c.vehicle.plant_stale
     ),
@@ -402,6 +402,15 @@ pub static SETTINGS: &[Setting] = &[
         "the same for the angle error, with the angular deceleration fraction·M_MAX/J (r₁ = 0.05 rad)",
         "",
         |c| c.controller.attitude_approach_fraction
+    ),
+    row!(
+        "vehicle.position_jump_max",
+        Some("COM_POS_JUMP"),
+        "m",
+        closed(0.01, 1000.0),
+        "a plant state this far beyond where the last one could have got to (at the model's largest acceleration) is a fault: not flown on; 0.5 s of them in a row is taken as a reset",
+        "",
+        |c| c.vehicle.position_jump_max
     ),
     // TOML only from here on.
     row!("model.mass", None, "kg", POSITIVE, "m", "", |c| c.model.mass),

@@ -15,6 +15,9 @@ pub const RESTART_BACK_USEC: u64 = 1_000_000;
 /// Plant time jumping forward by more than this (µs) is a restart too: the
 /// estimator cannot predict over it.
 pub const GAP_USEC: u64 = 500_000;
+/// Consecutive jumped states (at 100 Hz: 0.5 s) after which the new place is
+/// taken as a reset of the plant.
+pub const JUMP_RESET_STEPS: u32 = 50;
 
 impl Vehicle {
     /// A frame from the plant: a state gets the control step's setpoint.
@@ -73,6 +76,23 @@ impl Vehicle {
                 0.01
             }
         };
+        if let Some(p) = self.plant.filter(|_| prev.is_some_and(|p| time_usec > p && time_usec - p <= GAP_USEC)) {
+            if self.jumped(&p.x, &x, dt) {
+                self.jumps += 1;
+                if self.jumps < JUMP_RESET_STEPS {
+                    if self.jumps == 1 {
+                        self.say(MavSeverity::MAV_SEVERITY_CRITICAL, "Plant state jumped: not flown on");
+                    }
+                    // the last setpoint again, for this state's time
+                    let mut out = vec![self.setpoint(self.last_input, time_usec)];
+                    out.extend(self.drain_status());
+                    return out;
+                }
+                self.say(MavSeverity::MAV_SEVERITY_CRITICAL, "Plant state jumped for 0.5 s: taken as a reset");
+                self.estimator = FilterState::default();
+            }
+        }
+        self.jumps = 0;
         self.plant = Some(PlantSample { x, time_usec, wall: now });
         let t = time_usec as f64 * 1e-6;
         let r = self.guidance.at(t);
@@ -86,6 +106,17 @@ impl Vehicle {
         out.extend(logic);
         out.extend(self.drain_status());
         out
+    }
+
+    /// Is `x` farther from `prev` than the model allows in `dt` (the largest
+    /// thrust plus gravity, from `prev`'s velocity), by COM_POS_JUMP?
+    fn jumped(&self, prev: &State, x: &State, dt: f64) -> bool {
+        let m = &self.config.model;
+        let a_max = m.thrust_max / m.mass + m.gravity;
+        let predicted = Vector2::new(prev[0] + prev[3] * dt, prev[1] + prev[4] * dt);
+        let off = (Vector2::new(x[0], x[1]) - predicted).norm();
+        // a non-finite state is the estimator's and the cascade's to refuse
+        off.is_finite() && off > 0.5 * a_max * dt * dt + self.config.vehicle.position_jump_max
     }
 
     /// The HIL_ACTUATOR_CONTROLS for the state at `time_usec`.

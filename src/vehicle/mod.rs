@@ -117,6 +117,10 @@ pub struct Vehicle {
     last_attitude: Option<ATTITUDE_DATA>,
     /// Parameters changed since the shell last saved them.
     params_dirty: bool,
+    /// The plant's states stopped (see [`Vehicle::tick`]).
+    plant_lost: bool,
+    /// Consecutive plant states refused as jumps.
+    jumps: u32,
     /// The mission protocol endpoint and the stored plan.
     pub mission: mission::MissionProtocol,
     /// Flying the plan (AUTO.MISSION).
@@ -149,6 +153,8 @@ impl Vehicle {
             statustext_id: 0,
             last_attitude: None,
             params_dirty: false,
+            plant_lost: false,
+            jumps: 0,
             mission: mission::MissionProtocol::new(mission::Geo::of(&config.vehicle)),
             exec: None,
             exec_version: 0,
@@ -331,6 +337,17 @@ impl Vehicle {
             if age > self.config.vehicle.offboard_loss_timeout {
                 self.say(MavSeverity::MAV_SEVERITY_WARNING, "Offboard target lost: holding position");
                 let _ = self.set_mode(Mode::Hold, now);
+            }
+        }
+        // The plant link: lost when its last state is older than
+        // COM_PLANT_STALE (once there has been one); said once each way.
+        let lost = self.plant.is_some() && !self.plant_fresh(now);
+        if lost != self.plant_lost {
+            self.plant_lost = lost;
+            if lost {
+                self.say(MavSeverity::MAV_SEVERITY_CRITICAL, "Plant link lost: no state");
+            } else {
+                self.say(MavSeverity::MAV_SEVERITY_INFO, "Plant link back");
             }
         }
         let sends = self.mission.tick(now);

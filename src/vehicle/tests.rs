@@ -79,13 +79,15 @@ fn disarmed_means_zero_thrust_and_disarm_cuts_at_once() {
     assert_eq!(state(&mut v, State::zeros(), 10_000, 0.0), Input::ZERO);
     cmd(&mut v, MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, ARM, 0.01);
     state(&mut v, State::zeros(), 15_000, 0.015);
-    let u = state(&mut v, x, 20_000, 0.02);
+    // 3 m up at once: a jump the model cannot make in a step, so plant time
+    // restarts with it (a jump within a run would not be flown on)
+    let u = state(&mut v, x, 2_000_000, 0.02);
     assert!(u.thrust > 0.5, "armed: thrust {u:?}");
     // In flight a plain disarm is refused; the forced one is not.
     assert_eq!(cmd(&mut v, MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, [0.0; 7], 0.03).0, MavResult::MAV_RESULT_DENIED);
     let forced = [0.0, 21196.0, 0.0, 0.0, 0.0, 0.0, 0.0];
     assert_eq!(cmd(&mut v, MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, forced, 0.03).0, MavResult::MAV_RESULT_ACCEPTED);
-    assert_eq!(state(&mut v, x, 30_000, 0.04), Input::ZERO);
+    assert_eq!(state(&mut v, x, 2_010_000, 0.04), Input::ZERO);
 }
 
 #[test]
@@ -611,4 +613,87 @@ fn duplicate_and_stale_plant_states_change_nothing() {
     // a restart of plant time (here a jump of 10 s) is taken: flown on again
     let out = b.on_plant(&MavMessage::ODOMETRY(ned::odometry(&states[0], 10_810_000)), 1.0);
     assert!(out.iter().any(|o| o.dest == Dest::Plant));
+}
+
+/// The plant link: states stop → CRITICAL in the heartbeat, a STATUSTEXT,
+/// arming refused; states back → said, STANDBY again, and flown on.
+#[test]
+fn plant_link_loss_is_reported_and_its_return_too() {
+    let mut v = vehicle();
+    let status = |v: &Vehicle| match v.heartbeat() {
+        MavMessage::HEARTBEAT(h) => h.system_status,
+        _ => unreachable!(),
+    };
+    let texts = |out: &[Out]| -> Vec<String> {
+        out.iter()
+            .filter_map(|o| match &o.msg {
+                MavMessage::STATUSTEXT(s) => Some(s.text.to_str().unwrap_or("").to_string()),
+                _ => None,
+            })
+            .collect()
+    };
+    // no plant yet: not "lost", it never was there
+    assert!(texts(&v.tick(0.0)).iter().all(|t| !t.contains("Plant")));
+    state(&mut v, State::zeros(), 10_000, 0.0);
+    assert!(texts(&v.tick(0.1)).is_empty());
+    assert_eq!(status(&v), MavState::MAV_STATE_STANDBY);
+    let out = v.tick(1.0); // 1 s without a state (COM_PLANT_STALE 0.5 s)
+    assert!(texts(&out).iter().any(|t| t.contains("Plant link lost")), "{:?}", texts(&out));
+    assert_eq!(status(&v), MavState::MAV_STATE_CRITICAL);
+    assert!(texts(&v.tick(1.1)).is_empty(), "said once");
+    assert_eq!(cmd(&mut v, MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, ARM, 1.1).0, MavResult::MAV_RESULT_DENIED);
+    // states come back (plant time jumped: the estimator restarts)
+    state(&mut v, State::zeros(), 5_000_000, 1.2);
+    let out = v.tick(1.25);
+    assert!(texts(&out).iter().any(|t| t.contains("Plant link back")));
+    assert_eq!(status(&v), MavState::MAV_STATE_STANDBY);
+    assert_eq!(cmd(&mut v, MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, ARM, 1.3).0, MavResult::MAV_RESULT_ACCEPTED);
+}
+
+/// A plant state farther than the model allows from the last one is not
+/// flown on (the last setpoint again, one CRITICAL text); half a second of
+/// them in a row is a reset of the plant, taken.
+#[test]
+fn a_state_that_jumps_is_a_fault_not_flown_on() {
+    let mut v = vehicle();
+    let here = State::new(0.0, 2.0, 0.0, 0.0, 0.0, 0.0);
+    state(&mut v, here, 10_000, 0.0);
+    assert_eq!(cmd(&mut v, MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, ARM, 0.0).0, MavResult::MAV_RESULT_ACCEPTED);
+    let mut t = 10_000;
+    for k in 0..20 {
+        t += 10_000;
+        state(&mut v, here, t, 0.01 * k as f64);
+    }
+    let before = v.last_input();
+    let far = State::new(5.0, 2.0, 0.0, 0.0, 0.0, 0.0); // 5 m in 10 ms
+    t += 10_000;
+    let out = v.on_plant(&MavMessage::ODOMETRY(ned::odometry(&far, t)), 0.3);
+    let sp = out.iter().find_map(|o| match &o.msg {
+        MavMessage::HIL_ACTUATOR_CONTROLS(c) => Some(ned::input_from_controls(&c.controls, &v.config.model)),
+        _ => None,
+    });
+    let sp = sp.expect("a setpoint");
+    assert!(
+        (sp.thrust - before.thrust).abs() < 1e-4 && (sp.torque - before.torque).abs() < 1e-4,
+        "the last setpoint again"
+    );
+    assert!(out
+        .iter()
+        .any(|o| matches!(&o.msg, MavMessage::STATUSTEXT(s) if s.severity == MavSeverity::MAV_SEVERITY_CRITICAL)));
+    assert_eq!(v.plant_state(), Some(here), "not taken as the vehicle's state");
+    // back where it was: flown on as before
+    t += 10_000;
+    state(&mut v, here, t, 0.31);
+    assert_eq!(v.plant_state(), Some(here));
+    // the plant really is elsewhere now: after 0.5 s of it, taken
+    for k in 0..60 {
+        t += 10_000;
+        state(&mut v, far, t, 0.32 + 0.01 * k as f64);
+    }
+    assert_eq!(v.plant_state(), Some(far));
+    // a real move within the model's reach is never a jump: 2 m/s for 10 ms
+    t += 10_000;
+    let moved = State::new(5.02, 2.0, 0.0, 2.0, 0.0, 0.0);
+    state(&mut v, moved, t, 1.0);
+    assert!((v.plant_state().unwrap()[0] - 5.02).abs() < 1e-5, "taken");
 }
