@@ -181,6 +181,16 @@ pub struct VehicleSettings {
     /// A plant state farther than this (m) from where the last one could
     /// have got to in the time between them is a fault, not flown on.
     pub position_jump_max: f64,
+    /// AUTO.RTL's return height above home (m), PX4's RTL_RETURN_ALT.
+    pub rtl_return_alt: f64,
+    /// Data-link loss timeout (s), PX4's COM_DL_LOSS_T.
+    pub dl_loss_timeout: f64,
+    /// Data-link loss action, PX4's NAV_DLL_ACT (0 none, 1 hold, 2 return, 3 land, 6 disarm when landed).
+    pub dll_action: u8,
+    /// Modes exempt from the data-link loss action, PX4's COM_DLL_EXCEPT (1 mission, 2 hold, 4 offboard).
+    pub dll_except: u8,
+    /// Offboard loss action, PX4's COM_OBL_RC_ACT (3 return, 4 land, else hold).
+    pub obl_action: u8,
 }
 
 impl Default for VehicleSettings {
@@ -201,6 +211,11 @@ impl Default for VehicleSettings {
             plane_heading_deg: 0.0,
             plane_tolerance: 1.0,
             position_jump_max: 1.0,
+            rtl_return_alt: 60.0,
+            dl_loss_timeout: 10.0,
+            dll_action: 0,
+            dll_except: 0,
+            obl_action: 0,
         }
     }
 }

@@ -35,6 +35,8 @@ pub enum Kind {
     Real { lo: Bound, hi: Bound, inf_off: bool },
     /// A switch (`true` / `false`; 1 / 0 as a number).
     Flag,
+    /// One of these whole numbers (an action, a bit mask).
+    Choice(&'static [u8]),
 }
 
 /// One row of the table.
@@ -67,6 +69,7 @@ impl Setting {
     pub fn check(&self, value: f64) -> Result<(), ConfigError> {
         let ok = match self.kind {
             Kind::Flag => value == 0.0 || value == 1.0,
+            Kind::Choice(set) => set.iter().any(|&c| c as f64 == value),
             Kind::Real { lo, hi, inf_off } => {
                 (inf_off && value == f64::INFINITY) || (value.is_finite() && above(lo, value) && below(hi, value))
             }
@@ -86,6 +89,9 @@ impl Setting {
     pub fn range_text(&self) -> String {
         match self.kind {
             Kind::Flag => "true or false".into(),
+            Kind::Choice(set) => {
+                format!("one of {}", set.iter().map(|c| c.to_string()).collect::<Vec<_>>().join(", "))
+            }
             Kind::Real { lo, hi, inf_off } => {
                 let r = match (lo, hi) {
                     (Bound::Open(a), Bound::None) => format!("finite and > {}", num(a)),
@@ -167,6 +173,18 @@ macro_rules! row {
             why: $why,
             get: |$c: &Config| $field,
             set: |$c: &mut Config, x: f64| $field = x,
+        }
+    };
+    ($key:literal, $param:expr, choice $set:expr, $doc:literal, |$c:ident| $field:expr) => {
+        Setting {
+            key: $key,
+            param: $param,
+            unit: "",
+            kind: Kind::Choice($set),
+            doc: $doc,
+            why: "",
+            get: |$c: &Config| $field as f64,
+            set: |$c: &mut Config, x: f64| $field = x as u8,
         }
     };
     ($key:literal, flag, $doc:literal, |$c:ident| $field:expr) => {
@@ -412,6 +430,45 @@ pub static SETTINGS: &[Setting] = &[
         "",
         |c| c.vehicle.position_jump_max
     ),
+    row!(
+        "vehicle.rtl_return_alt",
+        Some("RTL_RETURN_ALT"),
+        "m",
+        closed(0.0, 1000.0),
+        "AUTO.RTL climbs to at least this height above home before it flies home and lands",
+        "",
+        |c| c.vehicle.rtl_return_alt
+    ),
+    row!(
+        "vehicle.dl_loss_timeout",
+        Some("COM_DL_LOSS_T"),
+        "s",
+        closed(1.0, 300.0),
+        "data-link loss: this long without a HEARTBEAT from any ground station (after one was heard) while armed",
+        "",
+        |c| c.vehicle.dl_loss_timeout
+    ),
+    row!(
+        "vehicle.dll_action",
+        Some("NAV_DLL_ACT"),
+        choice &[0, 1, 2, 3, 6],
+        "what data-link loss does: 0 nothing, 1 hold, 2 return (AUTO.RTL), 3 land, 6 disarm when landed (land first when airborne)",
+        |c| c.vehicle.dll_action
+    ),
+    row!(
+        "vehicle.dll_except",
+        Some("COM_DLL_EXCEPT"),
+        choice &[0, 1, 2, 3, 4, 5, 6, 7],
+        "modes data-link loss leaves alone, bits: 1 mission, 2 hold, 4 offboard",
+        |c| c.vehicle.dll_except
+    ),
+    row!(
+        "vehicle.obl_action",
+        Some("COM_OBL_RC_ACT"),
+        choice &[0, 1, 2, 3, 4, 5],
+        "what offboard loss (COM_OF_LOSS_T) does: 0, 1, 2, 5 hold (PX4's position, altitude, manual, hold: this vehicle's hold), 3 return, 4 land",
+        |c| c.vehicle.obl_action
+    ),
     // TOML only from here on.
     row!("model.mass", None, "kg", POSITIVE, "m", "", |c| c.model.mass),
     row!("model.inertia", None, "kg·m²", POSITIVE, "J, pitch inertia", "", |c| c.model.inertia),
@@ -505,6 +562,7 @@ pub fn by_key(key: &str) -> Option<&'static Setting> {
 fn value_text(s: &Setting, v: f64) -> String {
     match s.kind {
         Kind::Flag => (v != 0.0).to_string(),
+        Kind::Choice(_) => (v as u8).to_string(),
         Kind::Real { .. } if v == f64::INFINITY => "inf".into(),
         Kind::Real { .. } => num(v),
     }
@@ -576,6 +634,7 @@ mod tests {
             let mut c = Config::default();
             let v = match s.kind {
                 Kind::Flag => 1.0 - s.get(&c),
+                Kind::Choice(set) => set.iter().map(|&k| k as f64).find(|&x| x != s.get(&c)).unwrap(),
                 Kind::Real { .. } => s.get(&c) * 0.5 + 0.125,
             };
             s.set_unchecked(&mut c, v);

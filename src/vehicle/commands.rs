@@ -24,6 +24,8 @@ pub enum VehicleCommand {
         altitude: Option<f64>,
     },
     Land,
+    /// NAV_RETURN_TO_LAUNCH: AUTO.RTL.
+    ReturnToLaunch,
     SetMessageInterval {
         id: u32,
         interval_us: f32,
@@ -77,6 +79,7 @@ pub fn parse(cmd: MavCmd, p: [f32; 7], xy: Option<(i32, i32)>) -> Result<Vehicle
             C::Takeoff { altitude: (p[6].is_finite() && alt > 0.5 && alt < 1000.0).then_some(alt) }
         }
         MAV_CMD_NAV_LAND => C::Land,
+        MAV_CMD_NAV_RETURN_TO_LAUNCH => C::ReturnToLaunch,
         MAV_CMD_SET_MESSAGE_INTERVAL => {
             if !p[1].is_finite() {
                 return Err(MAV_RESULT_DENIED);
@@ -138,6 +141,7 @@ impl Vehicle {
                 result(self.set_mode(Mode::Takeoff, now))
             }
             C::Land => result(self.set_mode(Mode::Land, now)),
+            C::ReturnToLaunch => result(self.set_mode(Mode::Rtl, now)),
             C::SetMessageInterval { id, interval_us } => {
                 if self.set_interval(id, interval_us, now) {
                     MAV_RESULT_ACCEPTED
@@ -228,6 +232,17 @@ impl Vehicle {
                 self.exec = Some(mission_exec::Executor::start(self.mission.plan().len(), self.mission.current()));
                 self.exec_version = self.mission.version;
             }
+            Mode::Rtl => {
+                if !self.armed {
+                    return Err(MavResult::MAV_RESULT_DENIED);
+                }
+                // Up first (from where a smooth stop ends), then home, then down.
+                let t = self.plant_time();
+                let p = self.guidance.at(t).p;
+                let alt = p.y.max(self.home.y + self.config.vehicle.rtl_return_alt);
+                self.rtl = Some(Vector2::new(self.home.x, alt));
+                self.guidance.go_to_with_speed(Vector2::new(p.x, alt), t, self.config.vehicle.takeoff_speed.max(1.0));
+            }
             Mode::Land => {
                 // Where a smooth stop from the current reference ends, then
                 // straight down to a little below the ground so that the
@@ -249,6 +264,9 @@ impl Vehicle {
         }
         if mode != Mode::Mission {
             self.exec = None;
+        }
+        if mode != Mode::Rtl {
+            self.rtl = None;
         }
         self.mode = mode;
         Ok(())

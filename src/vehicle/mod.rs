@@ -121,6 +121,12 @@ pub struct Vehicle {
     plant_lost: bool,
     /// Consecutive plant states refused as jumps.
     jumps: u32,
+    /// AUTO.RTL: the point above home it flies to once it has climbed.
+    rtl: Option<Vector2<f64>>,
+    /// Wall time of the last ground-station HEARTBEAT, and whether the data
+    /// link counts as lost.
+    last_gcs_heartbeat: Option<f64>,
+    link_lost: bool,
     /// The mission protocol endpoint and the stored plan.
     pub mission: mission::MissionProtocol,
     /// Flying the plan (AUTO.MISSION).
@@ -155,6 +161,9 @@ impl Vehicle {
             params_dirty: false,
             plant_lost: false,
             jumps: 0,
+            rtl: None,
+            last_gcs_heartbeat: None,
+            link_lost: false,
             mission: mission::MissionProtocol::new(mission::Geo::of(&config.vehicle)),
             exec: None,
             exec_version: 0,
@@ -275,6 +284,7 @@ impl Vehicle {
     /// module documentation for where each lives).
     pub fn on_gcs(&mut self, peer: PeerId, h: &MavHeader, msg: &MavMessage, now: f64) -> Vec<Out> {
         let mut out = Vec::new();
+        self.heard_gcs(msg, now);
         if !self.for_us(msg) {
             return out;
         }
@@ -335,10 +345,19 @@ impl Vehicle {
         if self.mode == Mode::Offboard {
             let age = self.target_times.back().map(|&t| now - t).unwrap_or(f64::INFINITY);
             if age > self.config.vehicle.offboard_loss_timeout {
-                self.say(MavSeverity::MAV_SEVERITY_WARNING, "Offboard target lost: holding position");
-                let _ = self.set_mode(Mode::Hold, now);
+                // COM_OBL_RC_ACT: 3 return, 4 land, else hold (this vehicle's position mode)
+                let (mode, what) = match self.config.vehicle.obl_action {
+                    3 => (Mode::Rtl, "returning"),
+                    4 => (Mode::Land, "landing"),
+                    _ => (Mode::Hold, "holding position"),
+                };
+                self.say(MavSeverity::MAV_SEVERITY_WARNING, format!("Offboard target lost: {what}"));
+                if self.set_mode(mode, now).is_err() {
+                    let _ = self.set_mode(Mode::Hold, now);
+                }
             }
         }
+        self.data_link_failsafe(now);
         // The plant link: lost when its last state is older than
         // COM_PLANT_STALE (once there has been one); said once each way.
         let lost = self.plant.is_some() && !self.plant_fresh(now);
@@ -355,6 +374,65 @@ impl Vehicle {
         self.telemetry(now, &mut out);
         out.extend(self.drain_status());
         out
+    }
+}
+
+impl Vehicle {
+    /// A ground station's HEARTBEAT keeps the data link alive.
+    fn heard_gcs(&mut self, msg: &MavMessage, now: f64) {
+        if let MavMessage::HEARTBEAT(h) = msg {
+            if h.mavtype == MavType::MAV_TYPE_GCS {
+                self.last_gcs_heartbeat = Some(now);
+            }
+        }
+    }
+
+    /// Data-link loss (PX4's COM_DL_LOSS_T, NAV_DLL_ACT, COM_DLL_EXCEPT):
+    /// armed, a ground station was heard, none for the timeout → the action,
+    /// once; said when it fires and when a ground station is back.
+    fn data_link_failsafe(&mut self, now: f64) {
+        let v = self.config.vehicle;
+        let lost = self.last_gcs_heartbeat.is_some_and(|t| now - t > v.dl_loss_timeout);
+        if !lost {
+            if self.link_lost {
+                self.link_lost = false;
+                self.say(MavSeverity::MAV_SEVERITY_INFO, "Data link regained");
+            }
+            return;
+        }
+        if self.link_lost || !self.armed {
+            return;
+        }
+        self.link_lost = true;
+        let exempt = match self.mode {
+            Mode::Mission => v.dll_except & 1 != 0,
+            Mode::Hold => v.dll_except & 2 != 0,
+            Mode::Offboard => v.dll_except & 4 != 0,
+            _ => false,
+        };
+        let airborne = self.position().y > self.home.y + 0.2;
+        let action = match (v.dll_action, exempt) {
+            (_, true) | (0, _) => None,
+            (1, _) => Some((Mode::Hold, "holding")),
+            (2, _) => Some((Mode::Rtl, "returning")),
+            (3, _) => Some((Mode::Land, "landing")),
+            (6, _) if airborne => Some((Mode::Land, "landing, then disarming")),
+            (6, _) => {
+                self.say(MavSeverity::MAV_SEVERITY_CRITICAL, "Data link lost: disarming");
+                self.arm(false, false, now);
+                return;
+            }
+            _ => None,
+        };
+        match action {
+            Some((mode, what)) => {
+                self.say(MavSeverity::MAV_SEVERITY_CRITICAL, format!("Data link lost: {what}"));
+                if self.set_mode(mode, now).is_err() {
+                    let _ = self.set_mode(Mode::Hold, now);
+                }
+            }
+            None => self.say(MavSeverity::MAV_SEVERITY_CRITICAL, "Data link lost"),
+        }
     }
 }
 

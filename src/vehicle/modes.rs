@@ -7,6 +7,7 @@ pub const PX4_MAIN_OFFBOARD: u32 = 6;
 pub const PX4_SUB_TAKEOFF: u32 = 2;
 pub const PX4_SUB_LOITER: u32 = 3;
 pub const PX4_SUB_MISSION: u32 = 4;
+pub const PX4_SUB_RTL: u32 = 5;
 pub const PX4_SUB_LAND: u32 = 6;
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -21,6 +22,8 @@ pub enum Mode {
     Land,
     /// AUTO.MISSION: fly the stored plan.
     Mission,
+    /// AUTO.RTL: climb to RTL_RETURN_ALT above home, fly home, land, disarm.
+    Rtl,
 }
 
 impl Mode {
@@ -31,6 +34,7 @@ impl Mode {
             Mode::Takeoff => (PX4_MAIN_AUTO, PX4_SUB_TAKEOFF),
             Mode::Land => (PX4_MAIN_AUTO, PX4_SUB_LAND),
             Mode::Mission => (PX4_MAIN_AUTO, PX4_SUB_MISSION),
+            Mode::Rtl => (PX4_MAIN_AUTO, PX4_SUB_RTL),
         };
         (main << 16) | (sub << 24)
     }
@@ -43,6 +47,7 @@ impl Mode {
             (PX4_MAIN_AUTO, PX4_SUB_TAKEOFF) => Some(Mode::Takeoff),
             (PX4_MAIN_AUTO, PX4_SUB_LAND) => Some(Mode::Land),
             (PX4_MAIN_AUTO, PX4_SUB_MISSION) => Some(Mode::Mission),
+            (PX4_MAIN_AUTO, PX4_SUB_RTL) => Some(Mode::Rtl),
             _ => None,
         }
     }
@@ -58,6 +63,7 @@ impl Mode {
             Mode::Takeoff => "AUTO.TAKEOFF",
             Mode::Land => "AUTO.LAND",
             Mode::Mission => "AUTO.MISSION",
+            Mode::Rtl => "AUTO.RTL",
         }
     }
 }
@@ -70,7 +76,7 @@ mod tests {
     fn px4_packing() {
         assert_eq!(Mode::Offboard.custom_mode(), 6 << 16);
         assert_eq!(Mode::Hold.custom_mode(), (4 << 16) | (3 << 24));
-        for m in [Mode::Hold, Mode::Offboard, Mode::Takeoff, Mode::Land, Mode::Mission] {
+        for m in [Mode::Hold, Mode::Offboard, Mode::Takeoff, Mode::Land, Mode::Mission, Mode::Rtl] {
             assert_eq!(Mode::from_custom_mode(m.custom_mode()), Some(m));
         }
         assert_eq!(Mode::from_px4(1, 0), None);

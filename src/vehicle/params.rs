@@ -168,7 +168,8 @@ mod tests {
         assert_eq!(index_of("MIS_PLANE_TOL"), Some(27));
         assert_eq!(index_of("CLF_APPR_ATT"), Some(31));
         assert_eq!(index_of("COM_POS_JUMP"), Some(32));
-        assert_eq!(count(), 33);
+        assert_eq!(index_of("COM_OBL_RC_ACT"), Some(37));
+        assert_eq!(count(), 38);
     }
 
     #[test]

@@ -697,3 +697,94 @@ fn a_state_that_jumps_is_a_fault_not_flown_on() {
     state(&mut v, moved, t, 1.0);
     assert!((v.plant_state().unwrap()[0] - 5.02).abs() < 1e-5, "taken");
 }
+
+/// One plant step of a vehicle flying the emulator in lockstep, `now` its wall clock.
+fn fly_step(v: &mut Vehicle, emu: &mut planar_sim::emulator::Emulator, now: &mut f64) -> Vec<Out> {
+    let MavMessage::ODOMETRY(o) = emu.state_message() else { unreachable!() };
+    let mut all = v.on_plant(&MavMessage::ODOMETRY(o), *now);
+    for out in &all {
+        if out.dest == Dest::Plant {
+            emu.apply(&out.msg);
+        }
+    }
+    all.extend(v.tick(*now));
+    emu.step();
+    *now += 0.01;
+    all
+}
+
+fn said(out: &[Out], text: &str) -> bool {
+    out.iter().any(|o| matches!(&o.msg, MavMessage::STATUSTEXT(s) if s.text.to_str().unwrap_or("").contains(text)))
+}
+
+/// Offboard loss with COM_OBL_RC_ACT = 3: AUTO.RTL climbs to RTL_RETURN_ALT
+/// above home, flies home, lands and disarms.
+#[test]
+fn offboard_loss_can_return_home_and_rtl_lands_there() {
+    let mut v = vehicle();
+    param_set(&mut v, "COM_OBL_RC_ACT", 3.0, 0.0);
+    param_set(&mut v, "RTL_RETURN_ALT", 8.0, 0.0);
+    let mut emu = planar_sim::emulator::Emulator::new(Default::default());
+    let mut now = 0.0;
+    fly_step(&mut v, &mut emu, &mut now);
+    assert_eq!(cmd(&mut v, MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, ARM, now).0, MavResult::MAV_RESULT_ACCEPTED);
+    for k in 0..800 {
+        target(&mut v, 15.0, -4.0, now);
+        if k == 5 {
+            assert_eq!(cmd(&mut v, MavCmd::MAV_CMD_DO_SET_MODE, OFFBOARD, now).0, MavResult::MAV_RESULT_ACCEPTED);
+        }
+        fly_step(&mut v, &mut emu, &mut now);
+    }
+    assert!((emu.x[0] - 15.0).abs() < 0.1 && (emu.x[1] - 4.0).abs() < 0.1, "at the target: {:?}", emu.x);
+    // the stream stops: after COM_OF_LOSS_T, AUTO.RTL
+    let mut texts = Vec::new();
+    let mut max_alt: f64 = 0.0;
+    for _ in 0..4000 {
+        texts.extend(fly_step(&mut v, &mut emu, &mut now));
+        max_alt = max_alt.max(emu.x[1]);
+        if !v.armed() {
+            break;
+        }
+    }
+    assert!(said(&texts, "Offboard target lost: returning"), "the action is said");
+    assert!(said(&texts, "Mode AUTO.RTL"));
+    assert!((max_alt - 8.0).abs() < 0.2, "climbed to RTL_RETURN_ALT: {max_alt}");
+    assert!(emu.landed && emu.x[0].abs() < 0.2, "landed at home: {:?}", emu.x);
+    assert!(!v.armed(), "and disarmed");
+}
+
+/// Data-link loss: no ground-station HEARTBEAT for COM_DL_LOSS_T while armed
+/// → NAV_DLL_ACT (here 3, land), said when it fires and when the link is back;
+/// with NAV_DLL_ACT 0 it is only said; COM_DLL_EXCEPT exempts a mode.
+#[test]
+fn data_link_loss_lands_when_told_to() {
+    let gcs_heartbeat = MavMessage::HEARTBEAT(HEARTBEAT_DATA {
+        mavtype: MavType::MAV_TYPE_GCS,
+        autopilot: MavAutopilot::MAV_AUTOPILOT_INVALID,
+        ..Default::default()
+    });
+    for (action, except, lands) in [(3.0, 0.0, true), (0.0, 0.0, false), (3.0, 2.0, false)] {
+        let mut v = vehicle();
+        param_set(&mut v, "NAV_DLL_ACT", action, 0.0);
+        param_set(&mut v, "COM_DLL_EXCEPT", except, 0.0);
+        param_set(&mut v, "COM_DL_LOSS_T", 5.0, 0.0); // fires at 6 s, in hold after the takeoff
+        let mut emu = planar_sim::emulator::Emulator::new(Default::default());
+        let mut now = 0.0;
+        v.on_gcs(GCS, &hdr(), &gcs_heartbeat, now);
+        fly_step(&mut v, &mut emu, &mut now);
+        cmd(&mut v, MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, ARM, now);
+        cmd(&mut v, MavCmd::MAV_CMD_NAV_TAKEOFF, [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 3.0], now);
+        let mut out = Vec::new();
+        for k in 0..900 {
+            if k < 100 {
+                v.on_gcs(GCS, &hdr(), &gcs_heartbeat, now); // the link, for the first second
+            }
+            out.extend(fly_step(&mut v, &mut emu, &mut now));
+        }
+        assert!(said(&out, "Data link lost"), "action {action}: said");
+        assert_eq!(v.mode() == Mode::Land || !v.armed(), lands, "action {action} except {except}: mode {:?}", v.mode());
+        out.extend(v.on_gcs(GCS, &hdr(), &gcs_heartbeat, now));
+        out.extend(v.tick(now));
+        assert!(said(&out, "Data link regained"));
+    }
+}
