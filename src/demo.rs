@@ -188,7 +188,8 @@ async fn fly(
         "no vehicle heartbeat"
     );
     // Position at 50 Hz so that the ground station knows plant time well.
-    gcs.command(MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL, [32.0, 20_000.0, 0.0, 0.0, 0.0, 0.0, 0.0]).await;
+    let id = LOCAL_POSITION_NED_DATA::ID as f32;
+    gcs.command(MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL, [id, 20_000.0, 0.0, 0.0, 0.0, 0.0, 0.0]).await;
     progress(0.0, "arming");
     let r = gcs.command(MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]).await;
     anyhow::ensure!(r == Some(MavResult::MAV_RESULT_ACCEPTED), "arming refused: {r:?}");

@@ -11,7 +11,7 @@
 //! the committed file is current).
 //!
 //! Longer than 500 lines because it is the table: one row per setting
-//! (about 45), kept in one place on purpose.
+//! (about 50), kept in one place on purpose.
 
 use super::{Config, ConfigError};
 use std::fmt::Write;
