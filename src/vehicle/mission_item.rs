@@ -248,7 +248,11 @@ impl Item {
                 return Err(code);
             }
         }
-        if !self.z.is_finite() || self.z.abs() > 100_000.0 {
+        // z is an altitude for the items that fly somewhere; the others
+        // (DO_CHANGE_SPEED, DO_JUMP, RTL) do not use it, and NaN there is
+        // "unset" (MAVSDK sends it), as in PX4.
+        let z_ok = if nav { self.z.is_finite() && self.z.abs() <= 100_000.0 } else { !self.z.is_infinite() };
+        if !z_ok {
             return Err(MAV_MISSION_INVALID_PARAM7);
         }
         if nav && is_local(self.frame) {

@@ -312,3 +312,24 @@ proptest! {
         prop_assert_eq!(down, up);
     }
 }
+
+/// Parameters a command does not use may be NaN ("unset", as MAVSDK's
+/// MissionPlan sends DO_CHANGE_SPEED's z); used ones must still be valid.
+#[test]
+fn nan_is_unset_where_a_command_does_not_use_it() {
+    let mut speed = wp(1, 0.0, 0.0);
+    speed.command = MavCmd::MAV_CMD_DO_CHANGE_SPEED;
+    speed.params = [1.0, 5.0, -1.0, 0.0];
+    speed.z = f32::NAN;
+    assert_eq!(speed.check(), Ok(()));
+    speed.z = f32::INFINITY;
+    assert_eq!(speed.check(), Err(MavMissionResult::MAV_MISSION_INVALID_PARAM7));
+    let mut w = wp(0, 10.0, 5.0);
+    w.z = f32::NAN;
+    assert_eq!(w.check(), Err(MavMissionResult::MAV_MISSION_INVALID_PARAM7), "a waypoint's altitude is used");
+    let mut plan = vec![wp(0, 0.0, 5.0), speed, wp(2, 10.0, 5.0)];
+    plan[1].z = f32::NAN;
+    let mut mp = MissionProtocol::default();
+    assert_eq!(upload(&mut mp, &plan), vec![MavMissionResult::MAV_MISSION_ACCEPTED]);
+    assert_eq!(mp.plan().len(), 3);
+}
