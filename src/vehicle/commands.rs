@@ -26,6 +26,14 @@ pub enum VehicleCommand {
     Land,
     /// NAV_RETURN_TO_LAUNCH: AUTO.RTL.
     ReturnToLaunch,
+    /// DO_REPOSITION: fly to a geodetic point (NaN fields: where it is) and
+    /// hold there, at `speed` (m/s) when given.
+    Reposition {
+        speed: Option<f64>,
+        lat_e7: Option<i32>,
+        lon_e7: Option<i32>,
+        alt_amsl: Option<f64>,
+    },
     SetMessageInterval {
         id: u32,
         interval_us: f32,
@@ -80,6 +88,26 @@ pub fn parse(cmd: MavCmd, p: [f32; 7], xy: Option<(i32, i32)>) -> Result<Vehicle
         }
         MAV_CMD_NAV_LAND => C::Land,
         MAV_CMD_NAV_RETURN_TO_LAUNCH => C::ReturnToLaunch,
+        MAV_CMD_DO_REPOSITION => {
+            let (lat, lon) = match xy {
+                // COMMAND_INT: degE7 (INT32_MAX: unchanged)
+                Some((x, y)) => ((x != i32::MAX).then_some(x), (y != i32::MAX).then_some(y)),
+                None => {
+                    let e7 = |v: f32| (v.is_finite() && v.abs() <= 180.0).then(|| (v as f64 * 1e7).round() as i32);
+                    if p[4].is_finite() && p[4].abs() > 90.0 || p[5].is_finite() && p[5].abs() > 180.0 {
+                        return Err(MAV_RESULT_DENIED);
+                    }
+                    (e7(p[4]), e7(p[5]))
+                }
+            };
+            if lat.is_some_and(|l| l.unsigned_abs() > 900_000_000)
+                || lon.is_some_and(|l| l.unsigned_abs() > 1_800_000_000)
+            {
+                return Err(MAV_RESULT_DENIED);
+            }
+            let speed = (p[0].is_finite() && p[0] > 0.0).then_some(p[0] as f64);
+            C::Reposition { speed, lat_e7: lat, lon_e7: lon, alt_amsl: p[6].is_finite().then_some(p[6] as f64) }
+        }
         MAV_CMD_SET_MESSAGE_INTERVAL => {
             if !p[1].is_finite() {
                 return Err(MAV_RESULT_DENIED);
@@ -135,13 +163,15 @@ impl Vehicle {
             C::Arm { arm, force } => self.arm(arm, force, now),
             C::SetMode(m) => result(self.set_mode(m, now)),
             C::Takeoff { altitude } => {
-                if let Some(a) = altitude {
-                    self.config.vehicle.takeoff_altitude = a;
-                }
-                result(self.set_mode(Mode::Takeoff, now))
+                // this takeoff's height; MIS_TAKEOFF_ALT itself stays as it is
+                self.takeoff_request = altitude;
+                let r = result(self.set_mode(Mode::Takeoff, now));
+                self.takeoff_request = None;
+                r
             }
             C::Land => result(self.set_mode(Mode::Land, now)),
             C::ReturnToLaunch => result(self.set_mode(Mode::Rtl, now)),
+            C::Reposition { speed, lat_e7, lon_e7, alt_amsl } => self.reposition(speed, lat_e7, lon_e7, alt_amsl, now),
             C::SetMessageInterval { id, interval_us } => {
                 if self.set_interval(id, interval_us, now) {
                     MAV_RESULT_ACCEPTED
@@ -179,7 +209,7 @@ impl Vehicle {
             }
             C::SetMissionCurrent(seq) => {
                 if self.mission.set_current(seq) {
-                    out.push(Out { dest: Dest::AllGcs, msg: self.mission.current_msg() });
+                    out.push(Out { dest: Dest::AllGcs, msg: self.mission_current() });
                     MAV_RESULT_ACCEPTED
                 } else {
                     MAV_RESULT_DENIED
@@ -190,6 +220,48 @@ impl Vehicle {
                 MAV_RESULT_ACCEPTED
             }
         }
+    }
+
+    /// DO_REPOSITION (MAVSDK's goto_location): the point on the plane, then
+    /// hold there. Off the plane by more than MIS_PLANE_TOL: DENIED, as for
+    /// any place this vehicle cannot reach.
+    fn reposition(
+        &mut self,
+        speed: Option<f64>,
+        lat_e7: Option<i32>,
+        lon_e7: Option<i32>,
+        alt_amsl: Option<f64>,
+        now: f64,
+    ) -> MavResult {
+        if !self.armed {
+            self.say(MavSeverity::MAV_SEVERITY_WARNING, "Reposition refused: not armed");
+            return MavResult::MAV_RESULT_DENIED;
+        }
+        let geo = self.geo();
+        let here = self.position();
+        let (here_lat, here_lon) = {
+            let (s, c) = geo.heading_deg.to_radians().sin_cos();
+            geo.lat_lon(here.x * c, here.x * s)
+        };
+        let (n, e) = geo.north_east(lat_e7.unwrap_or(here_lat), lon_e7.unwrap_or(here_lon));
+        let (x, off) = geo.in_plane(n, e);
+        if off.abs() > geo.plane_tolerance {
+            self.say(MavSeverity::MAV_SEVERITY_WARNING, format!("Reposition refused: {off:.1} m off the plane"));
+            return MavResult::MAV_RESULT_DENIED;
+        }
+        let y = alt_amsl.map_or(here.y, |a| a - geo.alt);
+        if !(x.is_finite() && y.is_finite())
+            || (Vector2::new(x, y) - self.home).norm() > self.config.vehicle.target_distance_max
+        {
+            return MavResult::MAV_RESULT_DENIED;
+        }
+        if let Err(r) = self.set_mode(Mode::Hold, now) {
+            return r;
+        }
+        let t = self.plant_time();
+        self.guidance.at(t);
+        self.guidance.go_to_with_speed(Vector2::new(x, y), t, speed.unwrap_or(self.guidance.limits.speed_max));
+        MavResult::MAV_RESULT_ACCEPTED
     }
 
     /// Enter `mode`, or say why not (the COMMAND_ACK result).
@@ -217,7 +289,8 @@ impl Vehicle {
                 }
                 let t = self.plant_time();
                 let p = self.guidance.at(t).p;
-                let goal = Vector2::new(p.x, self.home.y + self.config.vehicle.takeoff_altitude);
+                let height = self.takeoff_request.unwrap_or(self.config.vehicle.takeoff_altitude);
+                let goal = Vector2::new(p.x, self.home.y + height);
                 self.guidance.go_to_with_speed(goal, t, self.config.vehicle.takeoff_speed);
             }
             Mode::Mission => {
@@ -344,7 +417,7 @@ mod tests {
             Ok(VehicleCommand::SetHome(HomeAt::Point { lat: 47.397742, lon: 8.545594, alt: 488.0 }))
         );
         assert_eq!(parse(MAV_CMD_DO_SET_HOME, with(4, 91.0), None), Err(MavResult::MAV_RESULT_DENIED));
-        assert_eq!(parse(MAV_CMD_DO_REPOSITION, Z, None), Err(MavResult::MAV_RESULT_UNSUPPORTED));
+        assert_eq!(parse(MAV_CMD_DO_FLIGHTTERMINATION, Z, None), Err(MavResult::MAV_RESULT_UNSUPPORTED));
     }
 
     #[test]

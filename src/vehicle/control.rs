@@ -176,6 +176,7 @@ impl Vehicle {
                         });
                     }
                     mission_exec::Action::Finished => {
+                        self.mission_complete = Some((self.mission.version, self.mission.current()));
                         self.say(MavSeverity::MAV_SEVERITY_INFO, "Mission finished: holding");
                         out.push(Out {
                             dest: Dest::AllGcs,

@@ -132,6 +132,10 @@ pub struct Vehicle {
     /// Flying the plan (AUTO.MISSION).
     exec: Option<mission_exec::Executor>,
     exec_version: u32,
+    /// NAV_TAKEOFF's own height, while the command is applied.
+    takeoff_request: Option<f64>,
+    /// The plan (version, current item) last flown to its end.
+    mission_complete: Option<(u32, u16)>,
 }
 
 impl Vehicle {
@@ -167,6 +171,8 @@ impl Vehicle {
             mission: mission::MissionProtocol::new(mission::Geo::of(&config.vehicle)),
             exec: None,
             exec_version: 0,
+            mission_complete: None,
+            takeoff_request: None,
         }
     }
 
@@ -322,12 +328,12 @@ impl Vehicle {
                 out.extend(sends.into_iter().map(|((p, _), m)| Out { dest: Dest::Peer(p), msg: m }));
                 if self.mission.version != version {
                     self.say(MavSeverity::MAV_SEVERITY_INFO, format!("Mission: {} items", self.mission.plan().len()));
-                    out.push(Out { dest: Dest::AllGcs, msg: self.mission.current_msg() });
+                    out.push(Out { dest: Dest::AllGcs, msg: self.mission_current() });
                 }
             }
             MavMessage::MISSION_SET_CURRENT(m) => {
                 if self.mission.set_current(m.seq) {
-                    out.push(Out { dest: Dest::AllGcs, msg: self.mission.current_msg() });
+                    out.push(Out { dest: Dest::AllGcs, msg: self.mission_current() });
                 } else {
                     self.say(MavSeverity::MAV_SEVERITY_WARNING, format!("No mission item {}", m.seq));
                 }

@@ -8,8 +8,9 @@ use mavlink::MessageData;
 use planar_sim::ned;
 
 /// Telemetry streams with default intervals (s); 0 = off.
-pub const STREAMS: [(u32, f64); 9] = [
+pub const STREAMS: [(u32, f64); 10] = [
     (LOCAL_POSITION_NED_DATA::ID, 0.1),
+    (GLOBAL_POSITION_INT_DATA::ID, 0.1),
     (ATTITUDE_DATA::ID, 0.1),
     (ATTITUDE_QUATERNION_DATA::ID, 0.1),
     (POSITION_TARGET_LOCAL_NED_DATA::ID, 0.25),
@@ -132,11 +133,17 @@ impl Vehicle {
         })
     }
 
+    /// MISSION_CURRENT: ACTIVE while flying the plan; COMPLETE once it was
+    /// flown to its end, until the plan or its current item changes (as
+    /// PX4: MAVSDK's progress and is_mission_finished read it); else
+    /// NOT_STARTED.
     pub(super) fn mission_current(&self) -> MavMessage {
+        let complete = self.mission_complete == Some((self.mission.version, self.mission.current()));
         match (&self.exec, self.mode) {
             (Some(e), Mode::Mission) if !e.finished => {
                 self.mission.current_msg_with(MissionState::MISSION_STATE_ACTIVE)
             }
+            _ if complete => self.mission.current_msg_with(MissionState::MISSION_STATE_COMPLETE),
             _ => self.mission.current_msg(),
         }
     }
@@ -169,6 +176,25 @@ impl Vehicle {
                     vx: x[3] as f32,
                     vy: 0.0,
                     vz: -x[4] as f32,
+                })
+            }
+            GLOBAL_POSITION_INT_DATA::ID => {
+                // the plane through home at MIS_PLANE_HDG: planar x along it, y up (AMSL = home + y)
+                let x = x?;
+                let g = self.geo();
+                let (s, c) = g.heading_deg.to_radians().sin_cos();
+                let (lat, lon) = g.lat_lon(x[0] * c, x[0] * s);
+                let cm = |v: f64| (v * 100.0).round().clamp(i16::MIN as f64, i16::MAX as f64) as i16;
+                MavMessage::GLOBAL_POSITION_INT(GLOBAL_POSITION_INT_DATA {
+                    time_boot_ms: ms,
+                    lat,
+                    lon,
+                    alt: ((g.alt + x[1]) * 1000.0).round() as i32,
+                    relative_alt: ((x[1] - self.home.y) * 1000.0).round() as i32,
+                    vx: cm(x[3] * c),
+                    vy: cm(x[3] * s),
+                    vz: cm(-x[4]),
+                    hdg: (g.heading_deg.rem_euclid(360.0) * 100.0).round() as u16 % 36000,
                 })
             }
             ATTITUDE_DATA::ID => {

@@ -3,6 +3,7 @@
 
 use super::params;
 use super::*;
+use mavlink::MessageData;
 use planar_sim::ned;
 
 const GCS: PeerId = 7;
@@ -787,4 +788,113 @@ fn data_link_loss_lands_when_told_to() {
         out.extend(v.tick(now));
         assert!(said(&out, "Data link regained"));
     }
+}
+
+/// After the last item the vehicle holds, and MISSION_CURRENT stays
+/// COMPLETE (MAVSDK's progress and is_mission_finished read it) until the
+/// plan or its current item changes.
+#[test]
+fn a_finished_mission_stays_complete_while_holding() {
+    let mut v = vehicle();
+    let l = MavFrame::MAV_FRAME_LOCAL_NED;
+    let plan = [
+        item(0, MavCmd::MAV_CMD_NAV_TAKEOFF, l, 0, 0, -3.0, 0.0, 0.0),
+        item(1, MavCmd::MAV_CMD_NAV_WAYPOINT, l, 20_000, 0, -3.0, 0.0, 0.1),
+    ];
+    upload_plan(&mut v, &plan);
+    let (reached, _) = fly_mission(&mut v, 2_000);
+    assert_eq!(reached.iter().map(|r| r.0).collect::<Vec<_>>(), vec![0, 1]);
+    assert_eq!(v.mode(), Mode::Hold);
+    let state = |v: &Vehicle| match v.message(MISSION_CURRENT_DATA::ID) {
+        Some(MavMessage::MISSION_CURRENT(m)) => (m.mission_state, m.total),
+        other => panic!("{other:?}"),
+    };
+    assert_eq!(state(&v), (MissionState::MISSION_STATE_COMPLETE, 2));
+    v.tick(100.0);
+    assert_eq!(state(&v).0, MissionState::MISSION_STATE_COMPLETE, "still, while holding");
+    assert!(v.mission.set_current(0));
+    assert_eq!(state(&v).0, MissionState::MISSION_STATE_NOT_STARTED, "a new current item: not started");
+}
+
+/// NAV_TAKEOFF's param7 is that takeoff's height; the stored MIS_TAKEOFF_ALT
+/// is not changed by it (NaN: MIS_TAKEOFF_ALT).
+#[test]
+fn a_takeoff_request_never_changes_mis_takeoff_alt() {
+    let mut v = vehicle();
+    state(&mut v, State::zeros(), 10_000, 0.0);
+    cmd(&mut v, MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, ARM, 0.0);
+    let before = v.config.vehicle.takeoff_altitude;
+    let (r, _) = cmd(&mut v, MavCmd::MAV_CMD_NAV_TAKEOFF, [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 7.0], 0.0);
+    assert_eq!(r, MavResult::MAV_RESULT_ACCEPTED);
+    assert_eq!(v.config.vehicle.takeoff_altitude, before, "MIS_TAKEOFF_ALT unchanged");
+    assert_eq!(v.guidance.goal().map(|g| g.y), Some(7.0), "this takeoff goes to 7 m");
+    cmd(&mut v, MavCmd::MAV_CMD_NAV_TAKEOFF, [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, f32::NAN], 0.0);
+    assert_eq!(v.guidance.goal().map(|g| g.y), Some(before), "NaN: MIS_TAKEOFF_ALT");
+}
+
+/// GLOBAL_POSITION_INT (MAVSDK's telemetry.position): the planar state on
+/// the plane through home, in degE7 and mm AMSL; streamed and settable.
+#[test]
+fn global_position_follows_the_plane_through_home() {
+    let mut v = vehicle();
+    state(&mut v, State::new(0.0, 0.0, 0.0, 0.0, 0.0, 0.0), 10_000, 0.0);
+    cmd(&mut v, MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, ARM, 0.0);
+    state(&mut v, State::new(0.0, 0.0, 0.0, 0.0, 0.0, 0.0), 20_000, 0.01);
+    let x = State::new(10.0, 4.0, 0.0, 2.0, -1.0, 0.0);
+    // 10 m away at once: sent as a restart of plant time (a jump within a run is refused)
+    state(&mut v, x, 3_000_000, 0.02);
+    let Some(MavMessage::GLOBAL_POSITION_INT(g)) = v.message(GLOBAL_POSITION_INT_DATA::ID) else { panic!() };
+    let geo = v.geo();
+    assert_eq!((g.lat, g.lon), geo.lat_lon(10.0, 0.0), "10 m north of home (plane heading north)");
+    assert_eq!(g.alt, ((geo.alt + 4.0) * 1000.0).round() as i32);
+    assert_eq!(g.relative_alt, 4000);
+    assert_eq!((g.vx, g.vy, g.vz), (200, 0, 100), "north at 2 m/s, descending at 1 m/s (NED z is down)");
+    let (r, _) = cmd(&mut v, MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL, [33.0, 200_000.0, 0.0, 0.0, 0.0, 0.0, 0.0], 0.1);
+    assert_eq!(r, MavResult::MAV_RESULT_ACCEPTED);
+}
+
+/// DO_REPOSITION (MAVSDK's goto_location, a COMMAND_INT in degE7 and m
+/// AMSL): flown to on the plane, then held; a point off the plane is DENIED.
+#[test]
+fn reposition_flies_to_a_point_on_the_plane_and_holds() {
+    let mut v = vehicle();
+    let mut emu = planar_sim::emulator::Emulator::new(Default::default());
+    let mut now = 0.0;
+    fly_step(&mut v, &mut emu, &mut now);
+    cmd(&mut v, MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, ARM, now);
+    cmd(&mut v, MavCmd::MAV_CMD_NAV_TAKEOFF, [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 3.0], now);
+    for _ in 0..500 {
+        fly_step(&mut v, &mut emu, &mut now);
+    }
+    let geo = v.geo();
+    let goto = |v: &mut Vehicle, n: f64, e: f64, alt: f32, now: f64| {
+        let (lat, lon) = geo.lat_lon(n, e);
+        let msg = MavMessage::COMMAND_INT(COMMAND_INT_DATA {
+            command: MavCmd::MAV_CMD_DO_REPOSITION,
+            frame: MavFrame::MAV_FRAME_GLOBAL,
+            param1: -1.0,
+            param2: 1.0,
+            param4: f32::NAN,
+            x: lat,
+            y: lon,
+            z: alt,
+            target_system: 1,
+            target_component: 1,
+            ..Default::default()
+        });
+        v.on_gcs(GCS, &hdr(), &msg, now)
+            .iter()
+            .find_map(|o| match &o.msg {
+                MavMessage::COMMAND_ACK(a) => Some(a.result),
+                _ => None,
+            })
+            .unwrap()
+    };
+    assert_eq!(goto(&mut v, 50.0, 30.0, geo.alt as f32 + 5.0, now), MavResult::MAV_RESULT_DENIED, "30 m off the plane");
+    assert_eq!(goto(&mut v, 12.0, 0.0, geo.alt as f32 + 6.0, now), MavResult::MAV_RESULT_ACCEPTED);
+    for _ in 0..1500 {
+        fly_step(&mut v, &mut emu, &mut now);
+    }
+    assert_eq!(v.mode(), Mode::Hold);
+    assert!((emu.x[0] - 12.0).abs() < 0.05 && (emu.x[1] - 6.0).abs() < 0.05, "at the point: {:?}", emu.x);
 }
