@@ -9,7 +9,7 @@ trap 'rm -f "$log"' EXIT
 status=0
 cargo test --workspace --all-targets --locked 2>&1 | tee "$log" || status=$?
 cargo build --workspace --bins --locked
-[ -x .venv/bin/python ] && .venv/bin/python -c "import pymavlink, pytest, matplotlib" 2>/dev/null || scripts/setup-python.sh
+[ -x .venv/bin/python ] && .venv/bin/python -c "import pymavlink, pytest, matplotlib, mavsdk" 2>/dev/null || scripts/setup-python.sh
 PLANAR_BIN_DIR="$PWD/target/debug" .venv/bin/python -m pytest -q tests/python 2>&1 | tee -a "$log" || status=$?
 awk '/^test result:/ { for (i = 1; i <= NF; i++) { if ($(i+1) ~ /^passed/) p += $i; if ($(i+1) ~ /^failed/) f += $i } }
      /^[0-9]+ (passed|failed)/ || / passed in / || / failed in / { for (i = 1; i <= NF; i++) { if ($(i+1) ~ /^passed/) p += $i; if ($(i+1) ~ /^failed/) f += $i } }

@@ -8,6 +8,10 @@ use crate::control::estimator::FilterState;
 use mavlink::dialects::common::*;
 use nalgebra::Vector2;
 
+/// AUTO.RTL descends on a path to this height above home (m), then lands at
+/// MPC_LAND_SPEED.
+pub const RTL_LAND_HEIGHT: f64 = 2.0;
+
 /// PX4's magic number in ARM_DISARM's param2 that forces a disarm in flight.
 pub const FORCE_DISARM: f32 = 21196.0;
 
@@ -309,12 +313,17 @@ impl Vehicle {
                 if !self.armed {
                     return Err(MavResult::MAV_RESULT_DENIED);
                 }
-                // Up first (from where a smooth stop ends), then home, then down.
+                // Up first (from where a smooth stop ends), across to above
+                // home, down to RTL_LAND_HEIGHT, then the landing; the legs
+                // are paths within the path limits (REF_SPEED_MAX, …).
                 let t = self.plant_time();
                 let p = self.guidance.at(t).p;
                 let alt = p.y.max(self.home.y + self.config.vehicle.rtl_return_alt);
-                self.rtl = Some(Vector2::new(self.home.x, alt));
-                self.guidance.go_to_with_speed(Vector2::new(p.x, alt), t, self.config.vehicle.takeoff_speed.max(1.0));
+                let low = self.home.y + RTL_LAND_HEIGHT;
+                self.rtl.clear();
+                self.rtl.push(Vector2::new(self.home.x, low.min(alt)));
+                self.rtl.push(Vector2::new(self.home.x, alt));
+                self.guidance.go_to_with_speed(Vector2::new(p.x, alt), t, self.guidance.limits.speed_max);
             }
             Mode::Land => {
                 // Where a smooth stop from the current reference ends, then
@@ -339,7 +348,7 @@ impl Vehicle {
             self.exec = None;
         }
         if mode != Mode::Rtl {
-            self.rtl = None;
+            self.rtl.clear();
         }
         self.mode = mode;
         Ok(())

@@ -198,19 +198,21 @@ impl Vehicle {
         }
         match self.mode {
             Mode::Rtl => {
-                // climbed (or above home): across to home at that height; there: land
+                // each leg flown (the reference settled at it, the vehicle there): the next; then land
                 let pos = Vector2::new(x[0], x[1]);
-                if let (Some(goal), Some(home_above)) = (self.guidance.goal(), self.rtl) {
+                if let Some(goal) = self.guidance.goal() {
                     if self.guidance.settled() && (pos - goal).norm() < 0.5 {
-                        if goal == home_above {
-                            self.say(MavSeverity::MAV_SEVERITY_INFO, "RTL: home, landing");
-                            self.say(MavSeverity::MAV_SEVERITY_INFO, "Mode AUTO.LAND");
-                            self.land_at(home_above.x, t);
-                            self.mode = Mode::Land;
-                            self.rtl = None;
-                        } else {
-                            self.guidance.at(t);
-                            self.guidance.go_to_with_speed(home_above, t, self.guidance.limits.speed_max);
+                        match self.rtl.pop() {
+                            Some(next) => {
+                                self.guidance.at(t);
+                                self.guidance.go_to_with_speed(next, t, self.guidance.limits.speed_max);
+                            }
+                            None => {
+                                self.say(MavSeverity::MAV_SEVERITY_INFO, "RTL: home, landing");
+                                self.say(MavSeverity::MAV_SEVERITY_INFO, "Mode AUTO.LAND");
+                                self.land_at(goal.x, t);
+                                self.mode = Mode::Land;
+                            }
                         }
                     }
                 }

@@ -121,8 +121,8 @@ pub struct Vehicle {
     plant_lost: bool,
     /// Consecutive plant states refused as jumps.
     jumps: u32,
-    /// AUTO.RTL: the point above home it flies to once it has climbed.
-    rtl: Option<Vector2<f64>>,
+    /// AUTO.RTL: the legs still to fly after the climb, the next last.
+    rtl: Vec<Vector2<f64>>,
     /// Wall time of the last ground-station HEARTBEAT, and whether the data
     /// link counts as lost.
     last_gcs_heartbeat: Option<f64>,
@@ -165,7 +165,7 @@ impl Vehicle {
             params_dirty: false,
             plant_lost: false,
             jumps: 0,
-            rtl: None,
+            rtl: Vec::with_capacity(2),
             last_gcs_heartbeat: None,
             link_lost: false,
             mission: mission::MissionProtocol::new(mission::Geo::of(&config.vehicle)),
