@@ -35,8 +35,10 @@ pub struct Incoming {
 /// Most peers one listening UDP link keeps (oldest dropped first).
 pub const MAX_PEERS: usize = 16;
 /// A peer of a listening link silent for this long is dropped: it gets no
-/// more telemetry until it sends again.
-pub const PEER_TIMEOUT: std::time::Duration = std::time::Duration::from_secs(10);
+/// more telemetry until it sends again. A ground station sends its
+/// HEARTBEAT every second; this is long enough for a script that only
+/// listens for a while after its last command.
+pub const PEER_TIMEOUT: std::time::Duration = std::time::Duration::from_secs(60);
 
 /// The peers of a listening UDP link and when each was last heard (pure:
 /// the time is passed in).
@@ -336,17 +338,18 @@ mod tests {
         let mut peers = Peers::default();
         peers.seen(addr(1), t0);
         peers.seen(addr(2), t0 + Duration::from_secs(5));
-        assert_eq!(peers.live(t0 + Duration::from_secs(9)).len(), 2);
-        // peer 1 silent for 11 s: gone; peer 2 (6 s) stays
-        assert_eq!(peers.live(t0 + Duration::from_secs(11)), vec![addr(2)]);
+        let t = PEER_TIMEOUT.as_secs();
+        assert_eq!(peers.live(t0 + Duration::from_secs(t - 1)).len(), 2);
+        // peer 1 silent for longer than the timeout: gone; peer 2 (5 s later) stays
+        assert_eq!(peers.live(t0 + Duration::from_secs(t + 1)), vec![addr(2)]);
         // it comes back when it sends again
-        peers.seen(addr(1), t0 + Duration::from_secs(12));
-        assert_eq!(peers.live(t0 + Duration::from_secs(12)).len(), 2);
+        peers.seen(addr(1), t0 + Duration::from_secs(t + 2));
+        assert_eq!(peers.live(t0 + Duration::from_secs(t + 2)).len(), 2);
         // at most MAX_PEERS: the one heard from longest ago goes first
         for p in 10..10 + MAX_PEERS as u16 {
-            peers.seen(addr(p), t0 + Duration::from_secs(13));
+            peers.seen(addr(p), t0 + Duration::from_secs(t + 3));
         }
-        let live = peers.live(t0 + Duration::from_secs(13));
+        let live = peers.live(t0 + Duration::from_secs(t + 3));
         assert_eq!(live.len(), MAX_PEERS);
         assert!(!live.contains(&addr(2)) && !live.contains(&addr(1)));
     }

@@ -60,7 +60,12 @@ def fly(m, timeout):
     the vehicle disarms after one or the timeout."""
     reached, pos = [], None
     deadline = time.time() + timeout
+    next_heartbeat = 0.0
     while time.time() < deadline:
+        if time.time() >= next_heartbeat:
+            # a ground station's 1 Hz HEARTBEAT: the vehicle's link keeps it as a peer
+            m.mav.heartbeat_send(A.MAV_TYPE_GCS, A.MAV_AUTOPILOT_INVALID, 0, 0, 0)
+            next_heartbeat = time.time() + 1.0
         msg = m.recv_match(type=["MISSION_ITEM_REACHED", "LOCAL_POSITION_NED", "HEARTBEAT"], blocking=True, timeout=0.5)
         if msg is None:
             continue
