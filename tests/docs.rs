@@ -3,6 +3,8 @@
 //! with `PLANAR_UPDATE_DOCS=1 cargo test --test docs`), and
 //! `docs/ARCHITECTURE.md` names every source file of both crates.
 
+mod common;
+
 use planar_offboard::config::table;
 
 const BEGIN: &str =
@@ -30,24 +32,12 @@ fn parameters_md_is_generated_from_the_table() {
     }
 }
 
-fn sources(dir: &std::path::Path, out: &mut Vec<std::path::PathBuf>) {
-    for e in std::fs::read_dir(dir).unwrap() {
-        let p = e.unwrap().path();
-        if p.is_dir() {
-            sources(&p, out);
-        } else if p.extension().is_some_and(|x| x == "rs") {
-            out.push(p);
-        }
-    }
-}
-
 #[test]
 fn architecture_md_names_every_source_file() {
     let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
     let doc = std::fs::read_to_string(root.join("docs/ARCHITECTURE.md")).unwrap();
-    let mut files = Vec::new();
-    sources(&root.join("src"), &mut files);
-    sources(&root.join("sim/src"), &mut files);
+    let mut files = common::rust_files(&root.join("src"));
+    files.extend(common::rust_files(&root.join("sim/src")));
     assert!(files.len() > 30);
     let missing: Vec<String> = files
         .iter()

@@ -4,7 +4,9 @@
 //! control, vehicle, analysis) has no sockets, no runtime and no clock.
 //! Read from the sources, so an import that breaks either fails here.
 
-use std::path::{Path, PathBuf};
+mod common;
+
+use std::path::Path;
 
 /// Each top-level module of `src/` and its layer; a module may use only
 /// modules of a lower layer (and itself).
@@ -20,17 +22,6 @@ const LAYERS: &[(&str, u32)] = &[
 ];
 
 const PURE: &[&str] = &["config", "reference", "control", "vehicle", "analysis"];
-
-fn rust_files(dir: &Path, out: &mut Vec<PathBuf>) {
-    for e in std::fs::read_dir(dir).unwrap() {
-        let p = e.unwrap().path();
-        if p.is_dir() {
-            rust_files(&p, out);
-        } else if p.extension().is_some_and(|x| x == "rs") {
-            out.push(p);
-        }
-    }
-}
 
 /// The code of a file without comments and without its unit tests.
 fn code(text: &str, path: &Path) -> String {
@@ -49,8 +40,7 @@ fn layer(module: &str) -> Option<u32> {
 #[test]
 fn layers_run_one_way_and_the_core_is_pure() {
     let src = Path::new(env!("CARGO_MANIFEST_DIR")).join("src");
-    let mut files = Vec::new();
-    rust_files(&src, &mut files);
+    let files = common::rust_files(&src);
     let mut problems = Vec::new();
     let mut edges = 0;
     for f in &files {

@@ -64,9 +64,7 @@ impl Vehicle {
                 if let Some(s) = self.plant.as_mut() {
                     s.wall = now;
                 }
-                let mut out = vec![self.setpoint(self.last_input, time_usec)];
-                out.extend(self.drain_status());
-                return out;
+                return self.last_setpoint_again(time_usec);
             }
             Some(p) if time_usec < p && p - time_usec <= RESTART_BACK_USEC => return self.drain_status(),
             Some(p) if time_usec > p && time_usec - p <= GAP_USEC => (time_usec - p) as f64 * 1e-6,
@@ -83,10 +81,7 @@ impl Vehicle {
                     if self.jumps == 1 {
                         self.say(MavSeverity::MAV_SEVERITY_CRITICAL, "Plant state jumped: not flown on");
                     }
-                    // the last setpoint again, for this state's time
-                    let mut out = vec![self.setpoint(self.last_input, time_usec)];
-                    out.extend(self.drain_status());
-                    return out;
+                    return self.last_setpoint_again(time_usec);
                 }
                 self.say(MavSeverity::MAV_SEVERITY_CRITICAL, "Plant state jumped for 0.5 s: taken as a reset");
                 self.estimator = FilterState::default();
@@ -117,6 +112,14 @@ impl Vehicle {
         let off = (Vector2::new(x[0], x[1]) - predicted).norm();
         // a non-finite state is the estimator's and the cascade's to refuse
         off.is_finite() && off > 0.5 * a_max * dt * dt + self.config.vehicle.position_jump_max
+    }
+
+    /// The input already commanded, stamped for the state at `time_usec`
+    /// (a duplicate or a refused state changes nothing), and what is to say.
+    fn last_setpoint_again(&mut self, time_usec: u64) -> Vec<Out> {
+        let mut out = vec![self.setpoint(self.last_input, time_usec)];
+        out.extend(self.drain_status());
+        out
     }
 
     /// The HIL_ACTUATOR_CONTROLS for the state at `time_usec`.
