@@ -122,8 +122,11 @@ impl Vehicle {
         out
     }
 
-    /// The HIL_ACTUATOR_CONTROLS for the state at `time_usec`.
+    /// The HIL_ACTUATOR_CONTROLS for the state at `time_usec`: zero when
+    /// disarmed (also when the mode logic has just disarmed, or for a state
+    /// resent after a disarm, whose input was computed armed).
     fn setpoint(&self, input: planar_sim::Input, time_usec: u64) -> Out {
+        let input = if self.armed { input } else { planar_sim::Input::ZERO };
         Out {
             dest: Dest::Plant,
             msg: MavMessage::HIL_ACTUATOR_CONTROLS(ned::actuator_controls(

@@ -1,0 +1,97 @@
+//! Every crash the fuzz targets (`fuzz/`, docs/FUZZING.md) found, replayed
+//! against the same function: the harness is the fuzz crate's own file,
+//! included here, so a test and its target cannot drift apart. Each test
+//! holds its input inline (the artifact's bytes) and says what it was.
+
+#[path = "../fuzz/src/harness.rs"]
+mod harness;
+
+use mavlink::dialects::common::*;
+use mavlink::MavHeader;
+
+/// The harness's checksum repair writes the checksums the encoder writes
+/// (so repaired inputs reach the payload decoder), for MAVLink 1 and 2 and
+/// a 32-bit system id.
+#[test]
+fn checksum_repair_matches_the_encoder() {
+    let msg = planar_offboard::gcs::command_long(MavCmd::MAV_CMD_NAV_TAKEOFF, [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 3.0], 0);
+    for system_id in [255, 70_000] {
+        let frame = planar_sim::wire::encode(MavHeader { system_id, component_id: 190, sequence: 4 }, &msg);
+        let mut broken = frame.clone();
+        let n = broken.len();
+        broken[n - 1] ^= 0x5a;
+        harness::repair_crcs(&mut broken);
+        assert_eq!(broken, frame, "system id {system_id}");
+    }
+    let mut v1 = Vec::new();
+    let h = MavHeader { system_id: 1, component_id: 1, sequence: 0 };
+    mavlink::write_versioned_msg(
+        &mut v1,
+        mavlink::MavlinkVersion::V1,
+        h,
+        &MavMessage::HEARTBEAT(HEARTBEAT_DATA::default()),
+    )
+    .unwrap();
+    let mut broken = v1.clone();
+    let n = broken.len();
+    broken[n - 1] ^= 1;
+    harness::repair_crcs(&mut broken);
+    assert_eq!(broken, v1);
+}
+
+/// vehicle_gcs, seed `takeoff-land` (minimised): arm on the ground, NAV_LAND,
+/// fly. After a second on the ground the vehicle disarms, and the setpoint
+/// answering that very state still carried the landing thrust (18 %) under
+/// a disarmed HIL_ACTUATOR_CONTROLS: one more step of thrust after "Disarmed".
+/// (A resent state after a disarm got the last thrust again the same way.)
+/// Fixed in vehicle/control.rs: a setpoint is zero whenever it says disarmed.
+#[test]
+fn vehicle_gcs_disarm_on_landing_sent_the_landing_thrust() {
+    const INPUT: &[u8] = &[
+        0x00, 0x08, 0x00, 0x01, 0x00, 0x00, 0x01, 0x00, 0x00, 0x80, 0x3f, 0x00, 0xff, 0xff, 0x5b, 0x00, 0x00, 0x00,
+        0x00, 0x00, 0x08, 0xaf, 0x40, 0x01, 0x03, 0x00, 0x00, 0x00, 0x00, 0x00, 0x00, 0x00, 0x0c, 0x5b, 0x00, 0x00,
+        0x00, 0x00, 0x00, 0x00, 0x08, 0xaf,
+    ];
+    harness::vehicle_gcs(INPUT);
+}
+
+/// The same, written out: the state on which the landed vehicle disarms, and
+/// a resend of it, get zero thrust.
+#[test]
+fn a_setpoint_that_says_disarmed_commands_nothing() {
+    use planar_offboard::vehicle::{Dest, Vehicle};
+    let mut v = Vehicle::new(Default::default(), Default::default(), Default::default());
+    let mut emu = planar_sim::emulator::Emulator::new(Default::default());
+    let mut now = 0.0;
+    let setpoint = |out: &[planar_offboard::vehicle::Out]| {
+        out.iter()
+            .find_map(|o| match &o.msg {
+                MavMessage::HIL_ACTUATOR_CONTROLS(c) if o.dest == Dest::Plant => Some(c.clone()),
+                _ => None,
+            })
+            .expect("a state gets a setpoint")
+    };
+    let state = emu.state_message();
+    v.on_plant(&state, now);
+    let command = |v: &mut Vehicle, c: MavCmd, p1: f32, now: f64| {
+        let msg = planar_offboard::gcs::command_long(c, [p1, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0], 0);
+        v.on_gcs(0, &harness::GCS_HEADER, &msg, now);
+    };
+    command(&mut v, MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, 1.0, now);
+    command(&mut v, MavCmd::MAV_CMD_NAV_LAND, 0.0, now);
+    assert!(v.armed());
+    for _ in 0..500 {
+        emu.step();
+        now += 0.01;
+        let state = emu.state_message();
+        let sp = setpoint(&v.on_plant(&state, now));
+        if !v.armed() {
+            assert_eq!(sp.controls, [0.0; 16], "the setpoint of the disarming state");
+            let again = setpoint(&v.on_plant(&state, now));
+            assert_eq!(again.controls, [0.0; 16], "its resend");
+            return;
+        }
+        emu.apply(&MavMessage::HIL_ACTUATOR_CONTROLS(sp));
+    }
+    panic!("never disarmed on the ground");
+}
