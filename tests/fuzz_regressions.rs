@@ -95,3 +95,14 @@ fn a_setpoint_that_says_disarmed_commands_nothing() {
     }
     panic!("never disarmed on the ground");
 }
+
+/// config_toml, seed `paper.toml` (the paper's config, `Config::paper`):
+/// `inf` turns a shaping setting off in TOML, but the `--params FILE` the
+/// daemon saves (`params::to_text`: `CLF_APPR_ACC = inf`) was refused when
+/// read back (`must be finite`), so after any PARAM_SET the daemon would
+/// not start again with that file. Fixed in vehicle/params.rs: the file
+/// takes what the TOML takes; PARAM_SET still only finite values.
+#[test]
+fn config_toml_inf_setting_saved_params_did_not_load_back() {
+    harness::config_toml(b"[controller]\napproach_accel = inf\n");
+}

@@ -61,14 +61,21 @@ pub fn get(i: usize, c: &Config) -> f64 {
 /// Set parameter `i` to `value` if the whole config stays valid (the row's
 /// range, then the rules between fields); otherwise nothing changes.
 pub fn set(i: usize, value: f64, c: &mut Config) -> Result<(), ParamError> {
+    set_value(i, value, c, false)
+}
+
+/// [`set`]; `from_text`: a `--params FILE` value, which may be `inf` where
+/// the TOML may (the file is written by [`to_text`]).
+fn set_value(i: usize, value: f64, c: &mut Config, from_text: bool) -> Result<(), ParamError> {
     let d = all()[i];
     let name = d.param.unwrap_or("");
     let refused = |e: ConfigError| match e {
         ConfigError::Invalid { field, reason, .. } => ParamError::Refused { name, value, field, reason },
         other => ParamError::Refused { name, value, field: d.key, reason: other.to_string() },
     };
-    // MAVLink carries finite values only; `inf` is a TOML spelling.
-    if !value.is_finite() {
+    // MAVLink carries finite values only; `inf` is a TOML spelling (and
+    // the params file's); the row's check refuses it where it is not.
+    if !value.is_finite() && !from_text {
         return Err(refused(ConfigError::Invalid { field: d.key, value, reason: "must be finite".into() }));
     }
     d.check(value).map_err(refused)?;
@@ -100,7 +107,7 @@ pub fn apply_text(text: &str, c: &mut Config) -> Result<(), ParamsFileError> {
         let i = index_of(name).ok_or_else(|| param(ParamError::Unknown(name.into())))?;
         let x: f64 =
             val.trim().parse().map_err(|_| ParamsFileError::Number { line: line_no, value: val.trim().into() })?;
-        set(i, x, &mut c2).map_err(param)?;
+        set_value(i, x, &mut c2, true).map_err(param)?;
     }
     *c = c2;
     Ok(())
