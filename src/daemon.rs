@@ -6,9 +6,10 @@ use crate::control::SolverKind;
 use crate::vehicle::{Dest, Out, PeerId, Vehicle, VehicleConfig};
 use mavlink::dialects::common::MavMessage;
 use mavlink::MavHeader;
-use planar_sim::link::{Incoming, Link, Peer};
+use planar_sim::link::{signing_now, Incoming, Link, Peer};
 use planar_sim::ned;
-use planar_sim::wire::{encode, Address};
+use planar_sim::signing::{self, Key, Signing, Verdict};
+use planar_sim::wire::Address;
 use planar_sim::Input;
 use std::collections::HashMap;
 use std::io::Write;
@@ -29,6 +30,13 @@ pub struct DaemonOptions {
     pub params: Option<PathBuf>,
     /// A mission loaded at start.
     pub mission: Option<crate::vehicle::mission_file::MissionFile>,
+    /// MAVLink 2 signing of the ground-station links: the key file (PX4's
+    /// format, [`signing::KEY_FILE_LEN`] bytes). A file with a key turns
+    /// signing on; a missing or all-zero one leaves it off until a
+    /// SETUP_SIGNING sets a key.
+    pub signing: Option<PathBuf>,
+    /// MAVLink 2 signing of the plant link: its own key file.
+    pub plant_signing: Option<PathBuf>,
 }
 
 impl Default for DaemonOptions {
@@ -42,6 +50,8 @@ impl Default for DaemonOptions {
             tlog: None,
             params: None,
             mission: None,
+            signing: None,
+            plant_signing: None,
         }
     }
 }
@@ -79,12 +89,66 @@ struct Router {
     tlog: Option<Tlog>,
     sysid: u8,
     compid: u8,
+    /// Frames dropped by the signature check.
+    dropped: u64,
+    /// Signing of the ground-station links and of the plant link.
+    gcs_keys: KeyStore,
+    plant_keys: KeyStore,
 }
 
 impl Router {
-    fn new(links: Vec<Link>, plant: usize, tlog: Option<Tlog>, sysid: u8, compid: u8) -> Self {
+    fn new(
+        links: Vec<Link>,
+        plant: usize,
+        tlog: Option<Tlog>,
+        (sysid, compid): (u8, u8),
+        (gcs_keys, plant_keys): (KeyStore, KeyStore),
+    ) -> Self {
         let seqs = vec![0; links.len()];
-        Self { links, plant, seqs, peers: HashMap::new(), peer_list: Vec::new(), tlog, sysid, compid }
+        Self {
+            links,
+            plant,
+            seqs,
+            peers: HashMap::new(),
+            peer_list: Vec::new(),
+            tlog,
+            sysid,
+            compid,
+            dropped: 0,
+            gcs_keys,
+            plant_keys,
+        }
+    }
+
+    fn keys(&mut self, link: usize) -> &mut KeyStore {
+        if link == self.plant {
+            &mut self.plant_keys
+        } else {
+            &mut self.gcs_keys
+        }
+    }
+
+    /// Whether a frame from `link` gets in (the signature check); the frames
+    /// that do are recorded in the .tlog, except SETUP_SIGNING (it holds the key).
+    fn admit(&mut self, inc: &Incoming) -> Verdict {
+        let verdict = self.keys(inc.link).signing.check(&inc.raw, signing_now());
+        match verdict {
+            Verdict::Drop(why) => {
+                self.dropped += 1;
+                if self.dropped.is_power_of_two() {
+                    tracing::warn!(
+                        "signing: dropped a frame from {}/{} on link {} ({why:?}; {} dropped so far)",
+                        inc.header.system_id,
+                        inc.header.component_id,
+                        inc.link,
+                        self.dropped
+                    );
+                }
+            }
+            _ if signing::is_setup_signing(&inc.msg) => {}
+            _ => self.record(inc.raw.bytes()),
+        }
+        verdict
     }
 
     /// The vehicle's number for a ground-station peer (new peers get the next).
@@ -121,11 +185,13 @@ impl Router {
                 }
                 Dest::Plant => vec![(self.plant, None)],
             };
+            let now = signing_now();
             for (l, p) in targets {
                 self.seqs[l] = self.seqs[l].wrapping_add(1);
                 let header =
                     MavHeader { system_id: self.sysid as u32, component_id: self.compid, sequence: self.seqs[l] };
-                let bytes = encode(header, &msg);
+                // the link index is the signature's link id
+                let bytes = self.keys(l).signing.encode(header, &msg, l as u8, now);
                 self.record(&bytes);
                 self.links[l].send(p, &bytes).await;
             }
@@ -139,6 +205,82 @@ impl Router {
         }
     }
 }
+
+/// The signing state of a set of links and the key file it is kept in.
+struct KeyStore {
+    signing: Signing,
+    /// The key file and the task that writes it (`None`: no `--signing`).
+    file: Option<(PathBuf, mpsc::UnboundedSender<Vec<u8>>)>,
+}
+
+impl KeyStore {
+    /// Signing from `path` (off when `None`, or when the file is missing or
+    /// holds the all-zero key).
+    fn open(path: Option<&PathBuf>, tasks: &mut Vec<tokio::task::JoinHandle<()>>) -> anyhow::Result<KeyStore> {
+        let Some(path) = path else { return Ok(KeyStore { signing: Signing::new(None), file: None }) };
+        let key = read_key_file(path)?;
+        tracing::info!(
+            "signing {} ({})",
+            if key.is_some() { "on" } else { "off until a SETUP_SIGNING" },
+            path.display()
+        );
+        let (tx, task) = spawn_saver(path.clone(), 0o600);
+        tasks.push(task);
+        Ok(KeyStore { signing: Signing::new(key), file: Some((path.clone(), tx)) })
+    }
+
+    /// Write the key and the current timestamp (the all-zero file when off),
+    /// so that a restart never goes back in time.
+    fn save(&self) {
+        if let Some((_, tx)) = &self.file {
+            let bytes = self.signing.key().map_or([0u8; signing::KEY_FILE_LEN], |k| k.to_file_bytes());
+            let _ = tx.send(bytes.to_vec());
+        }
+    }
+}
+
+/// The key of a key file; `None` when it does not exist yet or holds the
+/// all-zero key.
+fn read_key_file(path: &std::path::Path) -> anyhow::Result<Option<Key>> {
+    match std::fs::read(path) {
+        Ok(bytes) => {
+            #[cfg(unix)]
+            {
+                use std::os::unix::fs::PermissionsExt;
+                if let Ok(m) = std::fs::metadata(path) {
+                    if m.permissions().mode() & 0o077 != 0 {
+                        tracing::warn!("signing key {} is readable by others (chmod 600 it)", path.display());
+                    }
+                }
+            }
+            Key::from_file_bytes(&bytes).map_err(|e| anyhow::anyhow!("signing key {}: {e}", path.display()))
+        }
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => Ok(None),
+        Err(e) => Err(anyhow::anyhow!("cannot read signing key {}: {e}", path.display())),
+    }
+}
+
+/// A task that writes what it is sent to `path` (atomically, with `mode`),
+/// off the control loop; when writes queue up the latest wins.
+fn spawn_saver(path: PathBuf, mode: u32) -> (mpsc::UnboundedSender<Vec<u8>>, tokio::task::JoinHandle<()>) {
+    let (tx, mut rx) = mpsc::unbounded_channel::<Vec<u8>>();
+    let task = tokio::spawn(async move {
+        while let Some(mut bytes) = rx.recv().await {
+            while let Ok(newer) = rx.try_recv() {
+                bytes = newer;
+            }
+            let p = path.clone();
+            let r = tokio::task::spawn_blocking(move || write_atomically(&p, &bytes, mode)).await;
+            if let Ok(Err(e)) = r {
+                tracing::error!("cannot write {}: {e}", path.display());
+            }
+        }
+    });
+    (tx, task)
+}
+
+/// How often the signing timestamp is saved (the spec asks for at least once a minute).
+const KEY_SAVE_EVERY: Duration = Duration::from_secs(30);
 
 /// Run the daemon until `shutdown` turns true. On shutdown the plant gets a
 /// zero-thrust setpoint first, then the .tlog is flushed.
@@ -187,28 +329,20 @@ pub async fn run(
         vehicle.load_mission(m).map_err(|e| anyhow::anyhow!("mission: {e}"))?;
         tracing::info!("mission loaded: {} items", m.items.len());
     }
-    let mut router = Router::new(links, plant_index, tlog, opts.vehicle.sysid, opts.vehicle.compid);
-    // Parameter changes are saved by their own task, off the control loop
-    // (a write with fsync takes milliseconds); the latest text wins.
-    let (params_writer, params_task) = match opts.params.clone() {
-        Some(path) => {
-            let (tx, mut rx) = mpsc::unbounded_channel::<String>();
-            let task = tokio::spawn(async move {
-                while let Some(mut text) = rx.recv().await {
-                    while let Ok(newer) = rx.try_recv() {
-                        text = newer;
-                    }
-                    let p = path.clone();
-                    let r = tokio::task::spawn_blocking(move || write_atomically(&p, &text)).await;
-                    if let Ok(Err(e)) = r {
-                        tracing::error!("cannot save parameters to {}: {e}", path.display());
-                    }
-                }
-            });
-            (Some(tx), Some(task))
-        }
-        None => (None, None),
-    };
+    // Files (parameters, signing keys) are written by their own tasks, off
+    // the control loop (a write with fsync takes milliseconds).
+    let mut savers = Vec::new();
+    let keys = (
+        KeyStore::open(opts.signing.as_ref(), &mut savers)?,
+        KeyStore::open(opts.plant_signing.as_ref(), &mut savers)?,
+    );
+    let mut router = Router::new(links, plant_index, tlog, (opts.vehicle.sysid, opts.vehicle.compid), keys);
+    let params_writer = opts.params.clone().map(|path| {
+        let (tx, task) = spawn_saver(path, 0o644);
+        savers.push(task);
+        tx
+    });
+    let mut last_key_save = Instant::now();
     let start = Instant::now();
     let mut tick = tokio::time::interval(Duration::from_millis(10));
     tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
@@ -220,7 +354,9 @@ pub async fn run(
             _ = shutdown.changed() => break,
             inc = prx.recv() => {
                 let Some(inc) = inc else { break };
-                router.record(&inc.raw);
+                if !router.admit(&inc).accepted() {
+                    continue;
+                }
                 if let MavMessage::ODOMETRY(o) = &inc.msg {
                     last_plant_time = o.time_usec;
                 }
@@ -232,39 +368,110 @@ pub async fn run(
             _ = tick.tick() => {
                 let outs = vehicle.tick(start.elapsed().as_secs_f64());
                 router.send(outs).await;
+                if last_key_save.elapsed() >= KEY_SAVE_EVERY {
+                    last_key_save = Instant::now();
+                    for k in [&router.gcs_keys, &router.plant_keys] {
+                        if k.signing.enabled() {
+                            k.save();
+                        }
+                    }
+                }
             }
             inc = rx.recv() => {
                 let Some(inc) = inc else { break };
-                router.record(&inc.raw);
+                let verdict = router.admit(&inc);
+                if !verdict.accepted() {
+                    continue;
+                }
                 let id = router.peer_id(inc.link, inc.peer);
+                if let MavMessage::SETUP_SIGNING(m) = &inc.msg {
+                    let outs = setup_signing(&mut router.gcs_keys, m, verdict, vehicle.armed(), opts.vehicle.sysid, id);
+                    router.send(outs).await;
+                    continue;
+                }
                 let outs = vehicle.on_gcs(id, &inc.header, &inc.msg, start.elapsed().as_secs_f64());
                 router.send(outs).await;
             }
         }
         if let (Some(w), Some(text)) = (&params_writer, vehicle.take_changed_params()) {
-            let _ = w.send(text);
+            let _ = w.send(text.into_bytes());
         }
     }
-    // The last parameter change is on disk before the daemon returns.
-    drop(params_writer);
-    if let Some(t) = params_task {
-        let _ = t.await;
+    // The last parameter change and the signing timestamps are on disk
+    // before the daemon returns.
+    for k in [&router.gcs_keys, &router.plant_keys] {
+        if k.signing.enabled() {
+            k.save();
+        }
     }
     // Thrust to zero first.
     let zero = ned::actuator_controls(Input::ZERO, &opts.config.model, last_plant_time, false, opts.vehicle.lockstep);
     router.send([Out { dest: Dest::Plant, msg: MavMessage::HIL_ACTUATOR_CONTROLS(zero) }]).await;
+    drop(params_writer);
+    for k in [&mut router.gcs_keys, &mut router.plant_keys] {
+        k.file = None;
+    }
+    for t in savers {
+        let _ = t.await;
+    }
     router.flush()?;
     tracing::info!("daemon stopped: thrust zeroed, logs flushed");
     Ok(())
 }
 
-/// Write `text` to `path` through a temporary file and a rename, so that a
-/// crash never leaves a half-written file.
-pub fn write_atomically(path: &std::path::Path, text: &str) -> std::io::Result<()> {
+/// A SETUP_SIGNING from ground-station peer `peer` (already through the
+/// signature check as `verdict`): applied and saved, or refused; either way
+/// the peer is told in a STATUSTEXT (the message has no acknowledgement).
+/// The key is never logged or echoed.
+fn setup_signing(
+    keys: &mut KeyStore,
+    m: &mavlink::dialects::common::SETUP_SIGNING_DATA,
+    verdict: Verdict,
+    armed: bool,
+    sysid: u8,
+    peer: PeerId,
+) -> Vec<Out> {
+    use mavlink::dialects::common::MavSeverity;
+    let (severity, text) = match keys.signing.setup(m, verdict, armed, sysid, keys.file.is_some()) {
+        Ok(key) => {
+            keys.save();
+            let on = key.is_some();
+            tracing::info!("signing {} by SETUP_SIGNING", if on { "key set" } else { "turned off" });
+            (MavSeverity::MAV_SEVERITY_NOTICE, if on { "signing: key set" } else { "signing: off" }.to_string())
+        }
+        Err(e) => {
+            tracing::warn!("{e}");
+            (MavSeverity::MAV_SEVERITY_WARNING, e.to_string())
+        }
+    };
+    crate::vehicle::telemetry::statustext(severity, &text, 0)
+        .into_iter()
+        .map(|msg| Out { dest: Dest::Peer(peer), msg })
+        .collect()
+}
+
+/// Write `bytes` to `path` through a temporary file (created with `mode` on
+/// Unix) and a rename, so that a crash never leaves a half-written file.
+pub fn write_atomically(path: &std::path::Path, bytes: &[u8], mode: u32) -> std::io::Result<()> {
     let tmp = path.with_extension("tmp");
     {
-        let mut f = std::fs::File::create(&tmp)?;
-        f.write_all(text.as_bytes())?;
+        let mut o = std::fs::OpenOptions::new();
+        o.write(true).create(true).truncate(true);
+        #[cfg(unix)]
+        {
+            use std::os::unix::fs::OpenOptionsExt;
+            o.mode(mode);
+        }
+        #[cfg(not(unix))]
+        let _ = mode;
+        let mut f = o.open(&tmp)?;
+        #[cfg(unix)]
+        {
+            // an existing temporary file keeps its old mode: set it
+            use std::os::unix::fs::PermissionsExt;
+            f.set_permissions(std::fs::Permissions::from_mode(mode))?;
+        }
+        f.write_all(bytes)?;
         f.sync_all()?;
     }
     std::fs::rename(&tmp, path)

@@ -78,6 +78,14 @@ struct RunArgs {
     /// Load this mission (QGC WPL 110 or .plan) at start.
     #[arg(long)]
     mission: Option<PathBuf>,
+    /// MAVLink 2 signing on the GCS links: key file as PX4 stores it (32-byte key, 8-byte
+    /// little-endian timestamp; mode 0600). With a key, unsigned frames other than HEARTBEAT and
+    /// RADIO_STATUS are dropped; a missing file means off until a ground station's SETUP_SIGNING.
+    #[arg(long, value_name = "FILE")]
+    signing: Option<PathBuf>,
+    /// MAVLink 2 signing on the plant link: its own key file (off by default).
+    #[arg(long, value_name = "FILE")]
+    plant_signing: Option<PathBuf>,
 }
 
 #[derive(Args)]
@@ -218,6 +226,8 @@ fn main() -> Result<()> {
                 tlog: a.tlog,
                 params: a.params,
                 mission: a.mission.as_deref().map(load_mission_file).transpose()?,
+                signing: a.signing,
+                plant_signing: a.plant_signing,
                 ..Default::default()
             };
             if !a.gcs.is_empty() {

@@ -226,35 +226,65 @@ async fn arming_is_refused_without_plant_state() {
     d.await.unwrap().unwrap();
 }
 
+/// Two pseudo-terminals joined master to master (what `socat pty pty` does,
+/// without the tool): the plant and the daemon open the two slave paths.
+struct PtyBridge {
+    paths: (String, String),
+    stop: std::sync::Arc<std::sync::atomic::AtomicBool>,
+}
+
+impl PtyBridge {
+    fn new() -> PtyBridge {
+        use serialport::SerialPort;
+        // The slave ends are closed here and opened again by path by the
+        // links (a pty lives as long as its master); until then a master
+        // reads EIO, which the copy loop waits out.
+        let (m1, s1) = serialport::TTYPort::pair().expect("pty pair");
+        let (m2, s2) = serialport::TTYPort::pair().expect("pty pair");
+        let paths = (s1.name().unwrap(), s2.name().unwrap());
+        drop((s1, s2));
+        let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+        let copy = |mut from: serialport::TTYPort, mut to: serialport::TTYPort| {
+            let stop = stop.clone();
+            std::thread::spawn(move || {
+                use std::io::{Read, Write};
+                from.set_timeout(Duration::from_millis(20)).unwrap();
+                let mut buf = [0u8; 4096];
+                while !stop.load(std::sync::atomic::Ordering::Relaxed) {
+                    match from.read(&mut buf) {
+                        Ok(n) if n > 0 => {
+                            let _ = to.write_all(&buf[..n]);
+                        }
+                        Ok(_) => {}
+                        Err(e) if e.kind() == std::io::ErrorKind::TimedOut => {}
+                        Err(_) => std::thread::sleep(Duration::from_millis(5)),
+                    }
+                }
+            });
+        };
+        copy(m1.try_clone_native().unwrap(), m2.try_clone_native().unwrap());
+        copy(m2, m1);
+        PtyBridge { paths, stop }
+    }
+}
+
+impl Drop for PtyBridge {
+    fn drop(&mut self) {
+        self.stop.store(true, std::sync::atomic::Ordering::Relaxed);
+    }
+}
+
+/// Lockstep over a serial pair (pseudo-terminals made by the test itself:
+/// no tool beyond the project is needed).
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn lockstep_over_a_socat_serial_pair_reaches_the_target() {
-    let dir = tempfile::tempdir().unwrap();
-    let (a, b) = (dir.path().join("plant"), dir.path().join("daemon"));
-    let mut socat = std::process::Command::new("socat")
-        .arg(format!("pty,raw,echo=0,link={}", a.display()))
-        .arg(format!("pty,raw,echo=0,link={}", b.display()))
-        .stderr(std::process::Stdio::null())
-        .spawn()
-        .expect("socat (installed by .ci/run) makes the serial pair");
-    struct Kill(std::process::Child);
-    impl Drop for Kill {
-        fn drop(&mut self) {
-            let _ = self.0.kill();
-            let _ = self.0.wait();
-        }
-    }
-    for _ in 0..100 {
-        if a.exists() && b.exists() {
-            break;
-        }
-        std::thread::sleep(Duration::from_millis(20));
-    }
-    let _guard = Kill(std::mem::replace(&mut socat, std::process::Command::new("true").spawn().unwrap()));
+async fn lockstep_over_a_serial_pty_pair_reaches_the_target() {
+    let bridge = PtyBridge::new();
+    let (a, b) = bridge.paths.clone();
     let (stop, stop_rx) = watch::channel(false);
     let (rec_tx, mut records) = mpsc::unbounded_channel();
     let e = tokio::spawn(serve(
         EmulatorConfig::default(),
-        Address::Serial { path: a.display().to_string(), baud: 921_600 },
+        Address::Serial { path: a, baud: 921_600 },
         Pacing::Lockstep { speed: 0.0 },
         stop_rx.clone(),
         Some(rec_tx),
@@ -262,12 +292,15 @@ async fn lockstep_over_a_socat_serial_pair_reaches_the_target() {
     ));
     let opts = DaemonOptions {
         gcs: vec![Address::UdpIn("127.0.0.1:0".into())],
-        plant: Address::Serial { path: b.display().to_string(), baud: 921_600 },
+        plant: Address::Serial { path: b, baud: 921_600 },
         ..Default::default()
     };
     let (dtx, drx) = oneshot::channel::<Ready>();
     let d = tokio::spawn(run(opts, stop_rx, Some(dtx)));
-    let ready = drx.await.unwrap();
+    let ready = match drx.await {
+        Ok(r) => r,
+        Err(_) => panic!("the daemon did not start: {:?}", d.await),
+    };
     let mut gcs = GcsClient::connect(ready.gcs[0].unwrap()).await.unwrap();
     let (ok, seen) = fly_to_10_5(&mut gcs, &mut records, Duration::from_secs(40)).await;
     let last = seen.last().expect("plant ran over serial");
@@ -276,6 +309,7 @@ async fn lockstep_over_a_socat_serial_pair_reaches_the_target() {
     drop(gcs);
     let _ = tokio::time::timeout(Duration::from_secs(5), e).await;
     let _ = tokio::time::timeout(Duration::from_secs(5), d).await;
+    drop(bridge);
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
@@ -356,8 +390,9 @@ async fn several_gcs_links_at_once() {
     d.await.unwrap().unwrap();
 }
 
-/// A datagram holding several frames is one record of the .tlog, not one
-/// per frame; every frame in it is still handled.
+/// A datagram holding several frames is recorded in the .tlog frame by
+/// frame, each once (not the datagram once per frame); every frame in it is
+/// handled.
 #[tokio::test]
 async fn a_datagram_of_two_frames_is_logged_once_and_both_are_handled() {
     use mavlink::dialects::common::*;
@@ -393,6 +428,40 @@ async fn a_datagram_of_two_frames_is_logged_once_and_both_are_handled() {
     assert_eq!(names.len(), 2, "both frames answered: {names:?}");
     rig.stop().await;
     let log = std::fs::read(&tlog).unwrap();
-    let count = log.windows(datagram.len()).filter(|w| *w == &datagram[..]).count();
-    assert_eq!(count, 1, "the datagram is in the .tlog once");
+    for name in ["CLF_K1", "CLF_K2"] {
+        let frame = planar_sim::wire::encode(h, &read(name));
+        let count = log.windows(frame.len()).filter(|w| *w == &frame[..]).count();
+        assert_eq!(count, 1, "{name}'s frame is in the .tlog once");
+    }
+}
+
+/// The plant link signed on both ends (`--plant-signing` and planar-sim's
+/// `--signing`) flies; with different keys no setpoint gets through, so
+/// lockstep plant time never advances.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_signed_plant_link_flies_and_a_wrong_key_stops_it() {
+    use planar_sim::signing::Key;
+    let dir = tempfile::tempdir().unwrap();
+    let key_file = dir.path().join("plant-key");
+    let key = Key::new([5; 32], 1).unwrap();
+    std::fs::write(&key_file, key.to_file_bytes()).unwrap();
+    let opts = DaemonOptions { plant_signing: Some(key_file.clone()), ..Default::default() };
+    let emu = EmulatorConfig { signing: Some(key), ..Default::default() };
+    let mut rig = Rig::start(Pacing::Lockstep { speed: 0.0 }, emu, opts).await;
+    let mut gcs = GcsClient::connect(rig.gcs_addr).await.unwrap();
+    let (ok, seen) = fly_to_10_5(&mut gcs, &mut rig.records, Duration::from_secs(30)).await;
+    assert!(ok, "signed plant link: reached the target, last {:?}", seen.last().map(|r| r.x));
+    drop(gcs);
+    rig.stop().await;
+
+    let opts = DaemonOptions { plant_signing: Some(key_file), ..Default::default() };
+    let emu = EmulatorConfig { signing: Key::new([6; 32], 1), ..Default::default() };
+    let mut rig = Rig::start(Pacing::Lockstep { speed: 0.0 }, emu, opts).await;
+    tokio::time::sleep(Duration::from_millis(1500)).await;
+    let mut steps = 0;
+    while rig.records.try_recv().is_ok() {
+        steps += 1;
+    }
+    assert_eq!(steps, 0, "with the wrong key no setpoint is accepted: the plant never steps");
+    rig.stop().await;
 }

@@ -31,6 +31,9 @@ pub struct EmulatorConfig {
     pub seed: u64,
     /// Real time: cut the motors when no setpoint came for this long (s).
     pub setpoint_timeout: f64,
+    /// MAVLink 2 signing of the link (`--signing FILE`): frames out signed,
+    /// unsigned frames in dropped (see [`crate::signing`]).
+    pub signing: Option<crate::signing::Key>,
 }
 
 impl Default for EmulatorConfig {
@@ -43,6 +46,7 @@ impl Default for EmulatorConfig {
             noise: NoiseStd::default(),
             seed: 1,
             setpoint_timeout: 0.5,
+            signing: None,
         }
     }
 }
@@ -186,6 +190,29 @@ pub async fn shutdown_signal() {
     }
 }
 
+/// The plant's side of the wire: sequence numbers and signing.
+struct Wire {
+    seq: u8,
+    signing: crate::signing::Signing,
+}
+
+impl Wire {
+    fn frame(&mut self, msg: &MavMessage) -> Vec<u8> {
+        self.seq = self.seq.wrapping_add(1);
+        let header = MavHeader { system_id: SYSID as u32, component_id: COMPID, sequence: self.seq };
+        if self.signing.enabled() {
+            self.signing.encode(header, msg, 0, crate::link::signing_now())
+        } else {
+            encode(header, msg)
+        }
+    }
+
+    /// Whether a frame passes the signature check (always, without a key).
+    fn admit(&mut self, m: &Incoming) -> bool {
+        !self.signing.enabled() || self.signing.check(&m.raw, crate::link::signing_now()).accepted()
+    }
+}
+
 /// Serve the plant on `address` until `shutdown` turns true. Each step's
 /// record goes to `records` when given.
 pub async fn serve(
@@ -206,12 +233,8 @@ pub async fn serve(
     if let Some(r) = ready {
         let _ = r.send(link.local_addr());
     }
+    let mut wire = Wire { seq: 0, signing: crate::signing::Signing::new(cfg.signing) };
     let mut emu = Emulator::new(cfg);
-    let mut seq: u8 = 0;
-    let mut send = |msg: &MavMessage| {
-        seq = seq.wrapping_add(1);
-        encode(MavHeader { system_id: SYSID as u32, component_id: COMPID, sequence: seq }, msg)
-    };
     let heartbeat = MavMessage::HEARTBEAT(HEARTBEAT_DATA {
         custom_mode: 0,
         mavtype: MavType::MAV_TYPE_GENERIC,
@@ -240,12 +263,12 @@ pub async fn serve(
             return Ok(());
         }
         if Instant::now() >= next_heartbeat {
-            link.send(None, &send(&heartbeat)).await;
-            link.send(None, &send(&emu.landed_message())).await;
+            link.send(None, &wire.frame(&heartbeat)).await;
+            link.send(None, &wire.frame(&emu.landed_message())).await;
             next_heartbeat += Duration::from_secs(1);
         }
         let state = emu.state_message();
-        link.send(None, &send(&state)).await;
+        link.send(None, &wire.frame(&state)).await;
         match pacing {
             Pacing::Lockstep { speed } => {
                 // Wait for the answer to this state; resend the state every
@@ -257,14 +280,17 @@ pub async fn serve(
                         _ = shutdown.changed() => return Ok(()),
                         _ = &mut resend => {
                             resend.as_mut().reset(tokio::time::Instant::now() + resend_every);
-                            link.send(None, &send(&state)).await;
+                            link.send(None, &wire.frame(&state)).await;
                             if Instant::now() >= next_heartbeat {
-                                link.send(None, &send(&heartbeat)).await;
+                                link.send(None, &wire.frame(&heartbeat)).await;
                                 next_heartbeat += Duration::from_secs(1);
                             }
                         }
                         m = rx.recv() => {
                             let Some(m) = m else { return Ok(()) };
+                            if !wire.admit(&m) {
+                                continue;
+                            }
                             if let Some(t) = emu.apply(&m.msg) {
                                 if t == want { break; }
                             }
@@ -282,7 +308,7 @@ pub async fn serve(
                     _ = tick.tick() => {}
                 }
                 while let Ok(m) = rx.try_recv() {
-                    if emu.apply(&m.msg).is_some() {
+                    if wire.admit(&m) && emu.apply(&m.msg).is_some() {
                         last_setpoint = Instant::now();
                         if cut {
                             tracing::info!("setpoint stream back: motors enabled");

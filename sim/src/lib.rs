@@ -8,6 +8,8 @@
 //! * [`ned`]: the one place where planar ↔ NED and the actuator
 //!   normalisation live (`docs/CONVENTIONS.md`).
 //! * [`wire`]: the MAVLink codec and the link address syntax.
+//! * [`signing`]: MAVLink 2 message signing (key file, incoming check,
+//!   outgoing signature, SETUP_SIGNING rules), with the time passed in.
 //!
 //! Those are pure: no sockets, no clocks. The I/O shell is here too, because
 //! both binaries use it: [`link`] (UDP and serial links), [`emulator`]
@@ -21,6 +23,7 @@ pub mod integrate;
 pub mod link;
 pub mod model;
 pub mod ned;
+pub mod signing;
 pub mod wire;
 
 pub use integrate::{Adaptive, AdaptiveStats, DormandPrince, IntegrateError};

@@ -2,7 +2,7 @@
 //! sending to a fixed peer) and serial. Each link forwards decoded frames to
 //! one channel and sends raw frames where it is told.
 
-use crate::wire::{decode_all, Address};
+use crate::wire::{decode_frames, Address, Frame, RawFrame};
 use mavlink::dialects::common::MavMessage;
 use mavlink::error::MessageReadError;
 use mavlink::MavHeader;
@@ -12,6 +12,13 @@ use std::net::SocketAddr;
 use std::sync::{Arc, Mutex};
 use tokio::net::UdpSocket;
 use tokio::sync::mpsc;
+
+/// The signing timestamp of the wall clock now ([`crate::signing`]).
+pub fn signing_now() -> u64 {
+    let us =
+        std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map(|d| d.as_micros() as u64).unwrap_or(0);
+    crate::signing::timestamp_from_unix_us(us)
+}
 
 /// Who sent a frame, within one link.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
@@ -27,9 +34,14 @@ pub struct Incoming {
     pub peer: Peer,
     pub header: MavHeader,
     pub msg: MavMessage,
-    /// The raw bytes of the datagram or frame (for the .tlog): a datagram
-    /// holding several frames comes with the first of them, empty with the rest.
-    pub raw: Vec<u8>,
+    /// The frame's bytes (for the signature check and the .tlog).
+    pub raw: RawFrame,
+}
+
+impl Incoming {
+    fn new(link: usize, peer: Peer, f: Frame) -> Self {
+        Incoming { link, peer, header: f.header, msg: f.msg, raw: f.raw }
+    }
 }
 
 /// Most peers one listening UDP link keeps (oldest dropped first).
@@ -151,13 +163,15 @@ async fn recv_polling(
 /// timeouts and skips bytes that are not one; at the end of the stream (a
 /// closed pty, an unplugged adapter) or on another error it waits 20 ms
 /// before it reads again, so a dead port never spins.
-pub fn read_stream<R: std::io::Read>(reader: R, mut forward: impl FnMut(MavHeader, MavMessage) -> bool) {
+pub fn read_stream<R: std::io::Read>(reader: R, mut forward: impl FnMut(Frame) -> bool) {
     let mut reader = mavlink::MavlinkReader::new(reader);
     loop {
-        match reader.read_any_message::<MavMessage>() {
-            Ok((header, msg)) => {
-                if !forward(header, msg) {
-                    return;
+        match reader.read_any_raw_message::<MavMessage>() {
+            Ok(raw) => {
+                if let Some(f) = Frame::from_raw(raw) {
+                    if !forward(f) {
+                        return;
+                    }
                 }
             }
             Err(MessageReadError::Io(e)) if e.kind() == std::io::ErrorKind::TimedOut => continue,
@@ -194,11 +208,8 @@ impl Link {
                     loop {
                         let Ok((n, from)) = recv_polling(&s, &mut buf, poll, &mut st).await else { continue };
                         p.lock().expect("peer table").seen(from, std::time::Instant::now());
-                        for (k, (header, msg)) in decode_all(&buf[..n]).into_iter().enumerate() {
-                            // the datagram once, with its first frame (the .tlog records it once)
-                            let raw = if k == 0 { buf[..n].to_vec() } else { Vec::new() };
-                            let inc = Incoming { link: index, peer: Peer::Udp(from), header, msg, raw };
-                            if incoming.send(inc).await.is_err() {
+                        for f in decode_frames(&buf[..n]) {
+                            if incoming.send(Incoming::new(index, Peer::Udp(from), f)).await.is_err() {
                                 return;
                             }
                         }
@@ -228,10 +239,8 @@ impl Link {
                                 continue;
                             }
                         };
-                        for (k, (header, msg)) in decode_all(&buf[..n]).into_iter().enumerate() {
-                            let raw = if k == 0 { buf[..n].to_vec() } else { Vec::new() };
-                            let inc = Incoming { link: index, peer: from, header, msg, raw };
-                            if incoming.send(inc).await.is_err() {
+                        for f in decode_frames(&buf[..n]) {
+                            if incoming.send(Incoming::new(index, from, f)).await.is_err() {
                                 return;
                             }
                         }
@@ -255,10 +264,7 @@ impl Link {
                     }
                 });
                 std::thread::spawn(move || {
-                    read_stream(reader, |header, msg| {
-                        let raw = crate::wire::encode(header, &msg);
-                        incoming.blocking_send(Incoming { link: index, peer: Peer::Serial, header, msg, raw }).is_ok()
-                    })
+                    read_stream(reader, |f| incoming.blocking_send(Incoming::new(index, Peer::Serial, f)).is_ok())
                 });
                 Kind::Serial { tx }
             }
@@ -321,7 +327,7 @@ mod tests {
         let s = stop.clone();
         let t = std::thread::spawn(move || {
             // `forward` is never called at EOF, so the reader runs until the test ends it
-            read_stream(Eof(r), |_, _| !s.load(std::sync::atomic::Ordering::Relaxed));
+            read_stream(Eof(r), |_| !s.load(std::sync::atomic::Ordering::Relaxed));
         });
         std::thread::sleep(Duration::from_millis(200));
         let n = reads.load(std::sync::atomic::Ordering::Relaxed);

@@ -56,6 +56,11 @@ struct Cli {
     /// Write t,x,y,theta,vx,vy,omega,F,M,landed per step.
     #[arg(long)]
     log_csv: Option<PathBuf>,
+    /// MAVLink 2 signing: key file as PX4 stores it (32-byte key, 8-byte little-endian
+    /// timestamp), the daemon's `--plant-signing` file. Frames out are signed; unsigned ones
+    /// in (but HEARTBEAT) are dropped.
+    #[arg(long, value_name = "FILE")]
+    signing: Option<PathBuf>,
 }
 
 #[derive(serde::Deserialize, Default)]
@@ -84,6 +89,15 @@ async fn main() -> Result<()> {
         }
         None => PlanarParams::default(),
     };
+    let signing = match &cli.signing {
+        Some(p) => {
+            let bytes = std::fs::read(p).with_context(|| format!("reading the signing key {}", p.display()))?;
+            let key = planar_sim::signing::Key::from_file_bytes(&bytes)
+                .with_context(|| format!("signing key {}", p.display()))?;
+            Some(key.with_context(|| format!("signing key {}: all zero (signing off)", p.display()))?)
+        }
+        None => None,
+    };
     let gust = cli.gust.unwrap_or([0.0, 0.0]);
     let cfg = EmulatorConfig {
         params,
@@ -92,6 +106,7 @@ async fn main() -> Result<()> {
         wind: Wind { force: cli.wind.unwrap_or([0.0, 0.0]), gust_amplitude: gust[0], gust_period: gust[1] },
         noise: cli.noise.unwrap_or_default(),
         seed: cli.seed,
+        signing,
         ..Default::default()
     };
     let pacing = if cli.realtime { Pacing::RealTime } else { Pacing::Lockstep { speed: cli.speed } };

@@ -12,21 +12,68 @@ pub fn encode(header: MavHeader, msg: &MavMessage) -> Vec<u8> {
     out
 }
 
-/// Decode every CRC-valid frame (MAVLink 1 or 2) in `buf`; garbage between
-/// or after frames is skipped.
-pub fn decode_all(buf: &[u8]) -> Vec<(MavHeader, MavMessage)> {
+/// The bytes of one received frame, as the `mavlink` crate parsed them
+/// (for the signature check and the .tlog).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum RawFrame {
+    V1(mavlink::MAVLinkV1MessageRaw),
+    V2(mavlink::MAVLinkV2MessageRaw),
+}
+
+impl RawFrame {
+    /// The frame as it came over the wire (signature included).
+    pub fn bytes(&self) -> &[u8] {
+        match self {
+            RawFrame::V1(f) => f.raw_bytes(),
+            RawFrame::V2(f) => f.raw_bytes(),
+        }
+    }
+}
+
+/// One decoded frame: its header, its message and its bytes.
+#[derive(Debug, Clone)]
+pub struct Frame {
+    pub header: MavHeader,
+    pub msg: MavMessage,
+    pub raw: RawFrame,
+}
+
+impl Frame {
+    /// A frame of a raw message the crate has checked (CRC, known id); `None`
+    /// when the payload does not parse.
+    pub fn from_raw(raw: mavlink::MAVLinkMessageRaw) -> Option<Frame> {
+        let header =
+            MavHeader { system_id: raw.system_id(), component_id: raw.component_id(), sequence: raw.sequence() };
+        let msg = <MavMessage as mavlink::Message>::parse(raw.version(), raw.message_id(), raw.payload()).ok()?;
+        let raw = match raw {
+            mavlink::MAVLinkMessageRaw::V1(f) => RawFrame::V1(f),
+            mavlink::MAVLinkMessageRaw::V2(f) => RawFrame::V2(f),
+        };
+        Some(Frame { header, msg, raw })
+    }
+}
+
+/// Decode every CRC-valid frame (MAVLink 1 or 2) in `buf`, with its bytes;
+/// garbage between or after frames is skipped.
+pub fn decode_frames(buf: &[u8]) -> Vec<Frame> {
     let mut out = Vec::new();
     let mut reader = mavlink::MavlinkReader::new(buf);
     // The reader resynchronises on the next magic byte after a bad frame and
     // ends with an I/O error at the end of the buffer.
     for _ in 0..256 {
-        match reader.read_any_message::<MavMessage>() {
-            Ok(m) => out.push(m),
+        match reader.read_any_raw_message::<MavMessage>() {
+            Ok(raw) => out.extend(Frame::from_raw(raw)),
             Err(mavlink::error::MessageReadError::Io(_)) => break,
             Err(_) => continue,
         }
     }
     out
+}
+
+/// Decode every CRC-valid frame (MAVLink 1 or 2) in `buf`; garbage between
+/// or after frames is skipped.
+pub fn decode_all(buf: &[u8]) -> Vec<(MavHeader, MavMessage)> {
+    decode_frames(buf).into_iter().map(|f| (f.header, f.msg)).collect()
 }
 
 // Byte streams (serial) are read with the mavlink crate's own
@@ -96,6 +143,9 @@ mod tests {
         assert_eq!(got.len(), 2);
         assert_eq!(got[0].0, h);
         assert_eq!(got[0].1, msg);
+        // each frame comes with its own bytes
+        let frames = decode_frames(&buf);
+        assert_eq!(frames[1].raw.bytes(), &encode(h, &msg)[..]);
     }
 
     /// A serial port: bytes in chunks, a read timeout between them.
