@@ -8,7 +8,7 @@ use mavlink::MessageData;
 use planar_sim::ned;
 
 /// Telemetry streams with default intervals (s); 0 = off.
-pub const STREAMS: [(u32, f64); 10] = [
+pub const STREAMS: [(u32, f64); 11] = [
     (LOCAL_POSITION_NED_DATA::ID, 0.1),
     (GLOBAL_POSITION_INT_DATA::ID, 0.1),
     (ATTITUDE_DATA::ID, 0.1),
@@ -16,6 +16,7 @@ pub const STREAMS: [(u32, f64); 10] = [
     (POSITION_TARGET_LOCAL_NED_DATA::ID, 0.25),
     (EXTENDED_SYS_STATE_DATA::ID, 1.0),
     (SYS_STATUS_DATA::ID, 1.0),
+    (GPS_RAW_INT_DATA::ID, 1.0),
     (HOME_POSITION_DATA::ID, 2.0),
     // the controller's values, sent as a group by `named_values`
     (NAMED_VALUE_FLOAT_DATA::ID, 0.25),
@@ -236,28 +237,99 @@ impl Vehicle {
                     coordinate_frame: MavFrame::MAV_FRAME_LOCAL_NED,
                 })
             }
-            EXTENDED_SYS_STATE_DATA::ID => {
-                let landed = match (self.armed, self.mode) {
-                    (false, _) => MavLandedState::MAV_LANDED_STATE_ON_GROUND,
-                    (true, Mode::Takeoff) => MavLandedState::MAV_LANDED_STATE_TAKEOFF,
-                    (true, Mode::Land) => MavLandedState::MAV_LANDED_STATE_LANDING,
-                    (true, _) => MavLandedState::MAV_LANDED_STATE_IN_AIR,
-                };
-                MavMessage::EXTENDED_SYS_STATE(EXTENDED_SYS_STATE_DATA {
-                    vtol_state: MavVtolState::MAV_VTOL_STATE_UNDEFINED,
-                    landed_state: landed,
+            EXTENDED_SYS_STATE_DATA::ID => MavMessage::EXTENDED_SYS_STATE(EXTENDED_SYS_STATE_DATA {
+                vtol_state: MavVtolState::MAV_VTOL_STATE_UNDEFINED,
+                landed_state: self.landed_state(),
+            }),
+            SYS_STATUS_DATA::ID => {
+                let (present, enabled, health) = self.sensor_bits();
+                MavMessage::SYS_STATUS(SYS_STATUS_DATA {
+                    onboard_control_sensors_present: present,
+                    onboard_control_sensors_enabled: enabled,
+                    onboard_control_sensors_health: health,
+                    load: 0,
+                    // no battery: "unknown" in every battery field, as the spec has it
+                    voltage_battery: u16::MAX,
+                    current_battery: -1,
+                    battery_remaining: -1,
+                    ..Default::default()
                 })
             }
-            SYS_STATUS_DATA::ID => MavMessage::SYS_STATUS(SYS_STATUS_DATA {
-                load: 0,
-                voltage_battery: u16::MAX,
-                current_battery: -1,
-                battery_remaining: -1,
-                ..Default::default()
-            }),
+            GPS_RAW_INT_DATA::ID => {
+                // the global position source: the plant state on the plane through home
+                let m = self.message(GLOBAL_POSITION_INT_DATA::ID);
+                let fix = if self.plant.is_some() && !self.plant_lost {
+                    GpsFixType::GPS_FIX_TYPE_3D_FIX
+                } else {
+                    GpsFixType::GPS_FIX_TYPE_NO_FIX
+                };
+                let (lat, lon, alt, vel) = match m {
+                    Some(MavMessage::GLOBAL_POSITION_INT(g)) => {
+                        (g.lat, g.lon, g.alt, (g.vx as f64).hypot(g.vy as f64).round().min(65534.0) as u16)
+                    }
+                    _ => (0, 0, 0, u16::MAX),
+                };
+                MavMessage::GPS_RAW_INT(GPS_RAW_INT_DATA {
+                    time_usec: (self.plant_time() * 1e6) as u64,
+                    lat,
+                    lon,
+                    alt,
+                    // accuracy and satellites: unknown (the position is the plant's, not a receiver's)
+                    eph: u16::MAX,
+                    epv: u16::MAX,
+                    vel,
+                    cog: u16::MAX,
+                    fix_type: fix,
+                    satellites_visible: u8::MAX,
+                    ..Default::default()
+                })
+            }
             MISSION_CURRENT_DATA::ID => self.mission_current(),
             _ => return None,
         })
+    }
+
+    /// Landed state from the plant state: on the ground when at or below
+    /// home's altitude and not moving vertically; taking off and landing
+    /// while those modes fly.
+    pub(super) fn landed_state(&self) -> MavLandedState {
+        let on_ground = self.plant.is_none_or(|p| p.x[1] <= self.home.y + 0.05 && p.x[4].abs() < 0.1);
+        match (on_ground, self.armed, self.mode) {
+            (true, _, _) => MavLandedState::MAV_LANDED_STATE_ON_GROUND,
+            (false, true, Mode::Takeoff) => MavLandedState::MAV_LANDED_STATE_TAKEOFF,
+            (false, true, Mode::Land) => MavLandedState::MAV_LANDED_STATE_LANDING,
+            (false, _, _) => MavLandedState::MAV_LANDED_STATE_IN_AIR,
+        }
+    }
+
+    /// SYS_STATUS sensor bits (present, enabled, healthy). The plant state is
+    /// the gyro, accelerometer and global position source (GPS bit: MAVSDK
+    /// and QGC read global-position health from it), healthy while it comes
+    /// in; the controller bits are enabled while armed and unhealthy after a
+    /// QP fallback; PREARM_CHECK is healthy when arming would be accepted.
+    pub(super) fn sensor_bits(&self) -> (MavSysStatusSensor, MavSysStatusSensor, MavSysStatusSensor) {
+        use MavSysStatusSensor as S;
+        let sensors =
+            S::MAV_SYS_STATUS_SENSOR_3D_GYRO | S::MAV_SYS_STATUS_SENSOR_3D_ACCEL | S::MAV_SYS_STATUS_SENSOR_GPS;
+        let control = S::MAV_SYS_STATUS_SENSOR_ANGULAR_RATE_CONTROL
+            | S::MAV_SYS_STATUS_SENSOR_ATTITUDE_STABILIZATION
+            | S::MAV_SYS_STATUS_SENSOR_Z_ALTITUDE_CONTROL
+            | S::MAV_SYS_STATUS_SENSOR_XY_POSITION_CONTROL
+            | S::MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS;
+        let present = sensors | control | S::MAV_SYS_STATUS_PREARM_CHECK;
+        let mut enabled = sensors | S::MAV_SYS_STATUS_PREARM_CHECK;
+        if self.armed {
+            enabled |= control;
+        }
+        let plant_ok = self.plant.is_some() && !self.plant_lost;
+        let mut health = S::empty();
+        if plant_ok {
+            health |= sensors | S::MAV_SYS_STATUS_PREARM_CHECK;
+        }
+        if !self.last_cmd.faults.any() {
+            health |= control;
+        }
+        (present, enabled, health)
     }
 
     /// The controller's inner values as NAMED_VALUE_FLOATs: the two CLFs,

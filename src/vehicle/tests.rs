@@ -898,3 +898,46 @@ fn reposition_flies_to_a_point_on_the_plane_and_holds() {
     assert_eq!(v.mode(), Mode::Hold);
     assert!((emu.x[0] - 12.0).abs() < 0.05 && (emu.x[1] - 6.0).abs() < 0.05, "at the point: {:?}", emu.x);
 }
+
+/// SYS_STATUS says what MAVSDK's health and QGC read: the plant state as
+/// gyro, accelerometer and position source, PREARM_CHECK healthy exactly
+/// when arming would be accepted; EXTENDED_SYS_STATE's landed state comes
+/// from where the vehicle is, not only from the mode.
+#[test]
+fn health_bits_and_landed_state_follow_the_plant() {
+    use MavSysStatusSensor as S;
+    let bits = |v: &Vehicle| v.sensor_bits();
+    let landed = |v: &Vehicle| v.landed_state();
+    let mut v = vehicle();
+    let (present, _, health) = bits(&v);
+    assert!(present.contains(S::MAV_SYS_STATUS_PREARM_CHECK | S::MAV_SYS_STATUS_SENSOR_GPS));
+    assert!(!health.contains(S::MAV_SYS_STATUS_PREARM_CHECK), "no plant: not armable");
+    assert!(!health.contains(S::MAV_SYS_STATUS_SENSOR_GPS));
+    state(&mut v, State::zeros(), 10_000, 0.0);
+    v.tick(0.0);
+    let (_, _, health) = bits(&v);
+    assert!(health
+        .contains(S::MAV_SYS_STATUS_PREARM_CHECK | S::MAV_SYS_STATUS_SENSOR_GPS | S::MAV_SYS_STATUS_SENSOR_3D_GYRO));
+    assert_eq!(landed(&v), MavLandedState::MAV_LANDED_STATE_ON_GROUND);
+    assert_eq!(cmd(&mut v, MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, ARM, 0.05).0, MavResult::MAV_RESULT_ACCEPTED);
+    assert_eq!(landed(&v), MavLandedState::MAV_LANDED_STATE_ON_GROUND, "armed on the ground is on the ground");
+    let (_, enabled, _) = bits(&v);
+    assert!(enabled.contains(S::MAV_SYS_STATUS_SENSOR_XY_POSITION_CONTROL), "control enabled while armed");
+    // (a second of plant time later: a gap, not a jump)
+    state(&mut v, State::new(0.0, 3.0, 0.0, 0.0, 0.0, 0.0), 1_010_000, 0.1);
+    assert_eq!(landed(&v), MavLandedState::MAV_LANDED_STATE_IN_AIR);
+    assert_eq!(cmd(&mut v, MavCmd::MAV_CMD_NAV_LAND, [0.0; 7], 0.1).0, MavResult::MAV_RESULT_ACCEPTED);
+    assert_eq!(landed(&v), MavLandedState::MAV_LANDED_STATE_LANDING);
+    // the plant goes silent: unhealthy and not armable
+    v.tick(1.0);
+    let (_, _, health) = bits(&v);
+    assert!(!health.contains(S::MAV_SYS_STATUS_PREARM_CHECK) && !health.contains(S::MAV_SYS_STATUS_SENSOR_GPS));
+    // GPS_RAW_INT: the fix goes with the plant
+    let Some(MavMessage::GPS_RAW_INT(g)) = v.message(GPS_RAW_INT_DATA::ID) else { panic!("GPS_RAW_INT") };
+    assert_eq!(g.fix_type, GpsFixType::GPS_FIX_TYPE_NO_FIX);
+    state(&mut v, State::new(0.0, 3.0, 0.0, 0.0, 0.0, 0.0), 2_010_000, 1.1);
+    v.tick(1.1);
+    let Some(MavMessage::GPS_RAW_INT(g)) = v.message(GPS_RAW_INT_DATA::ID) else { panic!("GPS_RAW_INT") };
+    assert_eq!(g.fix_type, GpsFixType::GPS_FIX_TYPE_3D_FIX);
+    assert_eq!(g.alt, 491_000, "home 488 m AMSL + 3 m");
+}

@@ -1,5 +1,6 @@
 """MAVSDK-Python 3.x (the wheel's own mavsdk_server), unmodified, against the
 daemon and a lockstep planar-sim, as against PX4 SITL: telemetry.position(),
+health() (armable, positions ok), in_air(), gps_info(),
 the takeoff altitude parameter, takeoff, goto_location, return_to_launch
 (climb, home, land, disarm)."""
 import asyncio
@@ -42,11 +43,19 @@ def test_mavsdk_position_takeoff_goto_and_return(procs):
         await until(drone.core.connection_state(), lambda s: s.is_connected, 30)
         home = await first(drone.telemetry.position())
         assert abs(home.relative_altitude_m) < 0.05 and math.isfinite(home.latitude_deg)
+        # the health MAVSDK's examples wait for before arming (SYS_STATUS bits, HOME_POSITION)
+        h = await until(drone.telemetry.health(),
+                        lambda h: h.is_armable and h.is_global_position_ok and h.is_home_position_ok, 15)
+        assert h.is_local_position_ok and h.is_gyrometer_calibration_ok and h.is_accelerometer_calibration_ok
+        assert not await first(drone.telemetry.in_air()), "on the ground before takeoff"
+        gps = await first(drone.telemetry.gps_info())
+        assert str(gps.fix_type) == "FIX_3D", gps
         await drone.action.set_takeoff_altitude(3.0)
         assert abs(await drone.action.get_takeoff_altitude() - 3.0) < 1e-6
         await drone.action.arm()
         await drone.action.takeoff()
         await until(drone.telemetry.position(), lambda p: abs(p.relative_altitude_m - 3.0) < 0.1, 30)
+        assert await first(drone.telemetry.in_air()), "in the air at the takeoff altitude"
         # 10 m north (the plane's heading), 2 m higher, in AMSL as MAVSDK sends it
         lat = home.latitude_deg + 10.0 / 111_195.0
         await drone.action.goto_location(lat, home.longitude_deg, home.absolute_altitude_m + 5.0, float("nan"))
@@ -58,5 +67,6 @@ def test_mavsdk_position_takeoff_goto_and_return(procs):
         end = await first(drone.telemetry.position())
         assert abs(end.latitude_deg - home.latitude_deg) < 3e-6, "landed at home (within 0.3 m)"
         assert abs(end.relative_altitude_m) < 0.1
+        assert not await until(drone.telemetry.in_air(), lambda a: not a, 5)
 
     asyncio.run(asyncio.wait_for(fly(), 150))
