@@ -282,7 +282,7 @@ def main(argv=None):
     if args.runs < 1:
         raise Failure("--runs must be at least 1")
     if not 0.5 < args.altitude < 1000:
-        raise Failure("--altitude must be in (0.5, 1000) m (the daemon ignores other NAV_TAKEOFF altitudes)")
+        raise Failure("--altitude must be in (0.5, 1000) m above home (the daemon refuses other takeoff heights)")
     if not ns or any(not 1 <= n <= 250 for n in ns):
         raise Failure("each N must be in 1..250 (one sysid each)")
     bins = binaries(args.bin_dir)

@@ -46,6 +46,7 @@ class Fleet:
         self.host = host
         self.port = self.m.port.getsockname()[1]
         self.addr = {}  # sysid -> (host, port) its datagrams come from
+        self.home_amsl = {}  # sysid -> home's altitude AMSL (m), from HOME_POSITION
         self.on_message = []
         self._last_from = None
         self._next_hb = 0.0
@@ -72,6 +73,8 @@ class Fleet:
         # so the frame parsed now came from the datagram received last.
         if msg is not None and msg.get_type() != "BAD_DATA":
             self.addr[msg.get_srcSystem()] = self._last_from
+            if msg.get_type() == "HOME_POSITION":
+                self.home_amsl[msg.get_srcSystem()] = msg.altitude / 1000.0
             for f in self.on_message:
                 f(msg, self._last_from)
         return msg
@@ -178,7 +181,17 @@ class Fleet:
     def arm(self, target, to=None):
         return self.command(target, A.MAV_CMD_COMPONENT_ARM_DISARM, 1, to=to)
 
-    def takeoff(self, target, altitude, to=None):
-        return self.command(target, A.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, math.nan, 0, 0, altitude, to=to)
+    def home(self, target, timeout=5.0):
+        """Home's altitude AMSL of `target` (m), from its HOME_POSITION."""
+        if target not in self.home_amsl:
+            self.recv("HOME_POSITION", timeout=timeout, cond=lambda m: m.get_srcSystem() == target)
+        if target not in self.home_amsl:
+            raise Failure(f"no HOME_POSITION from sysid {target} within {timeout:.0f} s")
+        return self.home_amsl[target]
+
+    def takeoff(self, target, height, to=None):
+        """NAV_TAKEOFF to `height` m above home: param7 is AMSL, as QGroundControl sends it."""
+        amsl = self.home(target) + height
+        return self.command(target, A.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, math.nan, 0, 0, amsl, to=to)
 
 

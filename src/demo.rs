@@ -194,8 +194,11 @@ async fn fly(
     let r = gcs.command(MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]).await;
     anyhow::ensure!(r == Some(MavResult::MAV_RESULT_ACCEPTED), "arming refused: {r:?}");
     progress(0.02, "taking off");
-    let r =
-        gcs.command(MavCmd::MAV_CMD_NAV_TAKEOFF, [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, opts.takeoff_altitude as f32]).await;
+    // NAV_TAKEOFF's param7 is AMSL, as QGroundControl sends it: home's AMSL (the
+    // config's, at the altitude the vehicle armed) + the height
+    let ground = gcs.position().map_or(0.0, |(_, alt, _)| alt);
+    let amsl = opts.daemon.config.vehicle.home_alt + ground + opts.takeoff_altitude;
+    let r = gcs.command(MavCmd::MAV_CMD_NAV_TAKEOFF, [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, amsl as f32]).await;
     anyhow::ensure!(r == Some(MavResult::MAV_RESULT_ACCEPTED), "takeoff refused: {r:?}");
     let hold = crate::vehicle::Mode::Hold.custom_mode();
     let alt = opts.takeoff_altitude;

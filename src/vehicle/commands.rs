@@ -23,9 +23,11 @@ pub enum VehicleCommand {
         force: bool,
     },
     SetMode(Mode),
-    /// NAV_TAKEOFF; param7 a takeoff altitude (m above home) when given.
+    /// NAV_TAKEOFF; param7 the altitude to climb to, AMSL (m), as
+    /// QGroundControl sends it (home's AMSL + the height); NaN:
+    /// MIS_TAKEOFF_ALT above home.
     Takeoff {
-        altitude: Option<f64>,
+        altitude_amsl: Option<f64>,
     },
     Land,
     /// NAV_RETURN_TO_LAUNCH: AUTO.RTL.
@@ -87,8 +89,10 @@ pub fn parse(cmd: MavCmd, p: [f32; 7], xy: Option<(i32, i32)>) -> Result<Vehicle
             C::SetMode(Mode::from_px4(p[1] as u32, p[2] as u32).ok_or(MAV_RESULT_UNSUPPORTED)?)
         }
         MAV_CMD_NAV_TAKEOFF => {
-            let alt = p[6] as f64;
-            C::Takeoff { altitude: (p[6].is_finite() && alt > 0.5 && alt < 1000.0).then_some(alt) }
+            if p[6].is_infinite() {
+                return Err(MAV_RESULT_DENIED);
+            }
+            C::Takeoff { altitude_amsl: p[6].is_finite().then_some(p[6] as f64) }
         }
         MAV_CMD_NAV_LAND => C::Land,
         MAV_CMD_NAV_RETURN_TO_LAUNCH => C::ReturnToLaunch,
@@ -166,9 +170,21 @@ impl Vehicle {
         match c {
             C::Arm { arm, force } => self.arm(arm, force, now),
             C::SetMode(m) => result(self.set_mode(m, now)),
-            C::Takeoff { altitude } => {
-                // this takeoff's height; MIS_TAKEOFF_ALT itself stays as it is
-                self.takeoff_request = altitude;
+            C::Takeoff { altitude_amsl } => {
+                // this takeoff's height above home; MIS_TAKEOFF_ALT itself stays as it is
+                let home_amsl = self.geo().alt + self.home.y;
+                let height = altitude_amsl.map(|a| a - home_amsl);
+                if let Some(h) = height {
+                    if !(h > 0.5 && h < 1000.0) {
+                        let text = format!(
+                            "Takeoff refused: param7 is AMSL; {:.1} m is {h:.1} m from home ({home_amsl:.1} m AMSL)",
+                            altitude_amsl.unwrap_or(f64::NAN)
+                        );
+                        self.say(MavSeverity::MAV_SEVERITY_WARNING, &text);
+                        return MAV_RESULT_DENIED;
+                    }
+                }
+                self.takeoff_request = height;
                 let r = result(self.set_mode(Mode::Takeoff, now));
                 self.takeoff_request = None;
                 r
@@ -419,8 +435,15 @@ mod tests {
             parse(MAV_CMD_DO_SET_MODE, [1.0, 2.0, 0.0, 0.0, 0.0, 0.0, 0.0], None),
             Err(MavResult::MAV_RESULT_UNSUPPORTED)
         );
-        assert_eq!(parse(MAV_CMD_NAV_TAKEOFF, with(6, 7.5), None), Ok(VehicleCommand::Takeoff { altitude: Some(7.5) }));
-        assert_eq!(parse(MAV_CMD_NAV_TAKEOFF, with(6, f32::NAN), None), Ok(VehicleCommand::Takeoff { altitude: None }));
+        assert_eq!(
+            parse(MAV_CMD_NAV_TAKEOFF, with(6, 495.5), None),
+            Ok(VehicleCommand::Takeoff { altitude_amsl: Some(495.5) })
+        );
+        assert_eq!(
+            parse(MAV_CMD_NAV_TAKEOFF, with(6, f32::NAN), None),
+            Ok(VehicleCommand::Takeoff { altitude_amsl: None })
+        );
+        assert_eq!(parse(MAV_CMD_NAV_TAKEOFF, with(6, f32::INFINITY), None), Err(MavResult::MAV_RESULT_DENIED));
         assert_eq!(
             parse(MAV_CMD_DO_SET_HOME, [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 488.0], Some((473_977_420, 85_455_940))),
             Ok(VehicleCommand::SetHome(HomeAt::Point { lat: 47.397742, lon: 8.545594, alt: 488.0 }))

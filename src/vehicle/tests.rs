@@ -176,7 +176,7 @@ fn takeoff_then_hold_then_land_and_disarm() {
     step(&mut v, &mut emu, &mut now);
     cmd(&mut v, MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, ARM, now);
     assert_eq!(
-        cmd(&mut v, MavCmd::MAV_CMD_NAV_TAKEOFF, [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 3.0], now).0,
+        cmd(&mut v, MavCmd::MAV_CMD_NAV_TAKEOFF, [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 488.0 + 3.0], now).0,
         MavResult::MAV_RESULT_ACCEPTED
     );
     for _ in 0..800 {
@@ -774,7 +774,7 @@ fn data_link_loss_lands_when_told_to() {
         v.on_gcs(GCS, &hdr(), &gcs_heartbeat, now);
         fly_step(&mut v, &mut emu, &mut now);
         cmd(&mut v, MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, ARM, now);
-        cmd(&mut v, MavCmd::MAV_CMD_NAV_TAKEOFF, [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 3.0], now);
+        cmd(&mut v, MavCmd::MAV_CMD_NAV_TAKEOFF, [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 488.0 + 3.0], now);
         let mut out = Vec::new();
         for k in 0..900 {
             if k < 100 {
@@ -816,15 +816,21 @@ fn a_finished_mission_stays_complete_while_holding() {
     assert_eq!(state(&v).0, MissionState::MISSION_STATE_NOT_STARTED, "a new current item: not started");
 }
 
-/// NAV_TAKEOFF's param7 is that takeoff's height; the stored MIS_TAKEOFF_ALT
-/// is not changed by it (NaN: MIS_TAKEOFF_ALT).
+/// NAV_TAKEOFF's param7 is that takeoff's altitude AMSL (QGroundControl
+/// sends home's AMSL + the height); the stored MIS_TAKEOFF_ALT is not
+/// changed by it (NaN: MIS_TAKEOFF_ALT). An altitude that is not above home
+/// (a height sent as if it were AMSL) is refused, saying why.
 #[test]
 fn a_takeoff_request_never_changes_mis_takeoff_alt() {
     let mut v = vehicle();
     state(&mut v, State::zeros(), 10_000, 0.0);
     cmd(&mut v, MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, ARM, 0.0);
     let before = v.config.vehicle.takeoff_altitude;
-    let (r, _) = cmd(&mut v, MavCmd::MAV_CMD_NAV_TAKEOFF, [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 7.0], 0.0);
+    let home_amsl = v.config.vehicle.home_alt as f32;
+    let (r, out) = cmd(&mut v, MavCmd::MAV_CMD_NAV_TAKEOFF, [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 7.0], 0.0);
+    assert_eq!(r, MavResult::MAV_RESULT_DENIED, "7 m AMSL is below home ({home_amsl} m)");
+    assert!(said(&out, "param7 is AMSL"));
+    let (r, _) = cmd(&mut v, MavCmd::MAV_CMD_NAV_TAKEOFF, [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, home_amsl + 7.0], 0.0);
     assert_eq!(r, MavResult::MAV_RESULT_ACCEPTED);
     assert_eq!(v.config.vehicle.takeoff_altitude, before, "MIS_TAKEOFF_ALT unchanged");
     assert_eq!(v.guidance.goal().map(|g| g.y), Some(7.0), "this takeoff goes to 7 m");
@@ -862,7 +868,7 @@ fn reposition_flies_to_a_point_on_the_plane_and_holds() {
     let mut now = 0.0;
     fly_step(&mut v, &mut emu, &mut now);
     cmd(&mut v, MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, ARM, now);
-    cmd(&mut v, MavCmd::MAV_CMD_NAV_TAKEOFF, [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 3.0], now);
+    cmd(&mut v, MavCmd::MAV_CMD_NAV_TAKEOFF, [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 488.0 + 3.0], now);
     for _ in 0..500 {
         fly_step(&mut v, &mut emu, &mut now);
     }

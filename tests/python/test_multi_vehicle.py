@@ -77,7 +77,9 @@ def fly_one_of_many(procs, fleet, daemon_sysids, target=TARGET):
     # Arm vehicle 3, the command sent to all five: exactly one ACK, from 3.
     acks = fleet.command_once(target, A.MAV_CMD_COMPONENT_ARM_DISARM, 1, to=addrs, window=1.0)
     assert acks == [(target, A.MAV_RESULT_ACCEPTED)], f"ARM for sysid {target}, sent to all: acks {acks}"
-    acks = fleet.command_once(target, A.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, float("nan"), 0, 0, ALTITUDE,
+    # param7 AMSL, as QGroundControl sends it: home's altitude + the height
+    amsl = fleet.home(target) + ALTITUDE
+    acks = fleet.command_once(target, A.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, float("nan"), 0, 0, amsl,
                               to=addrs, window=1.0)
     assert acks == [(target, A.MAV_RESULT_ACCEPTED)], f"TAKEOFF for sysid {target}, sent to all: acks {acks}"
 
