@@ -55,6 +55,12 @@ pub enum VehicleCommand {
     SetHome(HomeAt),
     SetMissionCurrent(u16),
     GetHomePosition,
+    /// DO_CHANGE_SPEED: the cruise speed along paths (m/s), `None`: back
+    /// to the default (param2 −2). The planar path has one speed limit, so
+    /// every speed type (param1 0–3) sets it.
+    ChangeSpeed(Option<f64>),
+    /// DO_CHANGE_SPEED with param2 −1: no change.
+    KeepSpeed,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -115,6 +121,17 @@ pub fn parse(cmd: MavCmd, p: [f32; 7], xy: Option<(i32, i32)>) -> Result<Vehicle
             }
             let speed = (p[0].is_finite() && p[0] > 0.0).then_some(p[0] as f64);
             C::Reposition { speed, lat_e7: lat, lon_e7: lon, alt_amsl: p[6].is_finite().then_some(p[6] as f64) }
+        }
+        MAV_CMD_DO_CHANGE_SPEED => {
+            if !(p[0].is_finite() && (0.0..=3.0).contains(&p[0]) && p[1].is_finite()) {
+                return Err(MAV_RESULT_DENIED);
+            }
+            match p[1] {
+                v if v == -1.0 => C::KeepSpeed,
+                v if v == -2.0 => C::ChangeSpeed(None),
+                v if v > 0.0 => C::ChangeSpeed(Some(v as f64)),
+                _ => return Err(MAV_RESULT_DENIED),
+            }
         }
         MAV_CMD_SET_MESSAGE_INTERVAL => {
             if !p[1].is_finite() {
@@ -239,7 +256,30 @@ impl Vehicle {
                 out.push(Out { dest: Dest::Peer(peer), msg: self.home_position() });
                 MAV_RESULT_ACCEPTED
             }
+            C::KeepSpeed => MAV_RESULT_ACCEPTED,
+            C::ChangeSpeed(v) => self.change_speed(v),
         }
+    }
+
+    /// DO_CHANGE_SPEED: the cruise speed of paths from now on (reposition,
+    /// mission legs, the rest of a path in flight), at most MPC_XY_VEL_MAX's
+    /// path limit; `None`: back to that limit.
+    fn change_speed(&mut self, v: Option<f64>) -> MavResult {
+        let max = self.guidance.limits.speed_max;
+        self.cruise_speed = v.map(|v| v.min(max));
+        if let Some(e) = self.exec.as_mut() {
+            e.set_speed(self.cruise_speed);
+        }
+        let speed = self.cruise_speed.unwrap_or(max);
+        if self.armed && matches!(self.mode, Mode::Hold | Mode::Mission) && !self.guidance.settled() {
+            if let Some(goal) = self.guidance.goal() {
+                let t = self.plant_time();
+                self.guidance.at(t);
+                self.guidance.go_to_with_speed(goal, t, speed);
+            }
+        }
+        self.say(MavSeverity::MAV_SEVERITY_INFO, &format!("Cruise speed {speed:.1} m/s"));
+        MavResult::MAV_RESULT_ACCEPTED
     }
 
     /// DO_REPOSITION (MAVSDK's goto_location): the point on the plane, then
@@ -280,7 +320,8 @@ impl Vehicle {
         }
         let t = self.plant_time();
         self.guidance.at(t);
-        self.guidance.go_to_with_speed(Vector2::new(x, y), t, speed.unwrap_or(self.guidance.limits.speed_max));
+        let speed = speed.or(self.cruise_speed).unwrap_or(self.guidance.limits.speed_max);
+        self.guidance.go_to_with_speed(Vector2::new(x, y), t, speed);
         MavResult::MAV_RESULT_ACCEPTED
     }
 

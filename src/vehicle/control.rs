@@ -160,7 +160,7 @@ impl Vehicle {
             for a in exec.step(self.mission.plan(), &self.mission.geo, self.home, pos, vel, settled, t) {
                 match a {
                     mission_exec::Action::GoTo { goal, speed } => {
-                        let sp = speed.unwrap_or(self.guidance.limits.speed_max);
+                        let sp = speed.or(self.cruise_speed).unwrap_or(self.guidance.limits.speed_max);
                         self.guidance.at(t);
                         self.guidance.go_to_with_speed(goal, t, sp);
                     }

@@ -48,6 +48,11 @@ fn goal_of(it: &Item, geo: &Geo, here: Vector2<f64>) -> Vector2<f64> {
 }
 
 impl Executor {
+    /// The cruise speed of the legs from now on (DO_CHANGE_SPEED as a command).
+    pub fn set_speed(&mut self, speed: Option<f64>) {
+        self.speed = speed;
+    }
+
     /// Start at item `first`.
     pub fn start(plan_len: usize, first: u16) -> Self {
         Self { idx: first as usize, jumps: vec![None; plan_len], ..Default::default() }

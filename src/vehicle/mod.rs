@@ -136,6 +136,8 @@ pub struct Vehicle {
     takeoff_request: Option<f64>,
     /// The plan (version, current item) last flown to its end.
     mission_complete: Option<(u32, u16)>,
+    /// DO_CHANGE_SPEED's cruise speed (m/s); `None`: the path speed limit.
+    cruise_speed: Option<f64>,
 }
 
 impl Vehicle {
@@ -172,6 +174,7 @@ impl Vehicle {
             exec: None,
             exec_version: 0,
             mission_complete: None,
+            cruise_speed: None,
             takeoff_request: None,
         }
     }

@@ -947,3 +947,76 @@ fn health_bits_and_landed_state_follow_the_plant() {
     assert_eq!(g.fix_type, GpsFixType::GPS_FIX_TYPE_3D_FIX);
     assert_eq!(g.alt, 491_000, "home 488 m AMSL + 3 m");
 }
+
+/// DO_CHANGE_SPEED as a command: the path in flight goes on at the new
+/// cruise speed, later repositions fly at it, −2 goes back to the limit, −1
+/// changes nothing, and a bad speed is DENIED.
+#[test]
+fn change_speed_sets_the_cruise_speed_of_paths() {
+    let mut v = vehicle();
+    let mut emu = planar_sim::emulator::Emulator::new(Default::default());
+    let mut now = 0.0;
+    fly_step(&mut v, &mut emu, &mut now);
+    cmd(&mut v, MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, ARM, now);
+    cmd(&mut v, MavCmd::MAV_CMD_NAV_TAKEOFF, [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 488.0 + 3.0], now);
+    for _ in 0..500 {
+        fly_step(&mut v, &mut emu, &mut now);
+    }
+    let speed = |p: [f32; 7], v: &mut Vehicle, now: f64| cmd(v, MavCmd::MAV_CMD_DO_CHANGE_SPEED, p, now).0;
+    for bad in [
+        [1.0, 0.0, -1.0, 0.0, 0.0, 0.0, 0.0],
+        [1.0, f32::NAN, -1.0, 0.0, 0.0, 0.0, 0.0],
+        [7.0, 2.0, -1.0, 0.0, 0.0, 0.0, 0.0],
+    ] {
+        assert_eq!(speed(bad, &mut v, now), MavResult::MAV_RESULT_DENIED, "{bad:?}");
+    }
+    let geo = v.geo();
+    let (lat, lon) = geo.lat_lon(40.0, 0.0);
+    let reposition = |v: &mut Vehicle, now: f64| {
+        let msg = MavMessage::COMMAND_INT(COMMAND_INT_DATA {
+            command: MavCmd::MAV_CMD_DO_REPOSITION,
+            frame: MavFrame::MAV_FRAME_GLOBAL,
+            param1: -1.0,
+            param4: f32::NAN,
+            x: lat,
+            y: lon,
+            z: geo.alt as f32 + 3.0,
+            target_system: 1,
+            target_component: 1,
+            ..Default::default()
+        });
+        v.on_gcs(GCS, &hdr(), &msg, now);
+    };
+    // 40 m at the default limit, then 1.5 m/s from halfway
+    reposition(&mut v, now);
+    let max = v.guidance.limits.speed_max;
+    let mut top = 0.0f64;
+    while emu.x[0] < 20.0 && now < 60.0 {
+        fly_step(&mut v, &mut emu, &mut now);
+        top = top.max(v.reference().v.x.abs());
+    }
+    assert!(top > 2.0, "the default limit is faster: {top:.2} (max {max})");
+    assert_eq!(speed([1.0, 1.5, -1.0, 0.0, 0.0, 0.0, 0.0], &mut v, now), MavResult::MAV_RESULT_ACCEPTED);
+    // braking to the new speed takes a while; after that the reference stays at or under it
+    for _ in 0..300 {
+        fly_step(&mut v, &mut emu, &mut now);
+    }
+    let mut later = 0.0f64;
+    for _ in 0..500 {
+        fly_step(&mut v, &mut emu, &mut now);
+        later = later.max(v.reference().v.x.abs());
+    }
+    assert!(later <= 1.5 + 1e-6 && later > 1.0, "the path in flight goes on at 1.5 m/s: {later:.3}");
+    assert_eq!(
+        speed([1.0, -1.0, -1.0, 0.0, 0.0, 0.0, 0.0], &mut v, now),
+        MavResult::MAV_RESULT_ACCEPTED,
+        "-1: no change"
+    );
+    assert_eq!(v.cruise_speed, Some(1.5));
+    assert_eq!(
+        speed([1.0, -2.0, -1.0, 0.0, 0.0, 0.0, 0.0], &mut v, now),
+        MavResult::MAV_RESULT_ACCEPTED,
+        "-2: default"
+    );
+    assert_eq!(v.cruise_speed, None);
+}
