@@ -191,6 +191,15 @@ pub struct VehicleSettings {
     pub dll_except: u8,
     /// Offboard loss action, PX4's COM_OBL_RC_ACT (3 return, 4 land, else hold).
     pub obl_action: u8,
+    /// Path limits by axis, PX4's: horizontal speed and acceleration
+    /// (MPC_XY_VEL_MAX, MPC_ACC_HOR_MAX), climb and descent speeds
+    /// (MPC_Z_VEL_MAX_UP / _DN) and accelerations (MPC_ACC_UP_MAX / _DOWN_MAX).
+    pub xy_vel_max: f64,
+    pub acc_hor_max: f64,
+    pub z_vel_max_up: f64,
+    pub z_vel_max_dn: f64,
+    pub acc_up_max: f64,
+    pub acc_down_max: f64,
 }
 
 impl Default for VehicleSettings {
@@ -216,6 +225,13 @@ impl Default for VehicleSettings {
             dll_action: 0,
             dll_except: 0,
             obl_action: 0,
+            // PX4's defaults
+            xy_vel_max: 12.0,
+            acc_hor_max: 5.0,
+            z_vel_max_up: 3.0,
+            z_vel_max_dn: 1.5,
+            acc_up_max: 4.0,
+            acc_down_max: 3.0,
         }
     }
 }

@@ -469,6 +469,60 @@ pub static SETTINGS: &[Setting] = &[
         "what offboard loss (COM_OF_LOSS_T) does: 0, 1, 2, 5 hold (PX4's position, altitude, manual, hold: this vehicle's hold), 3 return, 4 land",
         |c| c.vehicle.obl_action
     ),
+    row!(
+        "vehicle.xy_vel_max",
+        Some("MPC_XY_VEL_MAX"),
+        "m/s",
+        closed(0.5, 50.0),
+        "largest horizontal speed of a path (position steps, missions, repositions, RTL)",
+        "",
+        |c| c.vehicle.xy_vel_max
+    ),
+    row!(
+        "vehicle.acc_hor_max",
+        Some("MPC_ACC_HOR_MAX"),
+        "m/s²",
+        closed(0.5, 20.0),
+        "largest horizontal acceleration of a path",
+        "",
+        |c| c.vehicle.acc_hor_max
+    ),
+    row!(
+        "vehicle.z_vel_max_up",
+        Some("MPC_Z_VEL_MAX_UP"),
+        "m/s",
+        closed(0.5, 20.0),
+        "largest climb speed of a path",
+        "",
+        |c| c.vehicle.z_vel_max_up
+    ),
+    row!(
+        "vehicle.z_vel_max_dn",
+        Some("MPC_Z_VEL_MAX_DN"),
+        "m/s",
+        closed(0.5, 20.0),
+        "largest descent speed of a path",
+        "",
+        |c| c.vehicle.z_vel_max_dn
+    ),
+    row!(
+        "vehicle.acc_up_max",
+        Some("MPC_ACC_UP_MAX"),
+        "m/s²",
+        closed(0.5, 20.0),
+        "largest upward acceleration of a path",
+        "",
+        |c| c.vehicle.acc_up_max
+    ),
+    row!(
+        "vehicle.acc_down_max",
+        Some("MPC_ACC_DOWN_MAX"),
+        "m/s²",
+        closed(0.5, 20.0),
+        "largest downward acceleration of a path",
+        "",
+        |c| c.vehicle.acc_down_max
+    ),
     // TOML only from here on.
     row!("model.mass", None, "kg", POSITIVE, "m", "", |c| c.model.mass),
     row!("model.inertia", None, "kg·m²", POSITIVE, "J, pitch inertia", "", |c| c.model.inertia),

@@ -14,11 +14,71 @@ pub enum Target {
     Trajectory { p: Vector2<f64>, v: Vector2<f64>, a: Vector2<f64> },
 }
 
+/// Speed and acceleration limits by axis (PX4's MPC_XY_VEL_MAX,
+/// MPC_ACC_HOR_MAX, MPC_Z_VEL_MAX_UP / _DN, MPC_ACC_UP_MAX / _DOWN_MAX).
+/// A straight path gets the largest scalar limits whose components keep
+/// inside them: along a unit direction u, speed ≤ xy / |u_x| and
+/// ≤ z_up (z_dn) / |u_y| when climbing (descending); acceleration likewise,
+/// with the smaller of up and down (a path accelerates and decelerates).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct AxisLimits {
+    pub xy_vel: f64,
+    pub acc_hor: f64,
+    pub z_vel_up: f64,
+    pub z_vel_dn: f64,
+    pub acc_up: f64,
+    pub acc_down: f64,
+}
+
+impl AxisLimits {
+    /// No limit by axis.
+    pub const NONE: AxisLimits = AxisLimits {
+        xy_vel: f64::INFINITY,
+        acc_hor: f64::INFINITY,
+        z_vel_up: f64::INFINITY,
+        z_vel_dn: f64::INFINITY,
+        acc_up: f64::INFINITY,
+        acc_down: f64::INFINITY,
+    };
+
+    pub fn of(v: &crate::config::VehicleSettings) -> Self {
+        AxisLimits {
+            xy_vel: v.xy_vel_max,
+            acc_hor: v.acc_hor_max,
+            z_vel_up: v.z_vel_max_up,
+            z_vel_dn: v.z_vel_max_dn,
+            acc_up: v.acc_up_max,
+            acc_down: v.acc_down_max,
+        }
+    }
+
+    /// The scalar (speed, acceleration) limits of a straight path along `d`.
+    pub fn along(&self, d: Vector2<f64>) -> (f64, f64) {
+        let n = d.norm();
+        if !(n > 1e-9) {
+            return (f64::INFINITY, f64::INFINITY);
+        }
+        let (ux, uy) = (d.x.abs() / n, d.y / n);
+        let cap = |lim: f64, u: f64| if u > 1e-9 { lim / u } else { f64::INFINITY };
+        let z_vel = if uy > 0.0 { self.z_vel_up } else { self.z_vel_dn };
+        let speed = cap(self.xy_vel, ux).min(cap(z_vel, uy.abs()));
+        let accel = cap(self.acc_hor, ux).min(cap(self.acc_up.min(self.acc_down), uy.abs()));
+        (speed, accel)
+    }
+
+    /// A velocity target inside the limits, component by component.
+    pub fn clamp_velocity(&self, v: Vector2<f64>) -> Vector2<f64> {
+        Vector2::new(v.x.clamp(-self.xy_vel, self.xy_vel), v.y.clamp(-self.z_vel_dn, self.z_vel_up))
+    }
+}
+
 /// The reference the controller follows.
 #[derive(Debug, Clone)]
 pub struct Guidance {
     mode: RefMode,
     pub limits: PathLimits,
+    /// Limits by axis, on top of `limits`.
+    pub axes: AxisLimits,
     last: RefPoint,
     /// Plant time of `last`.
     last_t: f64,
@@ -97,10 +157,17 @@ impl Guidance {
         Self {
             mode: RefMode::Path { reference: Reference::Hold(p), goal: p },
             limits,
+            axes: AxisLimits::NONE,
             last: RefPoint::still(p),
             last_t: 0.0,
             then: None,
         }
+    }
+
+    /// With limits by axis.
+    pub fn with_axes(mut self, axes: AxisLimits) -> Self {
+        self.axes = axes;
+        self
     }
 
     /// The reference at plant time `t`.
@@ -143,7 +210,12 @@ impl Guidance {
     /// Fly to `goal` now: a minimum-jerk path from the reference if it is at
     /// rest, else a smooth stop first and the path after it.
     fn path_now(&mut self, goal: Vector2<f64>, t: f64, speed_max: f64) {
-        let lim = PathLimits { speed_max: speed_max.min(self.limits.speed_max), ..self.limits };
+        let (axis_speed, axis_accel) = self.axes.along(goal - self.last.p);
+        let lim = PathLimits {
+            speed_max: speed_max.min(self.limits.speed_max).min(axis_speed),
+            accel_max: self.limits.accel_max.min(axis_accel),
+            ..self.limits
+        };
         if self.last.v.norm() > MOVING {
             let b = Brake::new(self.last.p, self.last.v, t, self.limits.accel_max * BRAKE_FRACTION);
             self.mode = RefMode::Path { reference: Reference::Brake(b), goal };
@@ -168,7 +240,7 @@ impl Guidance {
                 self.path_now(goal, t, self.limits.speed_max);
             }
             Target::Velocity(v) => {
-                let v = clamp_norm(v, self.limits.speed_max);
+                let v = self.axes.clamp_velocity(clamp_norm(v, self.limits.speed_max));
                 self.mode = RefMode::Velocity { p0: here, v, t0: t };
                 self.then = None;
             }

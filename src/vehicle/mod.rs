@@ -148,7 +148,7 @@ impl Vehicle {
             config,
             controller: ControlStep::new(&config, solver),
             estimator: FilterState::default(),
-            guidance: Guidance::hold(Vector2::zeros(), limits),
+            guidance: Guidance::hold(Vector2::zeros(), limits).with_axes(guidance::AxisLimits::of(&config.vehicle)),
             armed: false,
             mode: Mode::Hold,
             plant: None,
@@ -272,6 +272,7 @@ impl Vehicle {
         self.cfg = v;
         self.controller.set_config(&c);
         self.guidance.limits = PathLimits::from_config(&c);
+        self.guidance.axes = guidance::AxisLimits::of(&c.vehicle);
         self.mission.geo = mission::Geo::of(&c.vehicle);
         self.params_dirty = true;
     }

@@ -176,7 +176,9 @@ mod tests {
         assert_eq!(index_of("CLF_APPR_ATT"), Some(31));
         assert_eq!(index_of("COM_POS_JUMP"), Some(32));
         assert_eq!(index_of("COM_OBL_RC_ACT"), Some(37));
-        assert_eq!(count(), 38);
+        assert_eq!(index_of("MPC_XY_VEL_MAX"), Some(38));
+        assert_eq!(index_of("MPC_ACC_DOWN_MAX"), Some(43));
+        assert_eq!(count(), 44);
     }
 
     #[test]

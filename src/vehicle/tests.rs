@@ -1020,3 +1020,57 @@ fn change_speed_sets_the_cruise_speed_of_paths() {
     );
     assert_eq!(v.cruise_speed, None);
 }
+
+/// An offboard position step flown as PX4 flies one: shaped by the MPC_*
+/// velocity and acceleration limits, a level 8 m step at 20 m holds its
+/// altitude within 0.1 m and no input reaches a limit; a climb keeps to
+/// MPC_Z_VEL_MAX_UP and a descent to MPC_Z_VEL_MAX_DN.
+#[test]
+fn position_steps_fly_inside_the_mpc_limits() {
+    let mut v = vehicle();
+    let start = State::new(0.0, 20.0, 0.0, 0.0, 0.0, 0.0);
+    let mut emu =
+        planar_sim::emulator::Emulator::new(planar_sim::emulator::EmulatorConfig { x0: start, ..Default::default() });
+    let mut now = 0.0;
+    fly_step(&mut v, &mut emu, &mut now);
+    cmd(&mut v, MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, ARM, now);
+    let model = v.config.model;
+    let fly = |v: &mut Vehicle, emu: &mut planar_sim::emulator::Emulator, now: &mut f64, goal: [f32; 2], secs: f64| {
+        let (mut dy, mut vx, mut vup, mut vdn, mut sat) = (0.0f64, 0.0f64, 0.0f64, 0.0f64, 0usize);
+        let y0 = emu.x[1];
+        for k in 0..(secs * 100.0) as usize {
+            if k % 5 == 0 {
+                target(v, goal[0], -goal[1], *now);
+            }
+            if k == 20 {
+                assert_eq!(cmd(v, MavCmd::MAV_CMD_DO_SET_MODE, OFFBOARD, *now).0, MavResult::MAV_RESULT_ACCEPTED);
+            }
+            fly_step(v, emu, now);
+            dy = dy.max((emu.x[1] - y0).abs());
+            vx = vx.max(emu.x[3].abs());
+            vup = vup.max(emu.x[4]);
+            vdn = vdn.max(-emu.x[4]);
+            let u = v.last_input();
+            if u.thrust >= 0.999 * model.thrust_max || u.thrust <= 1e-3 || u.torque.abs() >= 0.999 * model.torque_max {
+                sat += 1;
+            }
+        }
+        (dy, vx, vup, vdn, sat)
+    };
+    let (dy, vx, _, _, sat) = fly(&mut v, &mut emu, &mut now, [8.0, 20.0], 12.0);
+    assert!((emu.x[0] - 8.0).abs() < 0.05, "reached x = 8: {}", emu.x[0]);
+    assert!(dy < 0.1, "a level step holds its altitude: {dy:.3} m off");
+    assert_eq!(sat, 0, "no input at a limit");
+    let xy = v.config.vehicle.xy_vel_max;
+    assert!(vx <= xy * 1.05, "MPC_XY_VEL_MAX {xy}: {vx:.2}");
+    let (_, _, vup, _, sat) = fly(&mut v, &mut emu, &mut now, [8.0, 40.0], 15.0);
+    assert!((emu.x[1] - 40.0).abs() < 0.05, "climbed to 40: {}", emu.x[1]);
+    let up = v.config.vehicle.z_vel_max_up;
+    assert!(vup <= up * 1.05 && vup > 0.8 * up, "MPC_Z_VEL_MAX_UP {up}: {vup:.2}");
+    assert_eq!(sat, 0);
+    let (_, _, _, vdn, sat) = fly(&mut v, &mut emu, &mut now, [8.0, 25.0], 20.0);
+    assert!((emu.x[1] - 25.0).abs() < 0.05, "down to 25: {}", emu.x[1]);
+    let dn = v.config.vehicle.z_vel_max_dn;
+    assert!(vdn <= dn * 1.05 && vdn > 0.8 * dn, "MPC_Z_VEL_MAX_DN {dn}: {vdn:.2}");
+    assert_eq!(sat, 0);
+}
