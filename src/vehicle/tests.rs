@@ -859,10 +859,9 @@ fn global_position_follows_the_plane_through_home() {
     assert_eq!(r, MavResult::MAV_RESULT_ACCEPTED);
 }
 
-/// DO_REPOSITION (MAVSDK's goto_location, a COMMAND_INT in degE7 and m
-/// AMSL): flown to on the plane, then held; a point off the plane is DENIED.
-#[test]
-fn reposition_flies_to_a_point_on_the_plane_and_holds() {
+/// A vehicle armed, taken off to 3 m (NAV_TAKEOFF, AMSL) and holding there,
+/// its emulator, and the wall time.
+fn taken_off_to_3m() -> (Vehicle, planar_sim::emulator::Emulator, f64) {
     let mut v = vehicle();
     let mut emu = planar_sim::emulator::Emulator::new(Default::default());
     let mut now = 0.0;
@@ -872,6 +871,14 @@ fn reposition_flies_to_a_point_on_the_plane_and_holds() {
     for _ in 0..500 {
         fly_step(&mut v, &mut emu, &mut now);
     }
+    (v, emu, now)
+}
+
+/// DO_REPOSITION (MAVSDK's goto_location, a COMMAND_INT in degE7 and m
+/// AMSL): flown to on the plane, then held; a point off the plane is DENIED.
+#[test]
+fn reposition_flies_to_a_point_on_the_plane_and_holds() {
+    let (mut v, mut emu, mut now) = taken_off_to_3m();
     let geo = v.geo();
     let goto = |v: &mut Vehicle, n: f64, e: f64, alt: f32, now: f64| {
         let (lat, lon) = geo.lat_lon(n, e);
@@ -953,15 +960,7 @@ fn health_bits_and_landed_state_follow_the_plant() {
 /// changes nothing, and a bad speed is DENIED.
 #[test]
 fn change_speed_sets_the_cruise_speed_of_paths() {
-    let mut v = vehicle();
-    let mut emu = planar_sim::emulator::Emulator::new(Default::default());
-    let mut now = 0.0;
-    fly_step(&mut v, &mut emu, &mut now);
-    cmd(&mut v, MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, ARM, now);
-    cmd(&mut v, MavCmd::MAV_CMD_NAV_TAKEOFF, [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 488.0 + 3.0], now);
-    for _ in 0..500 {
-        fly_step(&mut v, &mut emu, &mut now);
-    }
+    let (mut v, mut emu, mut now) = taken_off_to_3m();
     let speed = |p: [f32; 7], v: &mut Vehicle, now: f64| cmd(v, MavCmd::MAV_CMD_DO_CHANGE_SPEED, p, now).0;
     for bad in [
         [1.0, 0.0, -1.0, 0.0, 0.0, 0.0, 0.0],
