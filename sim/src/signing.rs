@@ -429,6 +429,40 @@ mod tests {
         assert!(!s.enabled());
     }
 
+    /// Every single-bit change of a signed frame, anywhere (header, payload,
+    /// checksum, link id, timestamp, signature), is either not a frame any
+    /// more or is dropped: none gets in as signed. Arbitrary bytes never panic.
+    #[test]
+    fn no_bit_flip_of_a_signed_frame_gets_in() {
+        let good = on().encode(gcs(), &arm(), 2, NOW + 100);
+        for bit in 0..good.len() * 8 {
+            let mut b = good.clone();
+            b[bit / 8] ^= 1 << (bit % 8);
+            for f in decode_frames(&b) {
+                let mut us = on();
+                let v = us.check(&f.raw, NOW);
+                assert!(!matches!(v, Verdict::Signed), "bit {bit} flipped got in: {v:?}");
+            }
+        }
+        let mut us = on();
+        assert_eq!(us.check(&frame(&good), NOW), Verdict::Signed, "the frame itself does");
+        // garbage: no panic, nothing signed
+        let mut x: u64 = 0x9e37_79b9_7f4a_7c15;
+        for _ in 0..2000 {
+            let mut bytes = vec![0xFDu8];
+            for _ in 0..60 {
+                x ^= x << 13;
+                x ^= x >> 7;
+                x ^= x << 17;
+                bytes.push(x as u8);
+            }
+            bytes[2] |= 1; // claims to be signed
+            for f in decode_frames(&bytes) {
+                assert!(!matches!(us.check(&f.raw, NOW), Verdict::Signed));
+            }
+        }
+    }
+
     #[test]
     fn the_streams_table_is_bounded() {
         let mut us = on();
