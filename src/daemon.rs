@@ -173,6 +173,13 @@ impl Router {
     /// is from its heartbeat, so HEARTBEATs to all ground stations go to the
     /// plant link too.
     async fn send(&mut self, outs: impl IntoIterator<Item = Out>) {
+        self.send_answering(outs, None).await
+    }
+
+    /// [`Router::send`]; with `unknown_command`, the COMMAND_ACK for the
+    /// stand-in ([`planar_sim::wire::UNKNOWN_COMMAND_STAND_IN`]) goes out with
+    /// that real id instead.
+    async fn send_answering(&mut self, outs: impl IntoIterator<Item = Out>, unknown_command: Option<u16>) {
         for Out { dest, msg } in outs {
             let targets: Vec<(usize, Option<Peer>)> = match dest {
                 Dest::Peer(id) => self.peer_list.get(id).map(|&(l, p)| vec![(l, Some(p))]).unwrap_or_default(),
@@ -191,7 +198,18 @@ impl Router {
                 let header =
                     MavHeader { system_id: self.sysid as u32, component_id: self.compid, sequence: self.seqs[l] };
                 // the link index is the signature's link id
-                let bytes = self.keys(l).signing.encode(header, &msg, l as u8, now);
+                let bytes = match (&msg, unknown_command) {
+                    (MavMessage::COMMAND_ACK(a), Some(id))
+                        if a.command == planar_sim::wire::UNKNOWN_COMMAND_STAND_IN =>
+                    {
+                        let signing = &mut self.keys(l).signing;
+                        let mut raw = planar_sim::wire::raw_v2(header, &msg, signing.enabled());
+                        planar_sim::wire::set_command_id(&mut raw, id);
+                        signing.sign(&mut raw, l as u8, now);
+                        raw.raw_bytes().to_vec()
+                    }
+                    _ => self.keys(l).signing.encode(header, &msg, l as u8, now),
+                };
                 self.record(&bytes);
                 self.links[l].send(p, &bytes).await;
             }
@@ -390,7 +408,7 @@ pub async fn run(
                     continue;
                 }
                 let outs = vehicle.on_gcs(id, &inc.header, &inc.msg, start.elapsed().as_secs_f64());
-                router.send(outs).await;
+                router.send_answering(outs, inc.unknown_command).await;
             }
         }
         if let (Some(w), Some(text)) = (&params_writer, vehicle.take_changed_params()) {

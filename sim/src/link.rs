@@ -36,11 +36,13 @@ pub struct Incoming {
     pub msg: MavMessage,
     /// The frame's bytes (for the signature check and the .tlog).
     pub raw: RawFrame,
+    /// The real id of a command the dialect does not know ([`Frame::unknown_command`]).
+    pub unknown_command: Option<u16>,
 }
 
 impl Incoming {
     fn new(link: usize, peer: Peer, f: Frame) -> Self {
-        Incoming { link, peer, header: f.header, msg: f.msg, raw: f.raw }
+        Incoming { link, peer, header: f.header, msg: f.msg, raw: f.raw, unknown_command: f.unknown_command }
     }
 }
 

@@ -222,9 +222,18 @@ impl Signing {
     /// Encode `msg` as a MAVLink 2 frame, signed with `link_id` at signing
     /// time `now` when a key is set, plain otherwise.
     pub fn encode(&mut self, header: MavHeader, msg: &MavMessage, link_id: u8, now: u64) -> Vec<u8> {
-        let Some(secret) = self.key else { return crate::wire::encode(header, msg) };
-        let mut raw = MAVLinkV2MessageRaw::new();
-        raw.serialize_message_for_signing(header, msg);
+        if self.key.is_none() {
+            return crate::wire::encode(header, msg);
+        }
+        let mut raw = crate::wire::raw_v2(header, msg, true);
+        self.sign(&mut raw, link_id, now);
+        raw.raw_bytes().to_vec()
+    }
+
+    /// Sign a frame serialised for signing ([`crate::wire::raw_v2`] with
+    /// `signed`) with `link_id` at signing time `now`; nothing without a key.
+    pub fn sign(&mut self, raw: &mut MAVLinkV2MessageRaw, link_id: u8, now: u64) {
+        let Some(secret) = self.key else { return };
         self.timestamp = self.timestamp.max(now);
         let ts = self.timestamp.to_le_bytes();
         raw.signature_timestamp_bytes_mut().copy_from_slice(&ts[..6]);
@@ -233,7 +242,6 @@ impl Signing {
         raw.calculate_signature(&secret, &mut sig);
         raw.signature_value_mut().copy_from_slice(&sig);
         self.timestamp += 1;
-        raw.raw_bytes().to_vec()
     }
 
     /// Apply a SETUP_SIGNING that came in as `verdict`, while `armed`, for a

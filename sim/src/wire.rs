@@ -36,21 +36,76 @@ pub struct Frame {
     pub header: MavHeader,
     pub msg: MavMessage,
     pub raw: RawFrame,
+    /// A COMMAND_LONG / COMMAND_INT whose command id the common dialect does
+    /// not have (the crate cannot decode it): `msg` holds it with the id
+    /// replaced by [`UNKNOWN_COMMAND_STAND_IN`], and this is the real id, so
+    /// that the command still gets its COMMAND_ACK (UNSUPPORTED, as PX4
+    /// answers it) with the id it came with ([`set_command_id`]).
+    pub unknown_command: Option<u16>,
 }
+
+/// What an unknown command id reaches the vehicle as: a command it does not
+/// support (a user command nobody defines), so it is answered UNSUPPORTED
+/// through the vehicle's own path (target check, reply to the sender).
+pub const UNKNOWN_COMMAND_STAND_IN: mavlink::dialects::common::MavCmd =
+    mavlink::dialects::common::MavCmd::MAV_CMD_USER_5;
+
+/// Byte offset of `command` (u16) in COMMAND_LONG's and COMMAND_INT's payloads.
+const COMMAND_OFFSET: usize = 28;
 
 impl Frame {
     /// A frame of a raw message the crate has checked (CRC, known id); `None`
-    /// when the payload does not parse.
+    /// when the payload does not parse (but see [`Frame::unknown_command`]).
     pub fn from_raw(raw: mavlink::MAVLinkMessageRaw) -> Option<Frame> {
         let header =
             MavHeader { system_id: raw.system_id(), component_id: raw.component_id(), sequence: raw.sequence() };
-        let msg = <MavMessage as mavlink::Message>::parse(raw.version(), raw.message_id(), raw.payload()).ok()?;
+        let (msgid, version) = (raw.message_id(), raw.version());
+        let (msg, unknown_command) = match <MavMessage as mavlink::Message>::parse(version, msgid, raw.payload()) {
+            Ok(m) => (m, None),
+            Err(_) if msgid == 75 || msgid == 76 => {
+                // MAVLink 2 trims trailing zeros: pad, then read and replace the id
+                let mut p = [0u8; 64];
+                let n = raw.payload().len().min(p.len());
+                p[..n].copy_from_slice(&raw.payload()[..n]);
+                let id = u16::from_le_bytes([p[COMMAND_OFFSET], p[COMMAND_OFFSET + 1]]);
+                p[COMMAND_OFFSET..COMMAND_OFFSET + 2].copy_from_slice(&(UNKNOWN_COMMAND_STAND_IN as u16).to_le_bytes());
+                let m =
+                    <MavMessage as mavlink::Message>::parse(version, msgid, &p[..n.max(COMMAND_OFFSET + 2)]).ok()?;
+                (m, Some(id))
+            }
+            Err(_) => return None,
+        };
         let raw = match raw {
             mavlink::MAVLinkMessageRaw::V1(f) => RawFrame::V1(f),
             mavlink::MAVLinkMessageRaw::V2(f) => RawFrame::V2(f),
         };
-        Some(Frame { header, msg, raw })
+        Some(Frame { header, msg, raw, unknown_command })
     }
+}
+
+/// A MAVLink 2 frame of `msg`, marked for signing when `signed` (the
+/// signature itself is [`crate::signing::Signing::sign`]'s).
+pub fn raw_v2(header: MavHeader, msg: &MavMessage, signed: bool) -> mavlink::MAVLinkV2MessageRaw {
+    let mut raw = mavlink::MAVLinkV2MessageRaw::new();
+    if signed {
+        raw.serialize_message_for_signing(header, msg);
+    } else {
+        raw.serialize_message(header, msg);
+    }
+    raw
+}
+
+/// Put command id `id` into a COMMAND_ACK frame (its first payload field)
+/// and recompute the checksum: the answer to a command the dialect does
+/// not know ([`Frame::unknown_command`]). Sign after this, not before.
+pub fn set_command_id(raw: &mut mavlink::MAVLinkV2MessageRaw, id: u16) {
+    let len = raw.payload_length() as usize;
+    let header_len = raw.header().len();
+    let buf = raw.as_mut_slice();
+    buf[1 + header_len..1 + header_len + 2].copy_from_slice(&id.to_le_bytes());
+    let extra = <MavMessage as mavlink::Message>::extra_crc(77);
+    let crc = mavlink::calculate_crc(&buf[1..1 + header_len + len], extra);
+    buf[1 + header_len + len..1 + header_len + len + 2].copy_from_slice(&crc.to_le_bytes());
 }
 
 /// Decode every CRC-valid frame (MAVLink 1 or 2) in `buf`, with its bytes;
@@ -146,6 +201,50 @@ mod tests {
         // each frame comes with its own bytes
         let frames = decode_frames(&buf);
         assert_eq!(frames[1].raw.bytes(), &encode(h, &msg)[..]);
+    }
+
+    /// A command id the dialect does not know still decodes (as the stand-in,
+    /// with its real id beside it, everything else intact), and an ACK can
+    /// carry that id with a valid checksum.
+    #[test]
+    fn unknown_command_ids_decode_and_can_be_answered() {
+        use mavlink::dialects::common::{MavCmd, COMMAND_LONG_DATA};
+        let h = MavHeader { system_id: 255, component_id: 190, sequence: 9 };
+        let long = MavMessage::COMMAND_LONG(COMMAND_LONG_DATA {
+            command: MavCmd::MAV_CMD_DO_SET_MODE,
+            param1: 1.5,
+            target_system: 1,
+            target_component: 1,
+            confirmation: 2,
+            ..Default::default()
+        });
+        let mut raw = raw_v2(h, &long, false);
+        let len = raw.payload_length() as usize;
+        let buf = raw.as_mut_slice();
+        buf[10 + COMMAND_OFFSET..10 + COMMAND_OFFSET + 2].copy_from_slice(&9999u16.to_le_bytes());
+        let crc = mavlink::calculate_crc(&buf[1..10 + len], <MavMessage as mavlink::Message>::extra_crc(76));
+        buf[10 + len..12 + len].copy_from_slice(&crc.to_le_bytes());
+        let parsed = <MavMessage as mavlink::Message>::parse(mavlink::MavlinkVersion::V2, 76, raw.payload());
+        assert!(parsed.is_err(), "the crate alone cannot decode it");
+        let f = decode_frames(raw.raw_bytes());
+        assert_eq!(f.len(), 1);
+        assert_eq!(f[0].unknown_command, Some(9999));
+        let MavMessage::COMMAND_LONG(c) = &f[0].msg else { panic!("{:?}", f[0].msg) };
+        assert_eq!((c.command, c.param1, c.target_system, c.confirmation), (UNKNOWN_COMMAND_STAND_IN, 1.5, 1, 2));
+        // the answer
+        let ack = MavMessage::COMMAND_ACK(mavlink::dialects::common::COMMAND_ACK_DATA {
+            command: UNKNOWN_COMMAND_STAND_IN,
+            result: mavlink::dialects::common::MavResult::MAV_RESULT_UNSUPPORTED,
+            target_system: 255,
+            target_component: 190,
+            ..Default::default()
+        });
+        let mut a = raw_v2(h, &ack, false);
+        set_command_id(&mut a, 9999);
+        assert!(a.has_valid_crc::<MavMessage>());
+        assert_eq!(&a.payload()[..3], &[0x0f, 0x27, 3], "id 9999, UNSUPPORTED");
+        // and a known id is a plain frame
+        assert_eq!(decode_frames(&encode(h, &long))[0].unknown_command, None);
     }
 
     /// A serial port: bytes in chunks, a read timeout between them.

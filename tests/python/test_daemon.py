@@ -50,6 +50,12 @@ def test_arming_modes_intervals_and_unknown_commands(procs, ports, tmp_path):
     assert 30 <= after <= 45, after
     # unknown command
     assert mavcommon.command(m, A.MAV_CMD_DO_FLIGHTTERMINATION, 1) == A.MAV_RESULT_UNSUPPORTED
+    # ids the common dialect does not have at all: UNSUPPORTED with the id they came with, as PX4 answers
+    for cmd in (1, 5, 9999, 42424, 65535):
+        assert mavcommon.command(m, cmd, 1) == A.MAV_RESULT_UNSUPPORTED, cmd
+    m.mav.command_int_send(1, 1, 0, 12345, 0, 0, 0, 0, 0, 0, 0, 0, 0)
+    ack = m.recv_match(type="COMMAND_ACK", blocking=True, timeout=3)
+    assert ack is not None and ack.command == 12345 and ack.result == A.MAV_RESULT_UNSUPPORTED, ack
     assert mavcommon.command(m, A.MAV_CMD_DO_SET_MODE, 1, 4, 6) == A.MAV_RESULT_ACCEPTED  # AUTO.LAND
 
 

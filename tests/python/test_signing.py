@@ -109,6 +109,8 @@ def test_signed_flight_and_unsigned_forged_or_replayed_arms_are_ignored(procs, p
     procs.sim(plant_port)
     m = signed_gcs(gcs_port, key)
     assert wait_position(m, 10) is not None, "signed telemetry reaches a signed pymavlink"
+    # an id the dialect does not have gets its signed UNSUPPORTED, with its own id
+    assert mavcommon.command(m, 9999, 0) == A.MAV_RESULT_UNSUPPORTED
     raw = Raw(gcs_port)
 
     # unsigned ARM: dropped, no ACK of any kind
