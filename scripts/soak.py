@@ -891,7 +891,11 @@ class Walk:
                        "DISARM(force)" if force else "DISARM")
 
     def takeoff(self):
-        alt = self.r.choice([NAN, self.r.uniform(1, 15), self.r.uniform(1, 15), -5.0, 5000.0])
+        # param7 is AMSL (home 488 m in the default config): heights above home, and
+        # bare heights, below home, and absurd altitudes, which are refused
+        home = 488.0
+        alt = self.r.choice([NAN, home + self.r.uniform(1, 15), home + self.r.uniform(1, 15), self.r.uniform(1, 15),
+                             -5.0, 5000.0])
         if self.r.random() < 0.6:
             self.g.command(A.MAV_CMD_NAV_TAKEOFF, [0, 0, 0, NAN, NAN, NAN, alt], "NAV_TAKEOFF")
         else:

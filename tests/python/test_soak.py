@@ -4,14 +4,7 @@ import os
 import subprocess
 import sys
 
-import pytest
-
 from conftest import SCRIPTS, bin_path
-
-# COMMAND_LONGs whose command id is not in MAV_CMD never reach the vehicle: rust-mavlink
-# refuses the frame (InvalidEnum) before the daemon sees it, so they get no COMMAND_ACK
-# (PX4 answers UNSUPPORTED). A known daemon bug: tolerated here, and only it.
-UNKNOWN_CMDS = {1, 5, 9999, 12345, 42424, 65535}
 
 
 def test_soak_short(tmp_path):
@@ -28,13 +21,10 @@ def test_soak_short(tmp_path):
     assert f["commands_sent"] >= 10 and f["commands_acked"] >= 8, f
     assert f["arms"] >= 1 and f["link_drops"] >= 1 and f["plant_s_total"] > 60, f
     assert (out / "rss.png").exists() and (out / "actions.log").exists()
+    # every check, "every command answered" included (ids the dialect lacks too)
     failed = {k: v["detail"] for k, v in summary["checks"].items() if not v["ok"]}
-    other = {k: v for k, v in failed.items() if not k.startswith("every command ")}
-    assert not other, other
-    if failed:
-        unanswered = set(map(int, f["delivered_unanswered_by_cmd"]))
-        assert unanswered <= UNKNOWN_CMDS, failed
-        pytest.xfail(f"known daemon bug: unknown command ids get no COMMAND_ACK ({failed})")
+    assert not failed, failed
+    assert r.returncode == 0
 
 
 def test_soak_checkers_catch_what_they_are_for():
