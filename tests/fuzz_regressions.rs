@@ -106,3 +106,40 @@ fn a_setpoint_that_says_disarmed_commands_nothing() {
 fn config_toml_inf_setting_saved_params_did_not_load_back() {
     harness::config_toml(b"[controller]\napproach_accel = inf\n");
 }
+
+/// mission_protocol: a `load` of items with a NaN parameter (NAV_LAND's
+/// param1, "unchanged") stored them as given, and the harness's own
+/// `assert_eq!` on the plan failed on NaN ≠ NaN. Not a bug of the vehicle:
+/// the harness compares items field by field now (NaN equal to itself);
+/// kept so the input stays handled.
+#[test]
+fn mission_protocol_plan_with_a_nan_parameter() {
+    const INPUT: &[u8] = &[
+        0xd7, 0xd7, 0xd7, 0xd7, 0x01, 0x00, 0x2a, 0x16, 0xce, 0xb2, 0x9b, 0xd8, 0xd7, 0xd7, 0xd7, 0xd7, 0xd7, 0x04,
+        0xc1, 0xb2, 0xce, 0x16, 0xd7, 0xd7, 0xd7, 0xd7, 0xd7, 0xd7, 0xd7, 0xd7, 0xd7, 0xd7, 0xd7, 0xd7, 0x00, 0x00,
+        0x04, 0x02, 0x00, 0x01, 0x01, 0xff, 0xff, 0xff, 0xff, 0xff, 0xff, 0xff, 0xff, 0x00, 0x00,
+    ];
+    harness::mission_protocol(INPUT);
+}
+
+/// wire_datagram (after the unknown-command stand-in came to
+/// `wire::Frame::from_raw`): a MAVLink 1 COMMAND_INT with an empty payload
+/// (command id 0, not in the dialect) decodes to the stand-in
+/// MAV_CMD_USER_5, which the harness's reference read (a plain
+/// `MavMessage::parse`) skipped, so decode_all was "not a prefix" of it. Not
+/// a bug of the decoder: the harness reads with `Frame::from_raw` now; kept
+/// so the input stays handled (bit 0 of the first byte: checksums repaired).
+#[test]
+fn wire_datagram_unknown_command_id_in_a_mavlink1_frame() {
+    const INPUT: &[u8] =
+        &[0x09, 0xfe, 0x00, 0x00, 0x00, 0xff, 0xfe, 0x00, 0x00, 0xff, 0xfe, 0x00, 0xbe, 0x4a, 0x5f, 0x4b, 0x31, 0x00];
+    harness::wire_datagram(INPUT);
+    let mut frame = INPUT[1..].to_vec();
+    harness::repair_crcs(&mut frame);
+    let got = planar_sim::wire::decode_frames(&frame);
+    assert!(
+        got.iter().any(|f| f.unknown_command == Some(0)
+            && matches!(&f.msg, MavMessage::COMMAND_INT(c) if c.command == planar_sim::wire::UNKNOWN_COMMAND_STAND_IN)),
+        "{got:?}"
+    );
+}

@@ -203,13 +203,15 @@ impl Ops {
 }
 
 const ARM: [f32; 7] = [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0];
+/// NAV_TAKEOFF to MIS_TAKEOFF_ALT (param7 is AMSL; NaN: the default height).
+const TAKEOFF: [f32; 7] = [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, f32::NAN];
 
 fn vehicle_seeds(root: &Path) {
     use MavCmd::*;
     let t = "vehicle_gcs";
     let mut s = Ops::new();
     s.heartbeat().fly(1).command(MAV_CMD_COMPONENT_ARM_DISARM, ARM);
-    s.command(MAV_CMD_NAV_TAKEOFF, [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 3.0]).fly(800);
+    s.command(MAV_CMD_NAV_TAKEOFF, TAKEOFF).fly(800);
     s.command(MAV_CMD_NAV_LAND, [0.0; 7]).fly(1200);
     write(root, t, "takeoff-land", &s.bytes());
 
@@ -239,7 +241,7 @@ fn vehicle_seeds(root: &Path) {
     let mut s = Ops::new();
     s.heartbeat().param_set("CLF_K1", 9.0).param_set("MPC_THR_FRAC", 0.2);
     s.op(op::PARAM).u8(3).u8(0);
-    s.fly(1).command(MAV_CMD_COMPONENT_ARM_DISARM, ARM).command(MAV_CMD_NAV_TAKEOFF, [0.0; 7]).fly(300);
+    s.fly(1).command(MAV_CMD_COMPONENT_ARM_DISARM, ARM).command(MAV_CMD_NAV_TAKEOFF, TAKEOFF).fly(300);
     s.heartbeat().tick(6000).fly(500);
     write(root, t, "params-datalink-loss", &s.bytes());
 
@@ -248,7 +250,7 @@ fn vehicle_seeds(root: &Path) {
     s.command(MAV_CMD_SET_MESSAGE_INTERVAL, [32.0, 20_000.0, 0.0, 0.0, 0.0, 0.0, 0.0]);
     s.command(MAV_CMD_REQUEST_MESSAGE, [242.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]);
     s.command(MAV_CMD_GET_HOME_POSITION, [0.0; 7]);
-    s.fly(1).command(MAV_CMD_COMPONENT_ARM_DISARM, ARM).command(MAV_CMD_NAV_TAKEOFF, [0.0; 7]).fly(600);
+    s.fly(1).command(MAV_CMD_COMPONENT_ARM_DISARM, ARM).command(MAV_CMD_NAV_TAKEOFF, TAKEOFF).fly(600);
     s.command(MAV_CMD_DO_REPOSITION, [-1.0, 1.0, 0.0, f32::NAN, 47.397_83, 8.545_594, 495.0]).fly(800);
     s.tick(1000);
     write(root, t, "commands-reposition", &s.bytes());
@@ -310,7 +312,7 @@ fn vehicle_seeds(root: &Path) {
         s.0.f32(v);
     }
     s.0.u8(5).u8(2).u8(0);
-    for v in [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 3.0] {
+    for v in TAKEOFF {
         s.0.f32(v);
     }
     for _ in 0..10 {
@@ -332,6 +334,9 @@ fn vehicle_seeds(root: &Path) {
     }
     s.0.u8(7).u8(100).u8(4).u8(63);
     write(root, t, "armed-states", &s.bytes());
+    let mut clarabel = s.bytes();
+    clarabel[0] = 1; // the Clarabel solver
+    write(root, t, "armed-states-clarabel", &clarabel);
     let mut s = Ops::new();
     let x = planar_sim::State::new(0.0, 2.0, 0.0, 0.0, 0.0, 0.0);
     for k in 0..20u64 {
