@@ -120,6 +120,15 @@ impl Router {
         }
     }
 
+    /// Persist both signing timestamps (of the key stores that have a key).
+    fn save_keys(&self) {
+        for k in [&self.gcs_keys, &self.plant_keys] {
+            if k.signing.enabled() {
+                k.save();
+            }
+        }
+    }
+
     fn keys(&mut self, link: usize) -> &mut KeyStore {
         if link == self.plant {
             &mut self.plant_keys
@@ -388,11 +397,7 @@ pub async fn run(
                 router.send(outs).await;
                 if last_key_save.elapsed() >= KEY_SAVE_EVERY {
                     last_key_save = Instant::now();
-                    for k in [&router.gcs_keys, &router.plant_keys] {
-                        if k.signing.enabled() {
-                            k.save();
-                        }
-                    }
+                    router.save_keys();
                 }
             }
             inc = rx.recv() => {
@@ -417,11 +422,7 @@ pub async fn run(
     }
     // The last parameter change and the signing timestamps are on disk
     // before the daemon returns.
-    for k in [&router.gcs_keys, &router.plant_keys] {
-        if k.signing.enabled() {
-            k.save();
-        }
-    }
+    router.save_keys();
     // Thrust to zero first.
     let zero = ned::actuator_controls(Input::ZERO, &opts.config.model, last_plant_time, false, opts.vehicle.lockstep);
     router.send([Out { dest: Dest::Plant, msg: MavMessage::HIL_ACTUATOR_CONTROLS(zero) }]).await;
