@@ -1353,6 +1353,9 @@ def main(argv=None):
     ap.add_argument("--rss-every", type=float, default=None, help="seconds between RSS samples (default 5; 1 under 2 min)")
     ap.add_argument("--rss-mb", type=float, default=2.0, help="allowed RSS growth, MiB (default 2)")
     ap.add_argument("--rss-pct", type=float, default=20.0, help="allowed RSS growth, %% of the first quarter (default 20)")
+    ap.add_argument("--min-commands", type=int, default=0,
+                    help="walk on past --minutes until this many commands were sent (at most 4x the time), so a "
+                         "short soak on a loaded machine still covers what it should")
     ap.add_argument("--json", action="store_true", help="print the summary as one JSON object")
     args = ap.parse_args(argv)
     seed = args.seed if args.seed is not None else int(time.time()) % 100000
@@ -1420,8 +1423,9 @@ def run(args, seed, duration, rss_every, out):
         walk = Walk(g, rng)
         t_walk = time.time()
         end = t_walk + duration
+        hard_end = t_walk + 4 * duration
         last_check = 0.0
-        while time.time() < end:
+        while time.time() < end or (g.c["commands"] < args.min_commands and time.time() < hard_end):
             walk.step()
             if time.time() - last_check > 1.0:
                 last_check = time.time()

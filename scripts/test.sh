@@ -7,8 +7,11 @@ cd "$(dirname "$0")/.."
 log=$(mktemp)
 trap 'rm -f "$log"' EXIT
 status=0
+# Compile first: a build error stops here. The build also makes both
+# binaries in target/debug (the integration tests of each crate run its
+# binary), so the Python tests need no second build with other features.
+cargo test --workspace --all-targets --locked --no-run
 cargo test --workspace --all-targets --locked 2>&1 | tee "$log" || status=$?
-cargo build --workspace --bins --locked
 [ -x .venv/bin/python ] && .venv/bin/python -c "import pymavlink, pytest, matplotlib, mavsdk" 2>/dev/null || scripts/setup-python.sh
 PLANAR_BIN_DIR="$PWD/target/debug" .venv/bin/python -m pytest -q tests/python 2>&1 | tee -a "$log" || status=$?
 awk '/^test result:/ { for (i = 1; i <= NF; i++) { if ($(i+1) ~ /^passed/) p += $i; if ($(i+1) ~ /^failed/) f += $i } }

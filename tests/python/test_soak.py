@@ -12,8 +12,8 @@ def test_soak_short(tmp_path):
     bin_path("planar-sim")
     out = tmp_path / "soak"
     r = subprocess.run([sys.executable, os.path.join(SCRIPTS, "soak.py"), "--minutes", "0.5", "--seed", "11",
-                        "--bin-dir", bindir, "--out", str(out), "--json"],
-                       capture_output=True, text=True, timeout=150)
+                        "--min-commands", "12", "--bin-dir", bindir, "--out", str(out), "--json"],
+                       capture_output=True, text=True, timeout=240)
     assert r.returncode in (0, 1), r.stdout + r.stderr
     summary = json.loads(r.stdout)
     f = summary["figures"]
