@@ -2,6 +2,7 @@
 
 use super::sim::{simulate, ClosedLoop, Disturbances, Sample};
 use crate::config::Config;
+use crate::control::barrier::SafeBox;
 use crate::control::SolverKind;
 use crate::reference::{Circle, PathLimits, Reference};
 use nalgebra::Vector2;
@@ -18,6 +19,10 @@ pub enum Scenario {
     Circle,
     /// Starts (0,0) and (5,5) on the same reference to (50,50).
     Converge,
+    /// The p2p path with a fence across it (x ≤ 30 m) and the circle with
+    /// one across it (x ≤ 6 m): the controller's barriers alone (no guidance
+    /// moves the targets) keep the vehicle inside.
+    Fence,
 }
 
 /// Everything an experiment run depends on.
@@ -56,6 +61,10 @@ pub const P2P_DURATION: f64 = 10.0;
 pub const CONVERGE_SECOND_START: Vector2<f64> = Vector2::new(5.0, 5.0);
 pub const CIRCLE_RADIUS: f64 = 10.0;
 pub const CIRCLE_LAPS: f64 = 3.0;
+/// The fence of the p2p run of `experiment fence`: a wall at x = 30 m.
+pub const P2P_FENCE: SafeBox = SafeBox { x: (f64::NEG_INFINITY, 30.0), y: (f64::NEG_INFINITY, f64::INFINITY) };
+/// The fence of the circle run: a wall at x = 6 m across the circle (x ∈ [−10, 10]).
+pub const CIRCLE_FENCE: SafeBox = SafeBox { x: (f64::NEG_INFINITY, 6.0), y: (f64::NEG_INFINITY, f64::INFINITY) };
 
 /// The circle of the experiments: centre (0, 10), starting from rest at its
 /// lowest point (the origin), speed ramped up over 3 s.
@@ -121,6 +130,17 @@ pub struct Metrics {
     pub second_run_tilt_limited_steps: Option<usize>,
     #[serde(skip_serializing_if = "Option::is_none")]
     pub second_run_qp_fallbacks: Option<usize>,
+    /// fence: the smallest distance inside the fence over the run (m;
+    /// negative: outside), and the steps a barrier row shaped the force;
+    /// the same for the circle run.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub fence_min_distance_m: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub fence_barrier_steps: Option<usize>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub circle_fence_min_distance_m: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub circle_fence_barrier_steps: Option<usize>,
 }
 
 pub struct Outcome {
@@ -134,6 +154,7 @@ pub struct Outcome {
 fn reference_for(scenario: Scenario, opts: &Options) -> Reference {
     let lim = PathLimits::from_config(&opts.config);
     match (scenario, opts.paper) {
+        (Scenario::Fence, _) => reference_for(Scenario::P2p, opts),
         (Scenario::Circle, _) => Reference::Circle(paper_circle(opts.circle_speed)),
         (_, true) => Reference::Step(P2P_TARGET),
         (_, false) => Reference::path(P2P_START, &[P2P_TARGET], 0.0, &lim),
@@ -154,6 +175,7 @@ fn closed_loop(scenario: Scenario, opts: &Options) -> ClosedLoop {
 pub fn steps_for(scenario: Scenario, opts: &Options) -> usize {
     let dur = match scenario {
         Scenario::Circle => paper_circle(opts.circle_speed).time_of_laps(CIRCLE_LAPS),
+        Scenario::Fence => P2P_DURATION + paper_circle(opts.circle_speed).time_of_laps(CIRCLE_LAPS),
         _ => P2P_DURATION,
     };
     (dur / opts.dt).round() as usize
@@ -166,11 +188,15 @@ pub fn setup(scenario: Scenario, opts: &Options) -> (ClosedLoop, State, usize) {
 
 /// Run a scenario; `progress(done, total)` is called as it goes.
 pub fn run(scenario: Scenario, opts: &Options, mut progress: impl FnMut(usize, usize)) -> Outcome {
+    if scenario == Scenario::Fence {
+        return run_fence(opts, progress);
+    }
     let steps = steps_for(scenario, opts);
     let starts: Vec<(String, Vector2<f64>)> = match scenario {
         Scenario::Converge => vec![("start_0_0".into(), P2P_START), ("start_5_5".into(), CONVERGE_SECOND_START)],
         Scenario::P2p => vec![("p2p".into(), P2P_START)],
         Scenario::Circle => vec![("circle".into(), P2P_START)],
+        Scenario::Fence => unreachable!("run_fence"),
     };
     let total = steps * starts.len();
     let mut runs = Vec::new();
@@ -195,6 +221,37 @@ pub fn run(scenario: Scenario, opts: &Options, mut progress: impl FnMut(usize, u
         metrics.second_run_qp_fallbacks = Some(m2.qp_fallbacks);
     }
     Outcome { scenario, runs, metrics, distance }
+}
+
+/// `experiment fence`: the p2p and the circle runs, each with a fence
+/// across it ([`P2P_FENCE`], [`CIRCLE_FENCE`]) given to the controller only:
+/// the reference goes on through the fence, the barriers keep the vehicle
+/// inside. Metrics of the p2p run, plus the fence figures of both.
+fn run_fence(opts: &Options, mut progress: impl FnMut(usize, usize)) -> Outcome {
+    let parts = [(Scenario::P2p, P2P_FENCE, "p2p_fence"), (Scenario::Circle, CIRCLE_FENCE, "circle_fence")];
+    let total = steps_for(Scenario::Fence, opts);
+    let mut done = 0;
+    let mut runs = Vec::new();
+    let mut figures = Vec::new();
+    for (i, (scenario, fence, label)) in parts.into_iter().enumerate() {
+        let steps = steps_for(scenario, opts);
+        let mut cl = closed_loop(scenario, opts);
+        cl.controller.cascade.set_fence(Some(fence));
+        let mut noise = Noise::new(opts.noise, opts.seed.wrapping_add(i as u64));
+        let samples = simulate(&mut cl, State::zeros(), steps, &mut noise, |k| progress(done + k + 1, total));
+        done += steps;
+        let min = samples.iter().map(|s| fence.depth(Vector2::new(s.x[0], s.x[1]))).fold(f64::INFINITY, f64::min);
+        let active = samples.iter().filter(|s| s.cmd.barrier_active).count();
+        figures.push((min, active));
+        runs.push(Run { label: label.into(), samples });
+    }
+    let mut metrics = metrics_of(&runs[0].samples, Scenario::P2p, opts, &reference_for(Scenario::P2p, opts));
+    metrics.scenario = "fence".into();
+    metrics.fence_min_distance_m = Some(figures[0].0);
+    metrics.fence_barrier_steps = Some(figures[0].1);
+    metrics.circle_fence_min_distance_m = Some(figures[1].0);
+    metrics.circle_fence_barrier_steps = Some(figures[1].1);
+    Outcome { scenario: Scenario::Fence, runs, metrics, distance: Vec::new() }
 }
 
 /// Least-squares slope of ln(distance) over the tail of the run: from the

@@ -1,6 +1,7 @@
 //! Output of the experiments: CSV, PNG plots and metric tables.
 
 use super::experiment::{Metrics, Outcome, Run, Scenario};
+use nalgebra::Vector2;
 use plotters::prelude::*;
 use std::io::Write;
 use std::path::{Path, PathBuf};
@@ -51,7 +52,7 @@ pub fn metric_rows(m: &Metrics) -> Vec<(&'static str, String, &'static str)> {
         ("tilt/floor limited", m.tilt_limited_steps.to_string(), "steps"),
     ];
     // the scenario's own rows, where it has them
-    let optional: [(&'static str, Option<String>, &'static str); 9] = [
+    let optional: [(&'static str, Option<String>, &'static str); 13] = [
         ("RMS tracking error after lap 1", m.rms_tracking_error_m.map(f), "m"),
         ("max tracking error after lap 1", m.max_tracking_error_m.map(f), "m"),
         ("torque p-p, last lap", m.torque_pp_last_lap_nm.map(f), "N·m"),
@@ -61,6 +62,10 @@ pub fn metric_rows(m: &Metrics) -> Vec<(&'static str, String, &'static str)> {
         ("second run max |theta|", m.second_run_max_abs_theta_rad.map(f), "rad"),
         ("second run steps at a thrust limit", m.second_run_tilt_limited_steps.map(|v| v.to_string()), ""),
         ("second run QP fallbacks", m.second_run_qp_fallbacks.map(|v| v.to_string()), ""),
+        ("p2p: least distance inside the fence", m.fence_min_distance_m.map(f), "m"),
+        ("p2p: steps a barrier shaped the force", m.fence_barrier_steps.map(|v| v.to_string()), ""),
+        ("circle: least distance inside the fence", m.circle_fence_min_distance_m.map(f), "m"),
+        ("circle: steps a barrier shaped the force", m.circle_fence_barrier_steps.map(|v| v.to_string()), ""),
     ];
     rows.extend(optional.into_iter().filter_map(|(name, v, unit)| v.map(|v| (name, v, unit))));
     rows
@@ -223,6 +228,66 @@ fn col(run: &Run, f: impl Fn(&super::sim::Sample) -> f64) -> Vec<(f64, f64)> {
     run.samples.iter().map(|s| (s.t, f(s))).collect()
 }
 
+/// `experiment fence`: each run's path with its fence drawn, and h(p) (the
+/// distance inside the fence) with the barrier row's activity over time.
+fn fence_plots(outcome: &Outcome, dir: &Path) -> PlotResult<Vec<PathBuf>> {
+    use super::experiment::{CIRCLE_FENCE, P2P_FENCE};
+    let mut files = Vec::new();
+    for (run, fence) in outcome.runs.iter().zip([P2P_FENCE, CIRCLE_FENCE]) {
+        let ys = run.samples.iter().map(|s| s.x[1]).chain(run.samples.iter().map(|s| s.reference.p.y));
+        let (lo, hi) = ys.fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), y| (a.min(y), b.max(y)));
+        let wall = vec![(fence.x.1, lo - 1.0), (fence.x.1, hi + 1.0)];
+        let p = dir.join(format!("{}_path.png", run.label));
+        let series = vec![
+            Series {
+                label: "reference",
+                color: BLACK,
+                points: run.samples.iter().map(|s| (s.reference.p.x, s.reference.p.y)).collect(),
+            },
+            Series { label: "vehicle", color: BLUE_, points: run.samples.iter().map(|s| (s.x[0], s.x[1])).collect() },
+            Series { label: "fence", color: RED_, points: wall },
+        ];
+        plot_panels(
+            &p,
+            &format!("{}: path and fence (x ≤ {} m)", run.label, fence.x.1),
+            "x (m)",
+            &[("y (m)", false, series)],
+            true,
+        )?;
+        files.push(p);
+        let p = dir.join(format!("{}_barrier.png", run.label));
+        let h = col(run, |s| fence.depth(Vector2::new(s.x[0], s.x[1])));
+        let margin: Vec<(f64, f64)> = h.iter().map(|&(t, _)| (t, 0.0)).collect();
+        plot_panels(
+            &p,
+            &format!("{}: distance inside the fence and the barrier row", run.label),
+            "t (s)",
+            &[
+                (
+                    "h (m)",
+                    false,
+                    vec![
+                        Series { label: "distance inside the fence", color: BLUE_, points: h },
+                        Series { label: "fence", color: RED_, points: margin },
+                    ],
+                ),
+                (
+                    "barrier row",
+                    false,
+                    vec![Series {
+                        label: "active (1) / slack (0)",
+                        color: ORANGE_,
+                        points: col(run, |s| if s.cmd.barrier_active { 1.0 } else { 0.0 }),
+                    }],
+                ),
+            ],
+            false,
+        )?;
+        files.push(p);
+    }
+    Ok(files)
+}
+
 /// Write the CSV files and the PNG figures of an outcome into `dir`;
 /// returns the files written.
 pub fn write_all(outcome: &Outcome, dir: &Path) -> PlotResult<Vec<PathBuf>> {
@@ -301,6 +366,9 @@ pub fn write_all(outcome: &Outcome, dir: &Path) -> PlotResult<Vec<PathBuf>> {
         false,
     )?;
     files.push(p);
+    if outcome.scenario == Scenario::Fence {
+        files.extend(fence_plots(outcome, dir)?);
+    }
     if outcome.scenario == Scenario::Converge {
         let p = dir.join("distance.png");
         plot_panels(

@@ -64,6 +64,12 @@ pub struct ControllerConfig {
     pub approach_speed: f64,
     /// Share of the angular acceleration M_max/J the attitude approach profile may use to stop, > 0 (`inf`: unshaped).
     pub attitude_approach_fraction: f64,
+    /// Pole λ of the fence barriers (1/s): `ḧ + 2λḣ + λ²h ≥ 0`; the vehicle
+    /// closes on a fence face at most at λ times its distance.
+    pub barrier_rate: f64,
+    /// Distance the barriers hold the vehicle's model from the fence (m),
+    /// covering the attitude lag and the estimate's error.
+    pub barrier_margin: f64,
 }
 
 impl Default for ControllerConfig {
@@ -86,6 +92,8 @@ impl Default for ControllerConfig {
             approach_accel: 5.0,
             approach_speed: 5.0,
             attitude_approach_fraction: 0.5,
+            barrier_rate: 2.0,
+            barrier_margin: 0.3,
         }
     }
 }
@@ -200,6 +208,15 @@ pub struct VehicleSettings {
     pub z_vel_max_dn: f64,
     pub acc_up_max: f64,
     pub acc_down_max: f64,
+    /// What a fence breach, or a target outside the fence, does: PX4's
+    /// GF_ACTION (0 none, 1 warning, 2 hold, 3 return, 5 land).
+    pub fence_action: u8,
+    /// Largest horizontal distance from home (m), PX4's GF_MAX_HOR_DIST; 0: none.
+    pub fence_max_hor: f64,
+    /// Largest height above home (m), PX4's GF_MAX_VER_DIST; 0: none.
+    pub fence_max_ver: f64,
+    /// The fence's floor above home (m) except while taking off and landing; 0: none.
+    pub fence_floor: f64,
 }
 
 impl Default for VehicleSettings {
@@ -232,6 +249,10 @@ impl Default for VehicleSettings {
             z_vel_max_dn: 1.5,
             acc_up_max: 4.0,
             acc_down_max: 3.0,
+            fence_action: 2,
+            fence_max_hor: 0.0,
+            fence_max_ver: 0.0,
+            fence_floor: 0.5,
         }
     }
 }

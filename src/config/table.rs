@@ -523,6 +523,58 @@ pub static SETTINGS: &[Setting] = &[
         "",
         |c| c.vehicle.acc_down_max
     ),
+    row!(
+        "vehicle.fence_action",
+        Some("GF_ACTION"),
+        choice &[0, 1, 2, 3, 5],
+        "what a fence breach or a target outside the fence does (once, with a STATUSTEXT): 0 nothing, 1 warning, 2 hold, 3 return (AUTO.RTL), 5 land",
+        |c| c.vehicle.fence_action
+    ),
+    row!(
+        "vehicle.fence_max_hor",
+        Some("GF_MAX_HOR_DIST"),
+        "m",
+        closed(0.0, 10_000.0),
+        "fence: largest distance from home along the plane; 0: none",
+        "",
+        |c| c.vehicle.fence_max_hor
+    ),
+    row!(
+        "vehicle.fence_max_ver",
+        Some("GF_MAX_VER_DIST"),
+        "m",
+        closed(0.0, 10_000.0),
+        "fence: largest height above home; 0: none",
+        "",
+        |c| c.vehicle.fence_max_ver
+    ),
+    row!(
+        "vehicle.fence_floor",
+        Some("GF_FLOOR"),
+        "m",
+        closed(0.0, 100.0),
+        "fence floor above home, held except while taking off and landing (the project's own); 0: none",
+        "",
+        |c| c.vehicle.fence_floor
+    ),
+    row!(
+        "controller.barrier_rate",
+        Some("CBF_RATE"),
+        "1/s",
+        closed(0.05, 20.0),
+        "fence barrier pole λ: ḧ + 2λḣ + λ²h ≥ 0, so a fence face is closed on at most at λ times its distance",
+        "",
+        |c| c.controller.barrier_rate
+    ),
+    row!(
+        "controller.barrier_margin",
+        Some("CBF_MARGIN"),
+        "m",
+        closed(0.0, 5.0),
+        "distance the fence barriers hold the controller's model from the fence (covers the attitude lag)",
+        "",
+        |c| c.controller.barrier_margin
+    ),
     // TOML only from here on.
     row!("model.mass", None, "kg", POSITIVE, "m", "", |c| c.model.mass),
     row!("model.inertia", None, "kg·m²", POSITIVE, "J, pitch inertia", "", |c| c.model.inertia),

@@ -9,6 +9,7 @@
 //! computation (its levels share the thrust vector, the pieces and the
 //! fallbacks), so it stays in one file.
 
+use super::barrier::{stop_at, Barrier, SafeBox, REFERENCE_INSET_MARGINS};
 use super::clf::{AttitudeCommand, OrientationClf, PositionClf};
 use super::qp::clarabel::{ClarabelAttitude, ClarabelPosition};
 use super::qp::exact::{ExactAttitude, ExactPosition};
@@ -74,6 +75,10 @@ pub struct Command {
     pub faults: Faults,
     /// The smooth piece of the control law this command came from.
     pub pieces: Pieces,
+    /// The smallest fence barrier value h (m past the margin; `+∞` without
+    /// a fence) and whether a barrier row shaped the force.
+    pub barrier_h: f64,
+    pub barrier_active: bool,
 }
 
 /// How [`Pieces`] names the piece on the switching surface of a CLF row.
@@ -116,6 +121,9 @@ pub struct Cascade {
     /// within the tilt limit, above the T_y floor, below thrust_fraction·F_max).
     thrust_polygon: Polygon,
     pos_solver: Box<dyn PositionSolver>,
+    /// The geofence as a box around the vehicle, if any, and its barrier.
+    fence: Option<SafeBox>,
+    barrier: Barrier,
     /// How commands name their piece on a switching surface (Lyapunov analysis).
     pub switch_rule: SwitchRule,
     att_solver: Box<dyn AttitudeSolver>,
@@ -142,6 +150,8 @@ impl Cascade {
             thrust_polygon: Polygon::actuator_limits(0.0, 0.0, None),
             pos_solver,
             att_solver,
+            fence: None,
+            barrier: Barrier { mass: 0.0, rate: 1.0, margin: 0.0 },
             switch_rule: SwitchRule::default(),
         };
         c.set_config(params, cfg);
@@ -167,6 +177,18 @@ impl Cascade {
         let rotors = cfg.rotor_limits.then_some((params.arm_length, params.rotor_thrust_max));
         self.polygon = Polygon::actuator_limits(params.thrust_max, params.torque_max, rotors);
         self.thrust_polygon = thrust_polygon(&cfg, params.thrust_max, params.hover_thrust());
+        self.barrier = Barrier { mass: params.mass, rate: cfg.barrier_rate, margin: cfg.barrier_margin };
+    }
+
+    /// Keep the vehicle inside `fence` (the box the geofence leaves around
+    /// it) from the next step on; `None`: no fence. Every finite face becomes
+    /// a hard barrier row of the position QP (`super::barrier`).
+    pub fn set_fence(&mut self, fence: Option<SafeBox>) {
+        self.fence = fence;
+    }
+
+    pub fn fence(&self) -> Option<&SafeBox> {
+        self.fence.as_ref()
     }
 
     /// The forces the position level may ask for (see [`thrust_polygon`]).
@@ -207,6 +229,17 @@ impl Cascade {
         let dist = if dist.x.is_finite() && dist.y.is_finite() { dist } else { Vector2::zeros() };
 
         // --- position level -------------------------------------------------
+        // A reference outside the fence is stopped at it (a second margin
+        // inside the barriers'), as the guidance stops targets: the CLF then
+        // never pulls the vehicle toward a point it may not reach.
+        let stopped;
+        let r = match &self.fence {
+            Some(b) => {
+                stopped = stop_at(b, REFERENCE_INSET_MARGINS * self.barrier.margin, r);
+                &stopped
+            }
+            None => r,
+        };
         let row = self.pos_clf.eval(p, v, r, dist);
         let f_ff = if cfg.feedforward { r.a * m - dist } else { Vector2::zeros() };
         let mut qp = PositionQp::new(Vector2::new(cfg.q[0], cfg.q[1]), f_ff);
@@ -217,7 +250,7 @@ impl Cascade {
         }
         let mut faults = Faults::default();
         let mut out_of_reach = false;
-        let force = match on {
+        let nominal = match on {
             // The min-norm solution with the row held active (or not).
             Some(pc) if pc.position_active => qp.on_row(0),
             Some(_) => f_ff,
@@ -238,6 +271,39 @@ impl Cascade {
                 }
             }
         };
+        // --- the fence: barrier rows filter the CLF-QP's force ---------------
+        let (barriers, n_barriers) = match &self.fence {
+            Some(b) => self.barrier.rows(b, p, v, dist),
+            None => (Default::default(), 0),
+        };
+        let barrier_h = barriers[..n_barriers].iter().map(|b| b.h).fold(f64::INFINITY, f64::min);
+        let mut filter = PositionQp::new(qp.q, nominal);
+        if cfg.saturation_aware {
+            filter.push_polygon(&self.thrust_polygon);
+        }
+        let first_barrier = filter.n_rows;
+        for br in &barriers[..n_barriers] {
+            filter.push(br.row.a, br.row.b);
+        }
+        let holds = |f: Vector2<f64>, rows: &[super::qp::Row]| {
+            rows.iter().all(|r| r.a.dot(&f) - r.b <= 1e-9 * (1.0 + r.b.abs() + r.a.norm() * f.norm()))
+        };
+        let barrier_active = n_barriers > 0 && !holds(nominal, &filter.rows()[first_barrier..]);
+        let force = if !barrier_active {
+            nominal
+        } else {
+            match self.pos_solver.solve(&filter).and_then(|f| filter.check(f)) {
+                Ok(f) => f,
+                Err(QpError::Infeasible) => {
+                    out_of_reach = true;
+                    self.barriers_out_of_reach(&filter, first_barrier)
+                }
+                Err(e) => {
+                    faults.position = Some(e);
+                    self.barriers_out_of_reach(&filter, first_barrier)
+                }
+            }
+        };
         // The piece: the one the solver's answer is on (InUse), or read off
         // the data (Active: the row is active when the feed-forward alone
         // misses it). They differ only on the switching surface, within the
@@ -246,9 +312,9 @@ impl Cascade {
             SwitchRule::InUse => (force - f_ff).norm() > 1e-12 * (1.0 + f_ff.norm()),
             SwitchRule::Active => a.dot(&f_ff) > b,
         };
-        // Did a thrust limit shape the force?
-        let saturated =
-            out_of_reach || qp.rows().iter().skip(1).any(|row| row.a.dot(&force) - row.b > -1e-9 * (1.0 + row.b.abs()));
+        // Did a thrust limit or a barrier shape the force?
+        let binds = |row: &super::qp::Row| row.a.dot(&nominal) - row.b > -1e-9 * (1.0 + row.b.abs());
+        let saturated = out_of_reach || barrier_active || qp.rows().iter().skip(1).any(binds);
 
         // --- thrust vector → F_c, θ_c ---------------------------------------
         let mut t = force + Vector2::new(0.0, mg);
@@ -330,6 +396,44 @@ impl Cascade {
             limited,
             faults,
             pieces,
+            barrier_h,
+            barrier_active,
+        }
+    }
+
+    /// The force when the thrust polygon and the fence barriers (rows of
+    /// `filter` from `first_barrier` on) do not meet: the vehicle is too fast
+    /// or too close to a face to stop in time. The thrust limits win: the
+    /// point of the polygon that least violates the most violated barrier
+    /// (nearest the CLF-QP's force along it). Without the polygon
+    /// (`saturation_aware` off) that barrier's own projection.
+    fn barriers_out_of_reach(&self, filter: &PositionQp, first_barrier: usize) -> Vector2<f64> {
+        let f0 = filter.f_ff;
+        let barriers = &filter.rows()[first_barrier..];
+        let Some(worst) = barriers.iter().max_by(|x, y| (x.a.dot(&f0) - x.b).total_cmp(&(y.a.dot(&f0) - y.b))) else {
+            return f0;
+        };
+        let n = worst.a.norm().max(f64::MIN_POSITIVE);
+        let (a, b) = ([worst.a.x / n, worst.a.y / n], worst.b / n);
+        let f = if self.cfg.saturation_aware {
+            let s = super::qp::exact::penalized_polygon(
+                self.cfg.q,
+                [f0.x, f0.y],
+                a,
+                b,
+                BARRIER_BREACH_WEIGHT,
+                &self.thrust_polygon,
+            );
+            Vector2::new(s[0], s[1])
+        } else {
+            let mut one = PositionQp::new(filter.q, f0);
+            one.push(worst.a, worst.b);
+            one.on_row(0)
+        };
+        if f.x.is_finite() && f.y.is_finite() {
+            f
+        } else {
+            Vector2::zeros()
         }
     }
 
@@ -373,6 +477,10 @@ impl Cascade {
         AttitudeSolution { thrust: f, torque: m, slack: (qp.clf_a * m - qp.clf_b).max(0.0) }
     }
 }
+
+/// Weight of the most violated barrier when no force of the thrust polygon
+/// meets all barriers (the thrust limits win; this one is violated least).
+pub const BARRIER_BREACH_WEIGHT: f64 = 1.0e6;
 
 /// The thrust polygon in force coordinates f = T − [0, mg]: thrust vectors T
 /// with T_y ≥ thrust_y_min, |T_x| ≤ T_y tan(tilt_max), and |T| ≤ thrust_fraction·F_max

@@ -6,6 +6,7 @@
 //!        θ_c, θ̇_c, θ̈_c ──▶ OrientationClf ──▶ orientation QP ──▶ (F, M)
 //! ```
 
+pub mod barrier;
 pub mod cascade;
 pub mod clf;
 pub mod estimator;

@@ -90,6 +90,8 @@ impl Vehicle {
         self.jumps = 0;
         self.plant = Some(PlantSample { x, time_usec, wall: now });
         let t = time_usec as f64 * 1e-6;
+        let pos = Vector2::new(x[0], x[1]);
+        self.fence_before_step(pos);
         let r = self.guidance.at(t);
         let (cmd, mem) = self.controller.run(&self.estimator, &x, dt, &r, None, self.armed);
         let input = mem.applied;
@@ -99,6 +101,7 @@ impl Vehicle {
         let logic = self.mode_logic(x, t, now);
         let mut out = vec![self.setpoint(input, time_usec)];
         out.extend(logic);
+        self.fence_after_step(pos, t, now, &mut out);
         out.extend(self.drain_status());
         out
     }
@@ -141,6 +144,8 @@ impl Vehicle {
 
     /// Land at `x` (descending from where a smooth stop ends).
     pub(super) fn land_at(&mut self, x: f64, t: f64) {
+        // no floor while landing
+        self.apply_fence(Mode::Land);
         self.guidance.at(t);
         self.guidance.go_to_with_speed(Vector2::new(x, self.home.y - 0.3), t, self.config.vehicle.land_speed);
     }

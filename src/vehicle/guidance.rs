@@ -1,5 +1,9 @@
-//! Targets → smooth, feasible references (pure, in plant time).
+//! Targets → smooth, feasible references (pure, in plant time), kept
+//! inside the geofence: a goal outside is moved to the nearest point inside
+//! ([`Guidance::set_fence`]), and a velocity or trajectory reference stops
+//! there.
 
+use crate::control::barrier::SafeBox;
 use crate::reference::{Brake, PathLimits, RefPoint, Reference};
 use nalgebra::Vector2;
 
@@ -84,6 +88,11 @@ pub struct Guidance {
     last_t: f64,
     /// A goal (and speed limit) to fly to once the current braking ends.
     then: Option<(Vector2<f64>, f64)>,
+    /// The box targets are kept in and how far inside it they stop (m).
+    fence: Option<(SafeBox, f64)>,
+    /// The point outside the fence the current target (or the reference)
+    /// was moved from, if the fence moved it.
+    cut: Option<Vector2<f64>>,
 }
 
 /// Below this reference speed (m/s) a new path starts at once; above it the
@@ -161,7 +170,54 @@ impl Guidance {
             last: RefPoint::still(p),
             last_t: 0.0,
             then: None,
+            fence: None,
+            cut: None,
         }
+    }
+
+    /// Keep targets `inset` inside `fence` from now on (`None`: no fence).
+    /// Applies to targets set from now on and, for velocity and trajectory
+    /// references, to the reference itself at every step.
+    pub fn set_fence(&mut self, fence: Option<SafeBox>, inset: f64) {
+        self.fence = fence.map(|b| (b, inset));
+    }
+
+    /// Where the current target (or the reference) was outside the fence,
+    /// if the fence moved it.
+    pub fn cut(&self) -> Option<Vector2<f64>> {
+        self.cut
+    }
+
+    /// `goal` moved inside the fence (and `cut` set when it moved).
+    fn keep_in(&mut self, goal: Vector2<f64>) -> Vector2<f64> {
+        let Some((b, inset)) = self.fence else {
+            self.cut = None;
+            return goal;
+        };
+        let g = b.project(goal, inset);
+        self.cut = ((g - goal).norm() > 1e-9).then_some(goal);
+        g
+    }
+
+    /// A reference stopped at the fence: position projected, and motion
+    /// along each axis it was stopped on removed.
+    fn stop_at_fence(&mut self, mut r: RefPoint) -> RefPoint {
+        let Some((b, inset)) = self.fence else {
+            return r;
+        };
+        let p = b.project(r.p, inset);
+        let raw = r.p;
+        for k in 0..2 {
+            if (p[k] - r.p[k]).abs() > 1e-9 {
+                r.p[k] = p[k];
+                r.v[k] = 0.0;
+                r.a[k] = 0.0;
+                r.j[k] = 0.0;
+                r.s[k] = 0.0;
+                self.cut = Some(raw);
+            }
+        }
+        r
     }
 
     /// With limits by axis.
@@ -197,6 +253,8 @@ impl Guidance {
                 RefPoint { p: pn + e, v: vn + ed, a: an, j: jn, ..Default::default() }
             }
         };
+        // Paths go to goals already inside (`keep_in`); streams are stopped here.
+        let r = if matches!(self.mode, RefMode::Path { .. }) { r } else { self.stop_at_fence(r) };
         self.last = r;
         self.last_t = t;
         r
@@ -232,6 +290,7 @@ impl Guidance {
         let here = self.last.p;
         match target {
             Target::Position(goal) => {
+                let goal = self.keep_in(goal);
                 if let RefMode::Path { goal: g, .. } = &self.mode {
                     if (g - goal).norm() < 1e-3 {
                         return;
@@ -240,11 +299,13 @@ impl Guidance {
                 self.path_now(goal, t, self.limits.speed_max);
             }
             Target::Velocity(v) => {
+                self.cut = None;
                 let v = self.axes.clamp_velocity(clamp_norm(v, self.limits.speed_max));
                 self.mode = RefMode::Velocity { p0: here, v, t0: t };
                 self.then = None;
             }
             Target::Trajectory { p, v, a } => {
+                self.cut = None;
                 let j = match &self.mode {
                     RefMode::Trajectory { new: old, .. } if t > old.t0 + 1e-4 && t - old.t0 <= JERK_GAP => {
                         clamp_norm((a - old.a) / (t - old.t0), self.limits.jerk_max)
@@ -263,6 +324,7 @@ impl Guidance {
 
     /// Go to `goal` with a different speed limit (takeoff, landing), braking first if moving.
     pub fn go_to_with_speed(&mut self, goal: Vector2<f64>, t: f64, speed_max: f64) {
+        let goal = self.keep_in(goal);
         self.path_now(goal, t, speed_max);
     }
 

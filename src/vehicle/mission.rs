@@ -1,12 +1,14 @@
-//! The mission protocol (mission_type 0) as a pure state machine: upload,
-//! download, clear, set current; MISSION_ITEM_INT and the legacy float
-//! MISSION_ITEM / MISSION_REQUEST. Wall time is passed in; nothing here does
-//! I/O. A new plan replaces the stored one only after a complete, valid
-//! upload; any error or timeout leaves the stored plan untouched.
+//! The mission protocol as a pure state machine, one endpoint per
+//! mission_type (mission, fence, rally: [`MissionProtocol::of_type`]):
+//! upload, download, clear, set current; MISSION_ITEM_INT and the legacy
+//! float MISSION_ITEM / MISSION_REQUEST. Wall time is passed in; nothing here
+//! does I/O. A new plan replaces the stored one only after a complete, valid
+//! upload (each item checked as it comes, the whole by the caller's check
+//! when the last has come); any error or timeout leaves the stored plan
+//! untouched.
 //!
 //! Timeouts and retries follow the MAVLink mission protocol: 250 ms per item
-//! request, 1.5 s otherwise, 5 retries, then idle. Fence and rally types are
-//! answered UNSUPPORTED.
+//! request, 1.5 s otherwise, 5 retries, then idle.
 
 pub use super::mission_item::{supported, Geo, Item, LOCAL_RANGE};
 use mavlink::dialects::common::*;
@@ -30,9 +32,11 @@ enum State {
 /// Messages to send: (peer, message).
 pub type Sends = Vec<(Peer, MavMessage)>;
 
-/// The mission protocol endpoint of the vehicle.
+/// The mission protocol endpoint of the vehicle for one mission_type.
 #[derive(Debug, Clone)]
 pub struct MissionProtocol {
+    /// Which mission_type this endpoint stores (and answers with).
+    pub kind: MavMissionType,
     /// The plane items are checked against.
     pub geo: Geo,
     plan: Vec<Item>,
@@ -44,46 +48,101 @@ pub struct MissionProtocol {
 
 impl Default for MissionProtocol {
     fn default() -> Self {
-        Self { geo: Geo::default(), plan: Vec::new(), current: 0, state: State::Idle, version: 0 }
+        Self {
+            kind: MavMissionType::MAV_MISSION_TYPE_MISSION,
+            geo: Geo::default(),
+            plan: Vec::new(),
+            current: 0,
+            state: State::Idle,
+            version: 0,
+        }
     }
 }
 
-fn ack(peer: Peer, code: MavMissionResult) -> (Peer, MavMessage) {
+/// MISSION_ACK with `code` for `kind`.
+pub fn ack_of(peer: Peer, kind: MavMissionType, code: MavMissionResult) -> (Peer, MavMessage) {
     (
         peer,
         MavMessage::MISSION_ACK(MISSION_ACK_DATA {
             target_system: peer.1 .0,
             target_component: peer.1 .1,
             mavtype: code,
-            mission_type: MavMissionType::MAV_MISSION_TYPE_MISSION,
+            mission_type: kind,
             opaque_id: 0,
         }),
     )
 }
 
-fn request(peer: Peer, seq: u16, legacy: bool) -> (Peer, MavMessage) {
-    let (s, c) = peer.1;
-    let msg = if legacy {
-        MavMessage::MISSION_REQUEST(MISSION_REQUEST_DATA {
-            seq,
-            target_system: s,
-            target_component: c,
-            mission_type: MavMissionType::MAV_MISSION_TYPE_MISSION,
-        })
-    } else {
-        MavMessage::MISSION_REQUEST_INT(MISSION_REQUEST_INT_DATA {
-            seq,
-            target_system: s,
-            target_component: c,
-            mission_type: MavMissionType::MAV_MISSION_TYPE_MISSION,
-        })
-    };
-    (peer, msg)
+/// The mission_type of a mission-protocol message (None for others).
+pub fn mission_type_of(msg: &MavMessage) -> Option<MavMissionType> {
+    match msg {
+        MavMessage::MISSION_COUNT(m) => Some(m.mission_type),
+        MavMessage::MISSION_REQUEST_LIST(m) => Some(m.mission_type),
+        MavMessage::MISSION_CLEAR_ALL(m) => Some(m.mission_type),
+        MavMessage::MISSION_ITEM_INT(m) => Some(m.mission_type),
+        MavMessage::MISSION_ITEM(m) => Some(m.mission_type),
+        MavMessage::MISSION_REQUEST_INT(m) => Some(m.mission_type),
+        MavMessage::MISSION_REQUEST(m) => Some(m.mission_type),
+        MavMessage::MISSION_ACK(m) => Some(m.mission_type),
+        _ => None,
+    }
 }
+
+/// A check of a whole upload before it is stored: the refused item and why.
+pub type WholeCheck<'a> = &'a mut dyn FnMut(&[Item]) -> Result<(), (usize, MavMissionResult)>;
 
 impl MissionProtocol {
     pub fn new(geo: Geo) -> Self {
         Self { geo, ..Default::default() }
+    }
+
+    /// An endpoint for `kind` (fence and rally items are checked as such).
+    pub fn of_type(kind: MavMissionType, geo: Geo) -> Self {
+        Self { kind, geo, ..Default::default() }
+    }
+
+    fn ack(&self, peer: Peer, code: MavMissionResult) -> (Peer, MavMessage) {
+        ack_of(peer, self.kind, code)
+    }
+
+    fn request(&self, peer: Peer, seq: u16, legacy: bool) -> (Peer, MavMessage) {
+        let (s, c) = peer.1;
+        let mission_type = self.kind;
+        let msg = if legacy {
+            MavMessage::MISSION_REQUEST(MISSION_REQUEST_DATA {
+                seq,
+                target_system: s,
+                target_component: c,
+                mission_type,
+            })
+        } else {
+            MavMessage::MISSION_REQUEST_INT(MISSION_REQUEST_INT_DATA {
+                seq,
+                target_system: s,
+                target_component: c,
+                mission_type,
+            })
+        };
+        (peer, msg)
+    }
+
+    /// Most items this endpoint stores.
+    pub fn max_items(&self) -> usize {
+        match self.kind {
+            MavMissionType::MAV_MISSION_TYPE_FENCE | MavMissionType::MAV_MISSION_TYPE_RALLY => {
+                super::fence::MAX_FENCE_ITEMS
+            }
+            _ => MAX_ITEMS,
+        }
+    }
+
+    /// One item on its own, as this endpoint's type has it.
+    fn check_item(&self, it: &Item) -> Result<(), MavMissionResult> {
+        match self.kind {
+            MavMissionType::MAV_MISSION_TYPE_FENCE => super::fence::check_item(it),
+            MavMissionType::MAV_MISSION_TYPE_RALLY => super::fence::check_rally_item(it),
+            _ => it.check_in(&self.geo),
+        }
     }
 
     pub fn plan(&self) -> &[Item] {
@@ -98,12 +157,18 @@ impl MissionProtocol {
 
     /// Replace the plan directly (e.g. `run --mission FILE`); items are checked.
     pub fn load(&mut self, items: Vec<Item>) -> Result<(), (usize, MavMissionResult)> {
-        if items.len() > MAX_ITEMS {
-            return Err((MAX_ITEMS, MavMissionResult::MAV_MISSION_NO_SPACE));
+        self.load_checked(items, &mut |_| Ok(()))
+    }
+
+    /// [`MissionProtocol::load`] with a check of the whole.
+    pub fn load_checked(&mut self, items: Vec<Item>, whole: WholeCheck) -> Result<(), (usize, MavMissionResult)> {
+        if items.len() > self.max_items() {
+            return Err((self.max_items(), MavMissionResult::MAV_MISSION_NO_SPACE));
         }
         for (i, it) in items.iter().enumerate() {
-            it.check_in(&self.geo).map_err(|e| (i, e))?;
+            self.check_item(it).map_err(|e| (i, e))?;
         }
+        whole(&items)?;
         self.plan = items;
         self.current = 0;
         self.version += 1;
@@ -127,32 +192,24 @@ impl MissionProtocol {
         }
     }
 
-    /// A mission-protocol message from `peer` at wall time `now`.
+    /// A mission-protocol message of this endpoint's type from `peer` at
+    /// wall time `now` (the caller routes by mission_type).
     pub fn handle(&mut self, peer: Peer, msg: &MavMessage, now: f64) -> Sends {
+        self.handle_checked(peer, msg, now, &mut |_| Ok(()))
+    }
+
+    /// [`MissionProtocol::handle`] with a check of a complete upload before
+    /// it replaces the stored plan (a refusal is the MISSION_ACK's code).
+    pub fn handle_checked(&mut self, peer: Peer, msg: &MavMessage, now: f64, whole: WholeCheck) -> Sends {
         use MavMissionResult::*;
-        let mission_type = match msg {
-            MavMessage::MISSION_COUNT(m) => Some(m.mission_type),
-            MavMessage::MISSION_REQUEST_LIST(m) => Some(m.mission_type),
-            MavMessage::MISSION_CLEAR_ALL(m) => Some(m.mission_type),
-            MavMessage::MISSION_ITEM_INT(m) => Some(m.mission_type),
-            MavMessage::MISSION_ITEM(m) => Some(m.mission_type),
-            MavMessage::MISSION_REQUEST_INT(m) => Some(m.mission_type),
-            MavMessage::MISSION_REQUEST(m) => Some(m.mission_type),
-            _ => None,
-        };
-        if mission_type.is_some_and(|t| t != MavMissionType::MAV_MISSION_TYPE_MISSION) {
-            let mut a = ack(peer, MAV_MISSION_UNSUPPORTED);
-            if let MavMessage::MISSION_ACK(d) = &mut a.1 {
-                d.mission_type = mission_type.unwrap_or_default();
-            }
-            return vec![a];
-        }
+        let kind = self.kind;
+        let ack = |peer, code| ack_of(peer, kind, code);
         match msg {
             MavMessage::MISSION_COUNT(m) => {
                 if self.other_transfer(peer) {
                     return vec![ack(peer, MAV_MISSION_DENIED)];
                 }
-                if m.count as usize > MAX_ITEMS {
+                if m.count as usize > self.max_items() {
                     self.state = State::Idle;
                     return vec![ack(peer, MAV_MISSION_NO_SPACE)];
                 }
@@ -171,10 +228,10 @@ impl MissionProtocol {
                     deadline: now + ITEM_TIMEOUT,
                     retries: 0,
                 };
-                vec![request(peer, 0, false)]
+                vec![self.request(peer, 0, false)]
             }
-            MavMessage::MISSION_ITEM_INT(m) => self.item(peer, Some(Item::from_int(m)), m.seq, false, now),
-            MavMessage::MISSION_ITEM(m) => self.item(peer, Item::from_float(m), m.seq, true, now),
+            MavMessage::MISSION_ITEM_INT(m) => self.item(peer, Some(Item::from_int(m)), m.seq, false, now, whole),
+            MavMessage::MISSION_ITEM(m) => self.item(peer, Item::from_float(m), m.seq, true, now, whole),
             MavMessage::MISSION_REQUEST_LIST(_) => {
                 if self.other_transfer(peer) {
                     return vec![ack(peer, MAV_MISSION_DENIED)];
@@ -209,13 +266,21 @@ impl MissionProtocol {
             count: self.plan.len() as u16,
             target_system: peer.1 .0,
             target_component: peer.1 .1,
-            mission_type: MavMissionType::MAV_MISSION_TYPE_MISSION,
+            mission_type: self.kind,
             opaque_id: 0,
         })
     }
 
-    fn item(&mut self, peer: Peer, item: Option<Item>, seq: u16, legacy_item: bool, now: f64) -> Sends {
-        let geo = self.geo;
+    fn item(
+        &mut self,
+        peer: Peer,
+        item: Option<Item>,
+        seq: u16,
+        legacy_item: bool,
+        now: f64,
+        whole: WholeCheck,
+    ) -> Sends {
+        let checked = item.map(|it| self.check_item(&it).map(|_| it));
         enum Next {
             Ignore,
             Deny,
@@ -232,7 +297,7 @@ impl MissionProtocol {
                     Next::Request(items.len() as u16, *legacy)
                 } else {
                     *legacy = legacy_item;
-                    match item.map(|it| it.check_in(&geo).map(|_| it)) {
+                    match checked {
                         None => Next::Fail(MavMissionResult::MAV_MISSION_INVALID_PARAM5_X),
                         Some(Err(code)) => Next::Fail(code),
                         Some(Ok(it)) => {
@@ -252,19 +317,23 @@ impl MissionProtocol {
         };
         match next {
             Next::Ignore => vec![],
-            Next::Deny => vec![ack(peer, MavMissionResult::MAV_MISSION_DENIED)],
-            Next::Request(n, l) => vec![request(peer, n, l)],
+            Next::Deny => vec![self.ack(peer, MavMissionResult::MAV_MISSION_DENIED)],
+            Next::Request(n, l) => vec![self.request(peer, n, l)],
             Next::Fail(code) => {
                 self.state = State::Idle;
-                vec![ack(peer, code)]
+                vec![self.ack(peer, code)]
             }
             Next::Done => {
-                if let State::Upload { items, .. } = std::mem::replace(&mut self.state, State::Idle) {
-                    self.plan = items;
+                let State::Upload { items, .. } = std::mem::replace(&mut self.state, State::Idle) else {
+                    return vec![];
+                };
+                if let Err((_, code)) = whole(&items) {
+                    return vec![self.ack(peer, code)];
                 }
+                self.plan = items;
                 self.current = 0;
                 self.version += 1;
-                vec![ack(peer, MavMissionResult::MAV_MISSION_ACCEPTED)]
+                vec![self.ack(peer, MavMissionResult::MAV_MISSION_ACCEPTED)]
             }
         }
     }
@@ -280,13 +349,17 @@ impl MissionProtocol {
         match self.plan.get(seq as usize) {
             Some(it) => {
                 let msg = if legacy {
-                    MavMessage::MISSION_ITEM(it.as_float(peer.1))
+                    let mut m = it.as_float(peer.1);
+                    m.mission_type = self.kind;
+                    MavMessage::MISSION_ITEM(m)
                 } else {
-                    MavMessage::MISSION_ITEM_INT(it.as_int(peer.1))
+                    let mut m = it.as_int(peer.1);
+                    m.mission_type = self.kind;
+                    MavMessage::MISSION_ITEM_INT(m)
                 };
                 vec![(peer, msg)]
             }
-            None => vec![ack(peer, MavMissionResult::MAV_MISSION_INVALID_SEQUENCE)],
+            None => vec![self.ack(peer, MavMissionResult::MAV_MISSION_INVALID_SEQUENCE)],
         }
     }
 
@@ -301,13 +374,14 @@ impl MissionProtocol {
                 if *retries >= RETRIES {
                     let p = *peer;
                     self.state = State::Idle;
-                    return vec![ack(p, MavMissionResult::MAV_MISSION_OPERATION_CANCELLED)];
+                    return vec![self.ack(p, MavMissionResult::MAV_MISSION_OPERATION_CANCELLED)];
                 }
                 *retries += 1;
                 *deadline = now + ITEM_TIMEOUT;
                 // alternate the request kind for clients that only answer one of them
                 let alt = if *retries % 2 == 0 { !*legacy } else { *legacy };
-                vec![request(*peer, items.len() as u16, alt)]
+                let (p, seq) = (*peer, items.len() as u16);
+                vec![self.request(p, seq, alt)]
             }
             State::Download { peer, deadline, retries } => {
                 if now < *deadline {

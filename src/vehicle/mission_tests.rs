@@ -119,13 +119,10 @@ fn errors_leave_the_old_plan() {
     assert_eq!(upload(&mut mp, &bad), vec![MAV_MISSION_INVALID_PARAM2]);
     assert_eq!(acks(&mp.handle(GCS, &count(5000), 0.0)), vec![MAV_MISSION_NO_SPACE]);
     assert_eq!(mp.plan(), &old[..]);
-    // fence and rally are not supported
-    let fence = MavMessage::MISSION_COUNT(MISSION_COUNT_DATA {
-        count: 1,
-        mission_type: MavMissionType::MAV_MISSION_TYPE_FENCE,
-        ..Default::default()
-    });
-    assert_eq!(acks(&mp.handle(GCS, &fence, 0.0)), vec![MAV_MISSION_UNSUPPORTED]);
+    // a fence endpoint takes fence items only: a waypoint is UNSUPPORTED there
+    let mut fp = MissionProtocol::of_type(MavMissionType::MAV_MISSION_TYPE_FENCE, Geo::default());
+    assert_eq!(upload(&mut fp, &square()), vec![MAV_MISSION_UNSUPPORTED]);
+    assert!(fp.plan().is_empty());
     assert_eq!(mp.plan(), &old[..]);
 }
 

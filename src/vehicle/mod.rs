@@ -20,6 +20,8 @@
 
 pub mod commands;
 mod control;
+pub mod fence;
+pub mod geofence;
 pub mod guidance;
 pub mod mission;
 pub mod mission_exec;
@@ -138,6 +140,14 @@ pub struct Vehicle {
     mission_complete: Option<(u32, u16)>,
     /// DO_CHANGE_SPEED's cruise speed (m/s); `None`: the path speed limit.
     cruise_speed: Option<f64>,
+    /// The fence and rally endpoints of the mission protocol (mission_type 1, 2).
+    pub fence_proto: mission::MissionProtocol,
+    pub rally: mission::MissionProtocol,
+    /// The fence in force (from `fence_proto`'s items).
+    fence: fence::Fence,
+    /// The vehicle has climbed past the fence floor since arming.
+    floor_reached: bool,
+    fence_state: geofence::FenceState,
 }
 
 impl Vehicle {
@@ -176,6 +186,17 @@ impl Vehicle {
             mission_complete: None,
             cruise_speed: None,
             takeoff_request: None,
+            fence_proto: mission::MissionProtocol::of_type(
+                MavMissionType::MAV_MISSION_TYPE_FENCE,
+                mission::Geo::of(&config.vehicle),
+            ),
+            rally: mission::MissionProtocol::of_type(
+                MavMissionType::MAV_MISSION_TYPE_RALLY,
+                mission::Geo::of(&config.vehicle),
+            ),
+            fence: fence::Fence::default(),
+            floor_reached: false,
+            fence_state: geofence::FenceState::default(),
         }
     }
 
@@ -274,6 +295,8 @@ impl Vehicle {
         self.guidance.limits = PathLimits::from_config(&c);
         self.guidance.axes = guidance::AxisLimits::of(&c.vehicle);
         self.mission.geo = mission::Geo::of(&c.vehicle);
+        self.fence_proto.geo = self.mission.geo;
+        self.rally.geo = self.mission.geo;
         self.params_dirty = true;
     }
 
@@ -327,13 +350,23 @@ impl Vehicle {
             | MavMessage::MISSION_REQUEST_INT(_)
             | MavMessage::MISSION_REQUEST(_)
             | MavMessage::MISSION_ACK(_) => {
-                let version = self.mission.version;
-                let sends = self.mission.handle((peer, (h.system_id as u8, h.component_id)), msg, now);
+                let from = (peer, (h.system_id as u8, h.component_id));
+                let sends = match mission::mission_type_of(msg).unwrap_or_default() {
+                    MavMissionType::MAV_MISSION_TYPE_MISSION => {
+                        let version = self.mission.version;
+                        let sends = self.mission.handle(from, msg, now);
+                        if self.mission.version != version {
+                            let n = self.mission.plan().len();
+                            self.say(MavSeverity::MAV_SEVERITY_INFO, format!("Mission: {n} items"));
+                            out.push(Out { dest: Dest::AllGcs, msg: self.mission_current() });
+                        }
+                        sends
+                    }
+                    MavMissionType::MAV_MISSION_TYPE_FENCE => self.on_fence_message(from, msg, now),
+                    MavMissionType::MAV_MISSION_TYPE_RALLY => self.rally.handle(from, msg, now),
+                    MavMissionType::MAV_MISSION_TYPE_ALL => self.clear_all(from, msg, now),
+                };
                 out.extend(sends.into_iter().map(|((p, _), m)| Out { dest: Dest::Peer(p), msg: m }));
-                if self.mission.version != version {
-                    self.say(MavSeverity::MAV_SEVERITY_INFO, format!("Mission: {} items", self.mission.plan().len()));
-                    out.push(Out { dest: Dest::AllGcs, msg: self.mission_current() });
-                }
             }
             MavMessage::MISSION_SET_CURRENT(m) => {
                 if self.mission.set_current(m.seq) {
@@ -379,7 +412,9 @@ impl Vehicle {
                 self.say(MavSeverity::MAV_SEVERITY_INFO, "Plant link back");
             }
         }
-        let sends = self.mission.tick(now);
+        let mut sends = self.mission.tick(now);
+        sends.extend(self.fence_proto.tick(now));
+        sends.extend(self.rally.tick(now));
         out.extend(sends.into_iter().map(|((p, _), m)| Out { dest: Dest::Peer(p), msg: m }));
         self.telemetry(now, &mut out);
         out.extend(self.drain_status());
@@ -388,6 +423,39 @@ impl Vehicle {
 }
 
 impl Vehicle {
+    /// MISSION_CLEAR_ALL with mission_type ALL clears the plan, the fence
+    /// and the rally points (each as its own CLEAR_ALL would; one ACK).
+    /// Other messages of type ALL are not a transfer: UNSUPPORTED.
+    fn clear_all(&mut self, from: mission::Peer, msg: &MavMessage, now: f64) -> mission::Sends {
+        use MavMissionType::*;
+        let all = MAV_MISSION_TYPE_ALL;
+        let MavMessage::MISSION_CLEAR_ALL(m) = msg else {
+            return vec![mission::ack_of(from, all, MavMissionResult::MAV_MISSION_UNSUPPORTED)];
+        };
+        let mut codes = Vec::with_capacity(3);
+        for kind in [MAV_MISSION_TYPE_MISSION, MAV_MISSION_TYPE_FENCE, MAV_MISSION_TYPE_RALLY] {
+            let one = MavMessage::MISSION_CLEAR_ALL(MISSION_CLEAR_ALL_DATA { mission_type: kind, ..m.clone() });
+            let sends = match kind {
+                MAV_MISSION_TYPE_MISSION => {
+                    let s = self.mission.handle(from, &one, now);
+                    self.say(MavSeverity::MAV_SEVERITY_INFO, "Mission: 0 items");
+                    s
+                }
+                MAV_MISSION_TYPE_FENCE => self.on_fence_message(from, &one, now),
+                _ => self.rally.handle(from, &one, now),
+            };
+            codes.extend(sends.into_iter().filter_map(|(_, s)| match s {
+                MavMessage::MISSION_ACK(a) => Some(a.mavtype),
+                _ => None,
+            }));
+        }
+        let code = codes
+            .into_iter()
+            .find(|c| *c != MavMissionResult::MAV_MISSION_ACCEPTED)
+            .unwrap_or(MavMissionResult::MAV_MISSION_ACCEPTED);
+        vec![mission::ack_of(from, all, code)]
+    }
+
     /// A ground station's HEARTBEAT keeps the data link alive.
     fn heard_gcs(&mut self, msg: &MavMessage, now: f64) {
         if let MavMessage::HEARTBEAT(h) = msg {

@@ -178,7 +178,9 @@ mod tests {
         assert_eq!(index_of("COM_OBL_RC_ACT"), Some(37));
         assert_eq!(index_of("MPC_XY_VEL_MAX"), Some(38));
         assert_eq!(index_of("MPC_ACC_DOWN_MAX"), Some(43));
-        assert_eq!(count(), 44);
+        assert_eq!(index_of("GF_ACTION"), Some(44));
+        assert_eq!(index_of("CBF_MARGIN"), Some(49));
+        assert_eq!(count(), 50);
     }
 
     #[test]

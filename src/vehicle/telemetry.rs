@@ -8,7 +8,7 @@ use mavlink::MessageData;
 use planar_sim::ned;
 
 /// Telemetry streams with default intervals (s); 0 = off.
-pub const STREAMS: [(u32, f64); 11] = [
+pub const STREAMS: [(u32, f64); 12] = [
     (LOCAL_POSITION_NED_DATA::ID, 0.1),
     (GLOBAL_POSITION_INT_DATA::ID, 0.1),
     (ATTITUDE_DATA::ID, 0.1),
@@ -21,6 +21,8 @@ pub const STREAMS: [(u32, f64); 11] = [
     // the controller's values, sent as a group by `named_values`
     (NAMED_VALUE_FLOAT_DATA::ID, 0.25),
     (MISSION_CURRENT_DATA::ID, 1.0),
+    // also sent when the breach status changes
+    (FENCE_STATUS_DATA::ID, 1.0),
 ];
 
 /// One telemetry stream and when it is next due (wall time).
@@ -167,6 +169,7 @@ impl Vehicle {
                 ..Default::default()
             }),
             HOME_POSITION_DATA::ID => self.home_position(),
+            FENCE_STATUS_DATA::ID => self.fence_status(),
             LOCAL_POSITION_NED_DATA::ID => {
                 let x = x?;
                 MavMessage::LOCAL_POSITION_NED(LOCAL_POSITION_NED_DATA {

@@ -266,7 +266,7 @@ fn landing_from_speed_brakes_smoothly() {
 }
 
 #[test]
-fn mission_upload_goes_through_the_vehicle_and_fences_are_unsupported() {
+fn mission_upload_goes_through_the_vehicle_and_fences_to_their_own_endpoint() {
     let mut v = vehicle();
     let msg = MavMessage::MISSION_COUNT(MISSION_COUNT_DATA {
         count: 1,
@@ -302,11 +302,15 @@ fn mission_upload_goes_through_the_vehicle_and_fences_are_unsupported() {
         mission_type: MavMissionType::MAV_MISSION_TYPE_FENCE,
         ..Default::default()
     });
+    // a fence upload goes to the fence endpoint (its own requests), and the plan stays
     let out = v.on_gcs(GCS, &hdr(), &fence, 0.2);
-    assert!(out.iter().any(
-        |o| matches!(&o.msg, MavMessage::MISSION_ACK(a) if a.mavtype == MavMissionResult::MAV_MISSION_UNSUPPORTED)
-    ));
+    assert!(out.iter().any(|o| matches!(&o.msg,
+        MavMessage::MISSION_REQUEST_INT(r) if r.seq == 0 && r.mission_type == MavMissionType::MAV_MISSION_TYPE_FENCE)));
+    assert_eq!(v.mission.plan().len(), 1);
 }
+
+#[path = "geofence_tests.rs"]
+mod geofence;
 
 fn param_set(v: &mut Vehicle, name: &str, value: f32, now: f64) -> (f32, Vec<Out>) {
     let msg = MavMessage::PARAM_SET(PARAM_SET_DATA {

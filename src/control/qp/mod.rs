@@ -10,11 +10,12 @@ pub mod exact;
 
 use nalgebra::Vector2;
 
-/// Most linear rows a position QP may carry (the CLF row, the sides of the
-/// thrust polygon, and room for more).
-pub const MAX_POSITION_ROWS: usize = 8;
-/// Most half-planes of the (F, M) polygon (box plus rotor limits).
-pub const MAX_POLYGON_SIDES: usize = 8;
+/// Most linear rows a position QP may carry (the CLF row, the five sides of
+/// the thrust polygon, four fence barriers, and room for more).
+pub const MAX_POSITION_ROWS: usize = 12;
+/// Most half-planes of a polygon (the (F, M) box plus rotor limits; the
+/// thrust polygon cut by the four fence barriers).
+pub const MAX_POLYGON_SIDES: usize = 16;
 
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum QpError {
@@ -40,9 +41,13 @@ pub struct Row {
 /// `min ½ (f − f_ff)ᵀ diag(q) (f − f_ff)  s.t.  a_i·f ≤ b_i`.
 ///
 /// Row 0 is the CLF row; the others may be the sides of a polygon (the
-/// thrust limits). When the two cannot both hold the QP is infeasible, and
-/// the cascade takes [`Polygon::support`] instead: the force of the polygon
-/// with the largest decrease of V̂.
+/// thrust limits) and the fence barriers. When the CLF row and the thrust
+/// limits cannot both hold the QP is infeasible, and the cascade takes
+/// [`Polygon::support`] instead: the force of the polygon with the largest
+/// decrease of V̂.
+///
+/// The same type carries the fence's safety filter (`Cascade`): `f_ff` the
+/// CLF-QP's force, the rows the thrust polygon and the barriers.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct PositionQp {
     pub q: Vector2<f64>,
@@ -109,7 +114,7 @@ impl PositionQp {
             let viol = r.a.dot(&f) - r.b;
             let tol = 1e-7 * (1.0 + r.b.abs() + r.a.norm() * (1.0 + f.norm()));
             if viol > tol {
-                let what = if i == 0 { "the position CLF row" } else { "the thrust limits" };
+                let what = if i == 0 { "the position QP's first row" } else { "the thrust limits or a fence barrier" };
                 return Err(QpError::Violation { what, amount: viol });
             }
         }
@@ -177,6 +182,14 @@ impl Polygon {
             let len = nx.hypot(ny).max(f64::MIN_POSITIVE);
             p.sides[i] = [nx / len, ny / len, (nx * a[0] + ny * a[1]) / len];
         }
+        p
+    }
+
+    /// This polygon cut by the half-plane `s[0] x + s[1] y ≤ s[2]` (no
+    /// vertices when they do not meet). Allocation-free.
+    pub fn clipped(&self, s: [f64; 3]) -> Self {
+        let mut p = *self;
+        p.clip(s);
         p
     }
 
