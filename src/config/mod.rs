@@ -92,7 +92,7 @@ impl Default for ControllerConfig {
             approach_accel: 5.0,
             approach_speed: 5.0,
             attitude_approach_fraction: 0.5,
-            barrier_rate: 2.0,
+            barrier_rate: 4.0,
             barrier_margin: 0.3,
         }
     }

@@ -237,7 +237,39 @@ impl Guidance {
         }
         let r = match &self.mode {
             RefMode::Path { reference, .. } => reference.at(t),
-            RefMode::Velocity { p0, v, t0 } => RefPoint { p: p0 + v * (t - t0).max(0.0), v: *v, ..Default::default() },
+            RefMode::Velocity { p0, v, t0 } => {
+                let tau = (t - t0).max(0.0);
+                match self.fence {
+                    // Each axis's speed toward the fence is held to what can
+                    // still stop at it braking at the path's braking
+                    // deceleration, √(2·a·d): the reference brakes smoothly to
+                    // a stop there (integrated step by step from the last).
+                    Some((b, inset)) => {
+                        let a = self.limits.accel_max * BRAKE_FRACTION;
+                        let dt = (t - self.last_t).clamp(0.0, 0.1);
+                        let mut r = RefPoint { p: self.last.p, ..Default::default() };
+                        let bounds = [(b.x.0 + inset, b.x.1 - inset), (b.y.0 + inset, b.y.1 - inset)];
+                        for (k, &(lo, hi)) in bounds.iter().enumerate() {
+                            let (vk, end) = (v[k], if v[k] > 0.0 { hi } else { lo });
+                            let room = ((end - r.p[k]) * vk.signum()).max(0.0);
+                            let limit = (2.0 * a * room).sqrt();
+                            if vk != 0.0 && end.is_finite() && vk.abs() > limit {
+                                r.v[k] = limit.copysign(vk);
+                                r.a[k] = -a.copysign(vk);
+                                self.cut = Some(p0 + v * tau);
+                            } else {
+                                r.v[k] = vk;
+                            }
+                            r.p[k] += r.v[k] * dt;
+                            if end.is_finite() && (r.p[k] - end) * vk.signum() > 0.0 {
+                                r.p[k] = end;
+                            }
+                        }
+                        r
+                    }
+                    None => RefPoint { p: p0 + v * tau, v: *v, ..Default::default() },
+                }
+            }
             RefMode::Trajectory { new, e0, ed0, tb } => {
                 let (pn, vn, an) = new.at(t);
                 let jn = if (t - new.t0).abs() < MAX_EXTRAPOLATION { new.j } else { Vector2::zeros() };
