@@ -28,8 +28,10 @@ pub struct DaemonOptions {
     pub tlog: Option<PathBuf>,
     /// Parameters kept across restarts (`NAME = value` lines, written atomically).
     pub params: Option<PathBuf>,
-    /// A mission loaded at start.
+    /// A mission loaded at start (with its `.plan` geofence, if any).
     pub mission: Option<crate::vehicle::mission_file::MissionFile>,
+    /// A geofence loaded at start (`run --fence FILE`: a `.plan`'s geoFence).
+    pub fence: Vec<crate::vehicle::mission::Item>,
     /// MAVLink 2 signing of the ground-station links: the key file (PX4's
     /// format, [`signing::KEY_FILE_LEN`] bytes). A file with a key turns
     /// signing on; a missing or all-zero one leaves it off until a
@@ -50,6 +52,7 @@ impl Default for DaemonOptions {
             tlog: None,
             params: None,
             mission: None,
+            fence: Vec::new(),
             signing: None,
             plant_signing: None,
         }
@@ -355,6 +358,10 @@ pub async fn run(
     if let Some(m) = &opts.mission {
         vehicle.load_mission(m).map_err(|e| anyhow::anyhow!("mission: {e}"))?;
         tracing::info!("mission loaded: {} items", m.items.len());
+    }
+    if !opts.fence.is_empty() {
+        vehicle.load_fence(opts.fence.clone()).map_err(|(i, e)| anyhow::anyhow!("geofence item {i}: refused: {e:?}"))?;
+        tracing::info!("geofence loaded: {} regions", vehicle.fence().regions.len());
     }
     // Files (parameters, signing keys) are written by their own tasks, off
     // the control loop (a write with fsync takes milliseconds).

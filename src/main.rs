@@ -75,9 +75,12 @@ struct RunArgs {
     /// Keep MAVLink parameters across restarts in this file (loaded at start, saved on change).
     #[arg(long)]
     params: Option<PathBuf>,
-    /// Load this mission (QGC WPL 110 or .plan) at start.
+    /// Load this mission (QGC WPL 110 or .plan; a .plan's geoFence too) at start.
     #[arg(long)]
     mission: Option<PathBuf>,
+    /// Load the geofence of this .plan (its geoFence section) at start.
+    #[arg(long, value_name = "FILE")]
+    fence: Option<PathBuf>,
     /// MAVLink 2 signing on the GCS links: key file as PX4 stores it (32-byte key, 8-byte
     /// little-endian timestamp; mode 0600). With a key, unsigned frames other than HEARTBEAT and
     /// RADIO_STATUS are dropped; a missing file means off until a ground station's SETUP_SIGNING.
@@ -226,6 +229,14 @@ fn main() -> Result<()> {
                 tlog: a.tlog,
                 params: a.params,
                 mission: a.mission.as_deref().map(load_mission_file).transpose()?,
+                fence: match a.fence.as_deref() {
+                    Some(f) => {
+                        let file = load_mission_file(f)?;
+                        anyhow::ensure!(!file.fence.is_empty(), "{}: no geoFence polygons or circles", f.display());
+                        file.fence
+                    }
+                    None => Vec::new(),
+                },
                 signing: a.signing,
                 plant_signing: a.plant_signing,
                 ..Default::default()
@@ -318,6 +329,11 @@ fn main() -> Result<()> {
             let geo = planar_offboard::vehicle::mission_file::check(&m, &Default::default())
                 .map_err(|e| anyhow::anyhow!("{}: {e}", file.display()))?;
             print!("{}", planar_offboard::vehicle::mission_file::table(&m, &geo));
+            if let Some(t) = planar_offboard::vehicle::mission_file::fence_table(&m, &geo)
+                .map_err(|e| anyhow::anyhow!("{}: {e}", file.display()))?
+            {
+                print!("{t}");
+            }
             println!("{}: {} items, valid", file.display(), m.items.len());
         }
         Cmd::Lyapunov(a) => {

@@ -17,6 +17,39 @@ fn mission_check_accepts_the_examples() {
     }
 }
 
+/// A .plan's geoFence: `mission check` prints its regions and the allowed
+/// x-intervals of the plane; `run --fence` wants a file that has one, and
+/// refuses one that does not contain home (the daemon does not start).
+#[test]
+fn the_geofence_of_a_plan_is_checked_and_loaded() {
+    let root = env!("CARGO_MANIFEST_DIR");
+    let out = bin().args(["mission", "check", "examples/fence.plan"]).current_dir(root).output().unwrap();
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(out.status.success(), "{text}");
+    assert!(text.contains("inclusion polygon") && text.contains("exclusion circle"), "{text}");
+    assert!(text.contains("allowed x along the plane (m): [-30.00, 20.53] [27.46, 40.00]"), "{text}");
+    let out = bin()
+        .args(["run", "--fence", "examples/takeoff-waypoints-land.plan", "--gcs", "udpin:127.0.0.1:0", "--plant", "udpout:127.0.0.1:9"])
+        .current_dir(root)
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("no geoFence"), "{}", String::from_utf8_lossy(&out.stderr));
+    // the same fence moved 50 m north no longer contains home: refused at start
+    let dir = tempfile::tempdir().unwrap();
+    let plan: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(format!("{root}/examples/fence.plan")).unwrap()).unwrap();
+    let mut moved = plan.clone();
+    for v in moved["geoFence"]["polygons"][0]["polygon"].as_array_mut().unwrap() {
+        v[0] = serde_json::json!(v[0].as_f64().unwrap() + 0.00045);
+    }
+    let f = dir.path().join("moved.plan");
+    std::fs::write(&f, moved.to_string()).unwrap();
+    let out = bin().args(["run", "--gcs", "udpin:127.0.0.1:0", "--plant", "udpout:127.0.0.1:9", "--fence"]).arg(&f).output().unwrap();
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("geofence item") && err.contains("DENIED"), "{err}");
+}
+
 #[test]
 fn mission_check_names_the_bad_line_and_item() {
     let dir = tempfile::tempdir().unwrap();

@@ -1,6 +1,8 @@
 //! Property tests: the exact solvers and Clarabel agree to 1e-6 and the
 //! exact solutions satisfy the KKT conditions, over 10,000 random problems
-//! each, with bounds active and inactive.
+//! each, with bounds active and inactive: the position CLF-QP, the fence's
+//! barrier filter (thrust polygon plus barrier rows; infeasible for both
+//! alike) and the orientation QP.
 
 use nalgebra::{DMatrix, DVector, Vector2};
 use planar_offboard::config::ControllerConfig;
@@ -68,6 +70,28 @@ fn clf_position_qp() -> impl Strategy<Value = PositionQp> {
             let f_ff = if ff { ar - d } else { Vector2::zeros() };
             let mut qp = PositionQp::new(Vector2::new(q1, q2), f_ff);
             qp.push(a, b);
+            qp
+        })
+}
+
+/// The fence's filter QP (`Cascade`): nearest a nominal force `f*` inside
+/// the thrust polygon and 1–4 barrier rows `−n·f ≤ b` (n = ±x, ±y as the
+/// faces of a box give them), `b` from a random state near or past a face.
+fn barrier_qp() -> impl Strategy<Value = PositionQp> {
+    (
+        v2(40.0),
+        (0.2..5.0f64, 0.2..5.0f64),
+        (0.3..1.45f64, 0.2..3.0f64, 0.5..1.0f64),
+        proptest::collection::vec((0usize..4, -40.0..40.0f64), 1..=4),
+    )
+        .prop_map(|(nominal, (q1, q2), (tilt, floor, fraction), faces)| {
+            let cfg = ControllerConfig { tilt_max: tilt, thrust_y_min: floor, thrust_fraction: fraction, ..Default::default() };
+            let mut qp = PositionQp::new(Vector2::new(q1, q2), nominal);
+            qp.push_polygon(&thrust_polygon(&cfg, 40.0, 9.81));
+            let normals = [Vector2::new(1.0, 0.0), Vector2::new(-1.0, 0.0), Vector2::new(0.0, 1.0), Vector2::new(0.0, -1.0)];
+            for (k, b) in faces {
+                qp.push(-normals[k], b);
+            }
             qp
         })
 }
@@ -157,6 +181,23 @@ proptest! {
         let cl = CP.with(|c| c.borrow_mut().solve(&qp)).map_err(|e| TestCaseError::fail(format!("clarabel: {e} on {:?}", qp.rows())))?;
         let tol = 1e-6 * (1.0 + exact.norm());
         prop_assert!((exact - cl).norm() <= tol, "exact {} clarabel {} diff {:e}", exact, cl, (exact - cl).norm());
+    }
+
+    #[test]
+    fn barrier_filter_solvers_agree_and_kkt_holds(qp in barrier_qp()) {
+        let cl = CP.with(|c| c.borrow_mut().solve(&qp));
+        match solve_position(&qp) {
+            Ok(exact) => {
+                prop_assert!(qp.check(exact).is_ok());
+                position_kkt(&qp, exact).map_err(TestCaseError::fail)?;
+                let cl = cl.map_err(|e| TestCaseError::fail(format!("clarabel: {e}, exact {exact} on {:?}", qp.rows())))?;
+                let tol = 1e-6 * (1.0 + exact.norm());
+                prop_assert!((exact - cl).norm() <= tol, "exact {} clarabel {} diff {:e}", exact, cl, (exact - cl).norm());
+            }
+            // barriers the thrust polygon cannot meet: both say so
+            Err(QpError::Infeasible) => prop_assert_eq!(cl, Err(QpError::Infeasible)),
+            Err(e) => return Err(TestCaseError::fail(format!("exact: {e}"))),
+        }
     }
 
     #[test]

@@ -21,6 +21,10 @@ pub struct MissionFile {
     pub items: Vec<Item>,
     /// `.plan` files carry a planned home (lat, lon deg; alt m AMSL).
     pub home: Option<(f64, f64, f64)>,
+    /// A `.plan`'s `geoFence` section as fence items (mission_type FENCE:
+    /// polygon vertices 5001/5002 with the vertex count in param1, circles
+    /// 5003/5004 with the radius, the breach return point 5000).
+    pub fence: Vec<Item>,
 }
 
 fn local(frame: MavFrame) -> bool {
@@ -78,7 +82,7 @@ pub fn parse_wpl(text: &str) -> Result<MissionFile, FileError> {
         }
         items.push(Item { seq, frame, command, autocontinue, params, x, y, z });
     }
-    Ok(MissionFile { items, home: None })
+    Ok(MissionFile { items, home: None, fence: Vec::new() })
 }
 
 pub fn parse_plan(text: &str) -> Result<MissionFile, FileError> {
@@ -135,7 +139,106 @@ pub fn parse_plan(text: &str) -> Result<MissionFile, FileError> {
             it.params[0] = seq as f32;
         }
     }
-    Ok(MissionFile { items, home })
+    let fence = match v.get("geoFence") {
+        Some(g) => parse_geofence(g)?,
+        None => Vec::new(),
+    };
+    Ok(MissionFile { items, home, fence })
+}
+
+/// QGroundControl's `geoFence` section: `polygons: [{polygon: [[lat, lon], …],
+/// inclusion}]`, `circles: [{circle: {center: [lat, lon], radius}, inclusion}]`,
+/// `breachReturn: [lat, lon, alt]` (optional).
+fn parse_geofence(g: &serde_json::Value) -> Result<Vec<Item>, FileError> {
+    use MavCmd::*;
+    let err = |msg: String| FileError::Format(format!(".plan geoFence: {msg}"));
+    let mut out = Vec::new();
+    // QGC writes the breach return point's altitude relative to home
+    let item = |command, p1: f64, lat: f64, lon: f64, z: f64| -> Result<Item, FileError> {
+        let (x, y) = scale(MavFrame::MAV_FRAME_GLOBAL, lat, lon).ok_or(err("latitude/longitude out of range".into()))?;
+        let frame = if command == MAV_CMD_NAV_FENCE_RETURN_POINT {
+            MavFrame::MAV_FRAME_GLOBAL_RELATIVE_ALT
+        } else {
+            MavFrame::MAV_FRAME_GLOBAL
+        };
+        Ok(Item {
+            seq: 0,
+            frame,
+            command,
+            autocontinue: 1,
+            params: [p1 as f32, 0.0, 0.0, 0.0],
+            x,
+            y,
+            z: z as f32,
+        })
+    };
+    let inclusion = |v: &serde_json::Value| v.get("inclusion").and_then(|b| b.as_bool()).unwrap_or(true);
+    let latlon = |v: &serde_json::Value| -> Option<(f64, f64)> {
+        let a = v.as_array()?;
+        Some((a.first()?.as_f64()?, a.get(1)?.as_f64()?))
+    };
+    let empty = Vec::new();
+    let polygons = g.get("polygons").and_then(|p| p.as_array()).unwrap_or(&empty);
+    for (k, p) in polygons.iter().enumerate() {
+        let pts = p.get("polygon").and_then(|v| v.as_array()).ok_or(err(format!("polygon {k}: no `polygon`")))?;
+        let cmd = if inclusion(p) { MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION } else { MAV_CMD_NAV_FENCE_POLYGON_VERTEX_EXCLUSION };
+        for (i, pt) in pts.iter().enumerate() {
+            let (lat, lon) = latlon(pt).ok_or(err(format!("polygon {k}, vertex {i}: not [lat, lon]")))?;
+            out.push(item(cmd, pts.len() as f64, lat, lon, 0.0)?);
+        }
+    }
+    let circles = g.get("circles").and_then(|p| p.as_array()).unwrap_or(&empty);
+    for (k, c) in circles.iter().enumerate() {
+        let circle = c.get("circle").ok_or(err(format!("circle {k}: no `circle`")))?;
+        let (lat, lon) = circle.get("center").and_then(latlon).ok_or(err(format!("circle {k}: no `center`")))?;
+        let r = circle.get("radius").and_then(|r| r.as_f64()).ok_or(err(format!("circle {k}: no `radius`")))?;
+        let cmd = if inclusion(c) { MAV_CMD_NAV_FENCE_CIRCLE_INCLUSION } else { MAV_CMD_NAV_FENCE_CIRCLE_EXCLUSION };
+        out.push(item(cmd, r, lat, lon, 0.0)?);
+    }
+    if let Some(b) = g.get("breachReturn").and_then(|b| b.as_array()) {
+        if let (Some(lat), Some(lon)) = (b.first().and_then(|v| v.as_f64()), b.get(1).and_then(|v| v.as_f64())) {
+            let alt = b.get(2).and_then(|v| v.as_f64()).unwrap_or(0.0);
+            out.push(item(MAV_CMD_NAV_FENCE_RETURN_POINT, 0.0, lat, lon, alt)?);
+        }
+    }
+    for (i, it) in out.iter_mut().enumerate() {
+        it.seq = i as u16;
+    }
+    Ok(out)
+}
+
+/// The fence of a file as a table: each region, and the allowed x-intervals
+/// of the plane it leaves (`None` when the file has no fence).
+pub fn fence_table(file: &MissionFile, geo: &Geo) -> Result<Option<String>, FileError> {
+    if file.fence.is_empty() {
+        return Ok(None);
+    }
+    let f = super::fence::Fence::from_items(&file.fence, geo)
+        .map_err(|(i, e)| FileError::Item { item: i, msg: format!("fence item refused: {e:?}") })?;
+    let mut s = format!("geofence: {} regions ({} items)\n", f.regions.len(), file.fence.len());
+    for r in &f.regions {
+        let cut: Vec<String> = r.cut().iter().map(|(a, b)| format!("[{a:.2}, {b:.2}]")).collect();
+        let shape = match &r.shape {
+            super::fence::Shape::Polygon(v) => format!("{} vertices", v.len()),
+            super::fence::Shape::Circle { radius, .. } => format!("radius {radius:.1} m"),
+        };
+        s.push_str(&format!(
+            "  {:<18} {:<14} cut by the plane: {}\n",
+            r.kind(),
+            shape,
+            if cut.is_empty() { "-".to_string() } else { cut.join(" ") }
+        ));
+    }
+    let allowed: Vec<String> = f
+        .allowed
+        .iter()
+        .map(|(a, b)| format!("[{}, {}]", if a.is_finite() { format!("{a:.2}") } else { "-inf".into() }, if b.is_finite() { format!("{b:.2}") } else { "inf".into() }))
+        .collect();
+    s.push_str(&format!("  allowed x along the plane (m): {}\n", if allowed.is_empty() { "none".into() } else { allowed.join(" ") }));
+    if let Some((x, alt)) = f.return_point {
+        s.push_str(&format!("  breach return point: x {x:.2} m, alt {alt:.2} m\n"));
+    }
+    Ok(Some(s))
 }
 
 /// Check every item against the plane of `geo` (the file's planned home, if
@@ -224,5 +327,24 @@ mod tests {
         assert_eq!(parse(&plain.replace("[12,3,", "[2,3,")).unwrap().items[2].params[0], 1.0);
         let bad = r#"{"mission":{"items":[{"type":"ComplexItem"}]}}"#;
         assert!(matches!(parse(bad).unwrap_err(), FileError::Item { item: 0, .. }));
+    }
+
+    #[test]
+    fn a_plans_geofence_becomes_fence_items() {
+        let text = r#"{"mission":{"plannedHomePosition":[47.0,8.0,400],"items":[]},
+            "geoFence":{"version":2,"breachReturn":[47.0,8.0,20],
+              "polygons":[{"inclusion":true,"version":1,"polygon":[[46.9998,7.9999],[47.0003,7.9999],[47.0003,8.0001],[46.9998,8.0001]]}],
+              "circles":[{"inclusion":false,"version":1,"circle":{"center":[47.0002,8.0],"radius":5}}]}}"#;
+        let f = parse(text).unwrap();
+        assert_eq!(f.fence.len(), 6);
+        assert!(f.fence[..4].iter().all(|i| i.command == MavCmd::MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION && i.params[0] == 4.0));
+        assert_eq!((f.fence[4].command, f.fence[4].params[0]), (MavCmd::MAV_CMD_NAV_FENCE_CIRCLE_EXCLUSION, 5.0));
+        assert_eq!(f.fence[5].command, MavCmd::MAV_CMD_NAV_FENCE_RETURN_POINT);
+        let g = check(&f, &Geo::default()).unwrap();
+        let t = fence_table(&f, &g).unwrap().unwrap();
+        // the polygon spans −22.2 … 33.4 m north; the exclusion 22.2 ± 5 m
+        assert!(t.contains("allowed x along the plane (m): [-22.24, 17.24] [27.24, 33.36]"), "{t}");
+        let bad = text.replace("[47.0003,8.0001]", "[47.0003]");
+        assert!(matches!(parse(&bad).unwrap_err(), FileError::Format(_)));
     }
 }

@@ -91,6 +91,8 @@ pub enum LoadMissionError {
     File(#[from] mission_file::FileError),
     #[error("item {0}: refused: {1:?}")]
     Refused(usize, MavMissionResult),
+    #[error("geofence item {0}: refused: {1:?}")]
+    FenceRefused(usize, MavMissionResult),
 }
 
 /// The vehicle.
@@ -273,6 +275,9 @@ impl Vehicle {
         let mut c = self.config;
         geo.set_home_of(&mut c.vehicle);
         self.apply_config(c, self.cfg);
+        if !file.fence.is_empty() {
+            self.load_fence(file.fence.clone()).map_err(|(i, e)| LoadMissionError::FenceRefused(i, e))?;
+        }
         self.mission.load(file.items.clone()).map_err(|(i, e)| LoadMissionError::Refused(i, e))
     }
 
