@@ -228,10 +228,6 @@ fn fly(f: &Flight, steps: usize, fenced: bool) -> Result_ {
         let got = v.fence().interval_at(f.start.x).expect("an interval");
         assert!((got.0 - c.0).abs() < 0.05 && (got.1 - c.1).abs() < 0.05, "{f:?}: {got:?}");
     }
-    let face_x = match f.push {
-        Push::Reposition(g) | Push::OffboardPosition(g) => if g.x > f.start.x { c.1 } else { c.0 },
-        Push::OffboardVelocity(u) => if u.x > 0.0 { c.1 } else { c.0 },
-    };
     match f.push {
         Push::Reposition(g) => {
             let geo = v.geo();
@@ -258,6 +254,19 @@ fn fly(f: &Flight, steps: usize, fenced: bool) -> Result_ {
             assert_eq!(command(&mut v, MavCmd::MAV_CMD_DO_SET_MODE, [1.0, 6.0, 0.0, 0.0, 0.0, 0.0, 0.0], now), MavResult::MAV_RESULT_ACCEPTED);
         }
     }
+    // the x-interval the fence enforces (GF_MAX_VER_DIST alone: none)
+    let enforced = match f.kind {
+        Kind::MaxVer => (f64::NEG_INFINITY, f64::INFINITY),
+        Kind::MaxHor => {
+            let d = (c.1 - f.start.x).min(f.start.x - c.0);
+            (f.start.x - d, f.start.x + d)
+        }
+        _ => c,
+    };
+    let face_x = match f.push {
+        Push::Reposition(g) | Push::OffboardPosition(g) => if g.x > f.start.x { enforced.1 } else { enforced.0 },
+        Push::OffboardVelocity(u) => if u.x > 0.0 { enforced.1 } else { enforced.0 },
+    };
     let p = PlanarParams::default();
     let mut out = Result_ { excursion: f64::NEG_INFINITY, ..Default::default() };
     for k in 0..steps {
@@ -266,11 +275,17 @@ fn fly(f: &Flight, steps: usize, fenced: bool) -> Result_ {
         }
         step(&mut v, &mut emu, &mut now);
         let (x, y) = (emu.x[0], emu.x[1]);
-        let mut ex = (c.0 - x).max(x - c.1);
+        let mut ex = (enforced.0 - x).max(x - enforced.1);
         if f.kind == Kind::MaxVer {
             ex = ex.max(y - f.ceiling);
         }
         out.excursion = out.excursion.max(ex);
+        if std::env::var("PLANAR_FENCE_TRACE").is_ok() && k % 10 == 0 {
+            let r = v.reference();
+            let c = v.last_command();
+            eprintln!("k {k} x {:.2} y {:.2} vy {:.2} ref_y {:.2} vref_y {:.2} F {:.2} M {:.2} th {:.2} barrier {} h {:.2} mode {:?}",
+                x, y, emu.x[4], r.p.y, r.v.y, v.last_input().thrust, v.last_input().torque, emu.x[2], c.barrier_active, c.barrier_h, v.mode());
+        }
         let u = v.last_input();
         // (the first half second is the capture of the airborne start, not the fence's)
         let at_limit = u.thrust >= p.thrust_max - 1e-6 || u.thrust <= 1e-6 || u.torque.abs() >= p.torque_max - 1e-6;
@@ -281,6 +296,11 @@ fn fly(f: &Flight, steps: usize, fenced: bool) -> Result_ {
     assert!(v.armed() && matches!(v.mode(), Mode::Hold | Mode::Offboard), "{f:?}: {:?}", v.mode());
     out.final_gap = if f.kind == Kind::MaxVer { f.ceiling - emu.x[1] } else { (emu.x[0] - face_x).abs() };
     out
+}
+
+/// The first seed (`PLANAR_FENCE_FIRST`, default 0): replays a reported flight.
+fn first_seed() -> usize {
+    std::env::var("PLANAR_FENCE_FIRST").ok().and_then(|s| s.parse().ok()).unwrap_or(0)
 }
 
 fn flights() -> usize {
@@ -295,7 +315,7 @@ fn randomized_flights_never_leave_the_fence() {
         let hs: Vec<_> = (0..threads)
             .map(|t| {
                 s.spawn(move || {
-                    (t..n).step_by(threads).map(|i| {
+                    (t..n).step_by(threads).map(|i| i + first_seed()).map(|i| {
                         let f = draw(i as u64);
                         let mut r = fly(&f, 800, true);
                         // limit steps the fence added to the same flight without it
