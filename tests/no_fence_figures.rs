@@ -1,0 +1,34 @@
+//! With no fence, every figure of the paper's experiments is what it was
+//! before the geofence came in (issue 10): the metrics of p2p, circle and
+//! converge, default and `--paper`, and the circle with noise and wind, as
+//! `experiment SCENARIO [--paper] --json` printed them at 958e95d (the
+//! commit before), compared number for number to the last digit.
+
+use planar_offboard::analysis::experiment::{run, Options, Scenario};
+use planar_sim::disturbance::{NoiseStd, Wind};
+
+fn figures(scenario: Scenario, opts: &Options) -> serde_json::Value {
+    serde_json::to_value(run(scenario, opts, |_, _| {}).metrics).unwrap()
+}
+
+fn golden(name: &str) -> serde_json::Value {
+    let path = format!("{}/tests/data/pre_fence/{name}.json", env!("CARGO_MANIFEST_DIR"));
+    serde_json::from_str(&std::fs::read_to_string(&path).unwrap()).unwrap()
+}
+
+#[test]
+fn the_papers_figures_are_unchanged_without_a_fence() {
+    for (name, scenario) in [("p2p", Scenario::P2p), ("circle", Scenario::Circle), ("converge", Scenario::Converge)] {
+        for paper in [false, true] {
+            let opts = Options { paper, ..Default::default() };
+            let file = format!("{name}{}", if paper { "--paper" } else { "" });
+            assert_eq!(figures(scenario, &opts), golden(&file), "{file}");
+        }
+    }
+    let opts = Options {
+        noise: NoiseStd::parse("0.001").unwrap(),
+        wind: Wind { force: [1.0, 0.0], ..Default::default() },
+        ..Default::default()
+    };
+    assert_eq!(figures(Scenario::Circle, &opts), golden("circle-noise-wind"));
+}
