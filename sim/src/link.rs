@@ -289,7 +289,14 @@ impl Link {
                 }
             }
             Kind::UdpOut { sock } => {
-                let _ = sock.send(bytes).await;
+                // A refused send reports an ICMP error left by an earlier
+                // datagram (sent before the peer was up), and this one did
+                // not go out: send it again.
+                if let Err(e) = sock.send(bytes).await {
+                    if e.kind() == std::io::ErrorKind::ConnectionRefused {
+                        let _ = sock.send(bytes).await;
+                    }
+                }
             }
             Kind::Serial { tx } => {
                 let _ = tx.send(bytes.to_vec());

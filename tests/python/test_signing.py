@@ -261,7 +261,13 @@ def test_plant_signing_flags_of_both_binaries(procs, tmp_path):
         s = procs.sim(plant_port, "--signing", str(sim_file))
         m = mavcommon.connect(f"udpout:127.0.0.1:{gcs_port}")
         mavcommon.wait_vehicle(m, timeout=10)
-        time.sleep(1.0)
+        if armable:
+            # the plant's states are in once the vehicle reports a position
+            assert m.recv_match(type="LOCAL_POSITION_NED", blocking=True, timeout=10) is not None
+        else:
+            # the plant learns the vehicle from its 1 Hz heartbeat: give it three
+            time.sleep(3.0)
+            assert m.recv_match(type="LOCAL_POSITION_NED", blocking=False) is None
         result = mavcommon.command(m, A.MAV_CMD_COMPONENT_ARM_DISARM, 1)
         assert (result == A.MAV_RESULT_ACCEPTED) == armable, (sim_key[:1], result)
         procs.stop(s)
