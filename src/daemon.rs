@@ -360,7 +360,9 @@ pub async fn run(
         tracing::info!("mission loaded: {} items", m.items.len());
     }
     if !opts.fence.is_empty() {
-        vehicle.load_fence(opts.fence.clone()).map_err(|(i, e)| anyhow::anyhow!("geofence item {i}: refused: {e:?}"))?;
+        vehicle
+            .load_fence(opts.fence.clone())
+            .map_err(|(i, e)| anyhow::anyhow!("geofence item {i}: refused: {e:?}"))?;
         tracing::info!("geofence loaded: {} regions", vehicle.fence().regions.len());
     }
     // Files (parameters, signing keys) are written by their own tasks, off

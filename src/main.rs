@@ -158,6 +158,16 @@ struct CommonArgs {
     /// Circle speed (m/s).
     #[arg(long, default_value_t = 5.0)]
     speed: f64,
+    /// The plant off the controller's model, as factors on its mass and
+    /// inertia: `mass=1.3,inertia=0.7`.
+    #[arg(long, value_name = "mass=F,inertia=F")]
+    mismatch: Option<String>,
+    /// The controller sees the state this late (s, whole steps; at most 1).
+    #[arg(long, value_name = "S", default_value_t = 0.0)]
+    delay: f64,
+    /// Each rotor's thrust follows its command with this time constant (s; at most 1).
+    #[arg(long, value_name = "S", default_value_t = 0.0)]
+    motor_tau: f64,
 }
 
 #[derive(Args)]
@@ -185,8 +195,19 @@ impl CommonArgs {
             noise: self.noise.unwrap_or_default(),
             seed: self.seed,
             circle_speed: self.speed,
+            realism: self.realism()?,
             ..Default::default()
         })
+    }
+
+    fn realism(&self) -> Result<planar_sim::realism::Realism> {
+        let r = planar_sim::realism::Realism { delay: self.delay, motor_tau: self.motor_tau, ..Default::default() };
+        let r = match &self.mismatch {
+            Some(m) => r.with_mismatch(m)?,
+            None => r,
+        };
+        r.validate()?;
+        Ok(r)
     }
 }
 
@@ -343,6 +364,10 @@ fn main() -> Result<()> {
                 "Lyapunov exponents are of the noise-free closed loop: drop --noise"
             );
             let opts = a.common.options()?;
+            anyhow::ensure!(
+                opts.realism.is_ideal(),
+                "Lyapunov exponents are of the model's closed loop: drop --mismatch, --delay and --motor-tau"
+            );
             anyhow::ensure!(a.repeats <= 1000, "--repeats must be at most 1000");
             let e = scenario_exponents_with(a.scenario, &opts, a.method, a.eps, a.repeats, a.at_switch);
             if a.json {

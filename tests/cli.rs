@@ -29,7 +29,15 @@ fn the_geofence_of_a_plan_is_checked_and_loaded() {
     assert!(text.contains("inclusion polygon") && text.contains("exclusion circle"), "{text}");
     assert!(text.contains("allowed x along the plane (m): [-30.00, 20.53] [27.46, 40.00]"), "{text}");
     let out = bin()
-        .args(["run", "--fence", "examples/takeoff-waypoints-land.plan", "--gcs", "udpin:127.0.0.1:0", "--plant", "udpout:127.0.0.1:9"])
+        .args([
+            "run",
+            "--fence",
+            "examples/takeoff-waypoints-land.plan",
+            "--gcs",
+            "udpin:127.0.0.1:0",
+            "--plant",
+            "udpout:127.0.0.1:9",
+        ])
         .current_dir(root)
         .output()
         .unwrap();
@@ -37,14 +45,19 @@ fn the_geofence_of_a_plan_is_checked_and_loaded() {
     assert!(String::from_utf8_lossy(&out.stderr).contains("no geoFence"), "{}", String::from_utf8_lossy(&out.stderr));
     // the same fence moved 50 m north no longer contains home: refused at start
     let dir = tempfile::tempdir().unwrap();
-    let plan: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(format!("{root}/examples/fence.plan")).unwrap()).unwrap();
+    let plan: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(format!("{root}/examples/fence.plan")).unwrap()).unwrap();
     let mut moved = plan.clone();
     for v in moved["geoFence"]["polygons"][0]["polygon"].as_array_mut().unwrap() {
         v[0] = serde_json::json!(v[0].as_f64().unwrap() + 0.00045);
     }
     let f = dir.path().join("moved.plan");
     std::fs::write(&f, moved.to_string()).unwrap();
-    let out = bin().args(["run", "--gcs", "udpin:127.0.0.1:0", "--plant", "udpout:127.0.0.1:9", "--fence"]).arg(&f).output().unwrap();
+    let out = bin()
+        .args(["run", "--gcs", "udpin:127.0.0.1:0", "--plant", "udpout:127.0.0.1:9", "--fence"])
+        .arg(&f)
+        .output()
+        .unwrap();
     assert!(!out.status.success());
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(err.contains("geofence item") && err.contains("DENIED"), "{err}");

@@ -185,7 +185,10 @@ fn fly(f: &Flight, steps: usize, fenced: bool) -> Result_ {
     let mut v = Vehicle::new(cfg, VehicleConfig::default(), SolverKind::Exact);
     let mut now = 0.0;
     step(&mut v, &mut emu, &mut now);
-    assert_eq!(command(&mut v, MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0], now), MavResult::MAV_RESULT_ACCEPTED);
+    assert_eq!(
+        command(&mut v, MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0], now),
+        MavResult::MAV_RESULT_ACCEPTED
+    );
     // the fence, about the start (home is where it armed)
     let (s, c) = (f.start.x, f.x);
     let e = |r: &mut ChaCha8Rng| r.gen_range(2.0..30.0);
@@ -215,7 +218,13 @@ fn fly(f: &Flight, steps: usize, fenced: bool) -> Result_ {
                 let radius: f64 = r.gen_range(3.0..20.0);
                 let off = r.gen_range(0.0..0.8) * radius;
                 let half = (radius * radius - off * off).sqrt();
-                items.push(fence_item(&v, MavCmd::MAV_CMD_NAV_FENCE_CIRCLE_EXCLUSION, radius as f32, edge + side * half, off));
+                items.push(fence_item(
+                    &v,
+                    MavCmd::MAV_CMD_NAV_FENCE_CIRCLE_EXCLUSION,
+                    radius as f32,
+                    edge + side * half,
+                    off,
+                ));
             }
             items
         }
@@ -251,7 +260,10 @@ fn fly(f: &Flight, steps: usize, fenced: bool) -> Result_ {
                 setpoint(&mut v, f.push, now);
                 step(&mut v, &mut emu, &mut now);
             }
-            assert_eq!(command(&mut v, MavCmd::MAV_CMD_DO_SET_MODE, [1.0, 6.0, 0.0, 0.0, 0.0, 0.0, 0.0], now), MavResult::MAV_RESULT_ACCEPTED);
+            assert_eq!(
+                command(&mut v, MavCmd::MAV_CMD_DO_SET_MODE, [1.0, 6.0, 0.0, 0.0, 0.0, 0.0, 0.0], now),
+                MavResult::MAV_RESULT_ACCEPTED
+            );
         }
     }
     // the x-interval the fence enforces (GF_MAX_VER_DIST alone: none)
@@ -264,8 +276,20 @@ fn fly(f: &Flight, steps: usize, fenced: bool) -> Result_ {
         _ => c,
     };
     let face_x = match f.push {
-        Push::Reposition(g) | Push::OffboardPosition(g) => if g.x > f.start.x { enforced.1 } else { enforced.0 },
-        Push::OffboardVelocity(u) => if u.x > 0.0 { enforced.1 } else { enforced.0 },
+        Push::Reposition(g) | Push::OffboardPosition(g) => {
+            if g.x > f.start.x {
+                enforced.1
+            } else {
+                enforced.0
+            }
+        }
+        Push::OffboardVelocity(u) => {
+            if u.x > 0.0 {
+                enforced.1
+            } else {
+                enforced.0
+            }
+        }
     };
     let p = PlanarParams::default();
     let mut out = Result_ { excursion: f64::NEG_INFINITY, ..Default::default() };
@@ -315,13 +339,17 @@ fn randomized_flights_never_leave_the_fence() {
         let hs: Vec<_> = (0..threads)
             .map(|t| {
                 s.spawn(move || {
-                    (t..n).step_by(threads).map(|i| i + first_seed()).map(|i| {
-                        let f = draw(i as u64);
-                        let mut r = fly(&f, 800, true);
-                        // limit steps the fence added to the same flight without it
-                        r.limit_steps = r.limit_steps.saturating_sub(fly(&f, 800, false).limit_steps);
-                        (f, r)
-                    }).collect::<Vec<_>>()
+                    (t..n)
+                        .step_by(threads)
+                        .map(|i| i + first_seed())
+                        .map(|i| {
+                            let f = draw(i as u64);
+                            let mut r = fly(&f, 800, true);
+                            // limit steps the fence added to the same flight without it
+                            r.limit_steps = r.limit_steps.saturating_sub(fly(&f, 800, false).limit_steps);
+                            (f, r)
+                        })
+                        .collect::<Vec<_>>()
                 })
             })
             .collect();
@@ -343,10 +371,20 @@ fn randomized_flights_never_leave_the_fence() {
          flights the fence drove to an actuator limit (steps beyond the same flight without it): \
          {} of {} position pushes (largest {} steps), {} of {} velocity streams (median {} steps, largest {}); \
          final distance to the fence: median {:.3} m, max {:.3} m",
-        out.len(), worst.1.excursion, worst.0.seed, worst.0.kind, worst.0.push,
-        pos_limited.len(), pos_pushes.count(), pos_limited.iter().map(|(_, r)| r.limit_steps).max().unwrap_or(0),
-        vel_steps.len(), vel.len(), vel_steps.get(vel_steps.len() / 2).copied().unwrap_or(0), vel_steps.last().copied().unwrap_or(0),
-        gaps[gaps.len() / 2], gaps[gaps.len() - 1]
+        out.len(),
+        worst.1.excursion,
+        worst.0.seed,
+        worst.0.kind,
+        worst.0.push,
+        pos_limited.len(),
+        pos_pushes.count(),
+        pos_limited.iter().map(|(_, r)| r.limit_steps).max().unwrap_or(0),
+        vel_steps.len(),
+        vel.len(),
+        vel_steps.get(vel_steps.len() / 2).copied().unwrap_or(0),
+        vel_steps.last().copied().unwrap_or(0),
+        gaps[gaps.len() / 2],
+        gaps[gaps.len() - 1]
     );
     assert!(out.is_empty(), "{} flights left the fence: {:?}", out.len(), &out[..out.len().min(3)]);
     assert!(limited.is_empty(), "position pushes at an actuator limit: {:?}", &limited[..limited.len().min(3)]);
@@ -382,7 +420,9 @@ fn when_barrier_and_thrust_limits_conflict_the_thrust_limits_win() {
         let (cmd, next) = step.run(&mem, &emu.x, 0.01, &RefPoint::still(Vector2::new(7.0, 10.0)), None, true);
         mem = next;
         assert!(step.cascade.thrust_polygon().violation(cmd.force.x, cmd.force.y) <= 1e-9);
-        emu.apply(&MavMessage::HIL_ACTUATOR_CONTROLS(planar_sim::ned::actuator_controls(cmd.input, &cfg.model, 0, true, true)));
+        emu.apply(&MavMessage::HIL_ACTUATOR_CONTROLS(planar_sim::ned::actuator_controls(
+            cmd.input, &cfg.model, 0, true, true,
+        )));
         emu.step();
         x_max = x_max.max(emu.x[0]);
     }
@@ -404,7 +444,9 @@ fn a_barrier_the_thrust_can_meet_holds() {
     for _ in 0..600 {
         let (cmd, next) = step.run(&mem, &emu.x, 0.01, &target, None, true);
         mem = next;
-        emu.apply(&MavMessage::HIL_ACTUATOR_CONTROLS(planar_sim::ned::actuator_controls(cmd.input, &cfg.model, 0, true, true)));
+        emu.apply(&MavMessage::HIL_ACTUATOR_CONTROLS(planar_sim::ned::actuator_controls(
+            cmd.input, &cfg.model, 0, true, true,
+        )));
         emu.step();
         x_max = x_max.max(emu.x[0]);
     }

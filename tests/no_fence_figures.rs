@@ -7,8 +7,19 @@
 use planar_offboard::analysis::experiment::{run, Options, Scenario};
 use planar_sim::disturbance::{NoiseStd, Wind};
 
-fn figures(scenario: Scenario, opts: &Options) -> serde_json::Value {
-    serde_json::to_value(run(scenario, opts, |_, _| {}).metrics).unwrap()
+/// The metrics of a run, only those the golden file has (figures added
+/// since are not "changed").
+fn figures(scenario: Scenario, opts: &Options, golden: &serde_json::Value) -> serde_json::Value {
+    let all = serde_json::to_value(run(scenario, opts, |_, _| {}).metrics).unwrap();
+    let keys = golden.as_object().unwrap();
+    serde_json::Value::Object(
+        all.as_object()
+            .unwrap()
+            .iter()
+            .filter(|(k, _)| keys.contains_key(*k))
+            .map(|(k, v)| (k.clone(), v.clone()))
+            .collect(),
+    )
 }
 
 fn golden(name: &str) -> serde_json::Value {
@@ -22,7 +33,8 @@ fn the_papers_figures_are_unchanged_without_a_fence() {
         for paper in [false, true] {
             let opts = Options { paper, ..Default::default() };
             let file = format!("{name}{}", if paper { "--paper" } else { "" });
-            assert_eq!(figures(scenario, &opts), golden(&file), "{file}");
+            let g = golden(&file);
+            assert_eq!(figures(scenario, &opts, &g), g, "{file}");
         }
     }
     let opts = Options {
@@ -30,5 +42,6 @@ fn the_papers_figures_are_unchanged_without_a_fence() {
         wind: Wind { force: [1.0, 0.0], ..Default::default() },
         ..Default::default()
     };
-    assert_eq!(figures(Scenario::Circle, &opts), golden("circle-noise-wind"));
+    let g = golden("circle-noise-wind");
+    assert_eq!(figures(Scenario::Circle, &opts, &g), g);
 }

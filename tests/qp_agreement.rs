@@ -85,10 +85,16 @@ fn barrier_qp() -> impl Strategy<Value = PositionQp> {
         proptest::collection::vec((0usize..4, -40.0..40.0f64), 1..=4),
     )
         .prop_map(|(nominal, (q1, q2), (tilt, floor, fraction), faces)| {
-            let cfg = ControllerConfig { tilt_max: tilt, thrust_y_min: floor, thrust_fraction: fraction, ..Default::default() };
+            let cfg = ControllerConfig {
+                tilt_max: tilt,
+                thrust_y_min: floor,
+                thrust_fraction: fraction,
+                ..Default::default()
+            };
             let mut qp = PositionQp::new(Vector2::new(q1, q2), nominal);
             qp.push_polygon(&thrust_polygon(&cfg, 40.0, 9.81));
-            let normals = [Vector2::new(1.0, 0.0), Vector2::new(-1.0, 0.0), Vector2::new(0.0, 1.0), Vector2::new(0.0, -1.0)];
+            let normals =
+                [Vector2::new(1.0, 0.0), Vector2::new(-1.0, 0.0), Vector2::new(0.0, 1.0), Vector2::new(0.0, -1.0)];
             for (k, b) in faces {
                 qp.push(-normals[k], b);
             }

@@ -4,10 +4,10 @@
 
 use crate::disturbance::{Noise, NoiseStd, Wind};
 use crate::link::{Incoming, Link};
-use crate::model::{External, Held, Input, PlanarParams, State};
+use crate::model::{External, Input, PlanarParams, State};
 use crate::ned;
+use crate::realism::{DelayLine, Rotors};
 use crate::wire::{encode, Address};
-use crate::DormandPrince;
 use mavlink::dialects::common::{
     MavAutopilot, MavLandedState, MavMessage, MavModeFlag, MavState, MavType, MavVtolState, EXTENDED_SYS_STATE_DATA,
     HEARTBEAT_DATA,
@@ -34,6 +34,10 @@ pub struct EmulatorConfig {
     /// MAVLink 2 signing of the link (`--signing FILE`): frames out signed,
     /// unsigned frames in dropped (see [`crate::signing`]).
     pub signing: Option<crate::signing::Key>,
+    /// The state is reported this late (s, whole steps; `--delay`).
+    pub delay: f64,
+    /// Rotor thrust lag, first order (s; `--motor-tau`); 0: none.
+    pub motor_tau: f64,
 }
 
 impl Default for EmulatorConfig {
@@ -47,6 +51,8 @@ impl Default for EmulatorConfig {
             seed: 1,
             setpoint_timeout: 0.5,
             signing: None,
+            delay: 0.0,
+            motor_tau: 0.0,
         }
     }
 }
@@ -59,25 +65,39 @@ pub struct Emulator {
     pub input: Input,
     pub landed: bool,
     noise: Noise,
+    rotors: Rotors,
+    delay: DelayLine,
+    /// What the plant reports for the current step (noisy, delayed).
+    measured: State,
 }
 
 impl Emulator {
     pub fn new(cfg: EmulatorConfig) -> Self {
         let noise = Noise::new(cfg.noise, cfg.seed);
         let x = cfg.x0;
-        let mut e = Self { cfg, x, time_usec: 0, input: Input::ZERO, landed: false, noise };
+        let rotors = Rotors::new(cfg.motor_tau);
+        let delay = DelayLine::new(cfg.delay, cfg.dt);
+        let mut e = Self { cfg, x, time_usec: 0, input: Input::ZERO, landed: false, noise, rotors, delay, measured: x };
         e.ground_contact();
+        e.measure();
         e
+    }
+
+    /// The report of this step's state: measured with noise, through the delay.
+    fn measure(&mut self) {
+        let y = self.noise.measure(&self.x);
+        self.measured = self.delay.push(y);
     }
 
     pub fn time(&self) -> f64 {
         self.time_usec as f64 * 1e-6
     }
 
-    /// The state as the plant reports it (with measurement noise).
+    /// The state as the plant reports it (with measurement noise, and
+    /// `delay` late), stamped with the plant time now; a resend in the same
+    /// step is the same report.
     pub fn state_message(&mut self) -> MavMessage {
-        let y = self.noise.measure(&self.x);
-        MavMessage::ODOMETRY(ned::odometry(&y, self.time_usec))
+        MavMessage::ODOMETRY(ned::odometry(&self.measured, self.time_usec))
     }
 
     /// Apply a setpoint message; returns the `time_usec` it answers.
@@ -116,11 +136,11 @@ impl Emulator {
     pub fn step(&mut self) {
         let t = self.time();
         let ext: External = self.cfg.wind.at(t + 0.5 * self.cfg.dt);
-        let held = Held { params: &self.cfg.params, input: self.input, external: ext };
-        let next = DormandPrince::step(&held, &self.x, self.cfg.dt);
+        let next = self.rotors.step(&self.cfg.params, self.input, ext, &self.x, self.cfg.dt);
         self.x = if next.iter().all(|v| v.is_finite()) { next } else { self.x };
         self.time_usec += (self.cfg.dt * 1e6).round() as u64;
         self.ground_contact();
+        self.measure();
     }
 
     /// The ground at y = 0: the vehicle rests on it level and never goes

@@ -8,6 +8,8 @@
 //! * [`ned`]: the one place where planar ↔ NED and the actuator
 //!   normalisation live (`docs/CONVENTIONS.md`).
 //! * [`wire`]: the MAVLink codec and the link address syntax.
+//! * [`realism`]: the plant off the controller's model (mass, inertia),
+//!   the measurement delay and rotor lag (issue 12); ideal by default.
 //! * [`signing`]: MAVLink 2 message signing (key file, incoming check,
 //!   outgoing signature, SETUP_SIGNING rules), with the time passed in.
 //!
@@ -23,6 +25,7 @@ pub mod integrate;
 pub mod link;
 pub mod model;
 pub mod ned;
+pub mod realism;
 pub mod signing;
 pub mod wire;
 

@@ -61,6 +61,18 @@ struct Cli {
     /// in (but HEARTBEAT) are dropped.
     #[arg(long, value_name = "FILE")]
     signing: Option<PathBuf>,
+    /// The plant's mass (kg), overriding the config's (a plant off the controller's model).
+    #[arg(long, value_name = "KG", allow_hyphen_values = true)]
+    mass: Option<f64>,
+    /// The plant's pitch inertia (kg·m²), overriding the config's.
+    #[arg(long, value_name = "KGM2", allow_hyphen_values = true)]
+    inertia: Option<f64>,
+    /// Report the state this late (s, in whole steps; at most 1).
+    #[arg(long, value_name = "S", default_value_t = 0.0, allow_hyphen_values = true)]
+    delay: f64,
+    /// Each rotor's thrust follows its command with this first-order time constant (s; at most 1).
+    #[arg(long, value_name = "S", default_value_t = 0.0, allow_hyphen_values = true)]
+    motor_tau: f64,
 }
 
 #[derive(serde::Deserialize, Default)]
@@ -89,6 +101,16 @@ async fn main() -> Result<()> {
         }
         None => PlanarParams::default(),
     };
+    let mut params = params;
+    if let Some(m) = cli.mass {
+        params.mass = m;
+    }
+    if let Some(j) = cli.inertia {
+        params.inertia = j;
+    }
+    params.validate().context("--mass / --inertia")?;
+    let realism = planar_sim::realism::Realism { delay: cli.delay, motor_tau: cli.motor_tau, ..Default::default() };
+    realism.validate()?;
     let signing = match &cli.signing {
         Some(p) => {
             let bytes = std::fs::read(p).with_context(|| format!("reading the signing key {}", p.display()))?;
@@ -107,6 +129,8 @@ async fn main() -> Result<()> {
         noise: cli.noise.unwrap_or_default(),
         seed: cli.seed,
         signing,
+        delay: cli.delay,
+        motor_tau: cli.motor_tau,
         ..Default::default()
     };
     let pacing = if cli.realtime { Pacing::RealTime } else { Pacing::Lockstep { speed: cli.speed } };
@@ -126,6 +150,15 @@ async fn main() -> Result<()> {
         })
     });
     tracing::info!("planar-sim on {:?}, {:?}, {} Hz", cli.link, pacing, cli.rate);
+    if !realism.is_ideal() || cli.mass.is_some() || cli.inertia.is_some() {
+        tracing::info!(
+            "plant: mass {} kg, inertia {} kg·m², delay {} s, rotor lag {} s",
+            params.mass,
+            params.inertia,
+            cli.delay,
+            cli.motor_tau
+        );
+    }
     let server =
         tokio::spawn(serve(cfg, cli.link.clone(), pacing, stop_rx, cli.log_csv.as_ref().map(|_| rec_tx), None));
     tokio::select! {

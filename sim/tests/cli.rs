@@ -55,3 +55,20 @@ fn a_missing_config_file_is_refused_by_name() {
     assert!(e.contains("/nonexistent/planar.toml"), "{e}");
     assert!(!e.contains("panicked"), "{e}");
 }
+
+#[test]
+fn a_plant_off_the_model_is_checked() {
+    for (args, want) in [
+        (&["--mass", "-1"][..], "mass"),
+        (&["--inertia", "0"][..], "inertia"),
+        (&["--delay", "2"][..], "delay"),
+        (&["--motor-tau", "nan"][..], "motor-tau"),
+    ] {
+        let mut a = args.to_vec();
+        a.extend(["--link", "udpin:127.0.0.1:0"]);
+        let o = sim(&a);
+        assert_eq!(o.status.code(), Some(1), "{args:?}: {}", stderr(&o));
+        let e = stderr(&o);
+        assert!(e.contains(want) && !e.contains("panicked"), "{args:?}: {e}");
+    }
+}

@@ -7,6 +7,7 @@ use crate::control::SolverKind;
 use crate::reference::{Circle, PathLimits, Reference};
 use nalgebra::Vector2;
 use planar_sim::disturbance::{Noise, NoiseStd, Wind};
+use planar_sim::realism::Realism;
 use planar_sim::State;
 use serde::Serialize;
 
@@ -38,6 +39,9 @@ pub struct Options {
     pub dt: f64,
     /// Circle speed (m/s).
     pub circle_speed: f64,
+    /// The plant off the controller's model: mass and inertia factors, the
+    /// measurement delay, rotor lag (ideal by default).
+    pub realism: Realism,
 }
 
 impl Default for Options {
@@ -51,6 +55,7 @@ impl Default for Options {
             seed: 1,
             dt: 0.01,
             circle_speed: 5.0,
+            realism: Realism::default(),
         }
     }
 }
@@ -113,6 +118,10 @@ pub struct Metrics {
     pub max_tracking_error_m: Option<f64>,
     #[serde(skip_serializing_if = "Option::is_none")]
     pub torque_pp_last_lap_nm: Option<f64>,
+    /// circle: standard deviation of the torque over the last lap (N·m): what
+    /// the motors feel of the sensor noise the controller passes through.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub torque_std_last_lap_nm: Option<f64>,
     /// converge: fitted decay rate of the distance between the two runs over
     /// its tail, where it is below 1e-3 of its start (1/s).
     #[serde(skip_serializing_if = "Option::is_none")]
@@ -169,6 +178,7 @@ fn closed_loop(scenario: Scenario, opts: &Options) -> ClosedLoop {
         position_only_reference: opts.paper,
         ..ClosedLoop::new(&cfg, opts.solver, reference_for(scenario, opts))
     }
+    .with_realism(&opts.realism)
 }
 
 /// Number of steps a scenario runs.
@@ -328,6 +338,12 @@ pub fn metrics_of(s: &[Sample], scenario: Scenario, opts: &Options, reference: &
         }
         let tl = c.time_of_laps(CIRCLE_LAPS - 1.0);
         m.torque_pp_last_lap_nm = Some(peak_to_peak(inputs.iter().filter(|x| x.t >= tl).map(|x| &x.cmd.input.torque)));
+        let last: Vec<f64> = inputs.iter().filter(|x| x.t >= tl).map(|x| x.cmd.input.torque).collect();
+        if !last.is_empty() {
+            let mean = last.iter().sum::<f64>() / last.len() as f64;
+            let var = last.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / last.len() as f64;
+            m.torque_std_last_lap_nm = Some(var.sqrt());
+        }
     }
     m
 }

@@ -52,10 +52,11 @@ pub fn metric_rows(m: &Metrics) -> Vec<(&'static str, String, &'static str)> {
         ("tilt/floor limited", m.tilt_limited_steps.to_string(), "steps"),
     ];
     // the scenario's own rows, where it has them
-    let optional: [(&'static str, Option<String>, &'static str); 13] = [
+    let optional: [(&'static str, Option<String>, &'static str); 14] = [
         ("RMS tracking error after lap 1", m.rms_tracking_error_m.map(f), "m"),
         ("max tracking error after lap 1", m.max_tracking_error_m.map(f), "m"),
         ("torque p-p, last lap", m.torque_pp_last_lap_nm.map(f), "N·m"),
+        ("torque std, last lap", m.torque_std_last_lap_nm.map(f), "N·m"),
         ("distance decay rate of the two runs", m.convergence_rate_per_s.map(f), "1/s"),
         ("second run final error", m.second_run_final_error_m.map(f), "m"),
         ("second run within 0.1 m after", m.second_run_settle_time_0p1m_s.map(f), "s"),

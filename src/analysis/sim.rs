@@ -5,8 +5,8 @@ use crate::control::estimator::FilterState;
 use crate::control::{Command, ControlStep, Pieces};
 use crate::reference::{RefPoint, Reference};
 use planar_sim::disturbance::{Noise, Wind};
-use planar_sim::model::Held;
-use planar_sim::{DormandPrince, PlanarParams, State};
+use planar_sim::realism::{DelayLine, Realism, Rotors};
+use planar_sim::{PlanarParams, State};
 
 /// What the plant is subjected to.
 #[derive(Debug, Clone, Copy, Default)]
@@ -33,6 +33,10 @@ pub struct ClosedLoop {
     /// Evaluate the controller on this smooth piece instead of solving its
     /// QPs (linearisation along a trajectory; `None` in normal runs).
     pub on_piece: Option<Pieces>,
+    /// The plant's rotors (a first-order lag when `Realism::motor_tau` > 0)
+    /// and the measurement delay line (see [`ClosedLoop::with_realism`]).
+    pub rotors: Rotors,
+    pub delay: DelayLine,
 }
 
 impl ClosedLoop {
@@ -47,7 +51,19 @@ impl ClosedLoop {
             disturbances: Disturbances::default(),
             position_only_reference: false,
             on_piece: None,
+            rotors: Rotors::new(0.0),
+            delay: DelayLine::new(0.0, 0.01),
         }
+    }
+
+    /// The plant off the controller's model as `r` says: its mass and
+    /// inertia (factors on the controller's model), the measurement delay,
+    /// the rotor lag. `Realism::default()` leaves the ideal plant.
+    pub fn with_realism(mut self, r: &Realism) -> Self {
+        self.params = r.plant(&self.controller.model);
+        self.rotors = Rotors::new(r.motor_tau);
+        self.delay = DelayLine::new(r.delay, self.dt);
+        self
     }
 
     pub fn reference_at(&self, t: f64) -> RefPoint {
@@ -66,12 +82,13 @@ impl ClosedLoop {
         self.controller.run(cs, y, self.dt, &r, self.on_piece, true)
     }
 
-    /// One step from time `t` with measured state `y` (the true state is `x`).
+    /// One step from time `t` with measured state `y` (the true state is
+    /// `x`; the controller sees `y` through the delay line).
     pub fn step(&mut self, t: f64, x: &State, y: &State, cs: &ControllerState) -> (State, ControllerState, Command) {
-        let (cmd, next) = self.control(t, y, cs);
-        let held =
-            Held { params: &self.params, input: next.applied, external: self.disturbances.wind.at(t + 0.5 * self.dt) };
-        let x_next = DormandPrince::step(&held, x, self.dt);
+        let seen = self.delay.push(*y);
+        let (cmd, next) = self.control(t, &seen, cs);
+        let external = self.disturbances.wind.at(t + 0.5 * self.dt);
+        let x_next = self.rotors.step(&self.params, next.applied, external, x, self.dt);
         (x_next, next, cmd)
     }
 }

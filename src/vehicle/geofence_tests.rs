@@ -348,3 +348,43 @@ fn the_ceiling_and_the_floor_hold_and_landing_is_not_stopped() {
     }
     assert!(!v.armed() && emu.x[1] < 0.05, "landed and disarmed: {:?}", emu.x);
 }
+
+/// GF_ACTION 3 (return) and 5 (land): a target outside the fence sends the
+/// vehicle home and down, or down where it is; either way inside the fence.
+#[test]
+fn gf_action_return_and_land() {
+    for (action, mode) in [(3.0, Mode::Rtl), (5.0, Mode::Land)] {
+        let (mut v, mut emu, mut now) = taken_off_to_3m();
+        let i = params::index_of("GF_ACTION").unwrap();
+        v.set_param(i, action).unwrap();
+        let i = params::index_of("GF_MAX_VER_DIST").unwrap();
+        v.set_param(i, 20.0).unwrap(); // under RTL_RETURN_ALT (60 m): the climb stops at the ceiling
+        let fence = rectangle(&v, -20.0, 10.0);
+        upload_fence(&mut v, &fence, now);
+        for _ in 0..20 {
+            target(&mut v, 30.0, -3.0, now);
+            fly_step(&mut v, &mut emu, &mut now);
+        }
+        cmd(&mut v, MavCmd::MAV_CMD_DO_SET_MODE, OFFBOARD, now);
+        let mut saw = false;
+        let (mut x_max, mut y_max) = (f64::NEG_INFINITY, f64::NEG_INFINITY);
+        for k in 0..6000 {
+            if k % 5 == 0 {
+                target(&mut v, 30.0, -3.0, now);
+            }
+            fly_step(&mut v, &mut emu, &mut now);
+            saw |= v.mode() == mode;
+            x_max = x_max.max(emu.x[0]);
+            y_max = y_max.max(emu.x[1]);
+            if !v.armed() {
+                break;
+            }
+        }
+        assert!(saw, "GF_ACTION {action}: never in {mode:?}");
+        assert!(!v.armed() && emu.x[1] < 0.05, "GF_ACTION {action}: landed and disarmed: {:?}", emu.x);
+        assert!(x_max < 10.0 && y_max < 20.0, "GF_ACTION {action}: left the fence: x {x_max}, y {y_max}");
+        if mode == Mode::Rtl {
+            assert!(emu.x[0].abs() < 0.5, "returned home: {:?}", emu.x);
+        }
+    }
+}

@@ -155,22 +155,14 @@ fn parse_geofence(g: &serde_json::Value) -> Result<Vec<Item>, FileError> {
     let mut out = Vec::new();
     // QGC writes the breach return point's altitude relative to home
     let item = |command, p1: f64, lat: f64, lon: f64, z: f64| -> Result<Item, FileError> {
-        let (x, y) = scale(MavFrame::MAV_FRAME_GLOBAL, lat, lon).ok_or(err("latitude/longitude out of range".into()))?;
+        let (x, y) =
+            scale(MavFrame::MAV_FRAME_GLOBAL, lat, lon).ok_or(err("latitude/longitude out of range".into()))?;
         let frame = if command == MAV_CMD_NAV_FENCE_RETURN_POINT {
             MavFrame::MAV_FRAME_GLOBAL_RELATIVE_ALT
         } else {
             MavFrame::MAV_FRAME_GLOBAL
         };
-        Ok(Item {
-            seq: 0,
-            frame,
-            command,
-            autocontinue: 1,
-            params: [p1 as f32, 0.0, 0.0, 0.0],
-            x,
-            y,
-            z: z as f32,
-        })
+        Ok(Item { seq: 0, frame, command, autocontinue: 1, params: [p1 as f32, 0.0, 0.0, 0.0], x, y, z: z as f32 })
     };
     let inclusion = |v: &serde_json::Value| v.get("inclusion").and_then(|b| b.as_bool()).unwrap_or(true);
     let latlon = |v: &serde_json::Value| -> Option<(f64, f64)> {
@@ -181,7 +173,11 @@ fn parse_geofence(g: &serde_json::Value) -> Result<Vec<Item>, FileError> {
     let polygons = g.get("polygons").and_then(|p| p.as_array()).unwrap_or(&empty);
     for (k, p) in polygons.iter().enumerate() {
         let pts = p.get("polygon").and_then(|v| v.as_array()).ok_or(err(format!("polygon {k}: no `polygon`")))?;
-        let cmd = if inclusion(p) { MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION } else { MAV_CMD_NAV_FENCE_POLYGON_VERTEX_EXCLUSION };
+        let cmd = if inclusion(p) {
+            MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION
+        } else {
+            MAV_CMD_NAV_FENCE_POLYGON_VERTEX_EXCLUSION
+        };
         for (i, pt) in pts.iter().enumerate() {
             let (lat, lon) = latlon(pt).ok_or(err(format!("polygon {k}, vertex {i}: not [lat, lon]")))?;
             out.push(item(cmd, pts.len() as f64, lat, lon, 0.0)?);
@@ -232,9 +228,18 @@ pub fn fence_table(file: &MissionFile, geo: &Geo) -> Result<Option<String>, File
     let allowed: Vec<String> = f
         .allowed
         .iter()
-        .map(|(a, b)| format!("[{}, {}]", if a.is_finite() { format!("{a:.2}") } else { "-inf".into() }, if b.is_finite() { format!("{b:.2}") } else { "inf".into() }))
+        .map(|(a, b)| {
+            format!(
+                "[{}, {}]",
+                if a.is_finite() { format!("{a:.2}") } else { "-inf".into() },
+                if b.is_finite() { format!("{b:.2}") } else { "inf".into() }
+            )
+        })
         .collect();
-    s.push_str(&format!("  allowed x along the plane (m): {}\n", if allowed.is_empty() { "none".into() } else { allowed.join(" ") }));
+    s.push_str(&format!(
+        "  allowed x along the plane (m): {}\n",
+        if allowed.is_empty() { "none".into() } else { allowed.join(" ") }
+    ));
     if let Some((x, alt)) = f.return_point {
         s.push_str(&format!("  breach return point: x {x:.2} m, alt {alt:.2} m\n"));
     }
@@ -337,7 +342,9 @@ mod tests {
               "circles":[{"inclusion":false,"version":1,"circle":{"center":[47.0002,8.0],"radius":5}}]}}"#;
         let f = parse(text).unwrap();
         assert_eq!(f.fence.len(), 6);
-        assert!(f.fence[..4].iter().all(|i| i.command == MavCmd::MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION && i.params[0] == 4.0));
+        assert!(f.fence[..4]
+            .iter()
+            .all(|i| i.command == MavCmd::MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION && i.params[0] == 4.0));
         assert_eq!((f.fence[4].command, f.fence[4].params[0]), (MavCmd::MAV_CMD_NAV_FENCE_CIRCLE_EXCLUSION, 5.0));
         assert_eq!(f.fence[5].command, MavCmd::MAV_CMD_NAV_FENCE_RETURN_POINT);
         let g = check(&f, &Geo::default()).unwrap();
