@@ -50,6 +50,23 @@ pub fn command_long(command: MavCmd, p: [f32; 7], confirmation: u8) -> MavMessag
     })
 }
 
+/// DO_REPOSITION as MAVSDK's goto_location sends it: a COMMAND_INT in the
+/// global frame (degE7, altitude AMSL), default speed, yaw unchanged.
+pub fn reposition(lat_e7: i32, lon_e7: i32, alt_amsl: f32) -> MavMessage {
+    MavMessage::COMMAND_INT(COMMAND_INT_DATA {
+        command: MavCmd::MAV_CMD_DO_REPOSITION,
+        frame: MavFrame::MAV_FRAME_GLOBAL,
+        param1: -1.0,
+        param4: f32::NAN,
+        x: lat_e7,
+        y: lon_e7,
+        z: alt_amsl,
+        target_system: 1,
+        target_component: 1,
+        ..Default::default()
+    })
+}
+
 impl Drop for GcsClient {
     fn drop(&mut self) {
         self.reader.abort();

@@ -72,17 +72,7 @@ struct Result_ {
 }
 
 fn fence_item(v: &Vehicle, cmd: MavCmd, p1: f32, n: f64, e: f64) -> mission::Item {
-    let (lat, lon) = v.geo().lat_lon(n, e);
-    mission::Item {
-        seq: 0,
-        frame: MavFrame::MAV_FRAME_GLOBAL_INT,
-        command: cmd,
-        autocontinue: 1,
-        params: [p1, 0.0, 0.0, 0.0],
-        x: lat,
-        y: lon,
-        z: 0.0,
-    }
+    planar_offboard::vehicle::fence::item_at(&v.geo(), cmd, p1, n, e)
 }
 
 /// A random flight: the fence, where it starts, how it pushes.
@@ -241,19 +231,7 @@ fn fly(f: &Flight, steps: usize, fenced: bool) -> Result_ {
         Push::Reposition(g) => {
             let geo = v.geo();
             let (lat, lon) = geo.lat_lon(g.x, 0.0);
-            let msg = MavMessage::COMMAND_INT(COMMAND_INT_DATA {
-                command: MavCmd::MAV_CMD_DO_REPOSITION,
-                frame: MavFrame::MAV_FRAME_GLOBAL,
-                param1: -1.0,
-                param4: f32::NAN,
-                x: lat,
-                y: lon,
-                z: (geo.alt + g.y) as f32,
-                target_system: 1,
-                target_component: 1,
-                ..Default::default()
-            });
-            v.on_gcs(GCS, &hdr(), &msg, now);
+            v.on_gcs(GCS, &hdr(), &planar_offboard::gcs::reposition(lat, lon, (geo.alt + g.y) as f32), now);
         }
         _ => {
             for _ in 0..10 {

@@ -190,6 +190,22 @@ pub fn check_item(it: &Item) -> Result<(), MavMissionResult> {
     Ok(())
 }
 
+/// A fence item (`cmd`, param1 `p1`) at (north, east) m from the planar
+/// origin of `geo`, in MAV_FRAME_GLOBAL.
+pub fn item_at(geo: &Geo, cmd: MavCmd, p1: f32, n: f64, e: f64) -> Item {
+    let (lat, lon) = geo.lat_lon(n, e);
+    Item {
+        seq: 0,
+        frame: MavFrame::MAV_FRAME_GLOBAL,
+        command: cmd,
+        autocontinue: 1,
+        params: [p1, 0.0, 0.0, 0.0],
+        x: lat,
+        y: lon,
+        z: 0.0,
+    }
+}
+
 /// A rally point (mission_type RALLY, stored and downloaded, not flown):
 /// NAV_RALLY_POINT in a global frame.
 pub fn check_rally_item(it: &Item) -> Result<(), MavMissionResult> {
@@ -358,19 +374,8 @@ mod tests {
         Geo { lat: 47.0, lon: 8.0, alt: 500.0, heading_deg: 0.0, plane_tolerance: 1.0 }
     }
 
-    /// A fence item at (north, east) m from the origin.
     fn at(geo: &Geo, cmd: MavCmd, p1: f32, n: f64, e: f64) -> Item {
-        let (lat, lon) = geo.lat_lon(n, e);
-        Item {
-            seq: 0,
-            frame: MavFrame::MAV_FRAME_GLOBAL_INT,
-            command: cmd,
-            autocontinue: 1,
-            params: [p1, 0.0, 0.0, 0.0],
-            x: lat,
-            y: lon,
-            z: 0.0,
-        }
+        item_at(geo, cmd, p1, n, e)
     }
 
     fn square(geo: &Geo, cmd: MavCmd, (n0, n1): (f64, f64), (e0, e1): (f64, f64)) -> Vec<Item> {

@@ -8,17 +8,7 @@ const FENCE: MavMissionType = MavMissionType::MAV_MISSION_TYPE_FENCE;
 
 /// A fence item at (north, east) m from the planar origin.
 fn at(v: &Vehicle, cmd: MavCmd, p1: f32, n: f64, e: f64) -> mission::Item {
-    let (lat, lon) = v.geo().lat_lon(n, e);
-    mission::Item {
-        seq: 0,
-        frame: MavFrame::MAV_FRAME_GLOBAL_INT,
-        command: cmd,
-        autocontinue: 1,
-        params: [p1, 0.0, 0.0, 0.0],
-        x: lat,
-        y: lon,
-        z: 0.0,
-    }
+    super::fence::item_at(&v.geo(), cmd, p1, n, e)
 }
 
 /// An inclusion rectangle north n0..n1, east ±5 m.
@@ -146,18 +136,7 @@ fn fence_upload_download_clear_and_px4s_refusals() {
     }
     let g = v.geo();
     let (lat, lon) = g.lat_lon(8.0, 0.0);
-    let goto = MavMessage::COMMAND_INT(COMMAND_INT_DATA {
-        command: MavCmd::MAV_CMD_DO_REPOSITION,
-        frame: MavFrame::MAV_FRAME_GLOBAL,
-        param1: -1.0,
-        param4: f32::NAN,
-        x: lat,
-        y: lon,
-        z: g.alt as f32 + 3.0,
-        target_system: 1,
-        target_component: 1,
-        ..Default::default()
-    });
+    let goto = crate::gcs::reposition(lat, lon, g.alt as f32 + 3.0);
     v.on_gcs(GCS, &hdr(), &goto, now);
     for _ in 0..800 {
         fly_step(&mut v, &mut emu, &mut now);
@@ -227,18 +206,7 @@ fn a_target_outside_the_fence_is_stopped_inside_it() {
     assert_eq!(acks, vec![MavMissionResult::MAV_MISSION_ACCEPTED]);
     let g = v.geo();
     let (lat, lon) = g.lat_lon(40.0, 0.0);
-    let goto = MavMessage::COMMAND_INT(COMMAND_INT_DATA {
-        command: MavCmd::MAV_CMD_DO_REPOSITION,
-        frame: MavFrame::MAV_FRAME_GLOBAL,
-        param1: -1.0,
-        param4: f32::NAN,
-        x: lat,
-        y: lon,
-        z: g.alt as f32 + 3.0,
-        target_system: 1,
-        target_component: 1,
-        ..Default::default()
-    });
+    let goto = crate::gcs::reposition(lat, lon, g.alt as f32 + 3.0);
     v.on_gcs(GCS, &hdr(), &goto, now);
     let mut statuses = Vec::new();
     let mut said_hold = 0;

@@ -976,19 +976,7 @@ fn change_speed_sets_the_cruise_speed_of_paths() {
     let geo = v.geo();
     let (lat, lon) = geo.lat_lon(40.0, 0.0);
     let reposition = |v: &mut Vehicle, now: f64| {
-        let msg = MavMessage::COMMAND_INT(COMMAND_INT_DATA {
-            command: MavCmd::MAV_CMD_DO_REPOSITION,
-            frame: MavFrame::MAV_FRAME_GLOBAL,
-            param1: -1.0,
-            param4: f32::NAN,
-            x: lat,
-            y: lon,
-            z: geo.alt as f32 + 3.0,
-            target_system: 1,
-            target_component: 1,
-            ..Default::default()
-        });
-        v.on_gcs(GCS, &hdr(), &msg, now);
+        v.on_gcs(GCS, &hdr(), &crate::gcs::reposition(lat, lon, geo.alt as f32 + 3.0), now);
     };
     // 40 m at the default limit, then 1.5 m/s from halfway
     reposition(&mut v, now);
