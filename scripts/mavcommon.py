@@ -85,3 +85,17 @@ def run_main(main):
 def fail(msg):
     print(f"error: {msg}", file=sys.stderr)
     sys.exit(1)
+
+
+def param_value(msg):
+    """The value of a PARAM_VALUE: the number for REAL32, the integer from the
+    four bytes for the integer types (PX4's bytewise encoding, which the daemon
+    announces as MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE)."""
+    import struct
+    from pymavlink.dialects.v20 import common as A
+    raw = struct.pack("<f", msg.param_value)
+    if msg.param_type == A.MAV_PARAM_TYPE_INT32:
+        return struct.unpack("<i", raw)[0]
+    if msg.param_type == A.MAV_PARAM_TYPE_UINT32:
+        return struct.unpack("<I", raw)[0]
+    return msg.param_value

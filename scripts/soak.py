@@ -73,7 +73,7 @@ import time
 from collections import Counter, defaultdict, deque
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from mavcommon import Failure, connect, free_udp_port, mavutil, run_main, wait_vehicle  # noqa: E402
+from mavcommon import Failure, connect, free_udp_port, mavutil, param_value, run_main, wait_vehicle  # noqa: E402
 import mission_upload  # noqa: E402
 from mission_upload import item  # noqa: E402
 
@@ -492,7 +492,7 @@ class Ground:
                     del self.acks[:500]
             elif t == "PARAM_VALUE":
                 self.param_count = msg.param_count
-                self.param_values.append((now, msg.param_id, msg.param_value))
+                self.param_values.append((now, msg.param_id, param_value(msg)))
                 if len(self.param_values) > 1000:
                     del self.param_values[:500]
             elif t == "LOCAL_POSITION_NED":

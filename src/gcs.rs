@@ -94,7 +94,12 @@ impl GcsClient {
                         MavMessage::COMMAND_ACK(a) => h.acks.push(a),
                         MavMessage::POSITION_TARGET_LOCAL_NED(t) => h.target = Some(t),
                         MavMessage::PARAM_VALUE(p) => {
-                            h.params.insert(p.param_id.to_str().unwrap_or("").to_string(), p.param_value);
+                            // integers travel bytewise (PX4's encoding)
+                            let v = match p.param_type {
+                                MavParamType::MAV_PARAM_TYPE_INT32 => p.param_value.to_bits() as i32 as f32,
+                                _ => p.param_value,
+                            };
+                            h.params.insert(p.param_id.to_str().unwrap_or("").to_string(), v);
                         }
                         MavMessage::STATUSTEXT(t) => {
                             h.statustext.push(t.text.to_str().unwrap_or("").to_string());

@@ -138,7 +138,7 @@ impl Vehicle {
                 let name = m.param_id.to_str().unwrap_or("");
                 match index_of(name) {
                     Some(i) => {
-                        if let Err(e) = self.set_param(i, m.param_value as f64) {
+                        if let Err(e) = self.set_param(i, decode(m.param_type, m.param_value)) {
                             self.say(MavSeverity::MAV_SEVERITY_WARNING, format!("Param refused: {e}"));
                         }
                         out.push(Out { dest: Dest::AllGcs, msg: self.param_value(i) });
@@ -152,12 +152,52 @@ impl Vehicle {
 
     fn param_value(&self, i: usize) -> MavMessage {
         MavMessage::PARAM_VALUE(PARAM_VALUE_DATA {
-            param_value: get(i, &self.config) as f32,
+            param_value: encode(param_type(i), get(i, &self.config)),
             param_count: count() as u16,
             param_index: i as u16,
             param_id: name(i).into(),
-            param_type: MavParamType::MAV_PARAM_TYPE_REAL32,
+            param_type: param_type(i),
         })
+    }
+}
+
+/// The type a parameter is announced with: INT32 for the enumerations and
+/// bit masks (NAV_DLL_ACT, COM_DLL_EXCEPT, COM_OBL_RC_ACT, GF_ACTION, as PX4
+/// has them: MAVSDK's get/set_param_int want that), REAL32 for the rest.
+/// As PX4 (MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE, announced in
+/// AUTOPILOT_VERSION) an INT32's bits travel in `param_value`'s four bytes
+/// ([`encode`], [`decode`]).
+/// `param_value` of a value of type `t`: the bits of the integer for the
+/// integer types (bytewise, as PX4), the number itself for REAL32.
+pub fn encode(t: MavParamType, v: f64) -> f32 {
+    use MavParamType::*;
+    match t {
+        MAV_PARAM_TYPE_INT32 => f32::from_bits(v as i32 as u32),
+        MAV_PARAM_TYPE_UINT32 => f32::from_bits(v as u32),
+        _ => v as f32,
+    }
+}
+
+/// The value a PARAM_SET of type `t` carries (the inverse of [`encode`];
+/// 8- and 16-bit integer types in the low bytes, as PX4 reads them).
+pub fn decode(t: MavParamType, raw: f32) -> f64 {
+    use MavParamType::*;
+    let b = raw.to_bits();
+    match t {
+        MAV_PARAM_TYPE_INT32 => b as i32 as f64,
+        MAV_PARAM_TYPE_UINT32 => b as f64,
+        MAV_PARAM_TYPE_INT16 => b as u16 as i16 as f64,
+        MAV_PARAM_TYPE_UINT16 => b as u16 as f64,
+        MAV_PARAM_TYPE_INT8 => b as u8 as i8 as f64,
+        MAV_PARAM_TYPE_UINT8 => b as u8 as f64,
+        _ => raw as f64,
+    }
+}
+
+pub fn param_type(i: usize) -> MavParamType {
+    match all()[i].kind {
+        crate::config::table::Kind::Choice(_) | crate::config::table::Kind::Flag => MavParamType::MAV_PARAM_TYPE_INT32,
+        _ => MavParamType::MAV_PARAM_TYPE_REAL32,
     }
 }
 
@@ -181,6 +221,28 @@ mod tests {
         assert_eq!(index_of("GF_ACTION"), Some(44));
         assert_eq!(index_of("CBF_MARGIN"), Some(49));
         assert_eq!(count(), 50);
+    }
+
+    #[test]
+    fn integers_travel_bytewise_and_reals_as_numbers() {
+        use MavParamType::*;
+        assert_eq!(encode(MAV_PARAM_TYPE_INT32, 2.0).to_bits(), 2);
+        assert_eq!(decode(MAV_PARAM_TYPE_INT32, f32::from_bits(6)), 6.0);
+        assert_eq!(decode(MAV_PARAM_TYPE_INT32, encode(MAV_PARAM_TYPE_INT32, -1.0)), -1.0);
+        assert_eq!(decode(MAV_PARAM_TYPE_UINT8, f32::from_bits(0xffff_ff05)), 5.0);
+        assert_eq!(encode(MAV_PARAM_TYPE_REAL32, 2.5), 2.5);
+        // a REAL32 PARAM_SET of an INT32 parameter is taken by its number
+        assert_eq!(decode(MAV_PARAM_TYPE_REAL32, 3.0), 3.0);
+    }
+
+    #[test]
+    fn enumerations_are_int32_as_px4_has_them() {
+        for n in ["NAV_DLL_ACT", "COM_DLL_EXCEPT", "COM_OBL_RC_ACT", "GF_ACTION"] {
+            assert_eq!(param_type(index_of(n).unwrap()), MavParamType::MAV_PARAM_TYPE_INT32, "{n}");
+        }
+        for n in ["CLF_K1", "COM_DL_LOSS_T", "GF_MAX_HOR_DIST", "CBF_RATE"] {
+            assert_eq!(param_type(index_of(n).unwrap()), MavParamType::MAV_PARAM_TYPE_REAL32, "{n}");
+        }
     }
 
     #[test]

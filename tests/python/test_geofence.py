@@ -116,7 +116,7 @@ class Gcs:
         self.m.mav.param_request_read_send(self.m.target_system, self.m.target_component, name.encode(), -1)
         p = self.recv("PARAM_VALUE", 5, cond=lambda p: p.param_id == name)
         assert p is not None, f"no PARAM_VALUE {name}"
-        return p.param_value
+        return mavcommon.param_value(p)
 
     def position_target(self, x, alt):
         mavcommon.position_target(self.m, x, alt)

@@ -52,6 +52,14 @@ def test_mavsdk_position_takeoff_goto_and_return(procs):
         assert str(gps.fix_type) == "FIX_3D", gps
         await drone.action.set_takeoff_altitude(3.0)
         assert abs(await drone.action.get_takeoff_altitude() - 3.0) < 1e-6
+        # the enumerations are INT32 parameters, as PX4's (get/set_param_int)
+        assert await drone.param.get_param_int("GF_ACTION") == 2
+        await drone.param.set_param_int("NAV_DLL_ACT", 1)
+        assert await drone.param.get_param_int("NAV_DLL_ACT") == 1
+        await drone.param.set_param_int("NAV_DLL_ACT", 0)
+        assert abs(await drone.param.get_param_float("MPC_XY_VEL_MAX") - 12.0) < 1e-6
+        ints = {p.name for p in (await drone.param.get_all_params()).int_params}
+        assert {"GF_ACTION", "NAV_DLL_ACT", "COM_DLL_EXCEPT", "COM_OBL_RC_ACT"} <= ints, ints
         await drone.action.arm()
         await drone.action.takeoff()
         await until(drone.telemetry.position(), lambda p: abs(p.relative_altitude_m - 3.0) < 0.1, 30)
