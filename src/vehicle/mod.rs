@@ -150,6 +150,8 @@ pub struct Vehicle {
     /// The vehicle has climbed past the fence floor since arming.
     floor_reached: bool,
     fence_state: geofence::FenceState,
+    /// The last setpoint refusal said, and when (said once a second per reason).
+    last_refusal: Option<(offboard::Refusal, f64)>,
 }
 
 impl Vehicle {
@@ -199,6 +201,7 @@ impl Vehicle {
             fence: fence::Fence::default(),
             floor_reached: false,
             fence_state: geofence::FenceState::default(),
+            last_refusal: None,
         }
     }
 

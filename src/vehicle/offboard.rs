@@ -19,7 +19,17 @@ pub enum Refusal {
     OutOfRange,
     #[error("type_mask ignores position and velocity")]
     NothingToFollow,
+    /// East (NED y) off the vehicle's plane: a place or motion it cannot
+    /// fly (a position more than MIS_PLANE_TOL off, a velocity or
+    /// acceleration east beyond [`EAST_VEL_TOL`] / [`EAST_ACC_TOL`]).
+    #[error("east of the plane: this vehicle flies north/down only")]
+    OffPlane,
 }
+
+/// A velocity east (m/s) a setpoint may carry and still be flown (as 0).
+pub const EAST_VEL_TOL: f32 = 0.1;
+/// An acceleration east (m/s²) a setpoint may carry and still be flown (as 0).
+pub const EAST_ACC_TOL: f32 = 0.5;
 
 /// A parsed setpoint: the target and the setpoint as the vehicle echoes it
 /// (POSITION_TARGET_LOCAL_NED: position made absolute, LOCAL_NED).
@@ -61,6 +71,15 @@ pub fn parse_target(
     {
         return Err(Refusal::NotFinite);
     }
+    // The vehicle flies its plane: east is refused, not dropped (PX4 would
+    // fly it; a planar vehicle answers as for any place it cannot reach).
+    let used = |f: M| !ignores(f);
+    if (use_pos && used(M::POSITION_TARGET_TYPEMASK_Y_IGNORE) && s.y.abs() as f64 > limits.plane_tolerance)
+        || (use_vel && used(M::POSITION_TARGET_TYPEMASK_VY_IGNORE) && s.vy.abs() > EAST_VEL_TOL)
+        || (use_acc && used(M::POSITION_TARGET_TYPEMASK_AY_IGNORE) && s.afy.abs() > EAST_ACC_TOL)
+    {
+        return Err(Refusal::OffPlane);
+    }
     let (mut p, v, a) = (planar(s.x, s.z), planar(s.vx, s.vz), planar(s.afx, s.afz));
     match s.coordinate_frame {
         MavFrame::MAV_FRAME_LOCAL_NED => {}
@@ -94,7 +113,11 @@ impl Vehicle {
         let sp = match parse_target(s, self.position(), self.home, &self.config.vehicle) {
             Ok(sp) => sp,
             Err(e) => {
-                self.say(MavSeverity::MAV_SEVERITY_WARNING, format!("Target refused: {e}"));
+                // said once a second per reason: a refused stream comes at 20 Hz
+                if self.last_refusal.is_none_or(|(r, t)| r != e || now - t >= 1.0) {
+                    self.last_refusal = Some((e, now));
+                    self.say(MavSeverity::MAV_SEVERITY_WARNING, format!("Target refused: {e}"));
+                }
                 return;
             }
         };
@@ -178,6 +201,24 @@ mod tests {
         let mut s = sp(2552, 1.0, 0.0);
         s.coordinate_frame = MavFrame::MAV_FRAME_GLOBAL;
         assert_eq!(parse_target(&s, o, o, &lim), Err(Refusal::Frame(MavFrame::MAV_FRAME_GLOBAL)));
+    }
+
+    #[test]
+    fn east_is_refused_not_dropped() {
+        let (o, lim) = (Vector2::zeros(), VehicleSettings::default());
+        let mut s = sp(2552, 1.0, -1.0);
+        s.y = 3.0;
+        assert_eq!(parse_target(&s, o, o, &lim), Err(Refusal::OffPlane));
+        s.y = 0.5; // within MIS_PLANE_TOL (1 m): flown on the plane
+        assert_eq!(parse_target(&s, o, o, &lim).unwrap().target, Target::Position(Vector2::new(1.0, 1.0)));
+        s.type_mask = PositionTargetTypemask::from_bits_truncate(2552 | 2); // y ignored: anything goes
+        s.y = 50.0;
+        assert!(parse_target(&s, o, o, &lim).is_ok());
+        let mut v = sp(2503, f32::NAN, f32::NAN);
+        (v.vx, v.vz, v.vy) = (1.0, 0.0, 1.0);
+        assert_eq!(parse_target(&v, o, o, &lim), Err(Refusal::OffPlane));
+        v.vy = 0.05;
+        assert!(parse_target(&v, o, o, &lim).is_ok());
     }
 
     #[test]
