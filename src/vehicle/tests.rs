@@ -155,7 +155,7 @@ fn unknown_commands_are_unsupported_and_intervals_change_rates() {
         _ => None,
     });
     // MISSION_INT, COMMAND_INT, SET_POSITION_TARGET_LOCAL_NED, MAVLINK2, PARAM_ENCODE_BYTEWISE (as PX4)
-    assert_eq!(av, Some(4 | 8 | 128 | 8192 | 65536));
+    assert_eq!(av, Some(4 | 8 | 16 | 128 | 8192));
 }
 
 #[test]
