@@ -59,6 +59,11 @@ impl SafeBox {
         self.faces().map(|(n, c)| n.dot(&p) - c).fold(f64::INFINITY, f64::min)
     }
 
+    /// The box with every face moved `inset` inward.
+    pub fn shrunk(&self, inset: f64) -> SafeBox {
+        SafeBox { x: (self.x.0 + inset, self.x.1 - inset), y: (self.y.0 + inset, self.y.1 - inset) }
+    }
+
     /// `p` moved into the box shrunk by `inset` on every finite face (the
     /// nearest such point). A face pair closer than `2·inset` gives its
     /// middle.

@@ -7,7 +7,6 @@
 use super::fence::{self, breach_type, Fence, Limits};
 use super::mission::{self, Peer};
 use super::{Dest, Mode, Out, Vehicle};
-use crate::control::barrier::SafeBox;
 use mavlink::dialects::common::*;
 use nalgebra::Vector2;
 
@@ -158,7 +157,7 @@ impl Vehicle {
         };
         let outside = breach_type(&b, p);
         let inset = STOP_INSET_MARGINS * self.config.controller.barrier_margin;
-        let cut = self.guidance.cut().map(|raw| breach_type(&shrunk(&b, inset), raw));
+        let cut = self.guidance.cut().map(|raw| breach_type(&b.shrunk(inset), raw));
         let kind = match (outside, cut) {
             (FenceBreach::FENCE_BREACH_NONE, Some(k)) => k,
             (k, _) => k,
@@ -220,8 +219,4 @@ impl Vehicle {
             breach_mitigation: FenceMitigate::FENCE_MITIGATE_VEL_LIMIT,
         })
     }
-}
-
-fn shrunk(b: &SafeBox, inset: f64) -> SafeBox {
-    SafeBox { x: (b.x.0 + inset, b.x.1 - inset), y: (b.y.0 + inset, b.y.1 - inset) }
 }

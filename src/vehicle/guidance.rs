@@ -201,23 +201,15 @@ impl Guidance {
 
     /// A reference stopped at the fence: position projected, and motion
     /// along each axis it was stopped on removed.
-    fn stop_at_fence(&mut self, mut r: RefPoint) -> RefPoint {
+    fn stop_at_fence(&mut self, r: RefPoint) -> RefPoint {
         let Some((b, inset)) = self.fence else {
             return r;
         };
-        let p = b.project(r.p, inset);
-        let raw = r.p;
-        for k in 0..2 {
-            if (p[k] - r.p[k]).abs() > 1e-9 {
-                r.p[k] = p[k];
-                r.v[k] = 0.0;
-                r.a[k] = 0.0;
-                r.j[k] = 0.0;
-                r.s[k] = 0.0;
-                self.cut = Some(raw);
-            }
+        let stopped = crate::control::barrier::stop_at(&b, inset, &r);
+        if stopped.p != r.p {
+            self.cut = Some(r.p);
         }
-        r
+        stopped
     }
 
     /// With limits by axis.
