@@ -168,6 +168,11 @@ struct CommonArgs {
     /// Each rotor's thrust follows its command with this time constant (s; at most 1).
     #[arg(long, value_name = "S", default_value_t = 0.0)]
     motor_tau: f64,
+    /// Do not tell the controller the delay and the rotor lag: keep its
+    /// config's EST_DELAY and MOT_TAU (without it they are --delay and
+    /// --motor-tau, as a user sets them for a vehicle).
+    #[arg(long)]
+    unmodelled: bool,
 }
 
 #[derive(Args)]
@@ -187,6 +192,11 @@ impl CommonArgs {
     fn options(&self) -> Result<Options> {
         let config = Config::load_or_default(self.config.as_deref()).context("loading the config")?;
         anyhow::ensure!(self.speed.is_finite() && self.speed > 0.0, "--speed must be > 0");
+        let realism = self.realism()?;
+        anyhow::ensure!(
+            self.unmodelled || (realism.delay <= 0.3 && realism.motor_tau <= 0.2),
+            "the controller is told --delay and --motor-tau, and takes at most 0.3 s and 0.2 s (EST_DELAY, MOT_TAU); add --unmodelled to fly a plant beyond that"
+        );
         Ok(Options {
             config,
             solver: self.solver,
@@ -195,7 +205,8 @@ impl CommonArgs {
             noise: self.noise.unwrap_or_default(),
             seed: self.seed,
             circle_speed: self.speed,
-            realism: self.realism()?,
+            realism,
+            unmodelled: self.unmodelled,
             ..Default::default()
         })
     }

@@ -35,8 +35,18 @@ static GLOBAL: Counting = Counting;
 
 #[test]
 fn the_exact_control_step_does_not_allocate() {
-    let cfg = Config::default();
-    let mut step = ControlStep::new(&cfg, SolverKind::Exact);
+    let mut told = Config::default();
+    told.estimator.delay = 0.03;
+    told.estimator.thrust_gain_rate = 3.0;
+    told.controller.motor_tau = 0.03;
+    // the ideal model's, and with the predictor, the rotor lead and the adaptation
+    for cfg in [Config::default(), told] {
+        steps_without_allocating(&cfg);
+    }
+}
+
+fn steps_without_allocating(cfg: &Config) {
+    let mut step = ControlStep::new(cfg, SolverKind::Exact);
     let r = RefPoint {
         p: Vector2::new(1.0, 2.0),
         v: Vector2::new(1.0, 0.5),

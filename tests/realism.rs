@@ -31,34 +31,103 @@ fn a_heavier_plant_is_absorbed_by_the_observer() {
     assert!(light.final_position_error_m < 0.1 && light.settle_time_0p1m_s < 10.0, "light: {light:?}");
 }
 
-/// Each imperfection costs circle precision against the ideal plant (so it
-/// is really there), and these leave the loop stable: delay up to 30 ms (the
-/// error is the delay's, v·D: 50 mm at 10 ms, 150 mm at 30 ms), inertia
-/// ±30 % (about 1 mm), rotor lag of 5 ms. Rotor lag of 20 ms and more is not
-/// here: today's attitude loop goes unstable with it (RMS 5 m, torque
-/// bang-bang between its limits); making the controller cope is issue 12's
-/// next step.
+fn metrics_unmodelled(scenario: Scenario, realism: Realism) -> Metrics {
+    run(scenario, &Options { realism, unmodelled: true, ..Default::default() }, |_, _| {}).metrics
+}
+
+/// Each imperfection costs circle precision when the controller is not told
+/// of it (so it is really there): delay (the error is the delay's, v·D:
+/// 50 mm at 10 ms), inertia ±30 % (about 1 mm, never told), rotor lag of
+/// 5 ms (0.36 mm) and 30 ms (2 mm).
 #[test]
-fn delay_lag_and_inertia_cost_precision_but_not_stability() {
+fn untold_delay_lag_and_inertia_cost_precision() {
     let ideal = rms(&metrics(Scenario::Circle, Realism::default()));
     for (what, r) in [
         ("delay 10 ms", Realism { delay: 0.01, ..Default::default() }),
-        ("delay 30 ms", Realism { delay: 0.03, ..Default::default() }),
         ("rotor lag 5 ms", Realism { motor_tau: 0.005, ..Default::default() }),
         ("inertia x1.3", Realism { inertia_factor: 1.3, ..Default::default() }),
         ("inertia x0.7", Realism { inertia_factor: 0.7, ..Default::default() }),
     ] {
-        let m = metrics(Scenario::Circle, r);
+        let m = metrics_unmodelled(Scenario::Circle, r);
         let e = rms(&m);
-        println!(
-            "circle, {what}: RMS {:.3} mm (ideal {:.4} mm), max |theta| {:.3} rad",
-            e * 1e3,
-            ideal * 1e3,
-            m.max_abs_theta_rad
-        );
+        println!("circle, {what} untold: RMS {:.3} mm (ideal {:.4} mm)", e * 1e3, ideal * 1e3);
         assert!(e > ideal * 1.5, "{what}: RMS {e} not worse than ideal {ideal}");
         assert!(e < 0.5 && m.max_abs_theta_rad < 1.2 && m.final_position_error_m < 1.0, "{what}: unstable: {m:?}");
     }
+    let m = metrics_unmodelled(Scenario::Circle, Realism { motor_tau: 0.03, ..Default::default() });
+    assert!(rms(&m) > 10.0 * ideal, "an untold 30 ms rotor lag costs precision: {m:?}");
+}
+
+/// Told the delay and the rotor lag (EST_DELAY, MOT_TAU), the controller
+/// predicts over the delay and leads its command through the lag: the
+/// circle with 20 ms of delay and 30 ms of lag stays under 1 cm RMS (the
+/// issue's figure; it is as precise as the ideal plant's, 0.1 mm, when the
+/// model is right), and so do lags up to 50 ms and delays up to 100 ms.
+#[test]
+fn told_delay_and_lag_keep_the_circle_under_a_centimetre() {
+    let ideal = rms(&metrics(Scenario::Circle, Realism::default()));
+    for (what, r) in [
+        ("delay 20 ms + lag 30 ms", Realism { delay: 0.02, motor_tau: 0.03, ..Default::default() }),
+        ("lag 20 ms", Realism { motor_tau: 0.02, ..Default::default() }),
+        ("lag 50 ms", Realism { motor_tau: 0.05, ..Default::default() }),
+        ("delay 100 ms", Realism { delay: 0.1, ..Default::default() }),
+    ] {
+        let m = metrics(Scenario::Circle, r);
+        let e = rms(&m);
+        println!("circle, {what}: RMS {:.4} mm (ideal {:.4} mm)", e * 1e3, ideal * 1e3);
+        assert!(e < 0.01, "{what}: RMS {e} m");
+        assert!(e < 2.0 * ideal, "{what}: RMS {e} m, ideal {ideal} m: the prediction and the lead should undo it");
+        assert!(m.final_position_error_m < 0.01 && m.qp_fallbacks == 0, "{what}: {m:?}");
+    }
+    // and the p2p flight, whose torque is ten times the circle's
+    let m = metrics(Scenario::P2p, Realism { delay: 0.02, motor_tau: 0.03, ..Default::default() });
+    assert!(m.final_position_error_m < 0.01 && m.settle_time_0p1m_s < 10.0, "p2p: {m:?}");
+}
+
+/// Options with the thrust effectiveness adapted (EST_THR_L = 3/s; off by
+/// default, see docs/ARCHITECTURE.md).
+fn adapting(realism: Realism) -> Options {
+    let mut config = planar_offboard::config::Config::default();
+    config.estimator.thrust_gain_rate = 3.0;
+    Options { config, realism, ..Default::default() }
+}
+
+/// Mass and inertia ±30 % (never told): with the thrust effectiveness
+/// adapted, both scenarios converge at every corner, the circle to about
+/// 1 mm RMS (the observer alone leaves 5 cm), p2p within 0.1 m by 2.5 s;
+/// with 20 ms of delay and 30 ms of lag too, at the corners where the plant
+/// is not also 30 % lighter in pitch (that corner with lag is open: the
+/// attitude loop's gain is then 1.4 times the design's).
+#[test]
+fn mass_and_inertia_off_by_30_percent_converge() {
+    let cases = [
+        ("mass=1.3,inertia=1.3", false),
+        ("mass=1.3,inertia=0.7", false),
+        ("mass=0.7,inertia=1.3", false),
+        ("mass=0.7,inertia=0.7", false),
+        ("mass=1.3,inertia=1.3", true),
+        ("mass=0.7,inertia=1.3", true),
+    ];
+    for (spec, lag) in cases {
+        let mut r = Realism::default().with_mismatch(spec).unwrap();
+        if lag {
+            r = Realism { delay: 0.02, motor_tau: 0.03, ..r };
+        }
+        let p2p = run(Scenario::P2p, &adapting(r), |_, _| {}).metrics;
+        let circle = run(Scenario::Circle, &adapting(r), |_, _| {}).metrics;
+        println!(
+            "{spec}{}: p2p {:.4} m at 10 s (within 0.1 m at {:.2} s); circle RMS {:.2} mm",
+            if lag { " + delay 20 ms + lag 30 ms" } else { "" },
+            p2p.final_position_error_m,
+            p2p.settle_time_0p1m_s,
+            rms(&circle) * 1e3,
+        );
+        assert!(p2p.final_position_error_m < 0.05 && p2p.settle_time_0p1m_s < 5.0, "{spec} p2p: {p2p:?}");
+        assert!(rms(&circle) < 0.002 && circle.final_position_error_m < 0.01, "{spec} circle: {circle:?}");
+    }
+    // Without the adaptation the same mass error costs the circle 5 cm.
+    let plain = metrics(Scenario::Circle, Realism::default().with_mismatch("mass=1.3").unwrap());
+    assert!(rms(&plain) > 0.03, "{plain:?}");
 }
 
 /// The noise figures the issue asks every noise run to report.

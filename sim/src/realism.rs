@@ -94,10 +94,12 @@ impl Rotors {
         Self { tau, actual: RotorThrusts::default() }
     }
 
-    /// Advance the body `x` by `dt` with the rotors commanded to `cmd`
-    /// (clamped to 0 … rotor_thrust_max, as real rotors are): sub-steps of
-    /// at most τ/4, the rotor thrusts moving exactly (exponentially) toward
-    /// the command between them and held within each.
+    /// Advance the body `x` by `dt` with the rotors commanded to `cmd`:
+    /// sub-steps of at most τ/4, the rotor thrusts moving exactly
+    /// (exponentially) toward the command between them and held within each.
+    /// The command is not clamped, as the ideal plant's is not: the limits
+    /// are the controller's (its polygon, per rotor with `rotor_limits`), so
+    /// that the lag is the only thing this knob changes.
     pub fn step(&mut self, params: &PlanarParams, cmd: Input, external: External, x: &State, dt: f64) -> State {
         if self.tau <= 0.0 {
             self.actual = params.unmix(cmd);
@@ -105,8 +107,7 @@ impl Rotors {
             return DormandPrince::step(&held, x, dt);
         }
         let target = params.unmix(cmd);
-        let clamp = |u: f64| u.clamp(0.0, params.rotor_thrust_max);
-        let (t1, t2) = (clamp(target.u1), clamp(target.u2));
+        let (t1, t2) = (target.u1, target.u2);
         let n = ((dt / (0.25 * self.tau)).ceil() as usize).clamp(1, 64);
         let h = dt / n as f64;
         let k = (-h / self.tau).exp();

@@ -42,6 +42,10 @@ pub struct Options {
     /// The plant off the controller's model: mass and inertia factors, the
     /// measurement delay, rotor lag (ideal by default).
     pub realism: Realism,
+    /// Leave the controller's EST_DELAY and MOT_TAU as in `config`; false:
+    /// the controller is told the plant's delay and rotor lag, as a user
+    /// sets them for a vehicle (mass and inertia errors are never told).
+    pub unmodelled: bool,
 }
 
 impl Default for Options {
@@ -56,6 +60,7 @@ impl Default for Options {
             dt: 0.01,
             circle_speed: 5.0,
             realism: Realism::default(),
+            unmodelled: false,
         }
     }
 }
@@ -171,7 +176,11 @@ fn reference_for(scenario: Scenario, opts: &Options) -> Reference {
 }
 
 fn closed_loop(scenario: Scenario, opts: &Options) -> ClosedLoop {
-    let cfg = if opts.paper { opts.config.paper() } else { opts.config };
+    let mut cfg = if opts.paper { opts.config.paper() } else { opts.config };
+    if !opts.unmodelled {
+        cfg.estimator.delay = opts.realism.delay;
+        cfg.controller.motor_tau = opts.realism.motor_tau;
+    }
     ClosedLoop {
         dt: opts.dt,
         disturbances: Disturbances { wind: opts.wind },

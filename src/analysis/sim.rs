@@ -125,7 +125,8 @@ pub fn simulate(
     // Final state with the command it would get (for complete tables).
     let t = steps as f64 * cl.dt;
     let y = noise.measure(&x);
-    let (cmd, _) = cl.control(t, &y, &cs);
+    let seen = cl.delay.push(y);
+    let (cmd, _) = cl.control(t, &seen, &cs);
     out.push(Sample { t, x, reference: cl.reference_at(t), cmd });
     out
 }

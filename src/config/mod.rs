@@ -70,6 +70,10 @@ pub struct ControllerConfig {
     /// Distance the barriers hold the vehicle's model from the fence (m),
     /// covering the attitude lag and the estimate's error.
     pub barrier_margin: f64,
+    /// First-order time constant of the rotors (s), 0 … 0.2: the
+    /// estimator runs them lagging and the orientation level leads its
+    /// command by it (`F_c = F* + τ Ḟ*`, `M_c = M* + τ Ṁ*`); 0: instant rotors.
+    pub motor_tau: f64,
 }
 
 impl Default for ControllerConfig {
@@ -94,6 +98,7 @@ impl Default for ControllerConfig {
             attitude_approach_fraction: 0.5,
             barrier_rate: 4.0,
             barrier_margin: 0.3,
+            motor_tau: 0.0,
         }
     }
 }
@@ -137,6 +142,13 @@ pub struct FilterConfig {
     pub observer_gain: f64,
     /// Bound on each component of the disturbance estimate (N), > 0.
     pub disturbance_max: f64,
+    /// Rate (1/s) at which the thrust effectiveness (model mass / plant
+    /// mass) is learned from the velocity error along the thrust; 0: not
+    /// adapted (the force observer takes all of it).
+    pub thrust_gain_rate: f64,
+    /// How late the measured state arrives (s), 0 … 0.3: the estimator
+    /// predicts over it with the inputs sent since; 0: on time.
+    pub delay: f64,
 }
 
 impl Default for FilterConfig {
@@ -149,6 +161,8 @@ impl Default for FilterConfig {
             rate_gain: 0.02,
             observer_gain: 2.0,
             disturbance_max: 5.0,
+            thrust_gain_rate: 0.0,
+            delay: 0.0,
         }
     }
 }

@@ -575,6 +575,33 @@ pub static SETTINGS: &[Setting] = &[
         "",
         |c| c.controller.barrier_margin
     ),
+    row!(
+        "estimator.delay",
+        Some("EST_DELAY"),
+        "s",
+        closed(0.0, 0.3),
+        "how late the plant's state arrives; the estimator predicts over it with the inputs sent since (whole steps, at most 31)",
+        "",
+        |c| c.estimator.delay
+    ),
+    row!(
+        "controller.motor_tau",
+        Some("MOT_TAU"),
+        "s",
+        closed(0.0, 0.2),
+        "rotor time constant (first-order lag); the estimator models it and the orientation level leads its command by it",
+        "",
+        |c| c.controller.motor_tau
+    ),
+    row!(
+        "estimator.thrust_gain_rate",
+        Some("EST_THR_L"),
+        "1/s",
+        closed(0.0, 50.0),
+        "rate at which the thrust effectiveness (model mass / plant mass) is learned from the velocity error along the thrust; 0: not adapted",
+        "",
+        |c| c.estimator.thrust_gain_rate
+    ),
     // TOML only from here on.
     row!("model.mass", None, "kg", POSITIVE, "m", "", |c| c.model.mass),
     row!("model.inertia", None, "kg·m²", POSITIVE, "J, pitch inertia", "", |c| c.model.inertia),

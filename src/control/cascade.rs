@@ -401,6 +401,81 @@ impl Cascade {
         }
     }
 
+    /// `cmd` (the law at `x` with disturbance estimate `dist` and reference
+    /// `r`) led through rotors of time constant `tau`: backstepping through a
+    /// first-order actuator. With `u̇ = (u_c − u)/τ`, the command
+    /// `u_c = u* + τ u̇*` makes the error `e = u − u*` obey `ė = −e/τ`
+    /// whatever u* does, so both levels see their own law up to a transient
+    /// that dies at the rotors' rate (`docs/ARCHITECTURE.md`, rotor lag).
+    /// `u̇*` is the derivative of the piece in use along the model flow with
+    /// the thrust the rotors give now (`actual`) and along the reference, a
+    /// forward difference over the control period `dt` (over a shorter step
+    /// a jump of u* between pieces would be led `dt/h` times too much); the led command is pulled back
+    /// into the actuator polygon along the segment from u* (inside it).
+    pub fn lead(
+        &mut self,
+        cmd: Command,
+        x: &State,
+        dist: Vector2<f64>,
+        r: &RefPoint,
+        actual: Input,
+        tau: f64,
+        dt: f64,
+    ) -> Command {
+        if !(tau > 0.0 && dt > 0.0) || cmd.faults.any() {
+            return cmd;
+        }
+        let h = dt;
+        let ext = planar_sim::model::External { force_x: dist.x, force_y: dist.y, torque: 0.0 };
+        let xh = x + self.params.deriv(x, actual, &ext) * h;
+        let rh = RefPoint { p: r.p + r.v * h, v: r.v + r.a * h, a: r.a + r.j * h, j: r.j + r.s * h, s: r.s };
+        let ahead = self.compute_on(&xh, dist, &rh, Some(cmd.pieces));
+        if ahead.faults.any() {
+            return cmd;
+        }
+        let (u, w) = (cmd.input, ahead.input);
+        let led = Input::new(u.thrust + tau * (w.thrust - u.thrust) / h, u.torque + tau * (w.torque - u.torque) / h);
+        if !(led.thrust.is_finite() && led.torque.is_finite()) {
+            return cmd;
+        }
+        let input = self.toward(u, led);
+        Command { input, rotors: self.params.unmix(input), ..cmd }
+    }
+
+    /// `cmd` for a plant whose thrust is `gain` times the model's (the
+    /// estimator's thrust effectiveness): the thrust divided by it, kept in
+    /// the actuator polygon along the segment from the model's.
+    pub fn with_thrust_gain(&self, cmd: Command, gain: f64) -> Command {
+        if !(gain.is_finite() && gain > 0.0) || gain == 1.0 {
+            return cmd;
+        }
+        let want = Input::new(cmd.input.thrust / gain, cmd.input.torque);
+        let input = self.toward(cmd.input, want);
+        Command { input, rotors: self.params.unmix(input), ..cmd }
+    }
+
+    /// The point of the segment from `from` (inside the actuator polygon)
+    /// to `to` farthest along it that is still inside (bisection).
+    fn toward(&self, from: Input, to: Input) -> Input {
+        if self.polygon.violation(to.thrust, to.torque) <= 0.0 {
+            return to;
+        }
+        let at = |s: f64| {
+            Input::new(from.thrust + s * (to.thrust - from.thrust), from.torque + s * (to.torque - from.torque))
+        };
+        let (mut lo, mut hi) = (0.0, 1.0);
+        for _ in 0..40 {
+            let mid = 0.5 * (lo + hi);
+            let p = at(mid);
+            if self.polygon.violation(p.thrust, p.torque) <= 0.0 {
+                lo = mid;
+            } else {
+                hi = mid;
+            }
+        }
+        at(lo)
+    }
+
     /// The force when the thrust polygon and the fence barriers (rows of
     /// `filter` from `first_barrier` on) do not meet: the vehicle is too fast
     /// or too close to a face to stop in time. The thrust limits win: the

@@ -25,23 +25,86 @@
 //! constant external force is learned at rate L (1/s). Because the prediction
 //! is the same Dormand–Prince step as the plant's, the zero-order hold of the
 //! input is not mistaken for a disturbance. The clamp is the anti-windup.
+//!
+//! **Delay and rotor lag (issue 12).** With `delay` D > 0 the measurement is
+//! of the state D ago (rounded to whole steps, at most
+//! [`MAX_DELAY_STEPS`]` − 1`): the filter and the observer run on that
+//! delayed time line, and the estimate handed to the controller is the
+//! delayed one rolled forward through the inputs sent since (a predictor, as
+//! the Smith predictor and PX4's EKF2 delay buffers do). With `motor_tau`
+//! τ > 0 every prediction runs the rotors as the plant does (first-order lag,
+//! [`Rotors`]), and the estimate carries the thrust the rotors give now
+//! ([`FilterState::rotors`]); the cascade's lead needs it.
 
 use crate::config::FilterConfig;
 use crate::control::clf::wrap_angle;
 use nalgebra::Vector2;
-use planar_sim::model::{External, Held};
-use planar_sim::{DormandPrince, Input, PlanarParams, State};
+use planar_sim::model::External;
+use planar_sim::realism::Rotors;
+use planar_sim::{Input, PlanarParams, RotorThrusts, State};
+
+/// The longest measurement delay the predictor covers, in steps (its input
+/// buffer is this long; a longer `delay` is cut to it).
+pub const MAX_DELAY_STEPS: usize = 32;
+
+/// The thrust effectiveness is adapted within 1 ± this (a plant from 0.6 to
+/// 2.5 times the model's mass).
+pub const THRUST_GAIN_ERROR_MAX: f64 = 0.6;
 
 /// Filter memory: the estimate and the input applied since it was made.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct FilterState {
+    /// The state now (the delayed estimate rolled forward over the delay).
     pub estimate: State,
+    /// The input commanded for the coming step.
     pub applied: Input,
     pub disturbance: Vector2<f64>,
+    /// The plant's thrust effectiveness less one: its acceleration along
+    /// the thrust is (1 + this) times the model's (model mass / plant mass,
+    /// or a rotor efficiency error); 0 without adaptation.
+    pub thrust_gain_error: f64,
     pub started: bool,
+    /// The thrust each rotor gives now (the command's, without lag).
+    pub rotors: RotorThrusts,
+    /// The estimate at the last measurement's own time, and the rotors then.
+    past: State,
+    past_rotors: RotorThrusts,
+    /// The inputs commanded since `past`, oldest first.
+    sent: Sent,
+}
+
+/// A fixed ring of the inputs sent over the delay (allocation-free).
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+struct Sent {
+    buf: [Input; MAX_DELAY_STEPS],
+    head: usize,
+    len: usize,
+}
+
+impl Sent {
+    fn push(&mut self, u: Input) {
+        if self.len == MAX_DELAY_STEPS {
+            self.pop();
+        }
+        self.buf[(self.head + self.len) % MAX_DELAY_STEPS] = u;
+        self.len += 1;
+    }
+    fn pop(&mut self) -> Option<Input> {
+        (self.len > 0).then(|| {
+            let u = self.buf[self.head];
+            self.head = (self.head + 1) % MAX_DELAY_STEPS;
+            self.len -= 1;
+            u
+        })
+    }
+    fn iter(&self) -> impl Iterator<Item = Input> + '_ {
+        (0..self.len).map(|i| self.buf[(self.head + i) % MAX_DELAY_STEPS])
+    }
 }
 
 impl FilterState {
+    /// The closed-loop state of the ideal case (no delay, no lag), for the
+    /// Lyapunov analysis: estimate, applied input, disturbance estimate.
     pub const DIM: usize = 6 + 2 + 2;
     pub fn to_array(&self, out: &mut [f64]) {
         out[..6].copy_from_slice(self.estimate.as_slice());
@@ -51,56 +114,152 @@ impl FilterState {
         out[9] = self.disturbance.y;
     }
     pub fn from_array(a: &[f64]) -> Self {
+        let estimate = State::from_column_slice(&a[..6]);
         Self {
-            estimate: State::from_column_slice(&a[..6]),
+            estimate,
             applied: Input::new(a[6], a[7]),
             disturbance: Vector2::new(a[8], a[9]),
             started: true,
+            past: estimate,
+            ..Default::default()
+        }
+    }
+
+    /// The same memory, recording the input commanded for the coming step.
+    pub fn with_applied(mut self, u: Input) -> Self {
+        self.applied = if u.thrust.is_finite() && u.torque.is_finite() { u } else { Input::ZERO };
+        self.sent.push(self.applied);
+        self
+    }
+
+    /// The delay in whole steps of `dt` that `cfg.delay` asks for.
+    pub fn delay_steps(cfg: &FilterConfig, dt: f64) -> usize {
+        if cfg.delay > 0.0 && dt > 0.0 {
+            ((cfg.delay / dt).round() as usize).min(MAX_DELAY_STEPS - 1)
+        } else {
+            0
         }
     }
 }
 
 /// Estimator step: the state estimate and disturbance estimate given the
-/// measurement `y` (pure). The returned memory carries both; the caller sets
-/// `applied` to the input it then commands (see [`FilterState::with_applied`]).
-pub fn estimate(cfg: &FilterConfig, params: &PlanarParams, mem: &FilterState, y: &State, dt: f64) -> FilterState {
+/// measurement `y` (of the state `cfg.delay` ago), `dt` after the last one,
+/// with rotors of lag `motor_tau` (pure). The returned memory carries both;
+/// the caller records the input it then commands ([`FilterState::with_applied`]).
+pub fn estimate(
+    cfg: &FilterConfig,
+    params: &PlanarParams,
+    motor_tau: f64,
+    mem: &FilterState,
+    y: &State,
+    dt: f64,
+) -> FilterState {
     let y_ok = y.iter().all(|v| v.is_finite());
-    if !mem.started || !mem.estimate.iter().all(|v| v.is_finite()) {
-        // Nothing to predict from: take the measurement as it is.
-        return FilterState { estimate: *y, applied: mem.applied, disturbance: Vector2::zeros(), started: y_ok };
+    let finite = |x: &State| x.iter().all(|v| v.is_finite());
+    if !mem.started || !finite(&mem.estimate) || !finite(&mem.past) {
+        // Nothing to predict from: take the measurement as it is, the rotors
+        // as giving what was last commanded.
+        let rotors = params.unmix(mem.applied);
+        return FilterState {
+            estimate: *y,
+            applied: mem.applied,
+            disturbance: Vector2::zeros(),
+            thrust_gain_error: 0.0,
+            started: y_ok,
+            rotors,
+            past: *y,
+            past_rotors: rotors,
+            sent: Sent::default(),
+        };
     }
-    let held = Held { params, input: mem.applied, external: external(mem.disturbance) };
-    let pred = DormandPrince::step(&held, &mem.estimate, dt);
-    if !y_ok {
-        // A bad measurement: coast on the model.
-        return FilterState { estimate: pred, ..*mem };
-    }
-    let x = if cfg.enabled {
-        let k = cfg.gains();
-        let mut x = pred;
-        for i in 0..6 {
-            let innov = if i == 2 { wrap_angle(y[i] - pred[i]) } else { y[i] - pred[i] };
-            x[i] = pred[i] + k[i] * innov;
+    let n = FilterState::delay_steps(cfg, dt);
+    let ext = external(mem.disturbance);
+    let mut sent = mem.sent;
+    // Without delay the measurement's time is the estimate's.
+    let (mut past, past_rotors) = if n == 0 { (mem.estimate, mem.rotors) } else { (mem.past, mem.past_rotors) };
+    let mut past_rotors = Rotors { tau: motor_tau, actual: past_rotors };
+    // More inputs than the delay covers (it was shortened): roll them in.
+    while sent.len > n + 1 {
+        if let Some(u) = sent.pop() {
+            past = past_rotors.step(params, effective(u, mem.thrust_gain_error), ext, &past, dt);
         }
-        x
-    } else {
-        *y
-    };
-    let mut d = mem.disturbance;
-    if cfg.observer_gain > 0.0 {
-        let dv = Vector2::new(x[3] - pred[3], x[4] - pred[4]);
-        d = (d + dv * (cfg.observer_gain * params.mass)).map(|c| c.clamp(-cfg.disturbance_max, cfg.disturbance_max));
-    } else {
-        d = Vector2::zeros();
     }
-    FilterState { estimate: x, applied: mem.applied, disturbance: d, started: true }
+    // The prediction to the measurement's time, with the input sent then.
+    // Fewer inputs than the delay: the measurement is still of the time of
+    // `past` (a delay line gives its oldest state until it has filled).
+    let u_then = if sent.len == n + 1 {
+        sent.pop()
+    } else if n == 0 {
+        Some(mem.applied)
+    } else {
+        None
+    };
+    let pred = match u_then {
+        Some(u) => past_rotors.step(params, effective(u, mem.thrust_gain_error), ext, &past, dt),
+        None => past,
+    };
+    let (x, d, k) = if !y_ok {
+        // A bad measurement: coast on the model.
+        (pred, mem.disturbance, mem.thrust_gain_error)
+    } else {
+        let x = if cfg.enabled {
+            let k = cfg.gains();
+            let mut x = pred;
+            for i in 0..6 {
+                let innov = if i == 2 { wrap_angle(y[i] - pred[i]) } else { y[i] - pred[i] };
+                x[i] = pred[i] + k[i] * innov;
+            }
+            x
+        } else {
+            *y
+        };
+        let dv = Vector2::new(x[3] - pred[3], x[4] - pred[4]);
+        // The thrust effectiveness takes the part of the velocity error
+        // along the thrust (a mass or rotor-efficiency error scales the
+        // thrust); the force observer the rest, and the parallel part only
+        // when the effectiveness is not adapted.
+        let thrust = u_then.map_or(0.0, |u| u.thrust);
+        let along = Vector2::new(pred[2].sin(), pred[2].cos());
+        let adapt = cfg.thrust_gain_rate > 0.0 && thrust > 0.1 * params.hover_thrust();
+        let k = if adapt {
+            let dk = cfg.thrust_gain_rate * params.mass * along.dot(&dv) / thrust;
+            (mem.thrust_gain_error + dk).clamp(-THRUST_GAIN_ERROR_MAX, THRUST_GAIN_ERROR_MAX)
+        } else if cfg.thrust_gain_rate > 0.0 {
+            mem.thrust_gain_error
+        } else {
+            0.0
+        };
+        let d = if cfg.observer_gain > 0.0 {
+            let dv_force = if adapt { dv - along * along.dot(&dv) } else { dv };
+            (mem.disturbance + dv_force * (cfg.observer_gain * params.mass))
+                .map(|c| c.clamp(-cfg.disturbance_max, cfg.disturbance_max))
+        } else {
+            Vector2::zeros()
+        };
+        (x, d, k)
+    };
+    // Over the delay: roll the estimate forward through the inputs sent since.
+    let mut now = Rotors { tau: motor_tau, actual: past_rotors.actual };
+    let mut estimate = x;
+    for u in sent.iter() {
+        estimate = now.step(params, effective(u, k), external(d), &estimate, dt);
+    }
+    FilterState {
+        estimate,
+        applied: mem.applied,
+        disturbance: d,
+        thrust_gain_error: k,
+        started: true,
+        rotors: now.actual,
+        past: x,
+        past_rotors: past_rotors.actual,
+        sent,
+    }
 }
 
-impl FilterState {
-    /// The same memory, recording the input commanded for the coming step.
-    pub fn with_applied(self, u: Input) -> Self {
-        Self { applied: if u.thrust.is_finite() && u.torque.is_finite() { u } else { Input::ZERO }, ..self }
-    }
+/// The input as the plant takes it: thrust times the effectiveness.
+fn effective(u: Input, gain_error: f64) -> Input {
+    Input::new(u.thrust * (1.0 + gain_error), u.torque)
 }
 
 fn external(d: Vector2<f64>) -> External {
@@ -111,6 +270,8 @@ fn external(d: Vector2<f64>) -> External {
 mod tests {
     use super::*;
     use planar_sim::disturbance::{Noise, NoiseStd};
+    use planar_sim::model::Held;
+    use planar_sim::DormandPrince;
 
     #[test]
     fn exact_prediction_adds_no_error() {
@@ -126,7 +287,7 @@ mod tests {
         let mut x = mem.estimate;
         for _ in 0..100 {
             x = DormandPrince::step(&Held { params: &p, input: u, external: External::default() }, &x, 0.01);
-            mem = estimate(&cfg, &p, &mem, &x, 0.01).with_applied(u);
+            mem = estimate(&cfg, &p, 0.0, &mem, &x, 0.01).with_applied(u);
         }
         assert!((mem.estimate - x).norm() < 1e-12);
         assert!(mem.disturbance.norm() < 1e-9, "{}", mem.disturbance);
@@ -143,7 +304,7 @@ mod tests {
         let (mut raw, mut filt) = (0.0, 0.0);
         for k in 0..2000 {
             let y = noise.measure(&x);
-            mem = estimate(&cfg, &p, &mem, &y, 0.01).with_applied(hover);
+            mem = estimate(&cfg, &p, 0.0, &mem, &y, 0.01).with_applied(hover);
             if k > 200 {
                 raw += (y[2] - x[2]).powi(2);
                 filt += (mem.estimate[2] - x[2]).powi(2);
@@ -158,7 +319,7 @@ mod tests {
         let cfg = FilterConfig { enabled: false, ..Default::default() };
         let y = State::new(1.0, 2.0, 3.0, 4.0, 5.0, 6.0);
         let mem = FilterState { started: true, ..Default::default() };
-        assert_eq!(estimate(&cfg, &p, &mem, &y, 0.01).estimate, y);
+        assert_eq!(estimate(&cfg, &p, 0.0, &mem, &y, 0.01).estimate, y);
     }
 
     #[test]
@@ -168,12 +329,56 @@ mod tests {
         let hover = Input::new(p.hover_thrust(), 0.0);
         let wind = External { force_x: 1.0, force_y: -0.5, torque: 0.0 };
         let mut x = State::new(0.0, 5.0, 0.0, 0.0, 0.0, 0.0);
-        let mut mem = estimate(&cfg, &p, &FilterState::default(), &x, 0.01).with_applied(hover);
+        let mut mem = estimate(&cfg, &p, 0.0, &FilterState::default(), &x, 0.01).with_applied(hover);
         for _ in 0..300 {
             x = DormandPrince::step(&Held { params: &p, input: hover, external: wind }, &x, 0.01);
-            mem = estimate(&cfg, &p, &mem, &x, 0.01).with_applied(hover);
+            mem = estimate(&cfg, &p, 0.0, &mem, &x, 0.01).with_applied(hover);
         }
         // 3 s at L = 2/s: within e^-6 of the truth.
         assert!((mem.disturbance - Vector2::new(1.0, -0.5)).norm() < 1e-2, "{}", mem.disturbance);
+    }
+
+    #[test]
+    fn the_predictor_gives_the_state_now_from_a_late_measurement() {
+        use planar_sim::realism::{DelayLine, Rotors};
+        let p = PlanarParams::default();
+        let cfg = FilterConfig { delay: 0.03, ..Default::default() };
+        let tau = 0.02;
+        let mut plant = Rotors::new(tau);
+        let mut line = DelayLine::new(0.03, 0.01);
+        let mut x = State::new(0.0, 5.0, 0.0, 1.0, 0.0, 0.0);
+        let mut mem = FilterState::default();
+        for k in 0..200 {
+            let u = Input::new(p.hover_thrust() + (k as f64 * 0.1).sin(), 0.3 * (k as f64 * 0.07).cos());
+            let seen = line.push(x);
+            mem = estimate(&cfg, &p, tau, &mem, &seen, 0.01).with_applied(u);
+            if k > 10 {
+                // the estimate is of now, not of 30 ms ago, and so are the rotors
+                assert!((mem.estimate - x).norm() < 1e-9, "step {k}: {} vs {}", mem.estimate, x);
+                assert!((mem.rotors.u1 - plant.actual.u1).abs() < 1e-9, "step {k}");
+                assert!((seen - x).norm() > 1e-4, "the measurement was late");
+            }
+            x = plant.step(&p, u, External::default(), &x, 0.01);
+        }
+    }
+
+    #[test]
+    fn the_thrust_effectiveness_is_learned() {
+        let model = PlanarParams::default();
+        let plant = PlanarParams { mass: 0.7 * model.mass, ..model };
+        let cfg = FilterConfig { enabled: false, thrust_gain_rate: 3.0, ..Default::default() };
+        let mut x = State::new(0.0, 5.0, 0.0, 0.0, 0.0, 0.0);
+        let mut mem = estimate(&cfg, &model, 0.0, &FilterState::default(), &x, 0.01);
+        for k in 0..600 {
+            // a thrust that swings and tilts: the effectiveness shows
+            let u =
+                Input::new(0.7 * model.hover_thrust() + 2.0 * (k as f64 * 0.05).sin(), 0.05 * (k as f64 * 0.03).sin());
+            mem = mem.with_applied(u);
+            x = DormandPrince::step(&Held { params: &plant, input: u, external: External::default() }, &x, 0.01);
+            mem = estimate(&cfg, &model, 0.0, &mem, &x, 0.01);
+        }
+        // model mass / plant mass = 1/0.7: the error is 0.43
+        assert!((mem.thrust_gain_error - (1.0 / 0.7 - 1.0)).abs() < 0.02, "{}", mem.thrust_gain_error);
+        assert!(mem.disturbance.norm() < 0.2, "{}", mem.disturbance);
     }
 }

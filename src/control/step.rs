@@ -48,8 +48,14 @@ impl ControlStep {
         on: Option<Pieces>,
         enabled: bool,
     ) -> (Command, FilterState) {
-        let est = estimate(&self.filter, &self.model, mem, y, dt);
-        let cmd = self.cascade.compute_on(&est.estimate, est.disturbance, r, on);
+        let tau = self.cascade.config().motor_tau;
+        let est = estimate(&self.filter, &self.model, tau, mem, y, dt);
+        let mut cmd = self.cascade.compute_on(&est.estimate, est.disturbance, r, on);
+        if tau > 0.0 {
+            let actual = self.model.mix(est.rotors);
+            cmd = self.cascade.lead(cmd, &est.estimate, est.disturbance, r, actual, tau, dt);
+        }
+        cmd = self.cascade.with_thrust_gain(cmd, 1.0 + est.thrust_gain_error);
         let input = if enabled { cmd.input } else { Input::ZERO };
         (cmd, est.with_applied(input))
     }

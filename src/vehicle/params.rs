@@ -220,7 +220,10 @@ mod tests {
         assert_eq!(index_of("MPC_ACC_DOWN_MAX"), Some(43));
         assert_eq!(index_of("GF_ACTION"), Some(44));
         assert_eq!(index_of("CBF_MARGIN"), Some(49));
-        assert_eq!(count(), 50);
+        assert_eq!(index_of("EST_DELAY"), Some(50));
+        assert_eq!(index_of("MOT_TAU"), Some(51));
+        assert_eq!(index_of("EST_THR_L"), Some(52));
+        assert_eq!(count(), 53);
     }
 
     #[test]
