@@ -175,9 +175,29 @@ struct CommonArgs {
     unmodelled: bool,
 }
 
+/// What `experiment` runs: a scenario, or the Monte Carlo.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+enum ExperimentName {
+    /// (0,0) → (50,50) in 10 s.
+    P2p,
+    /// Circle of radius 10 m, three laps.
+    Circle,
+    /// Starts (0,0) and (5,5) on the same reference to (50,50).
+    Converge,
+    /// The p2p path and the circle with a fence across each.
+    Fence,
+    /// N flights to (0, 20) from random starts on random plants (mass,
+    /// inertia ±30 %, delay 0–20 ms, rotor lag 0–30 ms, wind ≤ 1 N, noise
+    /// on or off), on all cores.
+    Montecarlo,
+}
+
 #[derive(Args)]
 struct ExperimentArgs {
-    scenario: Scenario,
+    scenario: ExperimentName,
+    /// Monte Carlo: the number of flights.
+    #[arg(long, default_value_t = 10_000)]
+    n: usize,
     #[command(flatten)]
     common: CommonArgs,
     /// Output directory.
@@ -233,10 +253,17 @@ fn main() -> Result<()> {
     init_logging();
     let cli = Cli::parse();
     match cli.cmd {
+        Cmd::Experiment(a) if a.scenario == ExperimentName::Montecarlo => montecarlo(&a)?,
         Cmd::Experiment(a) => {
             let opts = a.common.options()?;
-            let bar = progress_bar(experiment::steps_for(a.scenario, &opts) as u64, a.json);
-            let outcome = experiment::run(a.scenario, &opts, |done, total| {
+            let scenario = match a.scenario {
+                ExperimentName::P2p => Scenario::P2p,
+                ExperimentName::Circle => Scenario::Circle,
+                ExperimentName::Converge => Scenario::Converge,
+                ExperimentName::Fence | ExperimentName::Montecarlo => Scenario::Fence,
+            };
+            let bar = progress_bar(experiment::steps_for(scenario, &opts) as u64, a.json);
+            let outcome = experiment::run(scenario, &opts, |done, total| {
                 bar.set_length(total as u64);
                 bar.set_position(done as u64);
             });
@@ -410,6 +437,47 @@ fn main() -> Result<()> {
                 }
                 println!("  spectrum (QR): [{}]", fmt(&e.spectrum));
             }
+        }
+    }
+    Ok(())
+}
+
+/// `experiment montecarlo`: fly, summarise, write flights.csv and the
+/// histograms, print the table (or JSON) and the wall time.
+fn montecarlo(a: &ExperimentArgs) -> Result<()> {
+    use planar_offboard::analysis::{montecarlo as mc, report};
+    let c = &a.common;
+    anyhow::ensure!(a.n > 0, "--n must be at least 1");
+    anyhow::ensure!(
+        c.mismatch.is_none() && c.delay == 0.0 && c.motor_tau == 0.0 && c.wind.is_none() && c.noise.is_none() && !c.paper,
+        "montecarlo draws the plant, wind and noise itself: drop --mismatch, --delay, --motor-tau, --wind, --noise, --paper"
+    );
+    anyhow::ensure!(c.solver == SolverKind::Exact, "montecarlo flies the exact solver");
+    let config = Config::load_or_default(c.config.as_deref()).context("loading the config")?;
+    let b = mc::CaseBox::default();
+    let bar = progress_bar(a.n as u64, a.json);
+    bar.set_style(
+        indicatif::ProgressStyle::with_template("{spinner} [{bar:40}] {pos}/{len} flights ({eta})")
+            .expect("static template")
+            .progress_chars("=> "),
+    );
+    let started = std::time::Instant::now();
+    let flights = mc::run(a.n, c.seed, &b, &config, &|| bar.inc(1));
+    let wall = started.elapsed().as_secs_f64();
+    bar.finish_and_clear();
+    let summary = mc::summarize(&flights, c.seed, &b, &config.model);
+    let files =
+        report::write_montecarlo(&flights, &a.out).map_err(|e| anyhow::anyhow!("writing results to {}: {e}", a.out.display()))?;
+    if a.json {
+        let mut v = serde_json::to_value(&summary)?;
+        v["wall_time_s"] = serde_json::json!(wall);
+        v["threads"] = serde_json::json!(rayon::current_num_threads());
+        println!("{v}");
+    } else {
+        print!("{}", report::montecarlo_table(&summary));
+        println!("wall time          {wall:.2} s on {} threads", rayon::current_num_threads());
+        for f in files {
+            println!("  wrote {}", f.display());
         }
     }
     Ok(())

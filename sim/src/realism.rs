@@ -79,6 +79,10 @@ impl Realism {
     }
 }
 
+/// The most sub-steps a step of [`Rotors::step`] takes (a lag much shorter
+/// than the step is then resolved to dt/4; its effect is small anyway).
+pub const MAX_SUBSTEPS: usize = 4;
+
 /// Rotors with a first-order lag: the thrust each gives, and the step of the
 /// rigid body under it. With τ = 0 this is the held input over the step,
 /// exactly as [`DormandPrince::step`] with [`Held`].
@@ -95,7 +99,7 @@ impl Rotors {
     }
 
     /// Advance the body `x` by `dt` with the rotors commanded to `cmd`:
-    /// sub-steps of at most τ/4, the rotor thrusts moving exactly
+    /// sub-steps of at most τ (and at most [`MAX_SUBSTEPS`]), the rotor thrusts moving exactly
     /// (exponentially) toward the command between them and held within each.
     /// The command is not clamped, as the ideal plant's is not: the limits
     /// are the controller's (its polygon, per rotor with `rotor_limits`), so
@@ -108,7 +112,7 @@ impl Rotors {
         }
         let target = params.unmix(cmd);
         let (t1, t2) = (target.u1, target.u2);
-        let n = ((dt / (0.25 * self.tau)).ceil() as usize).clamp(1, 64);
+        let n = ((dt / self.tau).ceil() as usize).clamp(1, MAX_SUBSTEPS);
         let h = dt / n as f64;
         let k = (-h / self.tau).exp();
         let mut x = *x;

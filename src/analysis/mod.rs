@@ -1,8 +1,10 @@
 //! The paper's experiments and their analysis: closed-loop simulation
 //! ([`sim`]), scenarios and metrics ([`experiment`]), Lyapunov exponents
-//! ([`lyapunov`]) and output files ([`report`]).
+//! ([`lyapunov`]), Monte Carlo over random starts and plants
+//! ([`montecarlo`]) and output files ([`report`]).
 
 pub mod experiment;
 pub mod lyapunov;
+pub mod montecarlo;
 pub mod report;
 pub mod sim;

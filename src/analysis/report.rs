@@ -387,3 +387,136 @@ pub fn write_all(outcome: &Outcome, dir: &Path) -> PlotResult<Vec<PathBuf>> {
     }
     Ok(files)
 }
+
+/// A histogram of `values` (finite ones) in `bins` equal bins, as a PNG.
+pub fn histogram_png(path: &Path, title: &str, x_label: &str, values: &[f64], bins: usize) -> PlotResult<()> {
+    ensure_font();
+    let v: Vec<f64> = values.iter().copied().filter(|x| x.is_finite()).collect();
+    let (lo, hi) = v.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &x| (a.min(x), b.max(x)));
+    let (lo, hi) = if v.is_empty() { (0.0, 1.0) } else if hi > lo { (lo, hi) } else { (lo - 0.5, lo + 0.5) };
+    let bins = bins.max(1);
+    let w = (hi - lo) / bins as f64;
+    let mut counts = vec![0usize; bins];
+    for x in &v {
+        counts[(((x - lo) / w) as usize).min(bins - 1)] += 1;
+    }
+    let top = counts.iter().copied().max().unwrap_or(1).max(1) as f64 * 1.05;
+    let root = BitMapBackend::new(path, (900, 500)).into_drawing_area();
+    root.fill(&WHITE)?;
+    let mut chart = ChartBuilder::on(&root)
+        .caption(title, ("sans-serif", 22))
+        .margin(15)
+        .x_label_area_size(45)
+        .y_label_area_size(70)
+        .build_cartesian_2d(lo..hi, 0.0..top)?;
+    chart.configure_mesh().x_desc(x_label).y_desc("flights").label_style(("sans-serif", 14)).draw()?;
+    chart.draw_series(counts.iter().enumerate().map(|(i, &c)| {
+        let x0 = lo + i as f64 * w;
+        Rectangle::new([(x0, 0.0), (x0 + w, c as f64)], BLUE_.filled())
+    }))?;
+    root.present()?;
+    Ok(())
+}
+
+/// The Monte Carlo's files in `dir`: flights.csv (one row per flight) and
+/// histograms of settle time (successes) and peak tilt (all flights).
+pub fn write_montecarlo(flights: &[super::montecarlo::Flight], dir: &Path) -> PlotResult<Vec<PathBuf>> {
+    std::fs::create_dir_all(dir)?;
+    let csv = dir.join("flights.csv");
+    let mut f = std::io::BufWriter::new(std::fs::File::create(&csv)?);
+    writeln!(
+        f,
+        "index,x0,y0,theta0,vx0,vy0,omega0,mass_factor,inertia_factor,delay,motor_tau,wind_x,wind_y,noise,failure,settle_time,peak_tilt,final_error,lowest,fallbacks"
+    )?;
+    for fl in flights {
+        let c = &fl.case;
+        let s = c.start;
+        let why = fl.failure.map_or("", |w| match w {
+            super::montecarlo::Failure::Ground => "ground",
+            super::montecarlo::Failure::InputLimit => "input-limit",
+            super::montecarlo::Failure::NotSettled => "not-settled",
+        });
+        writeln!(
+            f,
+            "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
+            c.index,
+            s[0],
+            s[1],
+            s[2],
+            s[3],
+            s[4],
+            s[5],
+            c.mass_factor,
+            c.inertia_factor,
+            c.delay,
+            c.motor_tau,
+            c.wind[0],
+            c.wind[1],
+            c.noise as u8,
+            why,
+            fl.settle_time,
+            fl.peak_tilt,
+            fl.final_error,
+            fl.lowest,
+            fl.fallbacks
+        )?;
+    }
+    f.flush()?;
+    let settle = dir.join("settle_time.png");
+    let ok: Vec<f64> = flights.iter().filter(|f| f.failure.is_none()).map(|f| f.settle_time).collect();
+    histogram_png(&settle, "Settle time (within 0.1 m for good), successful flights", "s", &ok, 40)?;
+    let tilt = dir.join("peak_tilt.png");
+    let tilts: Vec<f64> = flights.iter().map(|f| f.peak_tilt.to_degrees()).collect();
+    histogram_png(&tilt, "Peak tilt, all flights", "degrees", &tilts, 40)?;
+    Ok(vec![csv, settle, tilt])
+}
+
+/// The Monte Carlo summary as a table a person reads.
+pub fn montecarlo_table(s: &super::montecarlo::Summary) -> String {
+    let mut out = String::new();
+    let p = |v: [f64; 4], scale: f64| format!("{:.2} / {:.2} / {:.2} / {:.2}", v[0] * scale, v[1] * scale, v[2] * scale, v[3] * scale);
+    out += &format!(
+        "flights            {}  (seed {})\nsuccess            {} ({:.2} %; {:.2} % of the {} that could succeed)\nfailed: ground     {} ({} no vehicle could avoid)\nfailed: inputs     {}\nfailed: not there  {}\n",
+        s.n,
+        s.seed,
+        s.successes,
+        100.0 * s.success_rate,
+        100.0 * s.success_rate_possible,
+        s.n - s.failures_ground_unavoidable,
+        s.failures_ground,
+        s.failures_ground_unavoidable,
+        s.failures_input_limit,
+        s.failures_not_settled
+    );
+    out += &format!("settle time (s)    p50 / p90 / p99 / max  {}\n", p(s.settle_time_percentiles_s, 1.0));
+    out += &format!("peak tilt (deg)    p50 / p90 / p99 / max  {}\n", p(s.peak_tilt_percentiles_rad, 180.0 / std::f64::consts::PI));
+    out += &format!("QP fallbacks       {}\n", s.fallbacks);
+    if !s.worst.is_empty() {
+        out += "worst failures (index: why; start x y θ vx vy ω; mass, inertia, delay, lag, wind, noise; final error, lowest)\n";
+        for f in s.worst.iter().take(10) {
+            let c = &f.case;
+            let st = c.start;
+            out += &format!(
+                "  {}: {:?}; ({:.1} {:.1} {:.2} {:.1} {:.1} {:.1}); m×{:.2} J×{:.2} {:.0} ms {:.0} ms ({:.2},{:.2}) N {}; {:.3} m, {:.2} m\n",
+                c.index,
+                f.failure.unwrap_or(super::montecarlo::Failure::NotSettled),
+                st[0],
+                st[1],
+                st[2],
+                st[3],
+                st[4],
+                st[5],
+                c.mass_factor,
+                c.inertia_factor,
+                c.delay * 1e3,
+                c.motor_tau * 1e3,
+                c.wind[0],
+                c.wind[1],
+                if c.noise { "noise" } else { "clean" },
+                f.final_error,
+                f.lowest
+            );
+        }
+    }
+    out
+}

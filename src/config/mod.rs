@@ -161,7 +161,7 @@ impl Default for FilterConfig {
             rate_gain: 0.02,
             observer_gain: 2.0,
             disturbance_max: 5.0,
-            thrust_gain_rate: 0.0,
+            thrust_gain_rate: 3.0,
             delay: 0.0,
         }
     }

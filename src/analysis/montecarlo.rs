@@ -1,0 +1,357 @@
+//! Monte Carlo of the closed loop (issue 12): many flights to one target
+//! from random starts, each on a random plant (mass and inertia off the
+//! model, measurement delay, rotor lag, wind, noise on or off), judged by
+//! what a user asks of a controller: there and settled in time, never
+//! through the ground, inputs always within their limits.
+//!
+//! Pure: a case is a function of (seed, index), a flight a function of its
+//! case and the config; [`run`] flies them on all cores (rayon) and the
+//! result does not depend on how many.
+
+use super::sim::{ClosedLoop, Disturbances};
+use crate::config::Config;
+use crate::control::barrier::SafeBox;
+use crate::control::SolverKind;
+use crate::reference::{RefPoint, Reference};
+use nalgebra::Vector2;
+use planar_sim::disturbance::{Noise, NoiseStd, Wind};
+use planar_sim::realism::Realism;
+use planar_sim::{PlanarParams, State};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use rayon::prelude::*;
+use serde::Serialize;
+
+/// The target every flight goes to (m): 20 m up, so that starts ±20 m
+/// around it are on or above the ground.
+pub const TARGET: Vector2<f64> = Vector2::new(0.0, 20.0);
+/// How long each flight lasts, and by when it must have settled (s).
+pub const DURATION: f64 = 15.0;
+/// "There": within this distance of the target (m).
+pub const RADIUS: f64 = 0.1;
+
+/// The box the cases are drawn from (uniformly, each independently).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct CaseBox {
+    /// Start position within ± this of the target, cut at the ground (m).
+    pub position: f64,
+    /// Start velocity components within ± this (m/s).
+    pub velocity: f64,
+    /// Start pitch within ± this (rad).
+    pub theta: f64,
+    /// Start pitch rate within ± this (rad/s).
+    pub omega: f64,
+    /// Mass and inertia factors within 1 ± this.
+    pub mismatch: f64,
+    /// Measurement delay up to this (s; told to the controller).
+    pub delay_max: f64,
+    /// Rotor lag up to this (s; told to the controller).
+    pub motor_tau_max: f64,
+    /// Wind force up to this, any direction (N).
+    pub wind_max: f64,
+}
+
+impl Default for CaseBox {
+    fn default() -> Self {
+        Self {
+            position: 20.0,
+            velocity: 5.0,
+            theta: 60f64.to_radians(),
+            omega: 3.0,
+            mismatch: 0.3,
+            delay_max: 0.02,
+            motor_tau_max: 0.03,
+            wind_max: 1.0,
+        }
+    }
+}
+
+/// One flight's start and plant.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct Case {
+    pub index: usize,
+    /// [x, y, θ, ẋ, ẏ, θ̇]
+    pub start: [f64; 6],
+    pub mass_factor: f64,
+    pub inertia_factor: f64,
+    pub delay: f64,
+    pub motor_tau: f64,
+    pub wind: [f64; 2],
+    pub noise: bool,
+}
+
+impl Case {
+    /// Case `index` of the set drawn with `seed` (the same on any machine).
+    pub fn draw(seed: u64, index: usize, b: &CaseBox) -> Self {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        rng.set_stream(index as u64);
+        let mut u = |h: f64| if h > 0.0 { rng.gen_range(-h..=h) } else { 0.0 };
+        let x = TARGET.x + u(b.position);
+        let y = (TARGET.y + u(b.position)).max(0.0);
+        let start = [x, y, u(b.theta), u(b.velocity), u(b.velocity), u(b.omega)];
+        let mass_factor = 1.0 + u(b.mismatch);
+        let inertia_factor = 1.0 + u(b.mismatch);
+        let delay = 0.5 * (b.delay_max + u(b.delay_max));
+        let motor_tau = 0.5 * (b.motor_tau_max + u(b.motor_tau_max));
+        let (w, dir) = (0.5 * (b.wind_max + u(b.wind_max)), u(std::f64::consts::PI));
+        let noise = u(1.0) > 0.0;
+        Self {
+            index,
+            start,
+            mass_factor,
+            inertia_factor,
+            delay,
+            motor_tau,
+            wind: [w * dir.cos(), w * dir.sin()],
+            noise,
+        }
+    }
+
+    /// No vehicle with this plant could keep off the ground from this
+    /// start. Its best case: the rotors spin up from rest (first-order, its
+    /// lag) to the full thrust F_MAX, and the body levels as fast as the
+    /// full torque M_MAX turns it (θ within the reach of θ₀ + ω₀t ± ½αt²,
+    /// α = M_MAX/J), so the upward acceleration is at most
+    /// F(t)·cos(least |θ| reachable)/m − g. If even that meets the ground, no
+    /// controller could avoid it: a bound from the physics alone, so such a
+    /// case is not the controller's failure; the draw keeps it and the
+    /// summary says so.
+    pub fn ground_unavoidable(&self, model: &PlanarParams) -> bool {
+        let (mut y, mut v) = (self.start[1], self.start[4]);
+        let m = model.mass * self.mass_factor;
+        let alpha = model.torque_max / (model.inertia * self.inertia_factor);
+        let (th0, w0) = (self.start[2], self.start[5]);
+        let h = 1e-4;
+        let mut t = 0.0;
+        while v < 0.0 {
+            let thrust = if self.motor_tau > 0.0 { model.thrust_max * (1.0 - (-t / self.motor_tau).exp()) } else { model.thrust_max };
+            let (lo, hi) = (th0 + w0 * t - 0.5 * alpha * t * t, th0 + w0 * t + 0.5 * alpha * t * t);
+            let least = if lo <= 0.0 && hi >= 0.0 { 0.0 } else { lo.abs().min(hi.abs()) };
+            let a = thrust * least.min(std::f64::consts::FRAC_PI_2).cos() / m - model.gravity;
+            y += v * h + 0.5 * a * h * h;
+            v += a * h;
+            t += h;
+            if y < 0.0 {
+                return true;
+            }
+        }
+        false
+    }
+
+    pub fn realism(&self) -> Realism {
+        Realism {
+            mass_factor: self.mass_factor,
+            inertia_factor: self.inertia_factor,
+            delay: self.delay,
+            motor_tau: self.motor_tau,
+        }
+    }
+}
+
+/// Why a flight failed (the first reason found, in this order).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Failure {
+    /// Below the ground (y < 0) at some step.
+    Ground,
+    /// An input outside the actuator limits (never expected: the QPs' rows).
+    InputLimit,
+    /// Not within the radius of the target at the end, or it left it again.
+    NotSettled,
+}
+
+/// How one flight went.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct Flight {
+    pub case: Case,
+    pub failure: Option<Failure>,
+    /// From this time on within [`RADIUS`] of the target (s; NaN: never).
+    pub settle_time: f64,
+    pub peak_tilt: f64,
+    pub final_error: f64,
+    pub lowest: f64,
+    pub fallbacks: usize,
+}
+
+/// Fly one case with `config` (the controller told the delay and the lag,
+/// never the mass and inertia).
+pub fn fly(case: &Case, config: &Config, seed: u64) -> Flight {
+    let mut cfg = *config;
+    cfg.estimator.delay = case.delay;
+    cfg.controller.motor_tau = case.motor_tau;
+    let dt = 0.01;
+    let mut cl = ClosedLoop {
+        disturbances: Disturbances { wind: Wind { force: case.wind, ..Default::default() } },
+        ..ClosedLoop::new(&cfg, SolverKind::Exact, Reference::Step(TARGET))
+    }
+    .with_realism(&case.realism());
+    // The ground is a fence face the controller knows (as a vehicle's
+    // floor, GF_FLOOR): its barrier brakes a fall as hard as the thrust allows.
+    cl.controller.cascade.set_fence(Some(SafeBox { x: (f64::NEG_INFINITY, f64::INFINITY), y: (0.0, f64::INFINITY) }));
+    let std = if case.noise { NoiseStd::REFERENCE } else { NoiseStd::default() };
+    let mut noise = Noise::new(std, seed ^ (case.index as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15));
+    let params = cl.params;
+    let steps = (DURATION / dt).round() as usize;
+    let mut x = State::from_row_slice(&case.start);
+    let mut cs = Default::default();
+    let (mut settle, mut peak, mut lowest, mut fallbacks) = (f64::NAN, 0.0f64, f64::INFINITY, 0);
+    let mut input_fault = false;
+    let r = RefPoint::still(TARGET);
+    for k in 0..=steps {
+        let t = k as f64 * dt;
+        let err = (Vector2::new(x[0], x[1]) - r.p).norm();
+        if err < RADIUS {
+            if settle.is_nan() {
+                settle = t;
+            }
+        } else {
+            settle = f64::NAN;
+        }
+        peak = peak.max(x[2].abs());
+        lowest = lowest.min(x[1]);
+        if k == steps || !x.iter().all(|v| v.is_finite()) {
+            break;
+        }
+        let y = noise.measure(&x);
+        let (xn, next, cmd) = cl.step(t, &x, &y, &cs);
+        let u = next.applied;
+        input_fault |= !(u.thrust >= 0.0
+            && u.thrust <= params.thrust_max + 1e-9
+            && u.torque.abs() <= params.torque_max + 1e-9);
+        fallbacks += cmd.faults.any() as usize;
+        x = xn;
+        cs = next;
+    }
+    let final_error = (Vector2::new(x[0], x[1]) - r.p).norm();
+    let failure = if lowest < 0.0 {
+        Some(Failure::Ground)
+    } else if input_fault {
+        Some(Failure::InputLimit)
+    } else if settle.is_nan() || !(final_error < RADIUS) {
+        Some(Failure::NotSettled)
+    } else {
+        None
+    };
+    Flight { case: *case, failure, settle_time: settle, peak_tilt: peak, final_error, lowest, fallbacks }
+}
+
+/// Fly cases `0..n` of `seed` on all cores; `progress` is called after each
+/// flight (from any thread).
+pub fn run(n: usize, seed: u64, b: &CaseBox, config: &Config, progress: &(dyn Fn() + Sync)) -> Vec<Flight> {
+    (0..n)
+        .into_par_iter()
+        .map(|i| {
+            let f = fly(&Case::draw(seed, i, b), config, seed);
+            progress();
+            f
+        })
+        .collect()
+}
+
+/// The numbers a person reads off a Monte Carlo.
+#[derive(Debug, Clone, Serialize)]
+pub struct Summary {
+    pub n: usize,
+    pub seed: u64,
+    pub case_box: CaseBox,
+    pub successes: usize,
+    pub success_rate: f64,
+    pub failures_ground: usize,
+    /// Of the ground failures, those no vehicle could have avoided
+    /// ([`Case::ground_unavoidable`]).
+    pub failures_ground_unavoidable: usize,
+    /// Successes among the flights that could succeed at all.
+    pub success_rate_possible: f64,
+    pub failures_input_limit: usize,
+    pub failures_not_settled: usize,
+    /// Settle time percentiles over the successes: 50, 90, 99, 100 (s).
+    pub settle_time_percentiles_s: [f64; 4],
+    /// Peak tilt percentiles over all flights: 50, 90, 99, 100 (rad).
+    pub peak_tilt_percentiles_rad: [f64; 4],
+    pub fallbacks: usize,
+    /// The failed flights (up to 20), worst first (largest final error).
+    pub worst: Vec<Flight>,
+}
+
+fn percentiles(mut v: Vec<f64>) -> [f64; 4] {
+    if v.is_empty() {
+        return [f64::NAN; 4];
+    }
+    v.sort_by(f64::total_cmp);
+    let at = |p: f64| v[((p * (v.len() - 1) as f64).round() as usize).min(v.len() - 1)];
+    [at(0.5), at(0.9), at(0.99), at(1.0)]
+}
+
+pub fn summarize(flights: &[Flight], seed: u64, b: &CaseBox, model: &PlanarParams) -> Summary {
+    let ok: Vec<&Flight> = flights.iter().filter(|f| f.failure.is_none()).collect();
+    let count = |w: Failure| flights.iter().filter(|f| f.failure == Some(w)).count();
+    let mut worst: Vec<Flight> = flights.iter().filter(|f| f.failure.is_some()).copied().collect();
+    worst.sort_by(|a, b| b.final_error.total_cmp(&a.final_error));
+    worst.truncate(20);
+    let unavoidable = flights.iter().filter(|f| f.failure == Some(Failure::Ground) && f.case.ground_unavoidable(model)).count();
+    let possible = flights.len() - unavoidable;
+    Summary {
+        n: flights.len(),
+        seed,
+        case_box: *b,
+        successes: ok.len(),
+        success_rate: if flights.is_empty() { f64::NAN } else { ok.len() as f64 / flights.len() as f64 },
+        failures_ground: count(Failure::Ground),
+        failures_ground_unavoidable: unavoidable,
+        success_rate_possible: if possible == 0 { f64::NAN } else { ok.len() as f64 / possible as f64 },
+        failures_input_limit: count(Failure::InputLimit),
+        failures_not_settled: count(Failure::NotSettled),
+        settle_time_percentiles_s: percentiles(ok.iter().map(|f| f.settle_time).collect()),
+        peak_tilt_percentiles_rad: percentiles(flights.iter().map(|f| f.peak_tilt).collect()),
+        fallbacks: flights.iter().map(|f| f.fallbacks).sum(),
+        worst,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn cases_are_reproducible_and_inside_the_box() {
+        let b = CaseBox::default();
+        assert_eq!(Case::draw(7, 3, &b), Case::draw(7, 3, &b));
+        assert_ne!(Case::draw(7, 3, &b), Case::draw(7, 4, &b));
+        for i in 0..500 {
+            let c = Case::draw(1, i, &b);
+            assert!((c.start[0] - TARGET.x).abs() <= 20.0 && c.start[1] >= 0.0 && c.start[1] <= TARGET.y + 20.0);
+            assert!(c.start[2].abs() <= b.theta && c.start[5].abs() <= 3.0);
+            assert!((0.7..=1.3).contains(&c.mass_factor) && (0.7..=1.3).contains(&c.inertia_factor));
+            assert!((0.0..=0.02).contains(&c.delay) && (0.0..=0.03).contains(&c.motor_tau));
+            assert!(c.wind[0].hypot(c.wind[1]) <= 1.0 + 1e-12);
+        }
+    }
+
+    #[test]
+    fn a_start_at_the_target_on_the_ideal_plant_succeeds_at_once() {
+        let case = Case {
+            index: 0,
+            start: [TARGET.x, TARGET.y, 0.0, 0.0, 0.0, 0.0],
+            mass_factor: 1.0,
+            inertia_factor: 1.0,
+            delay: 0.0,
+            motor_tau: 0.0,
+            wind: [0.0, 0.0],
+            noise: false,
+        };
+        let f = fly(&case, &Config::default(), 1);
+        assert_eq!(f.failure, None, "{f:?}");
+        assert_eq!(f.settle_time, 0.0);
+        // and a start below the ground's reach fails for the ground, which
+        // no vehicle could have avoided
+        let falling = Case { start: [0.0, 0.05, 0.0, 0.0, -5.0, 0.0], ..case };
+        assert_eq!(fly(&falling, &Config::default(), 1).failure, Some(Failure::Ground));
+        let model = PlanarParams::default();
+        assert!(falling.ground_unavoidable(&model));
+        // 5 m/s down needs 5²/(2·(40 − 9.81)) = 0.41 m at full thrust from rest
+        assert!(!Case { start: [0.0, 0.45, 0.0, 0.0, -5.0, 0.0], ..case }.ground_unavoidable(&model));
+        assert!(Case { start: [0.0, 0.40, 0.0, 0.0, -5.0, 0.0], ..case }.ground_unavoidable(&model));
+        // a lag leaves less
+        assert!(Case { start: [0.0, 0.45, 0.0, 0.0, -5.0, 0.0], motor_tau: 0.03, ..case }.ground_unavoidable(&model));
+    }
+}
