@@ -7,7 +7,8 @@ realism knob alone and all together, next to the ideal plant.
 Each row runs `planar-offboard experiment SCENARIO ... --json` twice: with
 the controller told the delay and the rotor lag (EST_DELAY, MOT_TAU; the
 default of `experiment`) and with `--unmodelled`. Mass and inertia errors
-are never told; the `EST_THR_L=3` rows learn the thrust effectiveness.
+are never told: the default learns the thrust effectiveness (EST_THR_L = 3),
+the rows say what adapting nothing or the torque too (EST_TRQ_L = 3) gives.
 Prints a Markdown table.
 """
 import argparse
@@ -54,8 +55,11 @@ def main():
     ap.add_argument("--bin", default=os.path.join(ROOT, "target", "release", "planar-offboard"))
     a = ap.parse_args()
     with tempfile.NamedTemporaryFile("w", suffix=".toml", delete=False) as f:
-        f.write("[estimator]\nthrust_gain_rate = 3.0\n")
-        adapt = f.name
+        f.write("[estimator]\nthrust_gain_rate = 0.0\n")
+        plain = f.name
+    with tempfile.NamedTemporaryFile("w", suffix=".toml", delete=False) as f:
+        f.write("[estimator]\ntorque_gain_rate = 3.0\n")
+        torque = f.name
     print("| plant | controller | circle RMS after lap 1 (mm) | circle torque std / p-p, last lap (N·m) "
           "| p2p error at 10 s (mm) | p2p within 0.1 m of its path from (s) | fallbacks |")
     print("|---|---|---|---|---|---|---|")
@@ -65,7 +69,9 @@ def main():
         if told_differs:
             variants.append(("untold (`--unmodelled`)", args + ["--unmodelled"], None))
         if "--mismatch" in args and "mass" in " ".join(args):
-            variants.append(("EST_THR_L = 3", args, adapt))
+            variants.append(("no mass adaptation (EST_THR_L = 0)", args, plain))
+        if "--mismatch" in args and "inertia" in " ".join(args):
+            variants.append(("torque adaptation (EST_TRQ_L = 3)", args, torque))
         for label, v, cfg in variants:
             c = run(a.bin, "circle", v, cfg)
             p = run(a.bin, "p2p", v, cfg)
@@ -74,7 +80,8 @@ def main():
             print(f"| {name} | {label} | {mm(c['rms_tracking_error_m'])} | "
                   f"{c['torque_std_last_lap_nm']:.3f} / {c['torque_pp_last_lap_nm']:.2f} | "
                   f"{mm(p['final_position_error_m'])} | {settle} | {c['qp_fallbacks'] + p['qp_fallbacks']} |")
-    os.unlink(adapt)
+    os.unlink(plain)
+    os.unlink(torque)
 
 
 if __name__ == "__main__":

@@ -466,8 +466,8 @@ fn montecarlo(a: &ExperimentArgs) -> Result<()> {
     let wall = started.elapsed().as_secs_f64();
     bar.finish_and_clear();
     let summary = mc::summarize(&flights, c.seed, &b, &config.model);
-    let files =
-        report::write_montecarlo(&flights, &a.out).map_err(|e| anyhow::anyhow!("writing results to {}: {e}", a.out.display()))?;
+    let files = report::write_montecarlo(&flights, &a.out)
+        .map_err(|e| anyhow::anyhow!("writing results to {}: {e}", a.out.display()))?;
     if a.json {
         let mut v = serde_json::to_value(&summary)?;
         v["wall_time_s"] = serde_json::json!(wall);

@@ -84,30 +84,25 @@ fn told_delay_and_lag_keep_the_circle_under_a_centimetre() {
     assert!(m.final_position_error_m < 0.01 && m.settle_time_0p1m_s < 10.0, "p2p: {m:?}");
 }
 
-/// Options with the thrust effectiveness adapted (EST_THR_L = 3/s; off by
-/// default, see docs/ARCHITECTURE.md).
+/// The thrust (EST_THR_L = 3/s, the default) and the torque effectiveness
+/// (EST_TRQ_L = 3/s; off by default: it needs MOT_TAU and EST_DELAY right,
+/// docs/ARCHITECTURE.md) adapted.
 fn adapting(realism: Realism) -> Options {
     let mut config = planar_offboard::config::Config::default();
-    config.estimator.thrust_gain_rate = 3.0;
+    config.estimator.torque_gain_rate = 3.0;
     Options { config, realism, ..Default::default() }
 }
 
-/// Mass and inertia ±30 % (never told): with the thrust effectiveness
-/// adapted, both scenarios converge at every corner, the circle to about
-/// 1 mm RMS (the observer alone leaves 5 cm), p2p within 0.1 m by 2.5 s;
-/// with 20 ms of delay and 30 ms of lag too, at the corners where the plant
-/// is not also 30 % lighter in pitch (that corner with lag is open: the
-/// attitude loop's gain is then 1.4 times the design's).
+/// Mass and inertia ±30 % (never told): with the thrust and torque
+/// effectiveness adapted, both scenarios converge at every corner, with and
+/// without 20 ms of delay and 30 ms of lag: the circle to under 1 cm RMS
+/// (about 1 mm without lag; the force observer alone leaves 5 cm), p2p
+/// within 0.1 m of its path by 2.7 s (6.7 s at the hardest corner, heavier
+/// and lighter in pitch with the lag).
 #[test]
 fn mass_and_inertia_off_by_30_percent_converge() {
-    let cases = [
-        ("mass=1.3,inertia=1.3", false),
-        ("mass=1.3,inertia=0.7", false),
-        ("mass=0.7,inertia=1.3", false),
-        ("mass=0.7,inertia=0.7", false),
-        ("mass=1.3,inertia=1.3", true),
-        ("mass=0.7,inertia=1.3", true),
-    ];
+    let corners = ["mass=1.3,inertia=1.3", "mass=1.3,inertia=0.7", "mass=0.7,inertia=1.3", "mass=0.7,inertia=0.7"];
+    let cases = corners.iter().flat_map(|c| [(*c, false), (*c, true)]);
     for (spec, lag) in cases {
         let mut r = Realism::default().with_mismatch(spec).unwrap();
         if lag {
@@ -122,11 +117,15 @@ fn mass_and_inertia_off_by_30_percent_converge() {
             p2p.settle_time_0p1m_s,
             rms(&circle) * 1e3,
         );
-        assert!(p2p.final_position_error_m < 0.05 && p2p.settle_time_0p1m_s < 5.0, "{spec} p2p: {p2p:?}");
-        assert!(rms(&circle) < 0.002 && circle.final_position_error_m < 0.01, "{spec} circle: {circle:?}");
+        assert!(p2p.final_position_error_m < 0.05 && p2p.settle_time_0p1m_s < 8.0, "{spec} p2p: {p2p:?}");
+        let bound = if lag { 0.01 } else { 0.002 };
+        assert!(rms(&circle) < bound && circle.final_position_error_m < 0.01, "{spec} circle: {circle:?}");
     }
     // Without the adaptation the same mass error costs the circle 5 cm.
-    let plain = metrics(Scenario::Circle, Realism::default().with_mismatch("mass=1.3").unwrap());
+    let mut config = planar_offboard::config::Config::default();
+    config.estimator.thrust_gain_rate = 0.0;
+    let r = Realism::default().with_mismatch("mass=1.3").unwrap();
+    let plain = run(Scenario::Circle, &Options { config, realism: r, ..Default::default() }, |_, _| {}).metrics;
     assert!(rms(&plain) > 0.03, "{plain:?}");
 }
 

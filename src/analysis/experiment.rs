@@ -200,9 +200,15 @@ pub fn steps_for(scenario: Scenario, opts: &Options) -> usize {
     (dur / opts.dt).round() as usize
 }
 
-/// The closed loop and start state of a scenario (for Lyapunov analysis).
+/// The closed loop and start state of a scenario (for Lyapunov analysis):
+/// the model's loop, so without the effectiveness adaptation (on the model
+/// it learns nothing, and its states would add modes that are neutral at
+/// hover, where a thrust and a vertical force error cannot be told apart).
 pub fn setup(scenario: Scenario, opts: &Options) -> (ClosedLoop, State, usize) {
-    (closed_loop(scenario, opts), State::zeros(), steps_for(scenario, opts))
+    let mut opts = opts.clone();
+    opts.config.estimator.thrust_gain_rate = 0.0;
+    opts.config.estimator.torque_gain_rate = 0.0;
+    (closed_loop(scenario, &opts), State::zeros(), steps_for(scenario, &opts))
 }
 
 /// Run a scenario; `progress(done, total)` is called as it goes.

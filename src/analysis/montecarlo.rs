@@ -124,7 +124,11 @@ impl Case {
         let h = 1e-4;
         let mut t = 0.0;
         while v < 0.0 {
-            let thrust = if self.motor_tau > 0.0 { model.thrust_max * (1.0 - (-t / self.motor_tau).exp()) } else { model.thrust_max };
+            let thrust = if self.motor_tau > 0.0 {
+                model.thrust_max * (1.0 - (-t / self.motor_tau).exp())
+            } else {
+                model.thrust_max
+            };
             let (lo, hi) = (th0 + w0 * t - 0.5 * alpha * t * t, th0 + w0 * t + 0.5 * alpha * t * t);
             let least = if lo <= 0.0 && hi >= 0.0 { 0.0 } else { lo.abs().min(hi.abs()) };
             let a = thrust * least.min(std::f64::consts::FRAC_PI_2).cos() / m - model.gravity;
@@ -215,9 +219,8 @@ pub fn fly(case: &Case, config: &Config, seed: u64) -> Flight {
         let y = noise.measure(&x);
         let (xn, next, cmd) = cl.step(t, &x, &y, &cs);
         let u = next.applied;
-        input_fault |= !(u.thrust >= 0.0
-            && u.thrust <= params.thrust_max + 1e-9
-            && u.torque.abs() <= params.torque_max + 1e-9);
+        input_fault |=
+            !(u.thrust >= 0.0 && u.thrust <= params.thrust_max + 1e-9 && u.torque.abs() <= params.torque_max + 1e-9);
         fallbacks += cmd.faults.any() as usize;
         x = xn;
         cs = next;
@@ -288,7 +291,8 @@ pub fn summarize(flights: &[Flight], seed: u64, b: &CaseBox, model: &PlanarParam
     let mut worst: Vec<Flight> = flights.iter().filter(|f| f.failure.is_some()).copied().collect();
     worst.sort_by(|a, b| b.final_error.total_cmp(&a.final_error));
     worst.truncate(20);
-    let unavoidable = flights.iter().filter(|f| f.failure == Some(Failure::Ground) && f.case.ground_unavoidable(model)).count();
+    let unavoidable =
+        flights.iter().filter(|f| f.failure == Some(Failure::Ground) && f.case.ground_unavoidable(model)).count();
     let possible = flights.len() - unavoidable;
     Summary {
         n: flights.len(),

@@ -393,7 +393,13 @@ pub fn histogram_png(path: &Path, title: &str, x_label: &str, values: &[f64], bi
     ensure_font();
     let v: Vec<f64> = values.iter().copied().filter(|x| x.is_finite()).collect();
     let (lo, hi) = v.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &x| (a.min(x), b.max(x)));
-    let (lo, hi) = if v.is_empty() { (0.0, 1.0) } else if hi > lo { (lo, hi) } else { (lo - 0.5, lo + 0.5) };
+    let (lo, hi) = if v.is_empty() {
+        (0.0, 1.0)
+    } else if hi > lo {
+        (lo, hi)
+    } else {
+        (lo - 0.5, lo + 0.5)
+    };
     let bins = bins.max(1);
     let w = (hi - lo) / bins as f64;
     let mut counts = vec![0usize; bins];
@@ -474,7 +480,9 @@ pub fn write_montecarlo(flights: &[super::montecarlo::Flight], dir: &Path) -> Pl
 /// The Monte Carlo summary as a table a person reads.
 pub fn montecarlo_table(s: &super::montecarlo::Summary) -> String {
     let mut out = String::new();
-    let p = |v: [f64; 4], scale: f64| format!("{:.2} / {:.2} / {:.2} / {:.2}", v[0] * scale, v[1] * scale, v[2] * scale, v[3] * scale);
+    let p = |v: [f64; 4], scale: f64| {
+        format!("{:.2} / {:.2} / {:.2} / {:.2}", v[0] * scale, v[1] * scale, v[2] * scale, v[3] * scale)
+    };
     out += &format!(
         "flights            {}  (seed {})\nsuccess            {} ({:.2} %; {:.2} % of the {} that could succeed)\nfailed: ground     {} ({} no vehicle could avoid)\nfailed: inputs     {}\nfailed: not there  {}\n",
         s.n,
@@ -489,7 +497,10 @@ pub fn montecarlo_table(s: &super::montecarlo::Summary) -> String {
         s.failures_not_settled
     );
     out += &format!("settle time (s)    p50 / p90 / p99 / max  {}\n", p(s.settle_time_percentiles_s, 1.0));
-    out += &format!("peak tilt (deg)    p50 / p90 / p99 / max  {}\n", p(s.peak_tilt_percentiles_rad, 180.0 / std::f64::consts::PI));
+    out += &format!(
+        "peak tilt (deg)    p50 / p90 / p99 / max  {}\n",
+        p(s.peak_tilt_percentiles_rad, 180.0 / std::f64::consts::PI)
+    );
     out += &format!("QP fallbacks       {}\n", s.fallbacks);
     if !s.worst.is_empty() {
         out += "worst failures (index: why; start x y θ vx vy ω; mass, inertia, delay, lag, wind, noise; final error, lowest)\n";

@@ -146,6 +146,9 @@ pub struct FilterConfig {
     /// mass) is learned from the velocity error along the thrust; 0: not
     /// adapted (the force observer takes all of it).
     pub thrust_gain_rate: f64,
+    /// The same for the torque effectiveness (model inertia / plant
+    /// inertia), from the pitch-rate error; 0: not adapted.
+    pub torque_gain_rate: f64,
     /// How late the measured state arrives (s), 0 … 0.3: the estimator
     /// predicts over it with the inputs sent since; 0: on time.
     pub delay: f64,
@@ -162,6 +165,7 @@ impl Default for FilterConfig {
             observer_gain: 2.0,
             disturbance_max: 5.0,
             thrust_gain_rate: 3.0,
+            torque_gain_rate: 0.0,
             delay: 0.0,
         }
     }

@@ -602,6 +602,15 @@ pub static SETTINGS: &[Setting] = &[
         "",
         |c| c.estimator.thrust_gain_rate
     ),
+    row!(
+        "estimator.torque_gain_rate",
+        Some("EST_TRQ_L"),
+        "1/s",
+        closed(0.0, 50.0),
+        "the same for the torque effectiveness (model inertia / plant inertia), from the pitch-rate error against the torque the rotors gave; 0: not adapted",
+        "",
+        |c| c.estimator.torque_gain_rate
+    ),
     // TOML only from here on.
     row!("model.mass", None, "kg", POSITIVE, "m", "", |c| c.model.mass),
     row!("model.inertia", None, "kg·m²", POSITIVE, "J, pitch inertia", "", |c| c.model.inertia),

@@ -442,14 +442,16 @@ impl Cascade {
         Command { input, rotors: self.params.unmix(input), ..cmd }
     }
 
-    /// `cmd` for a plant whose thrust is `gain` times the model's (the
-    /// estimator's thrust effectiveness): the thrust divided by it, kept in
+    /// `cmd` for a plant whose thrust and torque are `gain` and
+    /// `torque_gain` times the model's (the estimator's effectiveness
+    /// estimates): each divided by its gain, kept in
     /// the actuator polygon along the segment from the model's.
-    pub fn with_thrust_gain(&self, cmd: Command, gain: f64) -> Command {
-        if !(gain.is_finite() && gain > 0.0) || gain == 1.0 {
+    pub fn with_gains(&self, cmd: Command, gain: f64, torque_gain: f64) -> Command {
+        let ok = |g: f64| g.is_finite() && g > 0.0;
+        if !(ok(gain) && ok(torque_gain)) || (gain == 1.0 && torque_gain == 1.0) {
             return cmd;
         }
-        let want = Input::new(cmd.input.thrust / gain, cmd.input.torque);
+        let want = Input::new(cmd.input.thrust / gain, cmd.input.torque / torque_gain);
         let input = self.toward(cmd.input, want);
         Command { input, rotors: self.params.unmix(input), ..cmd }
     }

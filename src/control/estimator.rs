@@ -51,6 +51,10 @@ pub const MAX_DELAY_STEPS: usize = 32;
 /// 2.5 times the model's mass).
 pub const THRUST_GAIN_ERROR_MAX: f64 = 0.6;
 
+/// Torques below this fraction of the torque limit teach the torque
+/// effectiveness little (its update is normalised by M² + (this·M_max)²).
+pub const TORQUE_GAIN_NORM: f64 = 0.05;
+
 /// Filter memory: the estimate and the input applied since it was made.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct FilterState {
@@ -63,6 +67,9 @@ pub struct FilterState {
     /// the thrust is (1 + this) times the model's (model mass / plant mass,
     /// or a rotor efficiency error); 0 without adaptation.
     pub thrust_gain_error: f64,
+    /// The same for the torque: the plant's pitch acceleration is (1 + this)
+    /// times the model's (model inertia / plant inertia); 0 without adaptation.
+    pub torque_gain_error: f64,
     pub started: bool,
     /// The thrust each rotor gives now (the command's, without lag).
     pub rotors: RotorThrusts,
@@ -165,6 +172,7 @@ pub fn estimate(
             applied: mem.applied,
             disturbance: Vector2::zeros(),
             thrust_gain_error: 0.0,
+            torque_gain_error: 0.0,
             started: y_ok,
             rotors,
             past: *y,
@@ -181,7 +189,8 @@ pub fn estimate(
     // More inputs than the delay covers (it was shortened): roll them in.
     while sent.len > n + 1 {
         if let Some(u) = sent.pop() {
-            past = past_rotors.step(params, effective(u, mem.thrust_gain_error), ext, &past, dt);
+            past =
+                past_rotors.step(params, effective(u, (mem.thrust_gain_error, mem.torque_gain_error)), ext, &past, dt);
         }
     }
     // The prediction to the measurement's time, with the input sent then.
@@ -194,13 +203,16 @@ pub fn estimate(
     } else {
         None
     };
+    let torque_before = params.mix(past_rotors.actual).torque;
     let pred = match u_then {
-        Some(u) => past_rotors.step(params, effective(u, mem.thrust_gain_error), ext, &past, dt),
+        Some(u) => {
+            past_rotors.step(params, effective(u, (mem.thrust_gain_error, mem.torque_gain_error)), ext, &past, dt)
+        }
         None => past,
     };
-    let (x, d, k) = if !y_ok {
+    let (x, d, k, kt) = if !y_ok {
         // A bad measurement: coast on the model.
-        (pred, mem.disturbance, mem.thrust_gain_error)
+        (pred, mem.disturbance, mem.thrust_gain_error, mem.torque_gain_error)
     } else {
         let x = if cfg.enabled {
             let k = cfg.gains();
@@ -229,6 +241,19 @@ pub fn estimate(
         } else {
             0.0
         };
+        // The torque effectiveness from the pitch-rate error, against the
+        // torque the rotors gave over the step (lagging: not the command),
+        // normalised so that small torques teach little.
+        let kt = if cfg.torque_gain_rate > 0.0 && u_then.is_some() {
+            let m = 0.5 * (torque_before + params.mix(past_rotors.actual).torque) * (1.0 + mem.torque_gain_error);
+            let m0 = TORQUE_GAIN_NORM * params.torque_max;
+            let dkt = cfg.torque_gain_rate * params.inertia * (x[5] - pred[5]) * m / (m * m + m0 * m0);
+            (mem.torque_gain_error + dkt).clamp(-THRUST_GAIN_ERROR_MAX, THRUST_GAIN_ERROR_MAX)
+        } else if cfg.torque_gain_rate > 0.0 {
+            mem.torque_gain_error
+        } else {
+            0.0
+        };
         let d = if cfg.observer_gain > 0.0 {
             let dv_force = if adapt { dv - along * along.dot(&dv) } else { dv };
             (mem.disturbance + dv_force * (cfg.observer_gain * params.mass))
@@ -236,19 +261,20 @@ pub fn estimate(
         } else {
             Vector2::zeros()
         };
-        (x, d, k)
+        (x, d, k, kt)
     };
     // Over the delay: roll the estimate forward through the inputs sent since.
     let mut now = Rotors { tau: motor_tau, actual: past_rotors.actual };
     let mut estimate = x;
     for u in sent.iter() {
-        estimate = now.step(params, effective(u, k), external(d), &estimate, dt);
+        estimate = now.step(params, effective(u, (k, kt)), external(d), &estimate, dt);
     }
     FilterState {
         estimate,
         applied: mem.applied,
         disturbance: d,
         thrust_gain_error: k,
+        torque_gain_error: kt,
         started: true,
         rotors: now.actual,
         past: x,
@@ -258,8 +284,8 @@ pub fn estimate(
 }
 
 /// The input as the plant takes it: thrust times the effectiveness.
-fn effective(u: Input, gain_error: f64) -> Input {
-    Input::new(u.thrust * (1.0 + gain_error), u.torque)
+fn effective(u: Input, gains: (f64, f64)) -> Input {
+    Input::new(u.thrust * (1.0 + gains.0), u.torque * (1.0 + gains.1))
 }
 
 fn external(d: Vector2<f64>) -> External {
@@ -325,7 +351,9 @@ mod tests {
     #[test]
     fn observer_learns_a_constant_force() {
         let p = PlanarParams::default();
-        let cfg = FilterConfig { enabled: false, ..Default::default() };
+        // the force observer alone (a force along the thrust would otherwise
+        // be shared with the thrust effectiveness)
+        let cfg = FilterConfig { enabled: false, thrust_gain_rate: 0.0, torque_gain_rate: 0.0, ..Default::default() };
         let hover = Input::new(p.hover_thrust(), 0.0);
         let wind = External { force_x: 1.0, force_y: -0.5, torque: 0.0 };
         let mut x = State::new(0.0, 5.0, 0.0, 0.0, 0.0, 0.0);

@@ -55,7 +55,7 @@ impl ControlStep {
             let actual = self.model.mix(est.rotors);
             cmd = self.cascade.lead(cmd, &est.estimate, est.disturbance, r, actual, tau, dt);
         }
-        cmd = self.cascade.with_thrust_gain(cmd, 1.0 + est.thrust_gain_error);
+        cmd = self.cascade.with_gains(cmd, 1.0 + est.thrust_gain_error, 1.0 + est.torque_gain_error);
         let input = if enabled { cmd.input } else { Input::ZERO };
         (cmd, est.with_applied(input))
     }

@@ -223,7 +223,8 @@ mod tests {
         assert_eq!(index_of("EST_DELAY"), Some(50));
         assert_eq!(index_of("MOT_TAU"), Some(51));
         assert_eq!(index_of("EST_THR_L"), Some(52));
-        assert_eq!(count(), 53);
+        assert_eq!(index_of("EST_TRQ_L"), Some(53));
+        assert_eq!(count(), 54);
     }
 
     #[test]
