@@ -277,21 +277,20 @@ impl Cascade {
             None => (Default::default(), 0),
         };
         let barrier_h = barriers[..n_barriers].iter().map(|b| b.h).fold(f64::INFINITY, f64::min);
-        let mut filter = PositionQp::new(qp.q, nominal);
-        if cfg.saturation_aware {
-            filter.push_polygon(&self.thrust_polygon);
-        }
-        let first_barrier = filter.n_rows;
-        for br in &barriers[..n_barriers] {
-            filter.push(br.row.a, br.row.b);
-        }
-        let holds = |f: Vector2<f64>, rows: &[super::qp::Row]| {
-            rows.iter().all(|r| r.a.dot(&f) - r.b <= 1e-9 * (1.0 + r.b.abs() + r.a.norm() * f.norm()))
-        };
-        let barrier_active = n_barriers > 0 && !holds(nominal, &filter.rows()[first_barrier..]);
+        let holds = |f: Vector2<f64>, r: &super::qp::Row| r.a.dot(&f) - r.b <= 1e-9 * (1.0 + r.b.abs() + r.a.norm() * f.norm());
+        // The filter QP is built only when a barrier row refuses the CLF-QP's force.
+        let barrier_active = barriers[..n_barriers].iter().any(|br| !holds(nominal, &br.row));
         let force = if !barrier_active {
             nominal
         } else {
+            let mut filter = PositionQp::new(qp.q, nominal);
+            if cfg.saturation_aware {
+                filter.push_polygon(&self.thrust_polygon);
+            }
+            let first_barrier = filter.n_rows;
+            for br in &barriers[..n_barriers] {
+                filter.push(br.row.a, br.row.b);
+            }
             match self.pos_solver.solve(&filter).and_then(|f| filter.check(f)) {
                 Ok(f) => f,
                 Err(QpError::Infeasible) => {
