@@ -23,6 +23,9 @@ const LAYERS: &[(&str, u32)] = &[
 
 const PURE: &[&str] = &["config", "reference", "control", "vehicle", "analysis"];
 
+/// What runs between a plant state and its setpoint.
+const CONTROL_PATH: &[&str] = &["reference", "control", "vehicle"];
+
 /// The code of a file without comments and without its unit tests.
 fn code(text: &str, path: &Path) -> String {
     let is_test_file = path.file_name().is_some_and(|n| n.to_string_lossy().ends_with("tests.rs"));
@@ -60,6 +63,16 @@ fn layers_run_one_way_and_the_core_is_pure() {
             for io in ["tokio", "std::net", "UdpSocket", "Instant::now", "SystemTime", "std::thread"] {
                 if text.contains(io) {
                     problems.push(format!("{}: pure module uses {io}", rel.display()));
+                }
+            }
+        }
+        // The control path never touches the file system: the parameter
+        // file is written by the daemon's saver task, off the control loop
+        // (issue 11: it used to be written, with fsync, inside it).
+        if CONTROL_PATH.contains(&module.as_str()) {
+            for fs in ["std::fs", "File::", "OpenOptions", "sync_all", "sync_data"] {
+                if text.contains(fs) {
+                    problems.push(format!("{}: the control path uses {fs}", rel.display()));
                 }
             }
         }
