@@ -277,7 +277,8 @@ impl Cascade {
             None => (Default::default(), 0),
         };
         let barrier_h = barriers[..n_barriers].iter().map(|b| b.h).fold(f64::INFINITY, f64::min);
-        let holds = |f: Vector2<f64>, r: &super::qp::Row| r.a.dot(&f) - r.b <= 1e-9 * (1.0 + r.b.abs() + r.a.norm() * f.norm());
+        let holds =
+            |f: Vector2<f64>, r: &super::qp::Row| r.a.dot(&f) - r.b <= 1e-9 * (1.0 + r.b.abs() + r.a.norm() * f.norm());
         // The filter QP is built only when a barrier row refuses the CLF-QP's force.
         let barrier_active = barriers[..n_barriers].iter().any(|br| !holds(nominal, &br.row));
         let force = if !barrier_active {
