@@ -253,15 +253,15 @@ fn main() -> Result<()> {
     init_logging();
     let cli = Cli::parse();
     match cli.cmd {
-        Cmd::Experiment(a) if a.scenario == ExperimentName::Montecarlo => montecarlo(&a)?,
         Cmd::Experiment(a) => {
-            let opts = a.common.options()?;
             let scenario = match a.scenario {
                 ExperimentName::P2p => Scenario::P2p,
                 ExperimentName::Circle => Scenario::Circle,
                 ExperimentName::Converge => Scenario::Converge,
-                ExperimentName::Fence | ExperimentName::Montecarlo => Scenario::Fence,
+                ExperimentName::Fence => Scenario::Fence,
+                ExperimentName::Montecarlo => return montecarlo(&a),
             };
+            let opts = a.common.options()?;
             let bar = progress_bar(experiment::steps_for(scenario, &opts) as u64, a.json);
             let outcome = experiment::run(scenario, &opts, |done, total| {
                 bar.set_length(total as u64);

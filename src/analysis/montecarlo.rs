@@ -164,6 +164,17 @@ pub enum Failure {
     NotSettled,
 }
 
+impl Failure {
+    /// Its name in the CSV and JSON (as serde writes it).
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Ground => "ground",
+            Self::InputLimit => "input-limit",
+            Self::NotSettled => "not-settled",
+        }
+    }
+}
+
 /// How one flight went.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 pub struct Flight {

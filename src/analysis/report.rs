@@ -437,11 +437,7 @@ pub fn write_montecarlo(flights: &[super::montecarlo::Flight], dir: &Path) -> Pl
     for fl in flights {
         let c = &fl.case;
         let s = c.start;
-        let why = fl.failure.map_or("", |w| match w {
-            super::montecarlo::Failure::Ground => "ground",
-            super::montecarlo::Failure::InputLimit => "input-limit",
-            super::montecarlo::Failure::NotSettled => "not-settled",
-        });
+        let why = fl.failure.map_or("", |w| w.name());
         writeln!(
             f,
             "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
@@ -508,9 +504,9 @@ pub fn montecarlo_table(s: &super::montecarlo::Summary) -> String {
             let c = &f.case;
             let st = c.start;
             out += &format!(
-                "  {}: {:?}; ({:.1} {:.1} {:.2} {:.1} {:.1} {:.1}); m×{:.2} J×{:.2} {:.0} ms {:.0} ms ({:.2},{:.2}) N {}; {:.3} m, {:.2} m\n",
+                "  {}: {}; ({:.1} {:.1} {:.2} {:.1} {:.1} {:.1}); m×{:.2} J×{:.2} {:.0} ms {:.0} ms ({:.2},{:.2}) N {}; {:.3} m, {:.2} m\n",
                 c.index,
-                f.failure.unwrap_or(super::montecarlo::Failure::NotSettled),
+                f.failure.map_or("ok", |w| w.name()),
                 st[0],
                 st[1],
                 st[2],

@@ -47,9 +47,9 @@ use planar_sim::{Input, PlanarParams, RotorThrusts, State};
 /// buffer is this long; a longer `delay` is cut to it).
 pub const MAX_DELAY_STEPS: usize = 32;
 
-/// The thrust effectiveness is adapted within 1 ± this (a plant from 0.6 to
-/// 2.5 times the model's mass).
-pub const THRUST_GAIN_ERROR_MAX: f64 = 0.6;
+/// Thrust and torque effectiveness are adapted within 1 ± this (a plant
+/// from 0.6 to 2.5 times the model's mass or inertia).
+pub const GAIN_ERROR_MAX: f64 = 0.6;
 
 /// Torques below this fraction of the torque limit teach the torque
 /// effectiveness little (its update is normalised by M² + (this·M_max)²).
@@ -182,6 +182,7 @@ pub fn estimate(
     }
     let n = FilterState::delay_steps(cfg, dt);
     let ext = external(mem.disturbance);
+    let gains_then = (mem.thrust_gain_error, mem.torque_gain_error);
     let mut sent = mem.sent;
     // Without delay the measurement's time is the estimate's.
     let (mut past, past_rotors) = if n == 0 { (mem.estimate, mem.rotors) } else { (mem.past, mem.past_rotors) };
@@ -189,8 +190,7 @@ pub fn estimate(
     // More inputs than the delay covers (it was shortened): roll them in.
     while sent.len > n + 1 {
         if let Some(u) = sent.pop() {
-            past =
-                past_rotors.step(params, effective(u, (mem.thrust_gain_error, mem.torque_gain_error)), ext, &past, dt);
+            past = past_rotors.step(params, effective(u, gains_then), ext, &past, dt);
         }
     }
     // The prediction to the measurement's time, with the input sent then.
@@ -205,9 +205,7 @@ pub fn estimate(
     };
     let torque_before = params.mix(past_rotors.actual).torque;
     let pred = match u_then {
-        Some(u) => {
-            past_rotors.step(params, effective(u, (mem.thrust_gain_error, mem.torque_gain_error)), ext, &past, dt)
-        }
+        Some(u) => past_rotors.step(params, effective(u, gains_then), ext, &past, dt),
         None => past,
     };
     let (x, d, k, kt) = if !y_ok {
@@ -233,27 +231,21 @@ pub fn estimate(
         let thrust = u_then.map_or(0.0, |u| u.thrust);
         let along = Vector2::new(pred[2].sin(), pred[2].cos());
         let adapt = cfg.thrust_gain_rate > 0.0 && thrust > 0.1 * params.hover_thrust();
-        let k = if adapt {
-            let dk = cfg.thrust_gain_rate * params.mass * along.dot(&dv) / thrust;
-            (mem.thrust_gain_error + dk).clamp(-THRUST_GAIN_ERROR_MAX, THRUST_GAIN_ERROR_MAX)
-        } else if cfg.thrust_gain_rate > 0.0 {
-            mem.thrust_gain_error
-        } else {
-            0.0
-        };
+        let k = adapted(
+            cfg.thrust_gain_rate,
+            mem.thrust_gain_error,
+            adapt.then(|| cfg.thrust_gain_rate * params.mass * along.dot(&dv) / thrust),
+        );
         // The torque effectiveness from the pitch-rate error, against the
         // torque the rotors gave over the step (lagging: not the command),
         // normalised so that small torques teach little.
-        let kt = if cfg.torque_gain_rate > 0.0 && u_then.is_some() {
-            let m = 0.5 * (torque_before + params.mix(past_rotors.actual).torque) * (1.0 + mem.torque_gain_error);
-            let m0 = TORQUE_GAIN_NORM * params.torque_max;
-            let dkt = cfg.torque_gain_rate * params.inertia * (x[5] - pred[5]) * m / (m * m + m0 * m0);
-            (mem.torque_gain_error + dkt).clamp(-THRUST_GAIN_ERROR_MAX, THRUST_GAIN_ERROR_MAX)
-        } else if cfg.torque_gain_rate > 0.0 {
-            mem.torque_gain_error
-        } else {
-            0.0
-        };
+        let m = 0.5 * (torque_before + params.mix(past_rotors.actual).torque) * (1.0 + mem.torque_gain_error);
+        let m0 = TORQUE_GAIN_NORM * params.torque_max;
+        let kt = adapted(
+            cfg.torque_gain_rate,
+            mem.torque_gain_error,
+            u_then.map(|_| cfg.torque_gain_rate * params.inertia * (x[5] - pred[5]) * m / (m * m + m0 * m0)),
+        );
         let d = if cfg.observer_gain > 0.0 {
             let dv_force = if adapt { dv - along * along.dot(&dv) } else { dv };
             (mem.disturbance + dv_force * (cfg.observer_gain * params.mass))
@@ -283,7 +275,17 @@ pub fn estimate(
     }
 }
 
-/// The input as the plant takes it: thrust times the effectiveness.
+/// An effectiveness estimate less one after a step: `old` moved by `step`
+/// (`None`: nothing to learn from this step), within ±[`GAIN_ERROR_MAX`];
+/// 0 when not adapted (`rate` 0).
+fn adapted(rate: f64, old: f64, step: Option<f64>) -> f64 {
+    if rate <= 0.0 {
+        return 0.0;
+    }
+    step.map_or(old, |s| (old + s).clamp(-GAIN_ERROR_MAX, GAIN_ERROR_MAX))
+}
+
+/// The input as the plant takes it: thrust and torque times their effectiveness.
 fn effective(u: Input, gains: (f64, f64)) -> Input {
     Input::new(u.thrust * (1.0 + gains.0), u.torque * (1.0 + gains.1))
 }
