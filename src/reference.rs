@@ -9,6 +9,11 @@
 //!   within limits (see [`PathLimits`]).
 //! * [`Reference::Circle`]: a circle of given centre, radius and speed, with a
 //!   smooth speed ramp from rest.
+//! * [`Reference::Legs`]: a straight rest-to-rest path as legs that
+//!   speed up, cruise at the limit and slow down.
+//! * [`Reference::Leg`]: a degree-9 polynomial from any state
+//!   (p, v, a, j, s) to any state, the piece of a mission flown through its
+//!   waypoints without stopping ([`Leg::fastest`]).
 
 use crate::config::{Config, ReferenceConfig};
 use nalgebra::Vector2;
@@ -272,6 +277,145 @@ impl Brake {
     }
 }
 
+/// A degree-9 polynomial leg from one state (p, v, a, j, s) to another over
+/// `duration`: position and its first four derivatives are continuous
+/// where legs meet, so the attitude the cascade derives from them (which
+/// needs the snap for its torque feed-forward) has no kink there. Past its
+/// end the leg goes on with the end's jerk (one control step at most,
+/// until the next leg starts at the end time; a leg ending at rest holds).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Leg {
+    pub start: f64,
+    pub duration: f64,
+    /// p(τ) = Σ c[k] τᵏ, τ = t − start.
+    c: [Vector2<f64>; 10],
+    end: RefPoint,
+}
+
+/// The derivatives 0..=4 of Σ c[k] τᵏ at τ.
+fn derivatives(c: &[Vector2<f64>], tau: f64) -> [Vector2<f64>; 5] {
+    let mut pw = [1.0; 10];
+    for k in 1..10 {
+        pw[k] = pw[k - 1] * tau;
+    }
+    let mut d = [Vector2::zeros(); 5];
+    for (k, &ck) in c.iter().enumerate() {
+        let mut f = 1.0; // k (k−1) … (k−i+1)
+        for (i, di) in d.iter_mut().enumerate() {
+            if k < i {
+                break;
+            }
+            *di += ck * (f * pw[k - i]);
+            f *= (k - i) as f64;
+        }
+    }
+    d
+}
+
+impl Leg {
+    /// The leg from `from` at `start` to `to` in `duration` (> 0).
+    pub fn new(from: &RefPoint, to: &RefPoint, start: f64, duration: f64) -> Self {
+        let t = duration;
+        let head = [from.p, from.v, from.a * 0.5, from.j / 6.0, from.s / 24.0];
+        // What the start's quartic leaves of each end condition, scaled so
+        // the unknowns are d_k = c_k Tᵏ (k = 5..9): M d = r with a constant
+        // M, M[i][k] = k!/(k−i)!.
+        let q = derivatives(&head, t);
+        let want = [to.p, to.v, to.a, to.j, to.s];
+        let mut r = [Vector2::zeros(); 5];
+        let mut ti = 1.0;
+        for i in 0..5 {
+            r[i] = (want[i] - q[i]) * ti;
+            ti *= t;
+        }
+        const MI: [[f64; 5]; 5] = [
+            [126.0, -56.0, 10.5, -1.0, 1.0 / 24.0],
+            [-420.0, 196.0, -38.5, 23.0 / 6.0, -1.0 / 6.0],
+            [540.0, -260.0, 53.0, -5.5, 0.25],
+            [-315.0, 155.0, -32.5, 3.5, -1.0 / 6.0],
+            [70.0, -35.0, 7.5, -5.0 / 6.0, 1.0 / 24.0],
+        ];
+        let mut c = [Vector2::zeros(); 10];
+        c[..5].copy_from_slice(&head);
+        for (k, row) in MI.iter().enumerate() {
+            let d = row.iter().zip(&r).fold(Vector2::zeros(), |acc, (m, ri)| acc + ri * *m);
+            c[5 + k] = d / t.powi(5 + k as i32);
+        }
+        Leg { start, duration, c, end: *to }
+    }
+
+    fn poly(&self, tau: f64) -> RefPoint {
+        let [p, v, a, j, s] = derivatives(&self.c, tau);
+        RefPoint { p, v, a, j, s }
+    }
+
+    /// The same leg started at `start`.
+    pub fn starting(self, start: f64) -> Self {
+        Leg { start, ..self }
+    }
+
+    pub fn end_time(&self) -> f64 {
+        self.start + self.duration
+    }
+
+    /// The state the leg ends in.
+    pub fn end(&self) -> RefPoint {
+        self.end
+    }
+
+    /// Whether the leg ends at rest.
+    pub fn ends_at_rest(&self) -> bool {
+        self.end.v.norm() < 1e-9 && self.end.a.norm() < 1e-9 && self.end.j.norm() < 1e-9 && self.end.s.norm() < 1e-9
+    }
+
+    pub fn at(&self, t: f64) -> RefPoint {
+        let tau = t - self.start;
+        if tau <= 0.0 {
+            return self.poly(0.0);
+        }
+        if tau < self.duration {
+            return self.poly(tau);
+        }
+        let e = &self.end;
+        if self.ends_at_rest() {
+            return RefPoint::still(e.p);
+        }
+        let h = tau - self.duration;
+        let (h2, h3, h4) = (h * h, h * h * h, h * h * h * h);
+        RefPoint {
+            p: e.p + e.v * h + e.a * (0.5 * h2) + e.j * (h3 / 6.0) + e.s * (h4 / 24.0),
+            v: e.v + e.a * h + e.j * (0.5 * h2) + e.s * (h3 / 6.0),
+            a: e.a + e.j * h + e.s * (0.5 * h2),
+            j: e.j + e.s * h,
+            s: e.s,
+        }
+    }
+
+    /// The quickest leg from `from` at `start` to `to` whose samples all pass
+    /// `ok`, with durations tried from `t_min` up in 5 % steps to 60 × t_min
+    /// (feasibility is not monotone in the duration: a long leg between
+    /// moving ends swings out and back). `None` when none passes.
+    pub fn fastest(
+        from: &RefPoint,
+        to: &RefPoint,
+        start: f64,
+        t_min: f64,
+        ok: impl Fn(&RefPoint) -> bool,
+    ) -> Option<Leg> {
+        const SAMPLES: usize = 120;
+        let t_min = t_min.max(0.02);
+        let mut dur = t_min;
+        while dur <= 60.0 * t_min {
+            let leg = Leg::new(from, to, 0.0, dur);
+            if (0..=SAMPLES).all(|k| ok(&leg.poly(dur * k as f64 / SAMPLES as f64))) {
+                return Some(Leg { start, ..leg });
+            }
+            dur *= 1.05;
+        }
+        None
+    }
+}
+
 /// A reference trajectory.
 #[derive(Debug, Clone, PartialEq)]
 pub enum Reference {
@@ -280,6 +424,9 @@ pub enum Reference {
     Path(Vec<Segment>),
     Circle(Circle),
     Brake(Brake),
+    Leg(Leg),
+    /// Legs one after the other, each starting where the last ends.
+    Legs(Vec<Leg>),
 }
 
 impl Reference {
@@ -308,6 +455,11 @@ impl Reference {
             Reference::Hold(p) | Reference::Step(p) => RefPoint::still(*p),
             Reference::Circle(c) => c.at(t),
             Reference::Brake(b) => b.at(t),
+            Reference::Leg(l) => l.at(t),
+            Reference::Legs(legs) => match legs.iter().find(|l| t < l.end_time()).or(legs.last()) {
+                Some(l) => l.at(t),
+                None => RefPoint::default(),
+            },
             Reference::Path(segs) => {
                 // Segments are few; a linear scan from the end is fine and allocation-free.
                 let first = &segs[0];
@@ -333,6 +485,8 @@ impl Reference {
             Reference::Hold(_) | Reference::Step(_) => 0.0,
             Reference::Circle(_) => f64::INFINITY,
             Reference::Brake(b) => b.start + b.duration,
+            Reference::Leg(l) => l.end_time(),
+            Reference::Legs(legs) => legs.last().map(|l| l.end_time()).unwrap_or(0.0),
             Reference::Path(segs) => segs.last().map(|s| s.start + s.duration).unwrap_or(0.0),
         }
     }
@@ -418,5 +572,40 @@ mod tests {
         for k in 0..=1000 {
             assert!(seg.at(d * k as f64 / 1000.0).j.norm() <= 10.0 + 1e-9);
         }
+    }
+
+    #[test]
+    fn a_leg_meets_both_end_states_and_its_derivatives_are_consistent() {
+        let v2 = Vector2::new;
+        let from = RefPoint { p: v2(1.0, 2.0), v: v2(0.5, -0.3), a: v2(0.2, 0.1), j: v2(-0.1, 0.05), s: v2(0.03, 0.0) };
+        let to = RefPoint { p: v2(4.0, 3.0), v: v2(1.0, 0.4), a: v2(-0.3, 0.2), j: v2(0.02, -0.04), s: v2(0.0, -0.02) };
+        let leg = Leg::new(&from, &to, 2.0, 3.0);
+        let r = Reference::Leg(leg);
+        for (got, want) in [(r.at(2.0), from), (r.at(5.0 - 1e-12), to)] {
+            for (g, w) in [(got.p, want.p), (got.v, want.v), (got.a, want.a), (got.j, want.j), (got.s, want.s)] {
+                assert!((g - w).norm() < 1e-9, "{g} vs {w}");
+            }
+        }
+        check_derivatives(&r, &[2.3, 3.1, 4.4, 4.9]);
+        // past its end it goes on with its end's jerk, continuously
+        let (e, after) = (leg.end(), r.at(5.01));
+        assert!((after.p - (e.p + e.v * 0.01)).norm() < 1e-3 && (after.v - e.v).norm() < 1e-2);
+        // a leg ending at rest holds there
+        let rest = Leg::new(&from, &RefPoint::still(to.p), 0.0, 3.0);
+        assert!(rest.ends_at_rest());
+        assert_eq!(Reference::Leg(rest).at(7.0), RefPoint::still(to.p));
+    }
+
+    #[test]
+    fn the_fastest_leg_is_the_shortest_duration_that_passes() {
+        let from = RefPoint::still(Vector2::zeros());
+        let to = RefPoint { p: Vector2::new(10.0, 0.0), v: Vector2::new(2.0, 0.0), ..Default::default() };
+        let ok = |r: &RefPoint| r.v.norm() <= 3.0 && r.a.norm() <= 2.0;
+        let leg = Leg::fastest(&from, &to, 0.0, 1.0, ok).unwrap();
+        let samples = |l: &Leg| (0..=500).map(|k| l.at(l.duration * k as f64 / 500.0)).collect::<Vec<_>>();
+        assert!(samples(&leg).iter().all(|r| r.v.norm() <= 3.0 + 1e-2 && r.a.norm() <= 2.0 + 1e-2));
+        let quicker = Leg::new(&from, &to, 0.0, leg.duration / 1.05);
+        assert!(!samples(&quicker).iter().all(|r| ok(r)), "a 5 % shorter leg passes too");
+        assert!(Leg::fastest(&from, &to, 0.0, 1.0, |r: &RefPoint| r.v.norm() <= 0.1).is_none());
     }
 }

@@ -161,13 +161,24 @@ impl Vehicle {
             let pos = Vector2::new(x[0], x[1]);
             let vel = Vector2::new(x[3], x[4]);
             let mut landing = false;
-            let settled = self.guidance.settled();
-            for a in exec.step(self.mission.plan(), &self.mission.geo, self.home, pos, vel, settled, t) {
+            let f =
+                mission_exec::Follower { pos, vel, settled: self.guidance.settled(), passed: self.guidance.passed() };
+            for a in exec.step(self.mission.plan(), &self.mission.geo, self.home, f, t) {
                 match a {
                     mission_exec::Action::GoTo { goal, speed } => {
                         let sp = speed.or(self.cruise_speed).unwrap_or(self.guidance.limits.speed_max);
                         self.guidance.at(t);
-                        self.guidance.go_to_with_speed(goal, t, sp);
+                        if self.guidance.passed() {
+                            // on from the waypoint just passed, to a stop
+                            self.guidance.fly_leg(goal, None, t, sp);
+                        } else {
+                            self.guidance.go_to_with_speed(goal, t, sp);
+                        }
+                    }
+                    mission_exec::Action::PassThrough { goal, next, speed } => {
+                        let sp = speed.or(self.cruise_speed).unwrap_or(self.guidance.limits.speed_max);
+                        self.guidance.at(t);
+                        self.guidance.fly_leg(goal, Some(next), t, sp);
                     }
                     mission_exec::Action::Land { x } => {
                         self.land_at(x, t);

@@ -4,7 +4,7 @@
 //! there.
 
 use crate::control::barrier::SafeBox;
-use crate::reference::{Brake, PathLimits, RefPoint, Reference};
+use crate::reference::{Brake, Leg, PathLimits, RefPoint, Reference};
 use nalgebra::Vector2;
 
 /// What a ground station asked for, in the planar frame.
@@ -106,6 +106,17 @@ enum RefMode {
     Path {
         reference: Reference,
         goal: Vector2<f64>,
+    },
+    /// A leg through `goal` without stopping (a mission waypoint passed
+    /// through): when it ends, the next leg starts from its end state at
+    /// its end time ([`Guidance::fly_leg`]); if none is given in the step
+    /// it ended in, the reference stops at `goal`.
+    Pass {
+        leg: Leg,
+        goal: Vector2<f64>,
+        speed: f64,
+        /// Plant time of the first step that saw the leg ended.
+        ended_at: Option<f64>,
     },
     Velocity {
         p0: Vector2<f64>,
@@ -220,6 +231,22 @@ impl Guidance {
 
     /// The reference at plant time `t`.
     pub fn at(&mut self, t: f64) -> RefPoint {
+        if let RefMode::Pass { leg, goal, speed, ended_at } = &mut self.mode {
+            if t >= leg.end_time() {
+                match *ended_at {
+                    None => *ended_at = Some(t),
+                    Some(seen) if t > seen => {
+                        // No next leg came in the step this one ended in:
+                        // stop at its goal, from its end state.
+                        let (goal, speed, from, t0) = (*goal, *speed, leg.end(), leg.end_time());
+                        self.last = from;
+                        self.last_t = t0;
+                        self.stop_leg(&from, goal, t0, speed);
+                    }
+                    _ => {}
+                }
+            }
+        }
         if let (Some((goal, speed)), RefMode::Path { reference, .. }) = (self.then, &self.mode) {
             if t >= reference.end_time() {
                 self.then = None;
@@ -229,6 +256,7 @@ impl Guidance {
         }
         let r = match &self.mode {
             RefMode::Path { reference, .. } => reference.at(t),
+            RefMode::Pass { leg, .. } => leg.at(t),
             RefMode::Velocity { p0, v, t0 } => {
                 let tau = (t - t0).max(0.0);
                 match self.fence {
@@ -278,7 +306,8 @@ impl Guidance {
             }
         };
         // Paths go to goals already inside (`keep_in`); streams are stopped here.
-        let r = if matches!(self.mode, RefMode::Path { .. }) { r } else { self.stop_at_fence(r) };
+        let r =
+            if matches!(self.mode, RefMode::Path { .. } | RefMode::Pass { .. }) { r } else { self.stop_at_fence(r) };
         self.last = r;
         self.last_t = t;
         r
@@ -303,7 +332,14 @@ impl Guidance {
             self.mode = RefMode::Path { reference: Reference::Brake(b), goal };
             self.then = Some((goal, lim.speed_max));
         } else {
-            self.mode = RefMode::Path { reference: Reference::path(self.last.p, &[goal], t, &lim), goal };
+            // From rest: a degree-9 leg, whose snap (and so the torque
+            // feed-forward) starts and ends at zero; the minimum-jerk
+            // segment's starts at 360 d/T⁴, a kick of torque at every start.
+            let reference = match self.rest_to_rest(self.last.p, goal, t, lim.speed_max) {
+                Some(r) => r,
+                None => Reference::path(self.last.p, &[goal], t, &lim),
+            };
+            self.mode = RefMode::Path { reference, goal };
             self.then = None;
         }
     }
@@ -372,6 +408,208 @@ impl Guidance {
         self.then = None;
     }
 
+    /// Fly to `goal` along one leg from the reference's state, through it
+    /// toward `next` without stopping when `next` is given (a mission
+    /// waypoint with no hold time), else coming to rest there. A leg that
+    /// follows a passed one starts at that one's end, from its end state,
+    /// so the reference stays continuous up to its snap.
+    ///
+    /// The pass velocity points along the bisector of the legs in and out,
+    /// at the cruise speed (capped by the axis limits along it) times
+    /// cos²(α/2) for a turn of α; the pass acceleration is that of the
+    /// circle through the three points (at most half the path acceleration
+    /// limit), with its jerk and snap, so a polygon of close waypoints is flown as
+    /// the curve through them. The speed is lowered (×0.9, up to 24 times)
+    /// until the leg is feasible and the vehicle could still stop at
+    /// `next`; if no pass is feasible the leg stops at `goal`, and if no
+    /// leg is, the old brake-then-path.
+    pub fn fly_leg(&mut self, goal: Vector2<f64>, next: Option<Vector2<f64>>, t: f64, speed: f64) {
+        let (from, t0) = match &self.mode {
+            RefMode::Pass { leg, .. } if t >= leg.end_time() => (leg.end(), leg.end_time()),
+            _ => (self.last, t),
+        };
+        self.last = from;
+        self.last_t = t0;
+        let goal = self.keep_in(goal);
+        let cut = self.cut;
+        let speed = speed.min(self.limits.speed_max);
+        let len = (goal - from.p).norm();
+        if let Some(next) = next.map(|n| self.keep_in(n)) {
+            self.cut = cut;
+            let out_len = (next - goal).norm();
+            if len > 1e-3 && out_len > 1e-3 {
+                let (u_in, u_out) = ((goal - from.p) / len, (next - goal) / out_len);
+                let cos = u_in.dot(&u_out);
+                let bis = u_in + u_out;
+                if cos > -0.9 && bis.norm() > 1e-6 {
+                    let dir = bis.normalize();
+                    let kappa = 2.0 * (u_in.x * u_out.y - u_in.y * u_out.x).abs() / (next - from.p).norm();
+                    let turn = u_out - u_in;
+                    let normal = if turn.norm() > 1e-9 { turn.normalize() } else { Vector2::zeros() };
+                    let ok = self.leg_ok(speed, Some(u_in));
+                    let ok_out = self.leg_ok(speed, Some(u_out));
+                    let mut v = speed.min(self.axes.along(dir).0) * 0.5 * (1.0 + cos);
+                    for _ in 0..24 {
+                        let a_n = (v * v * kappa).min(0.5 * self.limits.accel_max);
+                        let exit = RefPoint {
+                            p: goal,
+                            v: dir * v,
+                            a: normal * a_n,
+                            // circular motion at ω = a_n / v: j = −v ω² t̂, s = −v ω³ n̂
+                            j: if v > 1e-6 { dir * (-a_n * a_n / v) } else { Vector2::zeros() },
+                            s: if v > 1e-6 { normal * (-a_n * a_n * a_n / (v * v)) } else { Vector2::zeros() },
+                        };
+                        let can_stop = || {
+                            Leg::fastest(&exit, &RefPoint::still(next), 0.0, self.t_min(out_len, speed), &ok_out)
+                                .is_some()
+                        };
+                        if let Some(leg) = Leg::fastest(&from, &exit, t0, self.t_min(len, speed), &ok) {
+                            if can_stop() {
+                                self.mode = RefMode::Pass { leg, goal, speed, ended_at: None };
+                                self.then = None;
+                                return;
+                            }
+                        }
+                        v *= 0.9;
+                    }
+                }
+            }
+        }
+        self.stop_leg(&from, goal, t0, speed);
+    }
+
+    /// A leg from `from` (at `t0`) to rest at `goal`, or brake-then-path if
+    /// none is feasible.
+    fn stop_leg(&mut self, from: &RefPoint, goal: Vector2<f64>, t0: f64, speed: f64) {
+        let len = (goal - from.p).norm();
+        if len < 1e-6 && from.v.norm() < 1e-6 && from.a.norm() < 1e-6 {
+            self.mode = RefMode::Path { reference: Reference::Hold(goal), goal };
+            self.then = None;
+            return;
+        }
+        let at_rest = from.v.norm() < 1e-9 && from.a.norm() < 1e-9 && from.j.norm() < 1e-9;
+        if at_rest {
+            if let Some(reference) = self.rest_to_rest(from.p, goal, t0, speed) {
+                self.mode = RefMode::Path { reference, goal };
+                self.then = None;
+                return;
+            }
+        }
+        match Leg::fastest(
+            from,
+            &RefPoint::still(goal),
+            t0,
+            self.t_min(len, speed),
+            self.leg_ok(speed, Some(goal - from.p)),
+        ) {
+            Some(leg) => {
+                self.mode = RefMode::Path { reference: Reference::Leg(leg), goal };
+                self.then = None;
+            }
+            None => self.path_now(goal, t0, speed),
+        }
+    }
+
+    /// A straight path from rest at `from` to rest at `goal`, starting at
+    /// `t0`: a leg speeding up to the cruise speed v, a cruise at v, and a
+    /// leg slowing down, each of the end legs the quickest that keeps to the
+    /// limits on its own (it covers v T / 2). A single polynomial from rest to rest
+    /// averages 1/2.5 of its peak speed; with the cruise a long step flies
+    /// at the limit, as PX4's does. v starts at the lowest speed limit
+    /// along the path and is lowered (×0.9) until both end legs fit.
+    /// `None` when the path is degenerate or nothing fits.
+    fn rest_to_rest(&self, from: Vector2<f64>, goal: Vector2<f64>, t0: f64, speed: f64) -> Option<Reference> {
+        let len = (goal - from).norm();
+        if !(len > 1e-9) || !len.is_finite() {
+            return None;
+        }
+        let u = (goal - from) / len;
+        let ok = self.leg_ok(speed, Some(u));
+        let mut v = speed.min(self.limits.speed_max).min(self.axes.along(u).0);
+        for _ in 0..60 {
+            let cruise = RefPoint { v: u * v, ..Default::default() };
+            let up = |dur: f64| {
+                Leg::new(&RefPoint::still(from), &RefPoint { p: from + u * (v * dur / 2.0), ..cruise }, 0.0, dur)
+            };
+            let down = |dur: f64| {
+                Leg::new(&RefPoint { p: goal - u * (v * dur / 2.0), ..cruise }, &RefPoint::still(goal), 0.0, dur)
+            };
+            // each end leg the quickest that passes: durations from the bound
+            // the speed change itself sets, in 5 % steps
+            let t_lo = (v / self.limits.accel_max).max((v / self.limits.jerk_max).sqrt()).max(0.02);
+            let sampled = |l: &Leg| (0..=120).all(|k| ok(&l.at(l.duration * k as f64 / 120.0)));
+            let quickest = |leg: &dyn Fn(f64) -> Leg| {
+                let mut dur = t_lo;
+                while dur < 60.0 * t_lo {
+                    let l = leg(dur);
+                    if sampled(&l) {
+                        return Some(l);
+                    }
+                    dur *= 1.05;
+                }
+                None
+            };
+            if let (Some(a), Some(z)) = (quickest(&up), quickest(&down)) {
+                let (d_up, d_down) = (v * a.duration / 2.0, v * z.duration / 2.0);
+                if d_up + d_down <= len {
+                    let a = a.starting(t0);
+                    let cruise_t = (len - d_up - d_down) / v;
+                    let mut legs = vec![a];
+                    if cruise_t > 1e-9 {
+                        let c0 = RefPoint { p: from + u * d_up, ..cruise };
+                        let c1 = RefPoint { p: goal - u * d_down, ..cruise };
+                        legs.push(Leg::new(&c0, &c1, a.end_time(), cruise_t));
+                    }
+                    legs.push(z.starting(a.end_time() + cruise_t));
+                    return Some(Reference::Legs(legs));
+                }
+            }
+            v *= 0.9;
+        }
+        None
+    }
+
+    /// A lower bound on the duration of any leg of length `len`: the time
+    /// at the speed, acceleration or jerk limit alone.
+    fn t_min(&self, len: f64, speed: f64) -> f64 {
+        (len / speed).max((len / self.limits.accel_max).sqrt()).max((len / self.limits.jerk_max).cbrt())
+    }
+
+    /// Whether a reference sample is within the path limits (speed capped
+    /// at `speed`; tilt and thrust 0.5 % inside theirs, as paths are
+    /// sampled) and the limits by axis.
+    /// With `along`, also: never moving backward along it (a leg between
+    /// moving ends that is too short for its speeds would swing back).
+    fn leg_ok(&self, speed: f64, along: Option<Vector2<f64>>) -> impl Fn(&RefPoint) -> bool {
+        let (lim, ax) = (self.limits, self.axes);
+        let along = along.filter(|d| d.norm() > 1e-3).map(|d| d.normalize());
+        let tight = PathLimits {
+            tilt_max: lim.tilt_max * 0.995,
+            thrust_max: lim.thrust_max * 0.995,
+            thrust_y_min: lim.thrust_y_min * 1.005,
+            ..lim
+        };
+        move |r: &RefPoint| {
+            r.v.norm() <= speed * (1.0 + 1e-9)
+                && r.a.norm() <= lim.accel_max
+                && r.j.norm() <= lim.jerk_max
+                && r.v.x.abs() <= ax.xy_vel
+                && r.v.y <= ax.z_vel_up
+                && -r.v.y <= ax.z_vel_dn
+                && r.a.x.abs() <= ax.acc_hor
+                && r.a.y <= ax.acc_up
+                && -r.a.y <= ax.acc_down
+                && tight.accel_ok(r.a)
+                && along.is_none_or(|u| r.v.dot(&u) >= -1e-6)
+        }
+    }
+
+    /// The leg through the current goal has ended (the reference is at the
+    /// waypoint, moving on): the moment a mission passes it.
+    pub fn passed(&self) -> bool {
+        matches!(self.mode, RefMode::Pass { ended_at: Some(_), .. })
+    }
+
     /// The reference has come to rest at its goal (no braking or path pending).
     pub fn settled(&self) -> bool {
         self.then.is_none()
@@ -385,7 +623,7 @@ impl Guidance {
             return Some(g);
         }
         match &self.mode {
-            RefMode::Path { goal, .. } => Some(*goal),
+            RefMode::Path { goal, .. } | RefMode::Pass { goal, .. } => Some(*goal),
             _ => None,
         }
     }
@@ -451,5 +689,96 @@ mod tests {
         // a point long after the last: no estimate
         g.set(Target::Trajectory { p: Vector2::zeros(), v: Vector2::zeros(), a: Vector2::new(1.0, 0.0) }, 5.0);
         assert_eq!(g.at(5.0).j, Vector2::zeros());
+    }
+
+    fn guidance() -> Guidance {
+        let cfg = Config::default();
+        Guidance::hold(Vector2::new(0.0, 20.0), PathLimits::from_config(&cfg)).with_axes(AxisLimits::of(&cfg.vehicle))
+    }
+
+    /// Samples 1 ms apart are continuous up to the jerk: no step of p, v, a
+    /// or j larger than its derivative's largest value allows (×1.1).
+    fn assert_continuous(rs: &[RefPoint]) {
+        let dt = 1e-3;
+        let max = |f: &dyn Fn(&RefPoint) -> f64| rs.iter().map(f).fold(0.0, f64::max);
+        let bounds = [max(&|r| r.v.norm()), max(&|r| r.a.norm()), max(&|r| r.j.norm()), max(&|r| r.s.norm())];
+        for w in rs.windows(2) {
+            let (q, r) = (&w[0], &w[1]);
+            let steps = [(r.p - q.p).norm(), (r.v - q.v).norm(), (r.a - q.a).norm(), (r.j - q.j).norm()];
+            for (i, (d, b)) in steps.iter().zip(bounds).enumerate() {
+                assert!(*d <= 1.1 * b * dt + 1e-9, "derivative {i} steps by {d} (bound {b}) at {q:?} → {r:?}");
+            }
+        }
+    }
+
+    fn sampled(g: &mut Guidance, t_end: f64) -> Vec<RefPoint> {
+        (0..=(t_end * 1000.0) as usize).map(|k| g.at(k as f64 * 1e-3)).collect()
+    }
+
+    /// A long position step speeds up, cruises at the axis limit and slows
+    /// down, its snap starting and ending at zero (no kick of torque).
+    #[test]
+    fn a_long_step_cruises_at_the_limit_and_starts_without_a_kick() {
+        let mut g = guidance();
+        g.at(0.0);
+        g.set(Target::Position(Vector2::new(0.0, 40.0)), 0.0);
+        let r0 = g.at(0.0);
+        assert!(r0.s.norm() < 1e-9 && r0.j.norm() < 1e-9, "starts at rest to the snap: {r0:?}");
+        let rs = sampled(&mut g, 15.0);
+        assert_continuous(&rs);
+        let up = g.axes.z_vel_up;
+        let at_top = rs.iter().filter(|r| (r.v.y - up).abs() < 1e-6).count();
+        assert!(at_top > 3000, "cruises at MPC_Z_VEL_MAX_UP {up} for {at_top} ms");
+        assert!(rs.iter().all(|r| r.v.y <= up + 1e-9 && r.a.y <= g.axes.acc_up && -r.a.y <= g.axes.acc_down));
+        assert!(g.settled() && (rs.last().unwrap().p.y - 40.0).abs() < 1e-9, "at rest at 40 m by 15 s");
+    }
+
+    /// Waypoints around a circle flown through: each leg starts where the
+    /// last ends, continuous up to the jerk, never stopping, on the circle.
+    #[test]
+    fn legs_through_points_of_a_circle_join_smoothly_and_stay_on_it() {
+        let mut g = guidance();
+        let (c, radius) = (Vector2::new(0.0, 30.0), 10.0);
+        let point = |k: usize| {
+            let a = -std::f64::consts::FRAC_PI_2 + k as f64 * std::f64::consts::PI / 12.0;
+            c + Vector2::new(a.cos(), a.sin()) * radius
+        };
+        g.hold_at(point(0));
+        g.at(0.0);
+        g.fly_leg(point(1), Some(point(2)), 0.0, 20.0);
+        let (mut k, mut worst, mut slowest) = (1, 0.0f64, f64::INFINITY);
+        let mut rs = vec![g.at(0.0)];
+        for step in 1..60_000 {
+            let t = step as f64 * 1e-3;
+            let r = g.at(t);
+            if g.passed() {
+                k += 1;
+                if k == 24 {
+                    break;
+                }
+                g.fly_leg(point(k), Some(point(k + 1)), t, 20.0);
+            }
+            // the next leg takes over from the ended one's end, at its end time
+            let next = g.at(t);
+            let d = [(r.p - next.p).norm(), (r.v - next.v).norm(), (r.a - next.a).norm(), (r.j - next.j).norm()];
+            // (within the sub-millisecond it ran past the end: the new leg's
+            // own fifth derivative shows in the jerk there)
+            let tol = [1e-9, 1e-8, 1e-5, 2e-3];
+            assert!(d.iter().zip(tol).all(|(x, e)| *x < e), "the join at {t} s moves the reference: {d:?}");
+            if k > 2 {
+                // past the first leg, which starts from rest
+                worst = worst.max(((next.p - c).norm() - radius).abs());
+                slowest = slowest.min(next.v.norm());
+            }
+            rs.push(next);
+        }
+        assert_eq!(k, 24, "all passed");
+        assert_continuous(&rs);
+        assert!(slowest > 1.0, "never stops: {slowest}");
+        assert!(worst < 5e-3, "on the circle: {worst} m off");
+        println!(
+            "circle of 24 points: the legs' reference is at most {:.2} mm off it, slowest {slowest:.2} m/s",
+            worst * 1e3
+        );
     }
 }

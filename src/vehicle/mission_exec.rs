@@ -16,6 +16,9 @@ pub const ARRIVAL_SPEED: f64 = 0.3;
 pub enum Action {
     /// Fly to the point (x, altitude) under this speed limit.
     GoTo { goal: Vector2<f64>, speed: Option<f64> },
+    /// Fly through the point toward `next` without stopping (a waypoint
+    /// with no hold time, followed by another position item), as PX4 does.
+    PassThrough { goal: Vector2<f64>, next: Vector2<f64>, speed: Option<f64> },
     /// Descend at x and land (then disarm).
     Land { x: f64 },
     /// Item `seq` is now the current one.
@@ -24,6 +27,18 @@ pub enum Action {
     Reached(u16),
     /// The last item is done: hold.
     Finished,
+}
+
+/// What the executor knows of the vehicle and its reference each step.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct Follower {
+    pub pos: Vector2<f64>,
+    pub vel: Vector2<f64>,
+    /// The reference has come to rest at the commanded goal.
+    pub settled: bool,
+    /// The reference has just flown through the commanded goal (a
+    /// [`Action::PassThrough`] leg ended).
+    pub passed: bool,
 }
 
 #[derive(Debug, Clone, Default)]
@@ -36,6 +51,8 @@ pub struct Executor {
     /// Remaining repeats of each DO_JUMP, by index.
     jumps: Vec<Option<i32>>,
     speed: Option<f64>,
+    /// The current item is flown through, not to a stop.
+    passing: bool,
     pub finished: bool,
 }
 
@@ -58,21 +75,40 @@ impl Executor {
         Self { idx: first as usize, jumps: vec![None; plan_len], ..Default::default() }
     }
 
-    /// One step on plant time `t` with the vehicle at `pos` moving at `vel`.
-    /// `settled`: the reference has come to rest at the commanded goal (paths are
-    /// rest to rest, so an item counts as reached only then, with the vehicle
-    /// within the acceptance radius and slow).
-    #[allow(clippy::too_many_arguments)]
-    pub fn step(
-        &mut self,
-        plan: &[Item],
-        geo: &Geo,
-        home: Vector2<f64>,
-        pos: Vector2<f64>,
-        vel: Vector2<f64>,
-        settled: bool,
-        t: f64,
-    ) -> Vec<Action> {
+    /// The goal of the next position item after the current one, following
+    /// speed changes and the jumps that are still to be taken, if the
+    /// vehicle can fly on to it without stopping (a waypoint or a loiter).
+    fn next_position(&self, plan: &[Item], geo: &Geo, here: Vector2<f64>) -> Option<Vector2<f64>> {
+        let mut j = self.idx + 1;
+        for _ in 0..plan.len() {
+            let it = plan.get(j)?;
+            match it.command {
+                MavCmd::MAV_CMD_DO_CHANGE_SPEED => j += 1,
+                MavCmd::MAV_CMD_DO_JUMP => {
+                    let initial = if it.params[1].is_finite() { it.params[1] as i32 } else { 0 };
+                    let left = self.jumps.get(j).copied().flatten().unwrap_or(initial);
+                    let target = it.params[0] as usize;
+                    j = if left != 0 && target < plan.len() { target } else { j + 1 };
+                }
+                MavCmd::MAV_CMD_NAV_WAYPOINT | MavCmd::MAV_CMD_NAV_LOITER_TIME | MavCmd::MAV_CMD_NAV_LOITER_UNLIM
+                    if it.has_position() =>
+                {
+                    return Some(goal_of(it, geo, here));
+                }
+                _ => return None,
+            }
+        }
+        None
+    }
+
+    /// One step on plant time `t` with the vehicle and its reference as `f`
+    /// says. An item flown to a stop counts as reached when the reference
+    /// has come to rest at it with the vehicle within the acceptance radius
+    /// and slow; an item flown through, when the reference passes it with
+    /// the vehicle within the radius (otherwise the reference stops there
+    /// and the first rule applies).
+    pub fn step(&mut self, plan: &[Item], geo: &Geo, home: Vector2<f64>, f: Follower, t: f64) -> Vec<Action> {
+        let Follower { pos, vel, settled, passed } = f;
         let mut out = Vec::new();
         // Bounded: DO_ commands and jumps are taken in the same step.
         for _ in 0..plan.len() + 2 {
@@ -105,6 +141,7 @@ impl Executor {
                         }
                         self.idx = target;
                         self.commanded = false;
+                        self.passing = false;
                         self.hold_until = None;
                         out.push(Action::Current(self.idx as u16));
                     } else {
@@ -124,7 +161,18 @@ impl Executor {
                     }
                     MavCmd::MAV_CMD_NAV_RETURN_TO_LAUNCH => out
                         .push(Action::GoTo { goal: Vector2::new(home.x, pos.y.max(home.y + 1.0)), speed: self.speed }),
-                    _ => out.push(Action::GoTo { goal: goal_of(it, geo, pos), speed: self.speed }),
+                    _ => {
+                        let goal = goal_of(it, geo, pos);
+                        let no_hold = !(it.params[0] > 0.0);
+                        let next = (it.command == MavCmd::MAV_CMD_NAV_WAYPOINT && no_hold && it.has_position())
+                            .then(|| self.next_position(plan, geo, pos))
+                            .flatten();
+                        self.passing = next.is_some();
+                        match next {
+                            Some(next) => out.push(Action::PassThrough { goal, next, speed: self.speed }),
+                            None => out.push(Action::GoTo { goal, speed: self.speed }),
+                        }
+                    }
                 }
                 return out;
             }
@@ -139,13 +187,13 @@ impl Executor {
             } else {
                 ACCEPT_RADIUS
             };
-            let arrived = settled
-                && match it.command {
-                    MavCmd::MAV_CMD_NAV_RETURN_TO_LAUNCH => {
-                        (pos.x - home.x).abs() < radius.max(ACCEPT_RADIUS) && vel.norm() < ARRIVAL_SPEED
-                    }
-                    _ => (pos - goal).norm() < radius && vel.norm() < ARRIVAL_SPEED,
-                };
+            let slow = vel.norm() < ARRIVAL_SPEED;
+            let arrived = match it.command {
+                MavCmd::MAV_CMD_NAV_RETURN_TO_LAUNCH => {
+                    settled && slow && (pos.x - home.x).abs() < radius.max(ACCEPT_RADIUS)
+                }
+                _ => (pos - goal).norm() < radius && ((self.passing && passed) || (settled && slow)),
+            };
             if !arrived && self.hold_until.is_none() {
                 return out;
             }
@@ -180,6 +228,7 @@ impl Executor {
     fn next(&mut self, out: &mut Vec<Action>, plan: &[Item]) {
         self.idx += 1;
         self.commanded = false;
+        self.passing = false;
         self.hold_until = None;
         if self.idx < plan.len() {
             out.push(Action::Current(self.idx as u16));
@@ -219,9 +268,10 @@ mod tests {
         let mut all = Vec::new();
         for k in 0..steps {
             let t = k as f64 * 0.1;
-            let acts = e.step(plan, &geo, Vector2::zeros(), pos, Vector2::zeros(), true, t);
+            let f = Follower { pos, settled: true, passed: true, ..Default::default() };
+            let acts = e.step(plan, &geo, Vector2::zeros(), f, t);
             for a in &acts {
-                if let Action::GoTo { goal, .. } = a {
+                if let Action::GoTo { goal, .. } | Action::PassThrough { goal, .. } = a {
                     pos = *goal;
                 }
             }
@@ -271,9 +321,15 @@ mod tests {
             it(3, MavCmd::MAV_CMD_NAV_WAYPOINT, 0.0, 5.0, 0.0, 0.0),
         ];
         let a = run(&plan, 300);
-        assert!(a.contains(&Action::GoTo { goal: Vector2::new(4.0, 5.0), speed: Some(2.5) }));
+        // flown through on to the loiter, at the new speed
+        let (goal, next) = (Vector2::new(4.0, 5.0), Vector2::new(4.0, 6.0));
+        assert!(a.contains(&Action::PassThrough { goal, next, speed: Some(2.5) }));
         assert_eq!(reached(&a), vec![1, 2], "the unlimited loiter holds");
         assert!(!a.contains(&Action::Finished));
+    }
+
+    fn at(pos: Vector2<f64>, vel: Vector2<f64>, settled: bool, passed: bool) -> Follower {
+        Follower { pos, vel, settled, passed }
     }
 
     #[test]
@@ -281,16 +337,74 @@ mod tests {
         let plan = [it(0, MavCmd::MAV_CMD_NAV_WAYPOINT, 5.0, 5.0, 0.0, 0.5)];
         let geo = Geo::default();
         let mut e = Executor::start(1, 0);
-        e.step(&plan, &geo, Vector2::zeros(), Vector2::zeros(), Vector2::zeros(), true, 0.0);
-        let near = Vector2::new(4.7, 5.0);
+        let (zero, near) = (Vector2::zeros(), Vector2::new(4.7, 5.0));
+        let acts = e.step(&plan, &geo, zero, at(zero, zero, true, false), 0.0);
+        assert_eq!(acts, vec![Action::GoTo { goal: Vector2::new(5.0, 5.0), speed: None }], "the last item stops");
+        assert!(reached(&e.step(&plan, &geo, zero, at(near, zero, false, false), 0.1)).is_empty(), "reference moving");
+        assert!(reached(&e.step(&plan, &geo, zero, at(near, zero, false, true), 0.15)).is_empty(), "not a pass item");
         assert!(
-            reached(&e.step(&plan, &geo, Vector2::zeros(), near, Vector2::zeros(), false, 0.1)).is_empty(),
-            "reference still moving"
-        );
-        assert!(
-            reached(&e.step(&plan, &geo, Vector2::zeros(), near, Vector2::new(1.0, 0.0), true, 0.2)).is_empty(),
+            reached(&e.step(&plan, &geo, zero, at(near, Vector2::new(1.0, 0.0), true, false), 0.2)).is_empty(),
             "too fast"
         );
-        assert_eq!(reached(&e.step(&plan, &geo, Vector2::zeros(), near, Vector2::zeros(), true, 0.3)), vec![0]);
+        assert_eq!(reached(&e.step(&plan, &geo, zero, at(near, zero, true, false), 0.3)), vec![0]);
+    }
+
+    #[test]
+    fn a_waypoint_without_hold_is_passed_through_inside_its_radius() {
+        let plan = [
+            it(0, MavCmd::MAV_CMD_NAV_WAYPOINT, 5.0, 5.0, 0.0, 0.5),
+            it(1, MavCmd::MAV_CMD_DO_CHANGE_SPEED, 0.0, 0.0, 1.0, 3.0),
+            it(2, MavCmd::MAV_CMD_NAV_WAYPOINT, 10.0, 6.0, 2.0, 0.5), // holds 2 s
+            it(3, MavCmd::MAV_CMD_NAV_WAYPOINT, 12.0, 6.0, 0.0, 0.5),
+        ];
+        let geo = Geo::default();
+        let mut e = Executor::start(plan.len(), 0);
+        let zero = Vector2::zeros();
+        let (w0, w2) = (Vector2::new(5.0, 5.0), Vector2::new(10.0, 6.0));
+        let fast = Vector2::new(2.0, 0.0);
+        let acts = e.step(&plan, &geo, zero, at(zero, zero, true, false), 0.0);
+        assert_eq!(
+            acts,
+            vec![Action::PassThrough { goal: w0, next: w2, speed: None }],
+            "through 0, past the speed change, on to 2"
+        );
+        // the leg ended, but the vehicle is outside the radius: not yet
+        assert!(reached(&e.step(&plan, &geo, zero, at(Vector2::new(4.0, 5.0), fast, false, true), 1.0)).is_empty());
+        // inside, moving fast, the reference passing: reached, and on to item 2 (a hold: flown to a stop)
+        let acts = e.step(&plan, &geo, zero, at(Vector2::new(4.8, 5.0), fast, false, true), 1.1);
+        assert_eq!(
+            acts,
+            vec![
+                Action::Reached(0),
+                Action::Current(1),
+                Action::Current(2),
+                Action::GoTo { goal: w2, speed: Some(3.0) },
+            ]
+        );
+        // a hold item is not reached by passing it
+        assert!(reached(&e.step(&plan, &geo, zero, at(w2, fast, false, true), 2.0)).is_empty());
+        assert_eq!(reached(&e.step(&plan, &geo, zero, at(w2, zero, true, false), 2.1)), vec![2]);
+        // the last waypoint stops
+        let acts = e.step(&plan, &geo, zero, at(w2, zero, true, false), 4.2);
+        assert!(acts.contains(&Action::GoTo { goal: Vector2::new(12.0, 6.0), speed: Some(3.0) }), "{acts:?}");
+    }
+
+    #[test]
+    fn the_next_position_follows_a_jump_that_is_still_to_be_taken() {
+        let plan = [
+            it(0, MavCmd::MAV_CMD_NAV_WAYPOINT, 1.0, 5.0, 0.0, 0.0),
+            it(1, MavCmd::MAV_CMD_NAV_WAYPOINT, 2.0, 5.0, 0.0, 0.0),
+            it(2, MavCmd::MAV_CMD_DO_JUMP, 0.0, 0.0, 0.0, 1.0), // back to 0 once
+            it(3, MavCmd::MAV_CMD_NAV_LAND, 3.0, 0.0, 0.0, 0.0),
+        ];
+        let a = run(&plan, 200);
+        let passes: Vec<(f64, f64)> = a
+            .iter()
+            .filter_map(|x| if let Action::PassThrough { goal, next, .. } = x { Some((goal.x, next.x)) } else { None })
+            .collect();
+        // 0 → 1, 1 → (jump) 0, 0 → 1; then 1 is followed by the land: it stops
+        assert_eq!(passes, vec![(1.0, 2.0), (2.0, 1.0), (1.0, 2.0)]);
+        assert!(a.contains(&Action::GoTo { goal: Vector2::new(2.0, 5.0), speed: None }));
+        assert_eq!(reached(&a), vec![0, 1, 0, 1]);
     }
 }

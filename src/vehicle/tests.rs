@@ -469,6 +469,88 @@ fn fly_mission(v: &mut Vehicle, steps: usize) -> (Vec<(u16, Vector2<f64>)>, plan
     (reached, emu)
 }
 
+/// One sample of a recorded flight: plant time, state, input sent.
+struct Sample {
+    t: f64,
+    x: State,
+    u: Input,
+}
+
+/// Fly the stored plan in-process as [`fly_mission`], recording every step:
+/// (seq, plant time) at each ITEM_REACHED, and the samples.
+fn fly_mission_recorded(v: &mut Vehicle, steps: usize) -> (Vec<(u16, f64)>, Vec<Sample>) {
+    let mut emu = planar_sim::emulator::Emulator::new(Default::default());
+    let (mut now, mut reached, mut samples) = (0.0, Vec::new(), Vec::new());
+    for k in 0..steps {
+        if k == 1 {
+            assert_eq!(cmd(v, MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, ARM, now).0, MavResult::MAV_RESULT_ACCEPTED);
+            assert_eq!(cmd(v, MavCmd::MAV_CMD_MISSION_START, [0.0; 7], now).0, MavResult::MAV_RESULT_ACCEPTED);
+        }
+        let t = emu.time_usec as f64 * 1e-6;
+        for out in fly_step(v, &mut emu, &mut now) {
+            if let MavMessage::MISSION_ITEM_REACHED(r) = &out.msg {
+                reached.push((r.seq, t));
+            }
+        }
+        samples.push(Sample { t, x: emu.x, u: v.last_input() });
+        if !v.armed() && k > 100 {
+            break;
+        }
+    }
+    (reached, samples)
+}
+
+/// The paper's circle as 24 waypoints with no hold time
+/// (`examples/circle.waypoints`) is flown as PX4 flies such a mission: each
+/// waypoint passed once inside its acceptance radius without stopping, as
+/// one continuous loop on the circle, within the limits and with no input
+/// at one.
+#[test]
+fn the_circle_of_waypoints_is_flown_as_one_continuous_loop() {
+    let mut v = vehicle();
+    let file = mission_file::parse(include_str!("../../examples/circle.waypoints")).unwrap();
+    upload_plan(&mut v, &file.items);
+    let (reached, samples) = fly_mission_recorded(&mut v, 12_000);
+    let seqs: Vec<u16> = reached.iter().map(|r| r.0).collect();
+    assert_eq!(seqs, (0..26).collect::<Vec<u16>>(), "every item reached once, in order, then the landing");
+    assert!(!v.armed(), "landed and disarmed");
+    // The loop: from item 1 (the circle's bottom, where the takeoff ends)
+    // round to item 25 (the same point).
+    let (t1, t25) = (reached[1].1, reached[25].1);
+    let (centre, radius) = (Vector2::new(0.0, 15.0), 10.0);
+    let lap: Vec<&Sample> = samples.iter().filter(|s| s.t >= t1 && s.t <= t25).collect();
+    let off: Vec<f64> = lap.iter().map(|s| (Vector2::new(s.x[0], s.x[1]) - centre).norm() - radius).collect();
+    let rms = (off.iter().map(|e| e * e).sum::<f64>() / off.len() as f64).sqrt();
+    let worst = off.iter().fold(0.0f64, |m, e| m.max(e.abs()));
+    // no stop between the first pass and the last: the slowest speed from
+    // item 2 to item 24
+    let (t2, t24) = (reached[2].1, reached[24].1);
+    let slowest = samples
+        .iter()
+        .filter(|s| s.t >= t2 && s.t <= t24)
+        .map(|s| Vector2::new(s.x[3], s.x[4]).norm())
+        .fold(f64::INFINITY, f64::min);
+    let model = v.config.model;
+    let torque = lap.iter().map(|s| s.u.torque.abs()).fold(0.0, f64::max);
+    let at_limit = lap
+        .iter()
+        .filter(|s| {
+            s.u.thrust >= 0.999 * model.thrust_max || s.u.thrust <= 1e-3 || s.u.torque.abs() >= 0.999 * model.torque_max
+        })
+        .count();
+    println!(
+        "circle.waypoints: lap {:.2} s, RMS {:.2} mm, max {:.2} mm off the circle, slowest {slowest:.2} m/s, max |torque| {torque:.2} N·m",
+        t25 - t1,
+        rms * 1e3,
+        worst * 1e3
+    );
+    assert!(slowest > 1.0, "a continuous loop: slowest {slowest:.2} m/s between items 2 and 24");
+    assert!(rms < 3e-3 && worst < 2e-2, "on the circle: RMS {rms:.4} m, max {worst:.4} m");
+    assert!(torque < 0.25 * model.torque_max, "no torque kicks at the joins: {torque:.2} N·m");
+    assert_eq!(at_limit, 0, "no input at a limit");
+    assert!(t25 - t1 < 40.0, "lap time {:.1} s", t25 - t1);
+}
+
 fn item(seq: u16, command: MavCmd, frame: MavFrame, x: i32, y: i32, z: f32, p1: f32, p2: f32) -> mission::Item {
     mission::Item { seq, frame, command, autocontinue: 1, params: [p1, p2, 0.0, 0.0], x, y, z }
 }
