@@ -380,6 +380,8 @@ pub async fn run(
     });
     let mut last_key_save = Instant::now();
     let start = Instant::now();
+    // the core has no clock: SYSTEM_TIME's UNIX time is wall time 0's plus the tick's
+    vehicle.unix_time_at_start = SystemTime::now().duration_since(UNIX_EPOCH).ok().map(|d| d.as_secs_f64());
     let mut tick = tokio::time::interval(Duration::from_millis(10));
     tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
     let mut last_plant_time: u64 = 0;
@@ -423,6 +425,10 @@ pub async fn run(
                 }
                 let outs = vehicle.on_gcs(id, &inc.header, &inc.msg, start.elapsed().as_secs_f64());
                 router.send_answering(outs, inc.unknown_command).await;
+                if vehicle.shutdown_requested() {
+                    tracing::info!("PREFLIGHT_REBOOT_SHUTDOWN: shutting down");
+                    break;
+                }
             }
         }
         if let (Some(w), Some(text)) = (&params_writer, vehicle.take_changed_params()) {

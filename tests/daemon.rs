@@ -381,11 +381,8 @@ async fn several_gcs_links_at_once() {
         a.command(MavCmd::MAV_CMD_REQUEST_MESSAGE, [148.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]).await,
         Some(MavResult::MAV_RESULT_ACCEPTED)
     );
-    assert_eq!(
-        b.command(MavCmd::MAV_CMD_DO_FLIGHTTERMINATION, [1.0; 7]).await,
-        Some(MavResult::MAV_RESULT_UNSUPPORTED)
-    );
-    assert!(b.snapshot().acks.iter().all(|x| x.command == MavCmd::MAV_CMD_DO_FLIGHTTERMINATION));
+    assert_eq!(b.command(MavCmd::MAV_CMD_DO_SET_RELAY, [1.0; 7]).await, Some(MavResult::MAV_RESULT_UNSUPPORTED));
+    assert!(b.snapshot().acks.iter().all(|x| x.command == MavCmd::MAV_CMD_DO_SET_RELAY));
     let _ = stop.send(true);
     d.await.unwrap().unwrap();
 }

@@ -61,6 +61,14 @@ pub enum VehicleCommand {
     ChangeSpeed(Option<f64>),
     /// DO_CHANGE_SPEED with param2 −1: no change.
     KeepSpeed,
+    /// DO_FLIGHTTERMINATION with param1 ≥ 0.5: motors off at once, and no
+    /// arming until a reboot (PX4's lockdown).
+    Terminate,
+    /// DO_FLIGHTTERMINATION with param1 < 0.5.
+    TerminateOff,
+    /// PREFLIGHT_REBOOT_SHUTDOWN param1 1 (reboot) or 2 (shutdown).
+    Reboot,
+    Shutdown,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -158,6 +166,20 @@ pub fn parse(cmd: MavCmd, p: [f32; 7], xy: Option<(i32, i32)>) -> Result<Vehicle
         }
         MAV_CMD_DO_SET_MISSION_CURRENT => C::SetMissionCurrent(index(p[0])?.min(u16::MAX as u32) as u16),
         MAV_CMD_GET_HOME_POSITION => C::GetHomePosition,
+        MAV_CMD_DO_FLIGHTTERMINATION if p[0].is_finite() => {
+            if p[0] >= 0.5 {
+                C::Terminate
+            } else {
+                C::TerminateOff
+            }
+        }
+        MAV_CMD_DO_FLIGHTTERMINATION => return Err(MAV_RESULT_DENIED),
+        // param1 1: reboot, 2: shutdown the autopilot; 0 (nothing for the
+        // autopilot: param2 is for an onboard computer) and 3 (bootloader)
+        // are not this vehicle's
+        MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN if p[0] == 1.0 => C::Reboot,
+        MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN if p[0] == 2.0 => C::Shutdown,
+        MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN => return Err(MAV_RESULT_UNSUPPORTED),
         _ => return Err(MAV_RESULT_UNSUPPORTED),
     })
 }
@@ -258,6 +280,34 @@ impl Vehicle {
             }
             C::KeepSpeed => MAV_RESULT_ACCEPTED,
             C::ChangeSpeed(v) => self.change_speed(v),
+            C::Terminate => {
+                if !self.terminated {
+                    self.terminated = true;
+                    self.armed = false;
+                    self.exec = None;
+                    self.mode = Mode::Hold;
+                    self.say(MavSeverity::MAV_SEVERITY_EMERGENCY, "Flight termination: motors off until reboot");
+                }
+                MAV_RESULT_ACCEPTED
+            }
+            C::TerminateOff if self.terminated => {
+                self.say(MavSeverity::MAV_SEVERITY_WARNING, "Flight termination holds until reboot");
+                MAV_RESULT_DENIED
+            }
+            C::TerminateOff => MAV_RESULT_ACCEPTED,
+            C::Reboot | C::Shutdown if self.armed => {
+                self.say(MavSeverity::MAV_SEVERITY_WARNING, "Reboot and shutdown refused: armed");
+                MAV_RESULT_DENIED
+            }
+            C::Reboot => {
+                self.reboot(now);
+                MAV_RESULT_ACCEPTED
+            }
+            C::Shutdown => {
+                self.say(MavSeverity::MAV_SEVERITY_NOTICE, "Shutting down");
+                self.shutdown_requested = true;
+                MAV_RESULT_ACCEPTED
+            }
         }
     }
 
@@ -411,10 +461,38 @@ impl Vehicle {
         Ok(())
     }
 
+    /// PREFLIGHT_REBOOT_SHUTDOWN 1, disarmed: the vehicle starts over as a
+    /// PX4 does after a reboot. What a PX4 keeps on its SD card stays (the
+    /// parameters, the plan, the fence and rally points); the rest (the
+    /// termination lockdown, mode, home, stream rates, the estimator, the
+    /// offboard stream, the cruise speed) is as at start.
+    pub(super) fn reboot(&mut self, now: f64) {
+        let keep = (
+            self.mission.clone(),
+            self.fence_proto.clone(),
+            self.rally.clone(),
+            self.fence.clone(),
+            self.plant,
+            self.unix_time_at_start,
+            self.flights,
+        );
+        let fresh = Vehicle::new(self.config, self.cfg, self.solver);
+        *self = fresh;
+        (self.mission, self.fence_proto, self.rally, self.fence, self.plant, self.unix_time_at_start, self.flights) =
+            keep;
+        self.apply_fence(self.mode);
+        self.wall_now = now;
+        self.say(MavSeverity::MAV_SEVERITY_NOTICE, "Rebooted");
+    }
+
     pub(super) fn arm(&mut self, arm: bool, force: bool, now: f64) -> MavResult {
         if arm {
             if self.armed {
                 return MavResult::MAV_RESULT_ACCEPTED;
+            }
+            if self.terminated {
+                self.say(MavSeverity::MAV_SEVERITY_CRITICAL, "Arming denied: flight terminated, reboot first");
+                return MavResult::MAV_RESULT_DENIED;
             }
             if !self.plant_fresh(now) {
                 self.say(MavSeverity::MAV_SEVERITY_CRITICAL, "Arming denied: no fresh plant state");
@@ -427,6 +505,9 @@ impl Vehicle {
             self.armed = true;
             self.mode = Mode::Hold;
             self.landed_since = None;
+            self.armed_at = Some(self.plant_time());
+            self.took_off_at = None;
+            self.flights += 1;
             self.say(MavSeverity::MAV_SEVERITY_INFO, "Armed");
         } else {
             if !self.armed {
@@ -490,7 +571,13 @@ mod tests {
             Ok(VehicleCommand::SetHome(HomeAt::Point { lat: 47.397742, lon: 8.545594, alt: 488.0 }))
         );
         assert_eq!(parse(MAV_CMD_DO_SET_HOME, with(4, 91.0), None), Err(MavResult::MAV_RESULT_DENIED));
-        assert_eq!(parse(MAV_CMD_DO_FLIGHTTERMINATION, Z, None), Err(MavResult::MAV_RESULT_UNSUPPORTED));
+        assert_eq!(parse(MAV_CMD_DO_FLIGHTTERMINATION, Z, None), Ok(VehicleCommand::TerminateOff));
+        assert_eq!(parse(MAV_CMD_DO_FLIGHTTERMINATION, with(0, 1.0), None), Ok(VehicleCommand::Terminate));
+        assert_eq!(parse(MAV_CMD_DO_FLIGHTTERMINATION, with(0, f32::NAN), None), Err(MavResult::MAV_RESULT_DENIED));
+        assert_eq!(parse(MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN, with(0, 1.0), None), Ok(VehicleCommand::Reboot));
+        assert_eq!(parse(MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN, with(0, 2.0), None), Ok(VehicleCommand::Shutdown));
+        assert_eq!(parse(MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN, Z, None), Err(MavResult::MAV_RESULT_UNSUPPORTED));
+        assert_eq!(parse(MAV_CMD_DO_SET_RELAY, Z, None), Err(MavResult::MAV_RESULT_UNSUPPORTED));
     }
 
     #[test]

@@ -99,6 +99,10 @@ impl Vehicle {
         self.last_cmd = cmd;
         self.last_input = input;
         let logic = self.mode_logic(x, t, now);
+        if self.armed && self.took_off_at.is_none() && self.landed_state() != MavLandedState::MAV_LANDED_STATE_ON_GROUND
+        {
+            self.took_off_at = Some(t);
+        }
         let mut out = vec![self.setpoint(input, time_usec)];
         out.extend(logic);
         self.fence_after_step(pos, t, now, &mut out);
@@ -179,6 +183,10 @@ impl Vehicle {
                         let sp = speed.or(self.cruise_speed).unwrap_or(self.guidance.limits.speed_max);
                         self.guidance.at(t);
                         self.guidance.fly_leg(goal, Some(next), t, sp);
+                    }
+                    mission_exec::Action::Hold => {
+                        self.guidance.at(t);
+                        self.guidance.stop(t);
                     }
                     mission_exec::Action::Land { x } => {
                         self.land_at(x, t);

@@ -25,6 +25,8 @@ pub enum Action {
     Current(u16),
     /// Item `seq` was reached.
     Reached(u16),
+    /// Stop where the reference is and wait there (NAV_DELAY).
+    Hold,
     /// The last item is done: hold.
     Finished,
 }
@@ -125,6 +127,21 @@ impl Executor {
                     if it.params[1].is_finite() && it.params[1] > 0.0 {
                         self.speed = Some(it.params[1] as f64);
                     }
+                    self.next(&mut out, plan);
+                    continue;
+                }
+                MavCmd::MAV_CMD_NAV_DELAY => {
+                    // wait param1 seconds where the vehicle is, then go on
+                    if !self.commanded {
+                        self.commanded = true;
+                        self.hold_until = Some(t + it.params[0].max(0.0) as f64);
+                        out.push(Action::Hold);
+                        return out;
+                    }
+                    if self.hold_until.is_some_and(|until| t < until) {
+                        return out;
+                    }
+                    out.push(Action::Reached(it.seq));
                     self.next(&mut out, plan);
                     continue;
                 }

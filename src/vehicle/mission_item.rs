@@ -161,6 +161,7 @@ pub fn supported(cmd: MavCmd) -> bool {
             | MAV_CMD_NAV_RETURN_TO_LAUNCH
             | MAV_CMD_DO_CHANGE_SPEED
             | MAV_CMD_DO_JUMP
+            | MAV_CMD_NAV_DELAY
     )
 }
 
@@ -231,7 +232,10 @@ impl Item {
         }
         let nav = !matches!(
             self.command,
-            MavCmd::MAV_CMD_DO_CHANGE_SPEED | MavCmd::MAV_CMD_DO_JUMP | MavCmd::MAV_CMD_NAV_RETURN_TO_LAUNCH
+            MavCmd::MAV_CMD_DO_CHANGE_SPEED
+                | MavCmd::MAV_CMD_DO_JUMP
+                | MavCmd::MAV_CMD_NAV_RETURN_TO_LAUNCH
+                | MavCmd::MAV_CMD_NAV_DELAY
         );
         if nav && !(is_local(self.frame) || is_global(self.frame)) {
             return Err(MAV_MISSION_UNSUPPORTED_FRAME);
@@ -273,6 +277,11 @@ impl Item {
             }
         }
         if self.command == MavCmd::MAV_CMD_DO_JUMP && !(self.params[0].is_finite() && self.params[0] >= 0.0) {
+            return Err(MAV_MISSION_INVALID_PARAM1);
+        }
+        // NAV_DELAY: param1 the delay (s); −1 (wait for a time of day in
+        // params 2–4) needs a clock the vehicle does not keep
+        if self.command == MavCmd::MAV_CMD_NAV_DELAY && !(self.params[0].is_finite() && self.params[0] >= 0.0) {
             return Err(MAV_MISSION_INVALID_PARAM1);
         }
         Ok(())

@@ -152,6 +152,22 @@ pub struct Vehicle {
     fence_state: geofence::FenceState,
     /// The last setpoint refusal said, and when (said once a second per reason).
     last_refusal: Option<(offboard::Refusal, f64)>,
+    /// FLIGHT_INFORMATION: plant times of the last arming and of the
+    /// takeoff after it, and the number of armings (the flight's id).
+    armed_at: Option<f64>,
+    took_off_at: Option<f64>,
+    flights: u64,
+    /// UNIX time (s) of wall time 0, for SYSTEM_TIME; set by the shell
+    /// (the core has no clock). `None`: SYSTEM_TIME says 0, unknown.
+    pub unix_time_at_start: Option<f64>,
+    /// Wall time of the last tick.
+    wall_now: f64,
+    /// DO_FLIGHTTERMINATION happened: no arming until a reboot.
+    terminated: bool,
+    /// PREFLIGHT_REBOOT_SHUTDOWN 2 was accepted: the shell stops the daemon.
+    shutdown_requested: bool,
+    /// The solver the controller was built with (a reboot builds it again).
+    solver: SolverKind,
 }
 
 impl Vehicle {
@@ -202,6 +218,14 @@ impl Vehicle {
             floor_reached: false,
             fence_state: geofence::FenceState::default(),
             last_refusal: None,
+            armed_at: None,
+            took_off_at: None,
+            flights: 0,
+            unix_time_at_start: None,
+            wall_now: 0.0,
+            terminated: false,
+            shutdown_requested: false,
+            solver,
         }
     }
 
@@ -376,6 +400,7 @@ impl Vehicle {
                 };
                 out.extend(sends.into_iter().map(|((p, _), m)| Out { dest: Dest::Peer(p), msg: m }));
             }
+            MavMessage::SET_GPS_GLOBAL_ORIGIN(o) => self.on_set_origin(o, &mut out),
             MavMessage::MISSION_SET_CURRENT(m) => {
                 if self.mission.set_current(m.seq) {
                     out.push(Out { dest: Dest::AllGcs, msg: self.mission_current() });
@@ -389,10 +414,37 @@ impl Vehicle {
         out
     }
 
+    /// SET_GPS_GLOBAL_ORIGIN: the local frame's origin is the configured
+    /// home location, so it moves that (as DO_SET_HOME with a point does),
+    /// when disarmed; armed, it is refused with a STATUSTEXT. Either way
+    /// GPS_GLOBAL_ORIGIN answers, as the spec asks.
+    fn on_set_origin(&mut self, o: &SET_GPS_GLOBAL_ORIGIN_DATA, out: &mut Vec<Out>) {
+        let (lat, lon, alt) = (o.latitude as f64 * 1e-7, o.longitude as f64 * 1e-7, o.altitude as f64 * 1e-3);
+        if self.armed {
+            self.say(MavSeverity::MAV_SEVERITY_WARNING, "Global origin not moved: armed");
+        } else if lat.abs() > 90.0 || lon.abs() > 180.0 {
+            self.say(MavSeverity::MAV_SEVERITY_WARNING, "Global origin not moved: latitude or longitude out of range");
+        } else {
+            let mut c = self.config;
+            (c.vehicle.home_lat, c.vehicle.home_lon, c.vehicle.home_alt) = (lat, lon, alt);
+            self.apply_config(c, self.cfg);
+            self.say(MavSeverity::MAV_SEVERITY_INFO, "Global origin moved");
+            out.push(Out { dest: Dest::AllGcs, msg: self.home_position() });
+        }
+        out.push(Out { dest: Dest::AllGcs, msg: self.gps_global_origin() });
+    }
+
+    /// A PREFLIGHT_REBOOT_SHUTDOWN 2 was accepted: the shell should stop
+    /// (thrust zeroed, logs flushed), as on SIGTERM.
+    pub fn shutdown_requested(&self) -> bool {
+        self.shutdown_requested
+    }
+
     /// Wall-clock duties: offboard loss failsafe, mission protocol
     /// timeouts, heartbeat and telemetry.
     pub fn tick(&mut self, now: f64) -> Vec<Out> {
         let mut out = Vec::new();
+        self.wall_now = now;
         if self.mode == Mode::Offboard {
             let age = self.target_times.back().map(|&t| now - t).unwrap_or(f64::INFINITY);
             if age > self.config.vehicle.offboard_loss_timeout {

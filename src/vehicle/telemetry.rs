@@ -7,8 +7,12 @@ use mavlink::dialects::common::*;
 use mavlink::MessageData;
 use planar_sim::ned;
 
-/// Telemetry streams with default intervals (s); 0 = off.
-pub const STREAMS: [(u32, f64); 12] = [
+/// Telemetry streams with default intervals (s); 0 = off until a
+/// SET_MESSAGE_INTERVAL asks (as PX4's normal-mode link: ALTITUDE,
+/// VFR_HUD and SYSTEM_TIME are on; ODOMETRY, HIGHRES_IMU,
+/// ACTUATOR_OUTPUT_STATUS and the HIL_STATE_QUATERNION ground truth are
+/// there when asked for).
+pub const STREAMS: [(u32, f64); 19] = [
     (LOCAL_POSITION_NED_DATA::ID, 0.1),
     (GLOBAL_POSITION_INT_DATA::ID, 0.1),
     (ATTITUDE_DATA::ID, 0.1),
@@ -23,6 +27,13 @@ pub const STREAMS: [(u32, f64); 12] = [
     (MISSION_CURRENT_DATA::ID, 1.0),
     // also sent when the breach status changes
     (FENCE_STATUS_DATA::ID, 1.0),
+    (ALTITUDE_DATA::ID, 1.0),
+    (VFR_HUD_DATA::ID, 0.25),
+    (SYSTEM_TIME_DATA::ID, 1.0),
+    (ODOMETRY_DATA::ID, 0.0),
+    (HIGHRES_IMU_DATA::ID, 0.0),
+    (ACTUATOR_OUTPUT_STATUS_DATA::ID, 0.0),
+    (HIL_STATE_QUATERNION_DATA::ID, 0.0),
 ];
 
 /// One telemetry stream and when it is next due (wall time).
@@ -288,8 +299,140 @@ impl Vehicle {
                 })
             }
             MISSION_CURRENT_DATA::ID => self.mission_current(),
+            GPS_GLOBAL_ORIGIN_DATA::ID => self.gps_global_origin(),
+            FLIGHT_INFORMATION_DATA::ID => MavMessage::FLIGHT_INFORMATION(FLIGHT_INFORMATION_DATA {
+                // as PX4 fills them: boot-relative (here plant) times in µs,
+                // 0 before the first arming / takeoff
+                arming_time_utc: self.armed_at.map_or(0, |t| (t * 1e6) as u64),
+                takeoff_time_utc: self.took_off_at.map_or(0, |t| (t * 1e6) as u64),
+                flight_uuid: self.flights,
+                time_boot_ms: ms,
+                landing_time: 0,
+            }),
+            ALTITUDE_DATA::ID => {
+                // the ground is flat at planar y = 0, the AMSL altitude of the global origin
+                let x = x?;
+                let g = self.geo();
+                MavMessage::ALTITUDE(ALTITUDE_DATA {
+                    time_usec: (self.plant_time() * 1e6) as u64,
+                    altitude_monotonic: (g.alt + x[1]) as f32,
+                    altitude_amsl: (g.alt + x[1]) as f32,
+                    altitude_local: x[1] as f32,
+                    altitude_relative: (x[1] - self.home.y) as f32,
+                    altitude_terrain: g.alt as f32,
+                    bottom_clearance: x[1] as f32,
+                })
+            }
+            VFR_HUD_DATA::ID => {
+                // no airspeed sensor: airspeed is the ground speed along the plane
+                let x = x?;
+                let g = self.geo();
+                MavMessage::VFR_HUD(VFR_HUD_DATA {
+                    airspeed: x[3].abs() as f32,
+                    groundspeed: x[3].abs() as f32,
+                    alt: (g.alt + x[1]) as f32,
+                    climb: x[4] as f32,
+                    heading: g.heading_deg.rem_euclid(360.0).round() as i16 % 360,
+                    throttle: (100.0 * self.last_input.thrust / self.config.model.thrust_max).round().clamp(0.0, 100.0)
+                        as u16,
+                })
+            }
+            SYSTEM_TIME_DATA::ID => MavMessage::SYSTEM_TIME(SYSTEM_TIME_DATA {
+                time_unix_usec: self.unix_time_at_start.map_or(0, |t0| ((t0 + self.wall_now) * 1e6) as u64),
+                time_boot_ms: ms,
+            }),
+            ODOMETRY_DATA::ID => {
+                let x = x?;
+                MavMessage::ODOMETRY(ned::odometry(&x, (self.plant_time() * 1e6) as u64))
+            }
+            HIGHRES_IMU_DATA::ID => {
+                // body FRD: the specific force is the thrust along −z (the
+                // model's; the wind's force is not in it), the rate is pitch's
+                let x = x?;
+                let f = self.applied_input().thrust / self.config.model.mass;
+                use HighresImuUpdatedFlags as U;
+                MavMessage::HIGHRES_IMU(HIGHRES_IMU_DATA {
+                    time_usec: (self.plant_time() * 1e6) as u64,
+                    zacc: -f as f32,
+                    ygyro: -x[5] as f32,
+                    xmag: f32::NAN,
+                    ymag: f32::NAN,
+                    zmag: f32::NAN,
+                    abs_pressure: f32::NAN,
+                    diff_pressure: f32::NAN,
+                    pressure_alt: f32::NAN,
+                    temperature: f32::NAN,
+                    fields_updated: U::HIGHRES_IMU_UPDATED_XACC
+                        | U::HIGHRES_IMU_UPDATED_YACC
+                        | U::HIGHRES_IMU_UPDATED_ZACC
+                        | U::HIGHRES_IMU_UPDATED_XGYRO
+                        | U::HIGHRES_IMU_UPDATED_YGYRO
+                        | U::HIGHRES_IMU_UPDATED_ZGYRO,
+                    ..Default::default()
+                })
+            }
+            ACTUATOR_OUTPUT_STATUS_DATA::ID => {
+                // the two rotors' commanded thrusts, each over its largest
+                let m = &self.config.model;
+                let r = m.unmix(self.applied_input());
+                let mut actuator = [0.0f32; 32];
+                actuator[0] = (r.u1 / m.rotor_thrust_max) as f32;
+                actuator[1] = (r.u2 / m.rotor_thrust_max) as f32;
+                MavMessage::ACTUATOR_OUTPUT_STATUS(ACTUATOR_OUTPUT_STATUS_DATA {
+                    time_usec: (self.plant_time() * 1e6) as u64,
+                    active: 2,
+                    actuator,
+                })
+            }
+            HIL_STATE_QUATERNION_DATA::ID => {
+                // the plant state as ground truth, in the global frame
+                let x = x?;
+                let Some(MavMessage::GLOBAL_POSITION_INT(gp)) = self.message(GLOBAL_POSITION_INT_DATA::ID) else {
+                    return None;
+                };
+                let pitch = ned::pitch_of(x[2]);
+                let f = self.applied_input().thrust / self.config.model.mass;
+                let mg = |a: f64| (a / 9.80665 * 1000.0).round().clamp(i16::MIN as f64, i16::MAX as f64) as i16;
+                MavMessage::HIL_STATE_QUATERNION(HIL_STATE_QUATERNION_DATA {
+                    time_usec: (self.plant_time() * 1e6) as u64,
+                    attitude_quaternion: [(pitch / 2.0).cos() as f32, 0.0, (pitch / 2.0).sin() as f32, 0.0],
+                    pitchspeed: -x[5] as f32,
+                    lat: gp.lat,
+                    lon: gp.lon,
+                    alt: gp.alt,
+                    vx: gp.vx,
+                    vy: gp.vy,
+                    vz: gp.vz,
+                    ind_airspeed: (x[3].abs() * 100.0).round().min(65535.0) as u16,
+                    true_airspeed: (x[3].abs() * 100.0).round().min(65535.0) as u16,
+                    zacc: mg(-f),
+                    ..Default::default()
+                })
+            }
             _ => return None,
         })
+    }
+
+    /// GPS_GLOBAL_ORIGIN: where the local frame's (0, 0, 0) is, the
+    /// configured home location (`[vehicle] home_lat`, `home_lon`,
+    /// `home_alt`; DO_SET_HOME moves it) at planar x = 0, y = 0.
+    pub(super) fn gps_global_origin(&self) -> MavMessage {
+        let g = self.geo();
+        MavMessage::GPS_GLOBAL_ORIGIN(GPS_GLOBAL_ORIGIN_DATA {
+            latitude: (g.lat * 1e7).round() as i32,
+            longitude: (g.lon * 1e7).round() as i32,
+            altitude: (g.alt * 1000.0).round() as i32,
+            time_usec: (self.plant_time() * 1e6) as u64,
+        })
+    }
+
+    /// The input the plant is given: the last computed, zero when disarmed.
+    fn applied_input(&self) -> planar_sim::Input {
+        if self.armed {
+            self.last_input
+        } else {
+            planar_sim::Input::ZERO
+        }
     }
 
     /// Landed state from the plant state: on the ground when at or below
@@ -308,12 +451,17 @@ impl Vehicle {
     /// SYS_STATUS sensor bits (present, enabled, healthy). The plant state is
     /// the gyro, accelerometer and global position source (GPS bit: MAVSDK
     /// and QGC read global-position health from it), healthy while it comes
-    /// in; the controller bits are enabled while armed and unhealthy after a
+    /// in. The heading, which a multicopter's magnetometer gives, is the
+    /// plane's (MIS_PLANE_HDG) and always known: the 3D_MAG bit says so
+    /// (MAVSDK's `health_all_ok` needs it, as it needs a calibrated
+    /// magnetometer on PX4), healthy on the same terms. The controller bits are enabled while armed and unhealthy after a
     /// QP fallback; PREARM_CHECK is healthy when arming would be accepted.
     pub(super) fn sensor_bits(&self) -> (MavSysStatusSensor, MavSysStatusSensor, MavSysStatusSensor) {
         use MavSysStatusSensor as S;
-        let sensors =
-            S::MAV_SYS_STATUS_SENSOR_3D_GYRO | S::MAV_SYS_STATUS_SENSOR_3D_ACCEL | S::MAV_SYS_STATUS_SENSOR_GPS;
+        let sensors = S::MAV_SYS_STATUS_SENSOR_3D_GYRO
+            | S::MAV_SYS_STATUS_SENSOR_3D_ACCEL
+            | S::MAV_SYS_STATUS_SENSOR_3D_MAG
+            | S::MAV_SYS_STATUS_SENSOR_GPS;
         let control = S::MAV_SYS_STATUS_SENSOR_ANGULAR_RATE_CONTROL
             | S::MAV_SYS_STATUS_SENSOR_ATTITUDE_STABILIZATION
             | S::MAV_SYS_STATUS_SENSOR_Z_ALTITUDE_CONTROL

@@ -135,7 +135,7 @@ fn bad_targets_are_refused_and_the_active_one_kept() {
 #[test]
 fn unknown_commands_are_unsupported_and_intervals_change_rates() {
     let mut v = vehicle();
-    assert_eq!(cmd(&mut v, MavCmd::MAV_CMD_DO_FLIGHTTERMINATION, [1.0; 7], 0.0).0, MavResult::MAV_RESULT_UNSUPPORTED);
+    assert_eq!(cmd(&mut v, MavCmd::MAV_CMD_DO_SET_RELAY, [1.0; 7], 0.0).0, MavResult::MAV_RESULT_UNSUPPORTED);
     state(&mut v, State::zeros(), 10_000, 0.0);
     let count = |v: &mut Vehicle, from: f64| -> usize {
         (0..100)
@@ -1018,6 +1018,14 @@ fn health_bits_and_landed_state_follow_the_plant() {
     let (_, _, health) = bits(&v);
     assert!(health
         .contains(S::MAV_SYS_STATUS_PREARM_CHECK | S::MAV_SYS_STATUS_SENSOR_GPS | S::MAV_SYS_STATUS_SENSOR_3D_GYRO));
+    // what MAVSDK's health_all_ok needs: gyro, accelerometer and the heading
+    // source ("magnetometer") present, enabled and healthy
+    let all = S::MAV_SYS_STATUS_SENSOR_3D_GYRO | S::MAV_SYS_STATUS_SENSOR_3D_ACCEL | S::MAV_SYS_STATUS_SENSOR_3D_MAG;
+    let (present, enabled, health) = bits(&v);
+    assert!(
+        present.contains(all) && enabled.contains(all) && health.contains(all),
+        "{present:?} {enabled:?} {health:?}"
+    );
     assert_eq!(landed(&v), MavLandedState::MAV_LANDED_STATE_ON_GROUND);
     assert_eq!(cmd(&mut v, MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, ARM, 0.05).0, MavResult::MAV_RESULT_ACCEPTED);
     assert_eq!(landed(&v), MavLandedState::MAV_LANDED_STATE_ON_GROUND, "armed on the ground is on the ground");
@@ -1147,4 +1155,195 @@ fn position_steps_fly_inside_the_mpc_limits() {
     let dn = v.config.vehicle.z_vel_max_dn;
     assert!(vdn <= dn * 1.05 && vdn > 0.8 * dn, "MPC_Z_VEL_MAX_DN {dn}: {vdn:.2}");
     assert_eq!(sat, 0);
+}
+
+fn request(v: &mut Vehicle, id: u32, now: f64) -> (MavResult, Option<MavMessage>) {
+    let (r, out) = cmd(v, MavCmd::MAV_CMD_REQUEST_MESSAGE, [id as f32, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0], now);
+    (r, out.into_iter().map(|o| o.msg).find(|m| m.message_id() == id))
+}
+
+/// The messages a PX4 ground station can ask for, each from the plant
+/// state and the controller's input, answered on request and as streams.
+#[test]
+fn every_telemetry_message_a_px4_link_has_is_there_on_request_and_as_a_stream() {
+    let (mut v, mut emu, mut now) = taken_off_to_3m();
+    for _ in 0..50 {
+        fly_step(&mut v, &mut emu, &mut now);
+    }
+    let x = emu.x;
+    let alt0 = v.geo().alt;
+    let ids = [
+        ALTITUDE_DATA::ID,
+        VFR_HUD_DATA::ID,
+        SYSTEM_TIME_DATA::ID,
+        ODOMETRY_DATA::ID,
+        HIGHRES_IMU_DATA::ID,
+        ACTUATOR_OUTPUT_STATUS_DATA::ID,
+        HIL_STATE_QUATERNION_DATA::ID,
+        GPS_GLOBAL_ORIGIN_DATA::ID,
+        FLIGHT_INFORMATION_DATA::ID,
+    ];
+    for id in ids {
+        let (r, m) = request(&mut v, id, now);
+        assert_eq!(r, MavResult::MAV_RESULT_ACCEPTED, "REQUEST_MESSAGE {id}");
+        match m.unwrap_or_else(|| panic!("no reply to REQUEST_MESSAGE {id}")) {
+            MavMessage::ALTITUDE(a) => {
+                assert!((a.altitude_amsl as f64 - (alt0 + x[1])).abs() < 1e-3);
+                assert!(
+                    (a.altitude_relative as f64 - x[1]).abs() < 1e-3 && (a.bottom_clearance as f64 - x[1]).abs() < 1e-3
+                );
+            }
+            MavMessage::VFR_HUD(h) => {
+                let hover = 100.0 * v.config.model.hover_thrust() / v.config.model.thrust_max;
+                assert!((h.throttle as f64 - hover).abs() <= 2.0, "throttle {} near hover {hover:.0}", h.throttle);
+                assert!((h.alt as f64 - (alt0 + x[1])).abs() < 1e-3 && h.heading == 0);
+            }
+            MavMessage::SYSTEM_TIME(t) => {
+                assert_eq!(t.time_unix_usec, 0, "no clock given: unknown");
+                assert_eq!(t.time_boot_ms, (emu.time_usec / 1000) as u32 - 10, "the last state's time");
+            }
+            MavMessage::ODOMETRY(o) => assert!((o.z as f64 + x[1]).abs() < 1e-3),
+            MavMessage::HIGHRES_IMU(i) => {
+                assert!((i.zacc as f64 + v.last_input().thrust / v.config.model.mass).abs() < 1e-4, "specific force");
+                assert!(i.xmag.is_nan() && i.fields_updated.bits() == 63);
+            }
+            MavMessage::ACTUATOR_OUTPUT_STATUS(a) => {
+                let m = v.config.model;
+                let r = m.unmix(v.last_input());
+                assert_eq!(a.active, 2);
+                assert!((a.actuator[0] as f64 - r.u1 / m.rotor_thrust_max).abs() < 1e-5);
+                assert!((a.actuator[1] as f64 - r.u2 / m.rotor_thrust_max).abs() < 1e-5);
+            }
+            MavMessage::HIL_STATE_QUATERNION(h) => {
+                let Some(MavMessage::GLOBAL_POSITION_INT(g)) = v.message(GLOBAL_POSITION_INT_DATA::ID) else {
+                    panic!()
+                };
+                assert_eq!((h.lat, h.lon, h.alt), (g.lat, g.lon, g.alt));
+            }
+            MavMessage::GPS_GLOBAL_ORIGIN(o) => {
+                let g = v.geo();
+                assert_eq!((o.latitude, o.longitude), ((g.lat * 1e7).round() as i32, (g.lon * 1e7).round() as i32));
+                assert_eq!(o.altitude, (g.alt * 1000.0).round() as i32);
+            }
+            MavMessage::FLIGHT_INFORMATION(f) => {
+                assert_eq!(f.flight_uuid, 1, "the first arming");
+                assert!(f.takeoff_time_utc > f.arming_time_utc, "armed at plant time 0, then took off: {f:?}");
+            }
+            other => panic!("{other:?}"),
+        }
+        // each stream can be set to 10 Hz (FLIGHT_INFORMATION and the origin are on request only)
+        let (r, _) =
+            cmd(&mut v, MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL, [id as f32, 100_000.0, 0.0, 0.0, 0.0, 0.0, 0.0], now);
+        let stream = !matches!(id, GPS_GLOBAL_ORIGIN_DATA::ID | FLIGHT_INFORMATION_DATA::ID);
+        assert_eq!(r == MavResult::MAV_RESULT_ACCEPTED, stream, "SET_MESSAGE_INTERVAL {id}");
+        if stream {
+            let n = (0..100).flat_map(|k| v.tick(now + 0.01 * k as f64)).filter(|o| o.msg.message_id() == id).count();
+            assert!((9..=11).contains(&n), "{id} at 10 Hz: {n}");
+        }
+    }
+    // with the shell's clock: UNIX time
+    v.unix_time_at_start = Some(1.8e9);
+    v.tick(now + 1.0);
+    let Some(MavMessage::SYSTEM_TIME(t)) = v.message(SYSTEM_TIME_DATA::ID) else { panic!() };
+    assert!((t.time_unix_usec as f64 * 1e-6 - (1.8e9 + now + 1.0)).abs() < 1e-3);
+}
+
+#[test]
+fn set_gps_global_origin_moves_the_frame_when_disarmed_and_always_answers() {
+    let mut v = vehicle();
+    state(&mut v, State::zeros(), 10_000, 0.0);
+    let set = |v: &mut Vehicle, lat: f64, now: f64| {
+        let msg = MavMessage::SET_GPS_GLOBAL_ORIGIN(SET_GPS_GLOBAL_ORIGIN_DATA {
+            latitude: (lat * 1e7) as i32,
+            longitude: 85_000_000,
+            altitude: 500_000,
+            target_system: 1,
+            time_usec: 0,
+        });
+        let out = v.on_gcs(GCS, &hdr(), &msg, now);
+        out.into_iter().find_map(|o| match o.msg {
+            MavMessage::GPS_GLOBAL_ORIGIN(g) => Some(g),
+            _ => None,
+        })
+    };
+    let g = set(&mut v, 47.5, 0.0).expect("GPS_GLOBAL_ORIGIN answers");
+    assert_eq!((g.latitude, g.longitude, g.altitude), (475_000_000, 85_000_000, 500_000));
+    assert!((v.geo().lat - 47.5).abs() < 1e-9 && (v.geo().alt - 500.0).abs() < 1e-9, "the frame moved");
+    let Some(MavMessage::GLOBAL_POSITION_INT(p)) = v.message(GLOBAL_POSITION_INT_DATA::ID) else { panic!() };
+    assert_eq!((p.lat, p.alt), (475_000_000, 500_000), "the position follows");
+    assert_eq!(cmd(&mut v, MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, ARM, 0.01).0, MavResult::MAV_RESULT_ACCEPTED);
+    let g = set(&mut v, 10.0, 0.02).expect("answers armed too");
+    assert_eq!(g.latitude, 475_000_000, "armed: not moved");
+    let g = set(&mut v, 120.0, 0.03).unwrap();
+    assert_eq!(g.latitude, 475_000_000);
+}
+
+/// DO_FLIGHTTERMINATION cuts the motors at once and locks arming out until
+/// a reboot; PREFLIGHT_REBOOT_SHUTDOWN is refused armed, and disarmed
+/// restarts the vehicle (keeping plan and parameters) or asks the shell to
+/// stop.
+#[test]
+fn terminate_locks_out_until_reboot_and_reboot_keeps_what_px4_keeps() {
+    let (mut v, mut emu, mut now) = taken_off_to_3m();
+    let reboot = [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0];
+    assert_eq!(cmd(&mut v, MavCmd::MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN, reboot, now).0, MavResult::MAV_RESULT_DENIED);
+    let plan = [item(0, MavCmd::MAV_CMD_NAV_WAYPOINT, MavFrame::MAV_FRAME_LOCAL_NED, 10_000, 0, -3.0, 0.0, 0.0)];
+    upload_plan(&mut v, &plan);
+    param_set(&mut v, "MPC_XY_VEL_MAX", 7.0, now);
+    let (r, out) = cmd(&mut v, MavCmd::MAV_CMD_DO_FLIGHTTERMINATION, [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0], now);
+    assert_eq!(r, MavResult::MAV_RESULT_ACCEPTED);
+    assert!(said(&out, "Flight termination") && !v.armed());
+    let out = fly_step(&mut v, &mut emu, &mut now);
+    let zero = out.iter().any(|o| matches!(&o.msg, MavMessage::HIL_ACTUATOR_CONTROLS(c) if c.controls[3] == 0.0));
+    assert!(zero, "motors off at once");
+    let off = [0.0; 7];
+    assert_eq!(cmd(&mut v, MavCmd::MAV_CMD_DO_FLIGHTTERMINATION, off, now).0, MavResult::MAV_RESULT_DENIED);
+    let (r, out) = cmd(&mut v, MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, ARM, now);
+    assert_eq!(r, MavResult::MAV_RESULT_DENIED, "no arming after termination");
+    assert!(said(&out, "reboot first"));
+    for _ in 0..300 {
+        fly_step(&mut v, &mut emu, &mut now); // falls to the ground
+    }
+    let (r, out) = cmd(&mut v, MavCmd::MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN, reboot, now);
+    assert_eq!(r, MavResult::MAV_RESULT_ACCEPTED);
+    assert!(said(&out, "Rebooted"));
+    assert_eq!(v.mission.plan().len(), 1, "the plan survives a reboot");
+    assert_eq!(v.config.vehicle.xy_vel_max, 7.0, "and the parameters");
+    fly_step(&mut v, &mut emu, &mut now);
+    assert_eq!(cmd(&mut v, MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, ARM, now).0, MavResult::MAV_RESULT_ACCEPTED);
+    assert_eq!(cmd(&mut v, MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, [0.0; 7], now).0, MavResult::MAV_RESULT_ACCEPTED);
+    assert!(!v.shutdown_requested());
+    let shutdown = [2.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0];
+    assert_eq!(cmd(&mut v, MavCmd::MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN, shutdown, now).0, MavResult::MAV_RESULT_ACCEPTED);
+    assert!(v.shutdown_requested());
+    let bootloader = [3.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0];
+    assert_eq!(
+        cmd(&mut v, MavCmd::MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN, bootloader, now).0,
+        MavResult::MAV_RESULT_UNSUPPORTED
+    );
+}
+
+/// NAV_DELAY (what MAVSDK sends for a mission item's loiter_time_s) waits
+/// its param1 seconds where the vehicle is; a time-of-day delay is refused.
+#[test]
+fn nav_delay_waits_where_the_vehicle_is() {
+    let mut v = vehicle();
+    let l = MavFrame::MAV_FRAME_LOCAL_NED;
+    let mission = MavFrame::MAV_FRAME_MISSION;
+    let plan = [
+        item(0, MavCmd::MAV_CMD_NAV_TAKEOFF, l, 0, 0, -3.0, 0.0, 0.0),
+        item(1, MavCmd::MAV_CMD_NAV_WAYPOINT, l, 20_000, 0, -3.0, 0.0, 0.1),
+        mission::Item { z: f32::NAN, ..item(2, MavCmd::MAV_CMD_NAV_DELAY, mission, 0, 0, 0.0, 3.0, -1.0) },
+        item(3, MavCmd::MAV_CMD_NAV_WAYPOINT, l, 40_000, 0, -3.0, 0.0, 0.1),
+    ];
+    upload_plan(&mut v, &plan);
+    let (reached, samples) = fly_mission_recorded(&mut v, 3000);
+    let at = |seq: u16| reached.iter().find(|r| r.0 == seq).map(|r| r.1).unwrap_or_else(|| panic!("{seq} reached"));
+    let waited = at(2) - at(1);
+    assert!((waited - 3.0).abs() < 0.05, "waited {waited:.2} s");
+    let still = samples.iter().filter(|s| s.t > at(1) + 0.5 && s.t < at(2)).all(|s| (s.x[0] - 2.0).abs() < 0.05);
+    assert!(still, "at the waypoint while waiting");
+    assert!(at(3) > at(2));
+    let bad = mission::Item { params: [-1.0, 12.0, 0.0, 0.0], ..plan[2] };
+    assert_eq!(bad.check(), Err(MavMissionResult::MAV_MISSION_INVALID_PARAM1));
 }

@@ -49,7 +49,7 @@ def test_arming_modes_intervals_and_unknown_commands(procs, ports, tmp_path):
     assert 7 <= before <= 13, before
     assert 30 <= after <= 45, after
     # unknown command
-    assert mavcommon.command(m, A.MAV_CMD_DO_FLIGHTTERMINATION, 1) == A.MAV_RESULT_UNSUPPORTED
+    assert mavcommon.command(m, A.MAV_CMD_DO_SET_RELAY, 1) == A.MAV_RESULT_UNSUPPORTED
     # ids the common dialect does not have at all: UNSUPPORTED with the id they came with, as PX4 answers
     for cmd in (1, 5, 9999, 42424, 65535):
         assert mavcommon.command(m, cmd, 1) == A.MAV_RESULT_UNSUPPORTED, cmd
