@@ -230,7 +230,20 @@ impl Vehicle {
             }
             C::Land => result(self.set_mode(Mode::Land, now)),
             C::ReturnToLaunch => result(self.set_mode(Mode::Rtl, now)),
-            C::Reposition { speed, lat_e7, lon_e7, alt_amsl } => self.reposition(speed, lat_e7, lon_e7, alt_amsl, now),
+            C::Reposition { speed, lat_e7, lon_e7, alt_amsl } => {
+                let r = self.reposition(speed, lat_e7, lon_e7, alt_amsl, now);
+                let heading = self.config.vehicle.plane_heading_deg;
+                if r == MAV_RESULT_ACCEPTED
+                    && p[3].is_finite()
+                    && super::offboard::angle_off(p[3] as f64, heading) > 1.0
+                {
+                    self.say(
+                        MavSeverity::MAV_SEVERITY_INFO,
+                        "Reposition yaw ignored: this vehicle faces MIS_PLANE_HDG",
+                    );
+                }
+                r
+            }
             C::SetMessageInterval { id, interval_us } => {
                 if self.set_interval(id, interval_us, now) {
                     MAV_RESULT_ACCEPTED

@@ -16,6 +16,10 @@ pub enum Target {
     Velocity(Vector2<f64>),
     /// A trajectory point with feed-forward: extrapolated from its time.
     Trajectory { p: Vector2<f64>, v: Vector2<f64>, a: Vector2<f64> },
+    /// An acceleration: the reference's velocity and position integrate it
+    /// from the reference's state, each velocity component stopping at its
+    /// axis limit.
+    Acceleration(Vector2<f64>),
 }
 
 /// Speed and acceleration limits by axis (PX4's MPC_XY_VEL_MAX,
@@ -121,6 +125,12 @@ enum RefMode {
     Velocity {
         p0: Vector2<f64>,
         v: Vector2<f64>,
+        t0: f64,
+    },
+    Acceleration {
+        p0: Vector2<f64>,
+        v0: Vector2<f64>,
+        a: Vector2<f64>,
         t0: f64,
     },
     /// The latest trajectory point plus a correction (e, ė) that starts at
@@ -290,6 +300,26 @@ impl Guidance {
                     None => RefPoint { p: p0 + v * tau, v: *v, ..Default::default() },
                 }
             }
+            RefMode::Acceleration { p0, v0, a, t0 } => {
+                // per axis: v = v0 + a τ until it meets the limit, then held there
+                let tau = (t - t0).max(0.0);
+                let lim = [(self.axes.xy_vel, self.axes.xy_vel), (self.axes.z_vel_dn, self.axes.z_vel_up)];
+                let mut r = RefPoint::default();
+                for k in 0..2 {
+                    let cap = (if a[k] > 0.0 { lim[k].1 } else { lim[k].0 }).min(self.limits.speed_max);
+                    let end = cap.copysign(a[k]);
+                    let hit = if a[k] != 0.0 { ((end - v0[k]) / a[k]).max(0.0) } else { f64::INFINITY };
+                    if tau < hit {
+                        r.p[k] = p0[k] + v0[k] * tau + 0.5 * a[k] * tau * tau;
+                        r.v[k] = v0[k] + a[k] * tau;
+                        r.a[k] = a[k];
+                    } else {
+                        r.p[k] = p0[k] + v0[k] * hit + 0.5 * a[k] * hit * hit + end * (tau - hit);
+                        r.v[k] = end;
+                    }
+                }
+                r
+            }
             RefMode::Trajectory { new, e0, ed0, tb } => {
                 let (pn, vn, an) = new.at(t);
                 let jn = if (t - new.t0).abs() < MAX_EXTRAPOLATION { new.j } else { Vector2::zeros() };
@@ -362,6 +392,18 @@ impl Guidance {
                 self.cut = None;
                 let v = self.axes.clamp_velocity(clamp_norm(v, self.limits.speed_max));
                 self.mode = RefMode::Velocity { p0: here, v, t0: t };
+                self.then = None;
+            }
+            Target::Acceleration(a) => {
+                self.cut = None;
+                let a = clamp_norm(a, self.limits.accel_max);
+                let a = Vector2::new(
+                    a.x.clamp(-self.axes.acc_hor, self.axes.acc_hor),
+                    a.y.clamp(-self.axes.acc_down, self.axes.acc_up),
+                );
+                // from the reference's velocity, within the limits
+                let v0 = self.axes.clamp_velocity(clamp_norm(self.last.v, self.limits.speed_max));
+                self.mode = RefMode::Acceleration { p0: here, v0, a, t0: t };
                 self.then = None;
             }
             Target::Trajectory { p, v, a } => {
@@ -780,5 +822,24 @@ mod tests {
             "circle of 24 points: the legs' reference is at most {:.2} mm off it, slowest {slowest:.2} m/s",
             worst * 1e3
         );
+    }
+
+    #[test]
+    fn an_acceleration_target_integrates_to_the_axis_speed_limits() {
+        let mut g = guidance();
+        g.at(0.0);
+        g.set(Target::Acceleration(Vector2::new(3.0, -1.0)), 0.0);
+        let r = g.at(1.0);
+        assert!((r.v - Vector2::new(3.0, -1.0)).norm() < 1e-9 && (r.p - Vector2::new(1.5, 19.5)).norm() < 1e-9);
+        let r = g.at(10.0);
+        let (xy, dn) = (g.axes.xy_vel, g.axes.z_vel_dn);
+        assert_eq!((r.v.x, r.v.y), (xy, -dn), "held at MPC_XY_VEL_MAX and MPC_Z_VEL_MAX_DN");
+        assert_eq!(r.a, Vector2::zeros());
+        // continuous where the limit is met: 4 s at 3 m/s² reaches 12 m/s
+        let (before, after) = (g.at(4.0 - 1e-6), g.at(4.0 + 1e-6));
+        assert!((before.p - after.p).norm() < 1e-4 && (before.v - after.v).norm() < 1e-4);
+        // beyond the path acceleration or axis limits, it is clamped
+        g.set(Target::Acceleration(Vector2::new(50.0, 0.0)), 10.0);
+        assert!(g.at(10.1).a.x <= g.axes.acc_hor);
     }
 }

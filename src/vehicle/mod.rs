@@ -168,6 +168,8 @@ pub struct Vehicle {
     shutdown_requested: bool,
     /// The solver the controller was built with (a reboot builds it again).
     solver: SolverKind,
+    /// When a setpoint's ignored yaw was last said (every 10 s at most).
+    last_yaw_note: Option<f64>,
 }
 
 impl Vehicle {
@@ -226,6 +228,7 @@ impl Vehicle {
             terminated: false,
             shutdown_requested: false,
             solver,
+            last_yaw_note: None,
         }
     }
 
@@ -371,6 +374,7 @@ impl Vehicle {
                 None => self.say(MavSeverity::MAV_SEVERITY_WARNING, "Unsupported mode"),
             },
             MavMessage::SET_POSITION_TARGET_LOCAL_NED(s) => self.on_position_target(s, now),
+            MavMessage::SET_POSITION_TARGET_GLOBAL_INT(g) => self.on_global_target(g, now),
             MavMessage::PARAM_REQUEST_LIST(_) | MavMessage::PARAM_REQUEST_READ(_) | MavMessage::PARAM_SET(_) => {
                 self.on_param(peer, msg, &mut out)
             }
@@ -390,6 +394,23 @@ impl Vehicle {
                         if self.mission.version != version {
                             let n = self.mission.plan().len();
                             self.say(MavSeverity::MAV_SEVERITY_INFO, format!("Mission: {n} items"));
+                            let heading = self.config.vehicle.plane_heading_deg;
+                            let yawed = self
+                                .mission
+                                .plan()
+                                .iter()
+                                .filter(|it| {
+                                    it.command == MavCmd::MAV_CMD_NAV_WAYPOINT
+                                        && it.params[3].is_finite()
+                                        && offboard::angle_off(it.params[3] as f64, heading) > 1.0
+                                })
+                                .count();
+                            if yawed > 0 {
+                                self.say(
+                                    MavSeverity::MAV_SEVERITY_INFO,
+                                    format!("Mission: yaw of {yawed} items ignored: this vehicle faces MIS_PLANE_HDG"),
+                                );
+                            }
                             out.push(Out { dest: Dest::AllGcs, msg: self.mission_current() });
                         }
                         sends

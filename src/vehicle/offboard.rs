@@ -17,7 +17,7 @@ pub enum Refusal {
     Frame(MavFrame),
     #[error("out of range")]
     OutOfRange,
-    #[error("type_mask ignores position and velocity")]
+    #[error("type_mask ignores position, velocity and acceleration")]
     NothingToFollow,
     /// East (NED y) off the vehicle's plane: a place or motion it cannot
     /// fly (a position more than MIS_PLANE_TOL off, a velocity or
@@ -94,11 +94,12 @@ pub fn parse_target(
     if absurd {
         return Err(Refusal::OutOfRange);
     }
-    let target = match (use_pos, use_vel) {
-        (true, false) => Target::Position(p),
-        (true, true) => Target::Trajectory { p, v, a: if use_acc { a } else { Vector2::zeros() } },
-        (false, true) => Target::Velocity(v),
-        (false, false) => return Err(Refusal::NothingToFollow),
+    let target = match (use_pos, use_vel, use_acc) {
+        (true, false, _) => Target::Position(p),
+        (true, true, _) => Target::Trajectory { p, v, a: if use_acc { a } else { Vector2::zeros() } },
+        (false, true, _) => Target::Velocity(v),
+        (false, false, true) => Target::Acceleration(a),
+        (false, false, false) => return Err(Refusal::NothingToFollow),
     };
     let mut echo = s.clone();
     echo.x = p.x as f32;
@@ -107,20 +108,90 @@ pub fn parse_target(
     Ok(Setpoint { target, echo })
 }
 
+/// SET_POSITION_TARGET_GLOBAL_INT as the local setpoint it means: latitude
+/// and longitude onto the plane (x along it, y off it, refused by
+/// [`parse_target`] beyond MIS_PLANE_TOL), the altitude by its frame (AMSL;
+/// above home; above the terrain, flat at the origin's altitude), the NED
+/// velocity and acceleration turned onto the plane the same way.
+pub fn local_of_global(
+    g: &SET_POSITION_TARGET_GLOBAL_INT_DATA,
+    geo: &super::mission::Geo,
+    home_alt: f64,
+) -> Result<SET_POSITION_TARGET_LOCAL_NED_DATA, Refusal> {
+    let alt = g.alt as f64;
+    let y = match g.coordinate_frame {
+        MavFrame::MAV_FRAME_GLOBAL_INT | MavFrame::MAV_FRAME_GLOBAL => alt - geo.alt,
+        MavFrame::MAV_FRAME_GLOBAL_RELATIVE_ALT_INT | MavFrame::MAV_FRAME_GLOBAL_RELATIVE_ALT => alt + home_alt,
+        MavFrame::MAV_FRAME_GLOBAL_TERRAIN_ALT_INT | MavFrame::MAV_FRAME_GLOBAL_TERRAIN_ALT => alt,
+        other => return Err(Refusal::Frame(other)),
+    };
+    let (n, e) = geo.north_east(g.lat_int, g.lon_int);
+    let (x, off) = geo.in_plane(n, e);
+    let (s, c) = geo.heading_deg.to_radians().sin_cos();
+    let along = |north: f32, east: f32| (north as f64 * c + east as f64 * s) as f32;
+    let across = |north: f32, east: f32| (-(north as f64) * s + east as f64 * c) as f32;
+    Ok(SET_POSITION_TARGET_LOCAL_NED_DATA {
+        time_boot_ms: g.time_boot_ms,
+        x: x as f32,
+        y: off as f32,
+        z: -y as f32,
+        vx: along(g.vx, g.vy),
+        vy: across(g.vx, g.vy),
+        vz: g.vz,
+        afx: along(g.afx, g.afy),
+        afy: across(g.afx, g.afy),
+        afz: g.afz,
+        yaw: g.yaw,
+        yaw_rate: g.yaw_rate,
+        type_mask: g.type_mask,
+        target_system: g.target_system,
+        target_component: g.target_component,
+        coordinate_frame: MavFrame::MAV_FRAME_LOCAL_NED,
+    })
+}
+
+/// Whether a setpoint's yaw asks for a heading other than the plane's
+/// (the vehicle cannot turn; it says so, as it flies the rest).
+pub fn yaw_ignored(s: &SET_POSITION_TARGET_LOCAL_NED_DATA, heading_deg: f64) -> bool {
+    use PositionTargetTypemask as M;
+    let yaw = !s.type_mask.intersects(M::POSITION_TARGET_TYPEMASK_YAW_IGNORE) && s.yaw.is_finite();
+    let rate = !s.type_mask.intersects(M::POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE) && s.yaw_rate.is_finite();
+    (yaw && angle_off(s.yaw.to_degrees() as f64, heading_deg) > 1.0) || (rate && s.yaw_rate.abs() > 0.02)
+}
+
+/// |a − b| in degrees, wrapped to 0..180.
+pub fn angle_off(a: f64, b: f64) -> f64 {
+    ((a - b + 180.0).rem_euclid(360.0) - 180.0).abs()
+}
+
 impl Vehicle {
+    /// SET_POSITION_TARGET_GLOBAL_INT: as the local setpoint it means.
+    pub(super) fn on_global_target(&mut self, g: &SET_POSITION_TARGET_GLOBAL_INT_DATA, now: f64) {
+        match local_of_global(g, &self.geo(), self.home.y) {
+            Ok(s) => self.on_position_target(&s, now),
+            Err(e) => self.refused(e, now),
+        }
+    }
+
+    /// A refused setpoint, said once a second per reason (a refused stream
+    /// comes at 20 Hz).
+    fn refused(&mut self, e: Refusal, now: f64) {
+        if self.last_refusal.is_none_or(|(r, t)| r != e || now - t >= 1.0) {
+            self.last_refusal = Some((e, now));
+            self.say(MavSeverity::MAV_SEVERITY_WARNING, format!("Target refused: {e}"));
+        }
+    }
+
     /// SET_POSITION_TARGET_LOCAL_NED: validated, then the active target.
     pub(super) fn on_position_target(&mut self, s: &SET_POSITION_TARGET_LOCAL_NED_DATA, now: f64) {
         let sp = match parse_target(s, self.position(), self.home, &self.config.vehicle) {
             Ok(sp) => sp,
-            Err(e) => {
-                // said once a second per reason: a refused stream comes at 20 Hz
-                if self.last_refusal.is_none_or(|(r, t)| r != e || now - t >= 1.0) {
-                    self.last_refusal = Some((e, now));
-                    self.say(MavSeverity::MAV_SEVERITY_WARNING, format!("Target refused: {e}"));
-                }
-                return;
-            }
+            Err(e) => return self.refused(e, now),
         };
+        if yaw_ignored(s, self.config.vehicle.plane_heading_deg) && self.last_yaw_note.is_none_or(|t| now - t >= 10.0) {
+            self.last_yaw_note = Some(now);
+            self.say(MavSeverity::MAV_SEVERITY_INFO, "Setpoint yaw ignored: this vehicle faces MIS_PLANE_HDG");
+        }
         let target = sp.target;
         self.offboard_target = Some(sp);
         self.target_times.push_back(now);
@@ -231,5 +302,62 @@ mod tests {
         let p = parse_target(&s, here, Vector2::zeros(), &lim).unwrap();
         assert_eq!(p.target, Target::Position(Vector2::new(11.0, 6.0)));
         assert_eq!((p.echo.x, p.echo.z, p.echo.coordinate_frame), (11.0, -6.0, MavFrame::MAV_FRAME_LOCAL_NED));
+    }
+
+    #[test]
+    fn an_acceleration_alone_is_an_acceleration_target() {
+        let (o, lim) = (Vector2::zeros(), VehicleSettings::default());
+        // MAVSDK's set_acceleration_ned: position and velocity ignored
+        let mut s = sp(0b0000_1100_0011_1111, f32::NAN, f32::NAN);
+        (s.afx, s.afy, s.afz) = (1.0, 0.0, -0.5);
+        assert_eq!(parse_target(&s, o, o, &lim).unwrap().target, Target::Acceleration(Vector2::new(1.0, 0.5)));
+        s.afy = 2.0;
+        assert_eq!(parse_target(&s, o, o, &lim), Err(Refusal::OffPlane));
+    }
+
+    #[test]
+    fn a_global_setpoint_is_the_local_one_it_means() {
+        let geo = crate::vehicle::mission::Geo { heading_deg: 90.0, ..Default::default() };
+        // 10 m east (along the plane, heading east), 5 m above home at 2 m
+        let (lat, lon) = geo.lat_lon(0.0, 10.0);
+        let g = SET_POSITION_TARGET_GLOBAL_INT_DATA {
+            lat_int: lat,
+            lon_int: lon,
+            alt: 5.0,
+            vx: 0.0,
+            vy: 1.0,
+            type_mask: PositionTargetTypemask::from_bits_truncate(2552),
+            coordinate_frame: MavFrame::MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
+            ..Default::default()
+        };
+        let l = local_of_global(&g, &geo, 2.0).unwrap();
+        // (degE7 is 1.1 cm of latitude, 0.75 cm of longitude here)
+        assert!((l.x - 10.0).abs() < 1e-2 && l.y.abs() < 1e-2 && (l.z + 7.0).abs() < 1e-6, "{l:?}");
+        assert!((l.vx - 1.0).abs() < 1e-6 && l.vy.abs() < 1e-6, "east velocity is along the plane");
+        let amsl = SET_POSITION_TARGET_GLOBAL_INT_DATA {
+            coordinate_frame: MavFrame::MAV_FRAME_GLOBAL_INT,
+            alt: geo.alt as f32 + 3.0,
+            ..g
+        };
+        assert!((local_of_global(&amsl, &geo, 2.0).unwrap().z + 3.0).abs() < 1e-3);
+        // north of a plane heading east: off it, refused as a local one would be
+        let (lat, lon) = geo.lat_lon(5.0, 10.0);
+        let off = local_of_global(&SET_POSITION_TARGET_GLOBAL_INT_DATA { lat_int: lat, lon_int: lon, ..g }, &geo, 2.0);
+        let lim = VehicleSettings::default();
+        assert_eq!(parse_target(&off.unwrap(), Vector2::zeros(), Vector2::zeros(), &lim), Err(Refusal::OffPlane));
+        let body = SET_POSITION_TARGET_GLOBAL_INT_DATA { coordinate_frame: MavFrame::MAV_FRAME_BODY_FRD, ..g };
+        assert_eq!(local_of_global(&body, &geo, 2.0), Err(Refusal::Frame(MavFrame::MAV_FRAME_BODY_FRD)));
+    }
+
+    #[test]
+    fn a_yaw_other_than_the_planes_is_noticed() {
+        let mut s = sp(2552, 1.0, -1.0); // 2552: yaw used, yaw rate ignored
+        s.yaw = 0.0;
+        assert!(!yaw_ignored(&s, 0.0));
+        s.yaw = std::f32::consts::FRAC_PI_2;
+        assert!(yaw_ignored(&s, 0.0) && !yaw_ignored(&s, 90.0));
+        s.type_mask = PositionTargetTypemask::from_bits_truncate(2552 | 1024); // yaw ignored
+        assert!(!yaw_ignored(&s, 0.0));
+        assert!((angle_off(359.0, 1.0) - 2.0).abs() < 1e-9);
     }
 }

@@ -406,7 +406,9 @@ fn a_gain_changed_in_flight_changes_the_response() {
     assert!(without > 5.0 * with_observer && without > 5e-3, "with {with_observer} without {without}");
 }
 
-fn upload_plan(v: &mut Vehicle, items: &[mission::Item]) {
+/// Upload `items` as the plan; every frame the vehicle sent back.
+fn upload_plan(v: &mut Vehicle, items: &[mission::Item]) -> Vec<Out> {
+    let mut all = Vec::new();
     let out = v.on_gcs(
         GCS,
         &hdr(),
@@ -422,8 +424,10 @@ fn upload_plan(v: &mut Vehicle, items: &[mission::Item]) {
         MavMessage::MISSION_REQUEST_INT(r) => Some(r.seq),
         _ => None,
     });
+    all.extend(out.iter().cloned());
     while let Some(seq) = next {
         let out = v.on_gcs(GCS, &hdr(), &MavMessage::MISSION_ITEM_INT(items[seq as usize].as_int((1, 1))), 0.0);
+        all.extend(out.iter().cloned());
         next = out.iter().find_map(|o| match &o.msg {
             MavMessage::MISSION_REQUEST_INT(r) => Some(r.seq),
             _ => None,
@@ -436,6 +440,7 @@ fn upload_plan(v: &mut Vehicle, items: &[mission::Item]) {
         }
     }
     assert_eq!(v.mission.plan().len(), items.len());
+    all
 }
 
 /// Fly the stored plan in-process; returns (seq, true position) at each ITEM_REACHED.
@@ -1346,4 +1351,95 @@ fn nav_delay_waits_where_the_vehicle_is() {
     assert!(at(3) > at(2));
     let bad = mission::Item { params: [-1.0, 12.0, 0.0, 0.0], ..plan[2] };
     assert_eq!(bad.check(), Err(MavMissionResult::MAV_MISSION_INVALID_PARAM1));
+}
+
+/// Offboard acceleration setpoints (MAVSDK's set_acceleration_ned) are
+/// flown: the velocity grows as asked (its cap at MPC_XY_VEL_MAX is the
+/// guidance's test); a
+/// global setpoint (set_position_global) flies to its point on the plane.
+#[test]
+fn offboard_acceleration_and_global_setpoints_are_flown() {
+    let (mut v, mut emu, mut now) = taken_off_to_3m();
+    let accel = |v: &mut Vehicle, ax: f32, now: f64| {
+        let msg = MavMessage::SET_POSITION_TARGET_LOCAL_NED(SET_POSITION_TARGET_LOCAL_NED_DATA {
+            afx: ax,
+            type_mask: PositionTargetTypemask::from_bits_truncate(0b0000_1100_0011_1111),
+            target_system: 1,
+            target_component: 1,
+            coordinate_frame: MavFrame::MAV_FRAME_LOCAL_NED,
+            ..Default::default()
+        });
+        v.on_gcs(GCS, &hdr(), &msg, now);
+    };
+    let y0 = emu.x[1];
+    let mut top = 0.0f64;
+    for k in 0..600 {
+        if k % 5 == 0 {
+            accel(&mut v, 1.0, now);
+        }
+        if k == 20 {
+            assert_eq!(cmd(&mut v, MavCmd::MAV_CMD_DO_SET_MODE, OFFBOARD, now).0, MavResult::MAV_RESULT_ACCEPTED);
+        }
+        fly_step(&mut v, &mut emu, &mut now);
+        if k == 220 {
+            // 2 s of 1 m/s² since OFFBOARD: about 2 m/s
+            assert!((emu.x[3] - 2.0).abs() < 0.25, "vx {:.2} after 2 s at 1 m/s²", emu.x[3]);
+        }
+        top = top.max(emu.x[3]);
+    }
+    assert!((emu.x[1] - y0).abs() < 0.1, "altitude held: {:.2}", emu.x[1] - y0);
+    let xy = v.config.vehicle.xy_vel_max;
+    assert!(top > 5.0 && top <= xy * 1.05, "5.8 s at 1 m/s², under MPC_XY_VEL_MAX {xy}: {top:.2}");
+    // a global position setpoint 10 m back along the plane, 2 m up (relative to home)
+    let geo = v.geo();
+    let here = emu.x[0];
+    let (lat, lon) = geo.lat_lon(here - 10.0, 0.0);
+    let global = SET_POSITION_TARGET_GLOBAL_INT_DATA {
+        lat_int: lat,
+        lon_int: lon,
+        alt: 5.0,
+        type_mask: PositionTargetTypemask::from_bits_truncate(2552),
+        target_system: 1,
+        target_component: 1,
+        coordinate_frame: MavFrame::MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
+        ..Default::default()
+    };
+    for k in 0..3000 {
+        if k % 5 == 0 {
+            v.on_gcs(GCS, &hdr(), &MavMessage::SET_POSITION_TARGET_GLOBAL_INT(global.clone()), now);
+        }
+        fly_step(&mut v, &mut emu, &mut now);
+    }
+    assert!((emu.x[0] - (here - 10.0)).abs() < 0.05 && (emu.x[1] - 5.0).abs() < 0.05, "at {:?}", emu.x);
+}
+
+/// The vehicle faces MIS_PLANE_HDG: a yaw other than that, in a setpoint, a
+/// reposition or a mission waypoint, is accepted and said to be ignored.
+#[test]
+fn a_yaw_the_vehicle_cannot_fly_is_said_to_be_ignored() {
+    let (mut v, mut emu, mut now) = taken_off_to_3m();
+    let l = MavFrame::MAV_FRAME_LOCAL_NED;
+    let yawed = mission::Item {
+        params: [0.0, 0.0, 0.0, 90.0],
+        ..item(0, MavCmd::MAV_CMD_NAV_WAYPOINT, l, 0, 0, -3.0, 0.0, 0.0)
+    };
+    let plain = mission::Item { params: [0.0, 0.0, 0.0, f32::NAN], ..yawed };
+    let upload_says = |v: &mut Vehicle, items: &[mission::Item]| said(&upload_plan(v, items), "yaw of 1 items ignored");
+    assert!(!upload_says(&mut v, &[plain]));
+    assert!(upload_says(&mut v, &[yawed]));
+    let p = |yaw: f32| [-1.0, 1.0, 0.0, yaw, f32::NAN, f32::NAN, f32::NAN];
+    let (r, out) = cmd(&mut v, MavCmd::MAV_CMD_DO_REPOSITION, p(90.0), now);
+    assert_eq!(r, MavResult::MAV_RESULT_ACCEPTED);
+    assert!(said(&out, "Reposition yaw ignored"));
+    assert!(!said(&cmd(&mut v, MavCmd::MAV_CMD_DO_REPOSITION, p(f32::NAN), now).1, "yaw ignored"));
+    let yaw_setpoint = MavMessage::SET_POSITION_TARGET_LOCAL_NED(SET_POSITION_TARGET_LOCAL_NED_DATA {
+        z: -3.0,
+        yaw: 1.0,
+        type_mask: PositionTargetTypemask::from_bits_truncate(2552),
+        coordinate_frame: MavFrame::MAV_FRAME_LOCAL_NED,
+        ..Default::default()
+    });
+    assert!(said(&v.on_gcs(GCS, &hdr(), &yaw_setpoint, now), "Setpoint yaw ignored"));
+    assert!(!said(&v.on_gcs(GCS, &hdr(), &yaw_setpoint, now + 0.05), "yaw ignored"), "said every 10 s at most");
+    fly_step(&mut v, &mut emu, &mut now);
 }
