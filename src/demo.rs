@@ -2,7 +2,7 @@
 //! real loopback UDP in lockstep; a built-in ground station arms, takes off,
 //! flies the paper's circle with trajectory setpoints, and lands.
 
-use crate::analysis::report::{plot_panels, Series};
+use crate::analysis::report::{flight_png, Series};
 use crate::daemon::{run, DaemonOptions, Ready};
 use crate::gcs::GcsClient;
 use crate::reference::{Circle, RefPoint, Reference};
@@ -60,6 +60,9 @@ pub struct DemoReport {
     pub mission_items_reached: Option<(usize, usize)>,
     pub passed: bool,
     pub files: Vec<String>,
+    /// The flight modes as the ground station heard them change: (plant
+    /// time s, PX4 name), the PNG's mode lane.
+    pub modes: Vec<(f64, String)>,
 }
 
 /// The demo circle: centre (0, takeoff + 10), radius 10, lowest point at
@@ -126,12 +129,15 @@ pub async fn demo(opts: DemoOptions, mut progress: impl FnMut(f64, &str)) -> any
     let _ = tokio::time::timeout(Duration::from_secs(5), daemon).await;
     plant.drain();
     let records = plant.records;
+    // the mode from each heartbeat on, at the plant time last heard
+    let heard = gcs.snapshot();
+    let modes: Vec<(f64, &str)> = heard.modes.iter().map(|(ms, m)| (*ms as f64 * 1e-3, m.as_str())).collect();
     let wall = wall0.elapsed().as_secs_f64();
     match flight? {
         Flight::Mission((reached, expected, landed)) => {
-            mission_report(&opts, &records, reached, expected, landed, wall, &tlog)
+            mission_report(&opts, &records, &modes, reached, expected, landed, wall, &tlog)
         }
-        Flight::Circle((circle_start, landed)) => report(&opts, &records, circle_start, landed, wall, &tlog),
+        Flight::Circle((circle_start, landed)) => report(&opts, &records, &modes, circle_start, landed, wall, &tlog),
     }
 }
 
@@ -285,29 +291,39 @@ async fn fly_mission(
     Ok((reached, landed))
 }
 
+#[allow(clippy::too_many_arguments)]
 fn mission_report(
     opts: &DemoOptions,
     records: &[Record],
+    modes: &[(f64, &str)],
     reached: usize,
     expected: usize,
     landed: bool,
     wall: f64,
     tlog: &Path,
 ) -> anyhow::Result<DemoReport> {
-    let mut r = flight_report(opts, records, "demo: mission flight (lockstep over UDP)", None, landed, wall, tlog)?;
+    // no reference on the wire for a mission: its speed instead of a tracking error
+    let speed = ("speed (m/s)", records.iter().map(|r| (r.t, r.x[3].hypot(r.x[4]))).collect());
+    let title = "demo: mission flight (lockstep over UDP)";
+    let mut r = flight_report(opts, records, title, None, speed, modes, landed, wall, tlog)?;
     r.mission_items_reached = Some((reached, expected));
     r.passed = landed && reached >= expected;
     Ok(r)
 }
 
 /// What every demo flight reports: `flight.csv`, `flight.png` (the path
-/// flown, over `reference` if given), the input extremes and the times; the
-/// tracking figures are NaN and `passed` false until the caller sets them.
+/// flown, over `reference` if given; against plant time `first` (the
+/// tracking error, or what stands for it), thrust, torque and the mode),
+/// the input extremes and the times; the tracking figures are NaN and
+/// `passed` false until the caller sets them.
+#[allow(clippy::too_many_arguments)]
 fn flight_report(
     opts: &DemoOptions,
     records: &[Record],
     title: &str,
     reference: Option<Series>,
+    first: (&str, Vec<(f64, f64)>),
+    modes: &[(f64, &str)],
     landed: bool,
     wall: f64,
     tlog: &Path,
@@ -315,13 +331,16 @@ fn flight_report(
     anyhow::ensure!(!records.is_empty(), "the plant recorded nothing");
     let csv = write_csv(&opts.out, records)?;
     let png = opts.out.join("flight.png");
-    let path = Series {
-        label: "flown",
-        color: RGBColor(31, 119, 180),
-        points: records.iter().map(|r| (r.x[0], r.x[1])).collect(),
-    };
+    let blue = RGBColor(31, 119, 180);
+    let path = Series { label: "flown", color: blue, points: records.iter().map(|r| (r.x[0], r.x[1])).collect() };
     let series: Vec<Series> = reference.into_iter().chain([path]).collect();
-    plot_panels(&png, title, "x (m)", &[("y (m)", false, series)], true).map_err(|e| anyhow::anyhow!("plot: {e}"))?;
+    let line = |label: &'static str, points: Vec<(f64, f64)>| vec![Series { label, color: blue, points }];
+    let panels = [
+        (first.0, line("vehicle", first.1)),
+        ("thrust F (N)", line("thrust", records.iter().map(|r| (r.t, r.input.thrust)).collect())),
+        ("torque M (N·m)", line("torque", records.iter().map(|r| (r.t, r.input.torque)).collect())),
+    ];
+    flight_png(&png, title, &series, &panels, modes).map_err(|e| anyhow::anyhow!("plot: {e}"))?;
     let (fmin, fmax, mmax) = input_extremes(records);
     Ok(DemoReport {
         rms_tracking_error_m: f64::NAN,
@@ -334,6 +353,7 @@ fn flight_report(
         landed_and_disarmed: landed,
         mission_items_reached: None,
         passed: false,
+        modes: modes.iter().map(|(t, m)| (*t, m.to_string())).collect(),
         files: [tlog.to_path_buf(), csv, png].iter().map(|p| p.display().to_string()).collect(),
     })
 }
@@ -357,9 +377,11 @@ fn write_csv(dir: &Path, records: &[Record]) -> anyhow::Result<PathBuf> {
     Ok(csv)
 }
 
+#[allow(clippy::too_many_arguments)]
 fn report(
     opts: &DemoOptions,
     records: &[Record],
+    modes: &[(f64, &str)],
     t_start: f64,
     landed: bool,
     wall: f64,
@@ -386,7 +408,14 @@ fn report(
             .collect(),
     };
     let title = "demo: takeoff, three laps of the circle, landing (lockstep over UDP)";
-    let mut r = flight_report(opts, records, title, Some(refp), landed, wall, tlog)?;
+    // the tracking error while the circle is flown (mm)
+    let err: Vec<(f64, f64)> = records
+        .iter()
+        .filter(|r| r.t >= t_start && r.t <= t3)
+        .map(|r| (r.t, 1e3 * (Vector2::new(r.x[0], r.x[1]) - reference.at(r.t).p).norm()))
+        .collect();
+    let mut r =
+        flight_report(opts, records, title, Some(refp), ("tracking error (mm)", err), modes, landed, wall, tlog)?;
     r.rms_tracking_error_m = rms;
     r.max_tracking_error_m = max;
     r.passed = rms <= opts.rms_tolerance && landed;

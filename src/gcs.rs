@@ -21,6 +21,19 @@ pub struct Heard {
     pub params: std::collections::HashMap<String, f32>,
     /// Every message, in order of arrival (id, plant ms when it has one).
     pub count: std::collections::HashMap<u32, usize>,
+    /// The vehicle's mode changes as heard, from its "Mode …" STATUSTEXTs
+    /// (sent at the change) and HEARTBEATs (1 Hz of wall time): (plant ms
+    /// of the latest position heard, the mode's PX4 name).
+    pub modes: Vec<(u32, String)>,
+}
+
+impl Heard {
+    fn mode_heard(&mut self, name: &str) {
+        if self.modes.last().is_none_or(|m| m.1 != name) {
+            let ms = self.position.as_ref().map_or(0, |p| p.time_boot_ms);
+            self.modes.push((ms, name.to_string()));
+        }
+    }
 }
 
 pub struct GcsClient {
@@ -89,7 +102,12 @@ impl GcsClient {
                     let mut h = h.lock().expect("heard");
                     *h.count.entry(mavlink::Message::message_id(&msg)).or_default() += 1;
                     match msg {
-                        MavMessage::HEARTBEAT(hb) => h.heartbeat = Some(hb),
+                        MavMessage::HEARTBEAT(hb) => {
+                            if let Some(m) = crate::vehicle::Mode::from_custom_mode(hb.custom_mode) {
+                                h.mode_heard(m.name());
+                            }
+                            h.heartbeat = Some(hb)
+                        }
                         MavMessage::LOCAL_POSITION_NED(p) => h.position = Some(p),
                         MavMessage::COMMAND_ACK(a) => h.acks.push(a),
                         MavMessage::POSITION_TARGET_LOCAL_NED(t) => h.target = Some(t),
@@ -102,7 +120,11 @@ impl GcsClient {
                             h.params.insert(p.param_id.to_str().unwrap_or("").to_string(), v);
                         }
                         MavMessage::STATUSTEXT(t) => {
-                            h.statustext.push(t.text.to_str().unwrap_or("").to_string());
+                            let text = t.text.to_str().unwrap_or("").to_string();
+                            if let Some(name) = text.strip_prefix("Mode ") {
+                                h.mode_heard(name);
+                            }
+                            h.statustext.push(text);
                         }
                         _ => {}
                     }

@@ -11,6 +11,12 @@ async fn demo_flies_the_circle_and_lands() {
     assert!(report.landed_and_disarmed, "{report:?}");
     assert!(report.rms_tracking_error_m < 0.01, "{report:?}");
     assert!(report.passed);
+    // the PNG's mode lane: the modes the ground station heard, in order
+    let names: Vec<&str> = report.modes.iter().map(|m| m.1.as_str()).collect();
+    let order = ["AUTO.TAKEOFF", "OFFBOARD", "AUTO.LAND"];
+    let at: Vec<usize> = order.iter().map(|o| names.iter().position(|n| n == o).expect(o)).collect();
+    assert!(at.windows(2).all(|w| w[0] < w[1]), "{:?}", report.modes);
+    assert!(report.modes.windows(2).all(|w| w[0].0 <= w[1].0), "in plant-time order: {:?}", report.modes);
     for f in ["flight.tlog", "flight.csv", "flight.png"] {
         let m = std::fs::metadata(dir.path().join(f)).unwrap();
         assert!(m.len() > 1000, "{f} is {} bytes", m.len());

@@ -220,6 +220,93 @@ pub fn plot_panels(
     Ok(())
 }
 
+/// A flight as a person looks at it afterwards: the path flown (over a
+/// reference, if any) on equal axes at the top, and below it, against
+/// plant time, each of `panels` (tracking error, thrust, torque, …) and a
+/// lane of the flight mode (`modes`: the mode from each time on, by name).
+pub fn flight_png(
+    path: &Path,
+    title: &str,
+    flown: &[Series],
+    panels: &[(&str, Vec<Series>)],
+    modes: &[(f64, &str)],
+) -> PlotResult<()> {
+    ensure_font();
+    let (top, lane, mode_lane) = (560u32, 200u32, 150u32);
+    let h = 40 + top + lane * panels.len() as u32 + mode_lane;
+    let root = BitMapBackend::new(path, (1000, h)).into_drawing_area();
+    root.fill(&WHITE)?;
+    let root = root.titled(title, ("sans-serif", 22))?;
+    let (path_area, rest) = root.split_vertically(top);
+    // the path, equal axes
+    let (x0, x1, y0, y1) = bounds(flown, false);
+    let span = (x1 - x0).max(y1 - y0) * 1.05;
+    let (cx, cy) = (0.5 * (x0 + x1), 0.5 * (y0 + y1));
+    let mut chart = ChartBuilder::on(&path_area)
+        .margin(10)
+        .x_label_area_size(40)
+        .y_label_area_size(120)
+        .build_cartesian_2d(cx - span * 0.9..cx + span * 0.9, cy - span / 2.0..cy + span / 2.0)?;
+    chart.configure_mesh().x_desc("x (m)").y_desc("y (m)").label_style(("sans-serif", 14)).draw()?;
+    draw_lines(&mut chart, flown, |p| p.1.is_finite())?;
+    // time panels share the time axis
+    let t_end = panels
+        .iter()
+        .flat_map(|(_, ss)| ss.iter().flat_map(|s| s.points.iter().map(|p| p.0)))
+        .fold(0.0f64, f64::max)
+        .max(1e-3);
+    let mut area = rest;
+    for (ylabel, series) in panels {
+        let (a, b) = area.split_vertically(lane);
+        let (_, _, y0, y1) = bounds(series, false);
+        let mut chart = ChartBuilder::on(&a)
+            .margin(10)
+            .x_label_area_size(30)
+            .y_label_area_size(120)
+            .build_cartesian_2d(0.0..t_end, y0..y1)?;
+        chart.configure_mesh().y_desc(*ylabel).label_style(("sans-serif", 13)).draw()?;
+        draw_lines(&mut chart, series, |p| p.1.is_finite())?;
+        area = b;
+    }
+    // the mode lane: a step line over the modes seen, named on its axis
+    let mut names: Vec<&str> = Vec::new();
+    for (_, m) in modes {
+        if !names.contains(m) {
+            names.push(m);
+        }
+    }
+    let level = |m: &str| names.iter().position(|n| *n == m).unwrap_or(0) as f64;
+    let mut steps = Vec::new();
+    for (k, (t, m)) in modes.iter().enumerate() {
+        let end = modes.get(k + 1).map_or(t_end, |n| n.0);
+        steps.push((*t, level(m)));
+        steps.push((end, level(m)));
+    }
+    let n = names.len().max(1) as f64;
+    let mut chart = ChartBuilder::on(&area)
+        .margin(10)
+        .x_label_area_size(40)
+        .y_label_area_size(120)
+        .build_cartesian_2d(0.0..t_end, -0.5..n - 0.5)?;
+    chart
+        .configure_mesh()
+        .x_desc("plant time (s)")
+        .y_labels(names.len().max(1))
+        .y_label_formatter(&|v| {
+            let k = v.round();
+            if (v - k).abs() < 1e-6 && k >= 0.0 && (k as usize) < names.len() {
+                names[k as usize].to_string()
+            } else {
+                String::new()
+            }
+        })
+        .label_style(("sans-serif", 13))
+        .draw()?;
+    chart.draw_series(LineSeries::new(steps, BLACK.stroke_width(2)))?;
+    root.present()?;
+    Ok(())
+}
+
 const BLUE_: RGBColor = RGBColor(31, 119, 180);
 const ORANGE_: RGBColor = RGBColor(255, 127, 14);
 const GREEN_: RGBColor = RGBColor(44, 160, 44);
