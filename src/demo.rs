@@ -6,6 +6,7 @@ use crate::analysis::report::{flight_png, Series};
 use crate::daemon::{run, DaemonOptions, Ready};
 use crate::gcs::GcsClient;
 use crate::reference::{Circle, RefPoint, Reference};
+use crate::vehicle::Mode;
 use mavlink::dialects::common::*;
 use mavlink::MessageData;
 use nalgebra::Vector2;
@@ -131,7 +132,8 @@ pub async fn demo(opts: DemoOptions, mut progress: impl FnMut(f64, &str)) -> any
     let records = plant.records;
     // the mode from each heartbeat on, at the plant time last heard
     let heard = gcs.snapshot();
-    let modes: Vec<(f64, &str)> = heard.modes.iter().map(|(ms, m)| (*ms as f64 * 1e-3, m.as_str())).collect();
+    let modes = modes_heard(&heard);
+    let modes: Vec<(f64, &str)> = modes.iter().map(|(t, m)| (*t, *m)).collect();
     let wall = wall0.elapsed().as_secs_f64();
     match flight? {
         Flight::Mission((reached, expected, landed)) => {
@@ -139,6 +141,21 @@ pub async fn demo(opts: DemoOptions, mut progress: impl FnMut(f64, &str)) -> any
         }
         Flight::Circle((circle_start, landed)) => report(&opts, &records, &modes, circle_start, landed, wall, &tlog),
     }
+}
+
+/// The mode changes the ground station heard, in plant-time order: the
+/// first heartbeat's mode, then each "Mode …" text (sent at the change; a
+/// heartbeat, 1 Hz of wall time, can come after a later change's text).
+fn modes_heard(h: &crate::gcs::Heard) -> Vec<(f64, &'static str)> {
+    let named = |name: &str| Mode::ALL.into_iter().find(|m| m.name() == name);
+    let first = h.heartbeat_modes.first().and_then(|&(ms, c)| Mode::from_custom_mode(c).map(|m| (ms, m)));
+    let mut out: Vec<(f64, &'static str)> = Vec::new();
+    for (ms, m) in first.into_iter().chain(h.mode_texts.iter().filter_map(|(ms, n)| named(n).map(|m| (*ms, m)))) {
+        if out.last().is_none_or(|l| l.1 != m.name()) {
+            out.push((ms as f64 * 1e-3, m.name()));
+        }
+    }
+    out
 }
 
 /// Trajectory setpoints every this much plant time (20 Hz).

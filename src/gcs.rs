@@ -21,18 +21,18 @@ pub struct Heard {
     pub params: std::collections::HashMap<String, f32>,
     /// Every message, in order of arrival (id, plant ms when it has one).
     pub count: std::collections::HashMap<u32, usize>,
-    /// The vehicle's mode changes as heard, from its "Mode …" STATUSTEXTs
-    /// (sent at the change) and HEARTBEATs (1 Hz of wall time): (plant ms
-    /// of the latest position heard, the mode's PX4 name).
-    pub modes: Vec<(u32, String)>,
+    /// The vehicle's mode changes as heard, each stamped with the plant ms
+    /// of the latest position heard: from its "Mode …" STATUSTEXTs (sent at
+    /// the change; the name) and from HEARTBEATs (1 Hz of wall time; the
+    /// custom_mode).
+    pub mode_texts: Vec<(u32, String)>,
+    pub heartbeat_modes: Vec<(u32, u32)>,
 }
 
 impl Heard {
-    fn mode_heard(&mut self, name: &str) {
-        if self.modes.last().is_none_or(|m| m.1 != name) {
-            let ms = self.position.as_ref().map_or(0, |p| p.time_boot_ms);
-            self.modes.push((ms, name.to_string()));
-        }
+    /// The plant ms of the latest position heard (0 before one).
+    fn position_ms(&self) -> u32 {
+        self.position.as_ref().map_or(0, |p| p.time_boot_ms)
     }
 }
 
@@ -103,8 +103,9 @@ impl GcsClient {
                     *h.count.entry(mavlink::Message::message_id(&msg)).or_default() += 1;
                     match msg {
                         MavMessage::HEARTBEAT(hb) => {
-                            if let Some(m) = crate::vehicle::Mode::from_custom_mode(hb.custom_mode) {
-                                h.mode_heard(m.name());
+                            if h.heartbeat_modes.last().is_none_or(|m| m.1 != hb.custom_mode) {
+                                let ms = h.position_ms();
+                                h.heartbeat_modes.push((ms, hb.custom_mode));
                             }
                             h.heartbeat = Some(hb)
                         }
@@ -122,7 +123,8 @@ impl GcsClient {
                         MavMessage::STATUSTEXT(t) => {
                             let text = t.text.to_str().unwrap_or("").to_string();
                             if let Some(name) = text.strip_prefix("Mode ") {
-                                h.mode_heard(name);
+                                let ms = h.position_ms();
+                                h.mode_texts.push((ms, name.to_string()));
                             }
                             h.statustext.push(text);
                         }

@@ -52,6 +52,9 @@ impl Mode {
         }
     }
 
+    /// Every mode.
+    pub const ALL: [Mode; 6] = [Mode::Hold, Mode::Offboard, Mode::Takeoff, Mode::Land, Mode::Mission, Mode::Rtl];
+
     pub fn from_custom_mode(c: u32) -> Option<Mode> {
         Self::from_px4((c >> 16) & 0xff, (c >> 24) & 0xff)
     }
