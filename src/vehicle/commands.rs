@@ -393,7 +393,7 @@ impl Vehicle {
         match mode {
             Mode::Offboard => {
                 if !self.stream_active(now) || self.offboard_target.is_none() {
-                    self.say(MavSeverity::MAV_SEVERITY_WARNING, "Offboard refused: no target stream (> 2 Hz)");
+                    self.say(MavSeverity::MAV_SEVERITY_WARNING, "Offboard refused: no target within COM_OF_LOSS_T");
                     return Err(MavResult::MAV_RESULT_TEMPORARILY_REJECTED);
                 }
                 if let Some((tg, ms)) = self.offboard_target.as_ref().map(|t| (t.target, t.echo.time_boot_ms)) {

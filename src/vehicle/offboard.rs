@@ -203,12 +203,13 @@ impl Vehicle {
         }
     }
 
-    /// More than 2 targets in the last second and one in the last 0.5 s
-    /// (PX4's rule for entering OFFBOARD).
+    /// A target within COM_OF_LOSS_T: PX4's own check for entering OFFBOARD
+    /// (commander's `OffboardChecks`: the last offboard_control_mode is
+    /// recent). Its documentation asks for a 2 Hz stream, which the loss
+    /// failsafe enforces from then on; one setpoint before the mode switch
+    /// is what MAVSDK's `set_…(); start()` sends, and PX4 takes it.
     pub(super) fn stream_active(&self, now: f64) -> bool {
-        let recent = self.target_times.iter().filter(|&&t| now - t <= 1.0).count();
-        let last_ok = self.target_times.back().is_some_and(|&t| now - t <= 0.5);
-        recent > 2 && last_ok
+        self.target_times.back().is_some_and(|&t| now - t <= self.config.vehicle.offboard_loss_timeout)
     }
 
     /// The plant time a target refers to: its `time_boot_ms` when that is

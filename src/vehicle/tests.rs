@@ -92,17 +92,17 @@ fn disarmed_means_zero_thrust_and_disarm_cuts_at_once() {
 }
 
 #[test]
-fn offboard_needs_a_stream_and_falls_back_to_hold() {
+fn offboard_needs_a_recent_target_and_falls_back_to_hold() {
     let mut v = vehicle();
     state(&mut v, State::zeros(), 10_000, 0.0);
     cmd(&mut v, MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, ARM, 0.0);
     assert_eq!(cmd(&mut v, MavCmd::MAV_CMD_DO_SET_MODE, OFFBOARD, 0.0).0, MavResult::MAV_RESULT_TEMPORARILY_REJECTED);
-    // one target is not a stream
+    // a target older than COM_OF_LOSS_T (1 s) is no stream
     target(&mut v, 10.0, -5.0, 0.1);
-    assert_eq!(cmd(&mut v, MavCmd::MAV_CMD_DO_SET_MODE, OFFBOARD, 0.1).0, MavResult::MAV_RESULT_TEMPORARILY_REJECTED);
-    for k in 0..10 {
-        target(&mut v, 10.0, -5.0, 0.2 + 0.05 * k as f64);
-    }
+    let late = 0.1 + v.config.vehicle.offboard_loss_timeout + 0.01;
+    assert_eq!(cmd(&mut v, MavCmd::MAV_CMD_DO_SET_MODE, OFFBOARD, late).0, MavResult::MAV_RESULT_TEMPORARILY_REJECTED);
+    // one recent target is enough, as on PX4 (MAVSDK's set_...() then start())
+    target(&mut v, 10.0, -5.0, 0.65);
     assert_eq!(cmd(&mut v, MavCmd::MAV_CMD_DO_SET_MODE, OFFBOARD, 0.7).0, MavResult::MAV_RESULT_ACCEPTED);
     assert_eq!(v.mode(), Mode::Offboard);
     let hb = v.heartbeat();

@@ -4,6 +4,7 @@ health() (armable, positions ok), in_air(), gps_info(),
 the takeoff altitude parameter, takeoff, goto_location, return_to_launch
 (climb, home, land, disarm)."""
 import asyncio
+import time
 import math
 import warnings
 
@@ -78,3 +79,73 @@ def test_mavsdk_position_takeoff_goto_and_return(procs):
         assert not await until(drone.telemetry.in_air(), lambda a: not a, 5)
 
     asyncio.run(asyncio.wait_for(fly(), 150))
+
+
+def test_mavsdk_health_telemetry_mission_offboard_and_terminate(procs):
+    """The calls PX4 answers that the daemon used to refuse or leave
+    unanswered: health_all_ok, the altitude / fixed-wing metrics / UNIX time
+    streams, the GPS global origin, flight information, a mission with a
+    loiter time (NAV_DELAY) flown through its waypoints, offboard
+    acceleration and global-position setpoints, terminate and reboot."""
+    from mavsdk import mission as m_mission, offboard as m_off
+    nan = float("nan")
+    mavsdk_port, plant = free_udp_port(), free_udp_port()
+    procs.start([bin_path("planar-sim"), "--lockstep", "--speed", "4", "--link", f"udpin:127.0.0.1:{plant}"], "sim")
+    procs.start([bin_path("planar-offboard"), "run", "--gcs", f"udpout:127.0.0.1:{mavsdk_port}",
+                 "--plant", f"udpout:127.0.0.1:{plant}"], "daemon")
+
+    async def fly():
+        drone = System(port=free_udp_port())
+        await drone.connect(system_address=f"udpin://0.0.0.0:{mavsdk_port}")
+        await until(drone.core.connection_state(), lambda s: s.is_connected, 30)
+        # as MAVSDK's examples wait before arming
+        assert await until(drone.telemetry.health_all_ok(), lambda ok: ok, 15)
+        home = await first(drone.telemetry.position())
+        origin = await drone.telemetry.get_gps_global_origin()
+        assert abs(origin.latitude_deg - home.latitude_deg) < 1e-6 and abs(origin.altitude_m - home.absolute_altitude_m) < 0.05
+        alt = await first(drone.telemetry.altitude())
+        assert abs(alt.altitude_amsl_m - home.absolute_altitude_m) < 0.05 and abs(alt.altitude_relative_m) < 0.05
+        hud = await first(drone.telemetry.fixedwing_metrics())
+        assert hud.throttle_percentage == 0.0 and abs(hud.absolute_altitude_m - home.absolute_altitude_m) < 0.05
+        assert abs(await first(drone.telemetry.unix_epoch_time()) / 1e6 - time.time()) < 5.0
+        # a mission: 3 waypoints flown through, a 2 s loiter at the last
+        lat = lambda north: home.latitude_deg + north / 111_195.0
+        MI = m_mission.MissionItem
+        item = lambda north, alt, loiter=nan: MI(lat(north), home.longitude_deg, alt, 3.0, True, nan, nan,
+                                                 MI.CameraAction.NONE, loiter, nan, 0.5, nan, nan,
+                                                 MI.VehicleAction.NONE)
+        item = lambda north, alt, loiter=nan: MI(lat(north), home.longitude_deg, alt, 3.0, loiter != loiter, nan, nan,
+                                                 MI.CameraAction.NONE, loiter, nan, 0.5, nan, nan,
+                                                 MI.VehicleAction.NONE)
+        plan = m_mission.MissionPlan([item(0.0, 3.0), item(4.0, 4.0), item(8.0, 4.0), item(12.0, 4.0, loiter=2.0)])
+        await drone.mission.upload_mission(plan)
+        await drone.action.arm()
+        await drone.mission.start_mission()
+        await until(drone.mission.mission_progress(), lambda p: p.current == p.total, 90)
+        assert await drone.mission.is_mission_finished()
+        p = await first(drone.telemetry.position())
+        assert abs(p.latitude_deg - lat(12.0)) < 3e-6 and abs(p.relative_altitude_m - 4.0) < 0.3, "at the last item"
+        flight = await drone.info.get_flight_information()
+        assert flight.flight_uid >= 1 and flight.duration_since_arming_ms > flight.duration_since_takeoff_ms > 0, flight
+        # offboard: an acceleration north, then a global position back at the mission's second point
+        await drone.offboard.set_acceleration_ned(m_off.AccelerationNed(0.5, 0.0, 0.0))
+        await drone.offboard.start()
+        await asyncio.sleep(1.0)
+        v = await first(drone.telemetry.velocity_ned())
+        assert v.north_m_s > 0.2, v
+        await drone.offboard.set_position_global(
+            m_off.PositionGlobalYaw(lat(4.0), home.longitude_deg, 5.0, 0.0, m_off.PositionGlobalYaw.AltitudeType.REL_HOME))
+        p = await until(drone.telemetry.position(),
+                        lambda p: abs(p.latitude_deg - lat(4.0)) < 3e-7 and abs(p.relative_altitude_m - 5.0) < 0.1, 60)
+        # terminate: the motors stop, arming is refused until a reboot
+        await drone.action.terminate()
+        await until(drone.telemetry.armed(), lambda a: not a, 10)
+        await until(drone.telemetry.in_air(), lambda a: not a, 30)
+        with pytest.raises(Exception):
+            await drone.action.arm()
+        await drone.action.reboot()
+        await asyncio.sleep(1.0)
+        await drone.action.arm()
+        await drone.action.disarm()
+
+    asyncio.run(asyncio.wait_for(fly(), 200))
