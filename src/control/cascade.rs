@@ -110,6 +110,28 @@ pub struct Pieces {
     pub interior: bool,
 }
 
+/// What the position level hands on: its QP (for which of its rows bind),
+/// the feed-forward and CLF row, the CLF value, the force it chose, and how.
+struct PositionLevel {
+    qp: PositionQp,
+    f_ff: Vector2<f64>,
+    row_a: Vector2<f64>,
+    row_b: f64,
+    v_pos: f64,
+    nominal: Vector2<f64>,
+    out_of_reach: bool,
+    faults: Faults,
+}
+
+/// A ground station's attitude setpoint: the pitch to hold (planar θ,
+/// rad), its rate (rad/s) and the total thrust (N).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct AttitudeRequest {
+    pub theta: f64,
+    pub omega: f64,
+    pub thrust: f64,
+}
+
 /// The cascaded CLF-QP controller.
 pub struct Cascade {
     params: PlanarParams,
@@ -213,6 +235,47 @@ impl Cascade {
         self.compute_on(x, dist, r, None)
     }
 
+    /// An attitude setpoint flown with the hard rows still in force: its
+    /// thrust vector F (sin θ, cos θ) less gravity is the force the position
+    /// level would have asked for, and from there on it is the cascade's:
+    /// the fence's barrier rows filter it, the thrust polygon, tilt limit and
+    /// T_y floor shape it, and the orientation QP tracks the direction (at
+    /// the requested rate). The position CLF does not act: `v_pos` is NaN.
+    pub fn compute_request(&mut self, x: &State, dist: Vector2<f64>, req: &AttitudeRequest) -> Command {
+        let dist = if dist.x.is_finite() && dist.y.is_finite() { dist } else { Vector2::zeros() };
+        let mg = self.params.hover_thrust();
+        let force = Vector2::new(req.theta.sin(), req.theta.cos()) * req.thrust - Vector2::new(0.0, mg);
+        let mut qp = PositionQp::new(Vector2::new(self.cfg.q[0], self.cfg.q[1]), force);
+        // an empty first row, as the CLF row's place, so the polygon rows
+        // are where the saturation check reads them
+        qp.push(Vector2::zeros(), 0.0);
+        if self.cfg.saturation_aware {
+            qp.push_polygon(&self.thrust_polygon);
+        }
+        // inside the thrust polygon: the nearest force there (hover if the
+        // projection fails, the documented fallback)
+        let mut faults = Faults::default();
+        let nominal = match self.pos_solver.solve(&qp).and_then(|f| qp.check(f)) {
+            Ok(f) => f,
+            Err(e) => {
+                faults.position = Some(e);
+                Vector2::zeros()
+            }
+        };
+        let level = PositionLevel {
+            qp,
+            f_ff: force,
+            row_a: Vector2::zeros(),
+            row_b: 0.0,
+            v_pos: f64::NAN,
+            nominal,
+            out_of_reach: false,
+            faults,
+        };
+        let here = RefPoint::still(Vector2::new(x[idx::X], x[idx::Y]));
+        self.finish(x, dist, &here, None, level, Some(req.omega))
+    }
+
     /// [`Cascade::compute`] on a given smooth piece: with `Some(pieces)` whose
     /// `interior` is set, the QPs are not solved; their solution on that
     /// active set is evaluated in closed form, whether or not its rows would
@@ -221,9 +284,7 @@ impl Cascade {
         let on = on.filter(|p| p.interior);
         let p = Vector2::new(x[idx::X], x[idx::Y]);
         let v = Vector2::new(x[idx::VX], x[idx::VY]);
-        let (theta, omega) = (x[idx::THETA], x[idx::OMEGA]);
         let m = self.params.mass;
-        let mg = self.params.hover_thrust();
         let cfg = self.cfg;
 
         let dist = if dist.x.is_finite() && dist.y.is_finite() { dist } else { Vector2::zeros() };
@@ -271,6 +332,31 @@ impl Cascade {
                 }
             }
         };
+        let level = PositionLevel { qp, f_ff, row_a: a, row_b: b, v_pos: row.v, nominal, out_of_reach, faults };
+        self.finish(x, dist, r, on, level, None)
+    }
+
+    /// The rest of the cascade from the position level's force: the fence's
+    /// barrier rows filter it, the tilt limit and the T_y floor shape the
+    /// thrust vector, and the orientation QP tracks its direction. `rate`:
+    /// the attitude command's rate when a ground station gave one (an
+    /// attitude setpoint), instead of the reference's flat rates.
+    fn finish(
+        &mut self,
+        x: &State,
+        dist: Vector2<f64>,
+        r: &RefPoint,
+        on: Option<Pieces>,
+        level: PositionLevel,
+        rate: Option<f64>,
+    ) -> Command {
+        let PositionLevel { qp, f_ff, row_a: a, row_b: b, v_pos, nominal, mut out_of_reach, mut faults } = level;
+        let p = Vector2::new(x[idx::X], x[idx::Y]);
+        let v = Vector2::new(x[idx::VX], x[idx::VY]);
+        let (theta, omega) = (x[idx::THETA], x[idx::OMEGA]);
+        let m = self.params.mass;
+        let mg = self.params.hover_thrust();
+        let cfg = self.cfg;
         // --- the fence: barrier rows filter the CLF-QP's force ---------------
         let (barriers, n_barriers) = match &self.fence {
             Some(b) => self.barrier.rows(b, p, v, dist),
@@ -331,7 +417,9 @@ impl Cascade {
         let theta_c = t.x.atan2(t.y);
         let (s, c) = theta.sin_cos();
         let thrust_c = (t.x * s + t.y * c).max(0.0);
-        let attitude_c = if limited || !cfg.feedforward {
+        let attitude_c = if let Some(w) = rate {
+            AttitudeCommand { theta: theta_c, omega: if limited { 0.0 } else { w }, alpha: 0.0 }
+        } else if limited || !cfg.feedforward {
             AttitudeCommand { theta: theta_c, omega: 0.0, alpha: 0.0 }
         } else {
             let (w, al) = flat_attitude_rates(r.a * m - dist + Vector2::new(0.0, mg), r.j * m, r.s * m);
@@ -389,7 +477,7 @@ impl Cascade {
             thrust_vector: t,
             thrust_c,
             attitude_c,
-            v_pos: row.v,
+            v_pos,
             v_att: arow.v,
             slack: sol.slack,
             disturbance: dist,
@@ -713,5 +801,23 @@ mod tests {
         assert!(cmd.input.thrust.is_finite() && cmd.input.torque.is_finite());
         assert!(cmd.input.thrust >= 0.0 && cmd.input.thrust <= p.thrust_max);
         assert!(cmd.faults.any());
+    }
+
+    /// An attitude setpoint is flown with the hard rows in force: asked to
+    /// tilt toward a fence face it is about to cross, the barrier rows turn
+    /// the force around; away from the fence the pitch and thrust asked
+    /// for are what the orientation level tracks.
+    #[test]
+    fn an_attitude_request_keeps_to_the_fence() {
+        let p = PlanarParams::default();
+        let mut c = Cascade::new(p, ControllerConfig::default(), SolverKind::Exact);
+        let req = AttitudeRequest { theta: 0.3, omega: 0.0, thrust: p.hover_thrust() / 0.3f64.cos() };
+        let free = c.compute_request(&State::new(0.0, 10.0, 0.3, 0.0, 0.0, 0.0), Vector2::zeros(), &req);
+        assert!((free.attitude_c.theta - 0.3).abs() < 1e-9, "{:?}", free.attitude_c);
+        assert!((free.thrust_c - req.thrust).abs() < 1e-6 && !free.barrier_active && free.v_pos.is_nan());
+        c.set_fence(Some(SafeBox { x: (-20.0, 10.0), y: (0.0, f64::INFINITY) }));
+        let near = c.compute_request(&State::new(9.0, 10.0, 0.3, 3.0, 0.0, 0.0), Vector2::zeros(), &req);
+        assert!(near.barrier_active && near.force.x < 0.0, "brakes before the fence: {:?}", near.force);
+        assert!(near.attitude_c.theta < 0.0, "tilted back: {}", near.attitude_c.theta);
     }
 }

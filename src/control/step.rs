@@ -2,7 +2,7 @@
 //! the offline closed loop, the allocation test): measurement → estimator →
 //! cascade → the input actually applied, which the estimator remembers.
 
-use super::cascade::{Cascade, Command, Pieces, SolverKind};
+use super::cascade::{AttitudeRequest, Cascade, Command, Pieces, SolverKind};
 use super::estimator::{estimate, FilterState};
 use crate::config::{Config, FilterConfig};
 use crate::reference::RefPoint;
@@ -48,13 +48,48 @@ impl ControlStep {
         on: Option<Pieces>,
         enabled: bool,
     ) -> (Command, FilterState) {
+        let model = self.model;
+        self.step_with(mem, y, dt, enabled, |cascade, est, tau| {
+            let cmd = cascade.compute_on(&est.estimate, est.disturbance, r, on);
+            if tau > 0.0 {
+                let actual = model.mix(est.rotors);
+                return cascade.lead(cmd, &est.estimate, est.disturbance, r, actual, tau, dt);
+            }
+            cmd
+        })
+    }
+
+    /// One step flying a ground station's attitude setpoint (OFFBOARD
+    /// attitude): the estimator as in [`Self::run`], then
+    /// [`Cascade::compute_request`], whose hard rows (fence barriers, thrust
+    /// polygon, tilt limit) hold as for any target. No lead through the
+    /// rotor lag: the request has no model flow to differentiate along.
+    pub fn run_request(
+        &mut self,
+        mem: &FilterState,
+        y: &State,
+        dt: f64,
+        req: &AttitudeRequest,
+        enabled: bool,
+    ) -> (Command, FilterState) {
+        self.step_with(mem, y, dt, enabled, |cascade, est, _| {
+            cascade.compute_request(&est.estimate, est.disturbance, req)
+        })
+    }
+
+    /// Estimate, apply `law` to the estimate, correct for the learned
+    /// thrust and torque effectiveness, and remember the input applied.
+    fn step_with(
+        &mut self,
+        mem: &FilterState,
+        y: &State,
+        dt: f64,
+        enabled: bool,
+        law: impl FnOnce(&mut Cascade, &FilterState, f64) -> Command,
+    ) -> (Command, FilterState) {
         let tau = self.cascade.config().motor_tau;
         let est = estimate(&self.filter, &self.model, tau, mem, y, dt);
-        let mut cmd = self.cascade.compute_on(&est.estimate, est.disturbance, r, on);
-        if tau > 0.0 {
-            let actual = self.model.mix(est.rotors);
-            cmd = self.cascade.lead(cmd, &est.estimate, est.disturbance, r, actual, tau, dt);
-        }
+        let mut cmd = law(&mut self.cascade, &est, tau);
         cmd = self.cascade.with_gains(cmd, 1.0 + est.thrust_gain_error, 1.0 + est.torque_gain_error);
         let input = if enabled { cmd.input } else { Input::ZERO };
         (cmd, est.with_applied(input))

@@ -392,11 +392,17 @@ impl Vehicle {
     pub(super) fn set_mode(&mut self, mode: Mode, now: f64) -> Result<(), MavResult> {
         match mode {
             Mode::Offboard => {
-                if !self.stream_active(now) || self.offboard_target.is_none() {
+                if !self.stream_active(now) || (self.offboard_target.is_none() && self.att_target.is_none()) {
                     self.say(MavSeverity::MAV_SEVERITY_WARNING, "Offboard refused: no target within COM_OF_LOSS_T");
                     return Err(MavResult::MAV_RESULT_TEMPORARILY_REJECTED);
                 }
-                if let Some((tg, ms)) = self.offboard_target.as_ref().map(|t| (t.target, t.echo.time_boot_ms)) {
+                // an attitude rate turns from the pitch at the switch
+                let (t_now, theta) = (self.plant_time(), self.plant.map_or(0.0, |p| p.x[2]));
+                if let Some(a) = self.att_target.as_mut() {
+                    (a.t0, a.theta0) = (t_now, theta);
+                }
+                let position = self.offboard_target.as_ref().filter(|_| self.att_target.is_none());
+                if let Some((tg, ms)) = position.map(|t| (t.target, t.echo.time_boot_ms)) {
                     let t = self.target_time(ms);
                     self.guidance.set(tg, t);
                 }
@@ -469,6 +475,9 @@ impl Vehicle {
         }
         if mode != Mode::Rtl {
             self.rtl.clear();
+        }
+        if mode != Mode::Offboard {
+            self.att_target = None;
         }
         self.mode = mode;
         Ok(())

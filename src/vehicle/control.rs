@@ -92,8 +92,20 @@ impl Vehicle {
         let t = time_usec as f64 * 1e-6;
         let pos = Vector2::new(x[0], x[1]);
         self.fence_before_step(pos);
-        let r = self.guidance.at(t);
-        let (cmd, mem) = self.controller.run(&self.estimator, &x, dt, &r, None, self.armed);
+        let (cmd, mem) = match (self.mode, self.att_target) {
+            (Mode::Offboard, Some(a)) => {
+                // the reference follows the vehicle, so that leaving the
+                // attitude setpoint (a failsafe, a mode) brakes from its motion
+                self.guidance.follow(pos, Vector2::new(x[3], x[4]), t);
+                let m = &self.config.model;
+                let req = a.request(t, self.config.controller.tilt_max, m.thrust_max);
+                self.controller.run_request(&self.estimator, &x, dt, &req, self.armed)
+            }
+            _ => {
+                let r = self.guidance.at(t);
+                self.controller.run(&self.estimator, &x, dt, &r, None, self.armed)
+            }
+        };
         let input = mem.applied;
         self.estimator = mem;
         self.last_cmd = cmd;

@@ -442,6 +442,16 @@ impl Guidance {
         self.then = None;
     }
 
+    /// Follow the vehicle at `p` moving at `v` (while a ground station flies
+    /// it by attitude): the reference is its state, moving on at `v`, so a
+    /// stop from here brakes from that motion.
+    pub fn follow(&mut self, p: Vector2<f64>, v: Vector2<f64>, t: f64) {
+        self.mode = RefMode::Velocity { p0: p, v, t0: t };
+        self.last = RefPoint { p, v, ..Default::default() };
+        self.last_t = t;
+        self.then = None;
+    }
+
     /// Hold still at `p` from now on (the reference jumps there: only for
     /// a vehicle at rest, e.g. on arming).
     pub fn hold_at(&mut self, p: Vector2<f64>) {

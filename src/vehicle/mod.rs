@@ -170,6 +170,9 @@ pub struct Vehicle {
     solver: SolverKind,
     /// When a setpoint's ignored yaw was last said (every 10 s at most).
     last_yaw_note: Option<f64>,
+    /// The attitude setpoint in force (OFFBOARD flies it instead of a
+    /// position target while it is newer).
+    att_target: Option<offboard::AttitudeTarget>,
 }
 
 impl Vehicle {
@@ -229,6 +232,7 @@ impl Vehicle {
             shutdown_requested: false,
             solver,
             last_yaw_note: None,
+            att_target: None,
         }
     }
 
@@ -375,6 +379,7 @@ impl Vehicle {
             },
             MavMessage::SET_POSITION_TARGET_LOCAL_NED(s) => self.on_position_target(s, now),
             MavMessage::SET_POSITION_TARGET_GLOBAL_INT(g) => self.on_global_target(g, now),
+            MavMessage::SET_ATTITUDE_TARGET(a) => self.on_attitude_target(a, now),
             MavMessage::PARAM_REQUEST_LIST(_) | MavMessage::PARAM_REQUEST_READ(_) | MavMessage::PARAM_SET(_) => {
                 self.on_param(peer, msg, &mut out)
             }

@@ -24,6 +24,116 @@ pub enum Refusal {
     /// acceleration east beyond [`EAST_VEL_TOL`] / [`EAST_ACC_TOL`]).
     #[error("east of the plane: this vehicle flies north/down only")]
     OffPlane,
+    /// A roll, a roll rate or a body-frame thrust: motion out of the plane.
+    #[error("roll: this vehicle pitches only")]
+    Roll,
+}
+
+/// SET_ATTITUDE_TARGET as this vehicle can fly it: a pitch (NED, nose up
+/// positive) or a body pitch rate, and the thrust (0..1 of the largest).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct AttitudeSetpoint {
+    pub pitch: Option<f64>,
+    pub pitch_rate: Option<f64>,
+    pub thrust: f64,
+    /// A yaw (or yaw rate) other than the plane's heading was asked for.
+    pub yaw_ignored: bool,
+}
+
+/// Parse an attitude setpoint (MAVSDK's set_attitude, set_attitude_rate).
+/// A roll beyond 2° or a roll rate is refused (the vehicle cannot roll),
+/// a yaw is flown as the plane's heading and flagged, the thrust must be
+/// in 0..1 and the fields used finite.
+pub fn parse_attitude(s: &SET_ATTITUDE_TARGET_DATA, heading_deg: f64) -> Result<AttitudeSetpoint, Refusal> {
+    use AttitudeTargetTypemask as M;
+    let used = |f: M| !s.type_mask.contains(f);
+    if s.type_mask.contains(M::ATTITUDE_TARGET_TYPEMASK_THRUST_BODY_SET) {
+        return Err(Refusal::Roll);
+    }
+    if !used(M::ATTITUDE_TARGET_TYPEMASK_THROTTLE_IGNORE) {
+        return Err(Refusal::NothingToFollow);
+    }
+    if !s.thrust.is_finite() {
+        return Err(Refusal::NotFinite);
+    }
+    if !(0.0..=1.0).contains(&s.thrust) {
+        return Err(Refusal::OutOfRange);
+    }
+    let mut yaw_ignored = false;
+    let pitch = if used(M::ATTITUDE_TARGET_TYPEMASK_ATTITUDE_IGNORE) {
+        let [w, x, y, z] = s.q.map(|v| v as f64);
+        let n = (w * w + x * x + y * y + z * z).sqrt();
+        if !n.is_finite() {
+            return Err(Refusal::NotFinite);
+        }
+        if !(0.9..=1.1).contains(&n) {
+            return Err(Refusal::OutOfRange);
+        }
+        let (w, x, y, z) = (w / n, x / n, y / n, z / n);
+        let roll = (2.0 * (w * x + y * z)).atan2(1.0 - 2.0 * (x * x + y * y));
+        let pitch = (2.0 * (w * y - z * x)).clamp(-1.0, 1.0).asin();
+        let yaw = (2.0 * (w * z + x * y)).atan2(1.0 - 2.0 * (y * y + z * z));
+        if roll.abs() > 2f64.to_radians() {
+            return Err(Refusal::Roll);
+        }
+        yaw_ignored |= angle_off(yaw.to_degrees(), heading_deg) > 1.0;
+        Some(pitch)
+    } else {
+        None
+    };
+    let rate = |f: M, v: f32| -> Result<Option<f64>, Refusal> {
+        if !used(f) {
+            return Ok(None);
+        }
+        if !v.is_finite() {
+            return Err(Refusal::NotFinite);
+        }
+        Ok(Some(v as f64))
+    };
+    if rate(M::ATTITUDE_TARGET_TYPEMASK_BODY_ROLL_RATE_IGNORE, s.body_roll_rate)?.is_some_and(|p| p.abs() > 0.02) {
+        return Err(Refusal::Roll);
+    }
+    yaw_ignored |=
+        rate(M::ATTITUDE_TARGET_TYPEMASK_BODY_YAW_RATE_IGNORE, s.body_yaw_rate)?.is_some_and(|r| r.abs() > 0.02);
+    let pitch_rate = rate(M::ATTITUDE_TARGET_TYPEMASK_BODY_PITCH_RATE_IGNORE, s.body_pitch_rate)?;
+    if pitch.is_none() && pitch_rate.is_none() {
+        return Err(Refusal::NothingToFollow);
+    }
+    Ok(AttitudeSetpoint { pitch, pitch_rate, thrust: s.thrust as f64, yaw_ignored })
+}
+
+/// An attitude setpoint in force: as parsed, with the plant time it came
+/// and the pitch then (a rate alone turns from there).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct AttitudeTarget {
+    pub sp: AttitudeSetpoint,
+    pub t0: f64,
+    pub theta0: f64,
+}
+
+impl AttitudeTarget {
+    /// What the cascade is asked for at plant time `t` (planar θ = −pitch,
+    /// ω = −pitch rate): the pitch, or the rate integrated from `theta0`,
+    /// within the tilt limit; the thrust in N.
+    pub fn request(&self, t: f64, tilt_max: f64, thrust_max: f64) -> crate::control::cascade::AttitudeRequest {
+        let w = self.sp.pitch_rate.map_or(0.0, |q| -q);
+        let (theta, omega) = match self.sp.pitch {
+            Some(p) => (-p, w),
+            None => {
+                let th = self.theta0 + w * (t - self.t0).max(0.0);
+                if th.abs() >= tilt_max {
+                    (tilt_max.copysign(th), 0.0)
+                } else {
+                    (th, w)
+                }
+            }
+        };
+        crate::control::cascade::AttitudeRequest {
+            theta: theta.clamp(-tilt_max, tilt_max),
+            omega,
+            thrust: self.sp.thrust * thrust_max,
+        }
+    }
 }
 
 /// A velocity east (m/s) a setpoint may carry and still be flown (as 0).
@@ -182,6 +292,31 @@ impl Vehicle {
         }
     }
 
+    /// SET_ATTITUDE_TARGET: validated, then the active target (a position
+    /// setpoint later replaces it).
+    pub(super) fn on_attitude_target(&mut self, s: &SET_ATTITUDE_TARGET_DATA, now: f64) {
+        let sp = match parse_attitude(s, self.config.vehicle.plane_heading_deg) {
+            Ok(sp) => sp,
+            Err(e) => return self.refused(e, now),
+        };
+        if sp.yaw_ignored && self.last_yaw_note.is_none_or(|t| now - t >= 10.0) {
+            self.last_yaw_note = Some(now);
+            self.say(MavSeverity::MAV_SEVERITY_INFO, "Setpoint yaw ignored: this vehicle faces MIS_PLANE_HDG");
+        }
+        let theta = self.plant.map_or(0.0, |p| p.x[2]);
+        let kept = self.att_target.filter(|a| a.sp == sp);
+        self.att_target = Some(kept.unwrap_or(AttitudeTarget { sp, t0: self.plant_time(), theta0: theta }));
+        self.note_target(now);
+    }
+
+    /// A setpoint arrived (the stream rule and the loss failsafe count it).
+    fn note_target(&mut self, now: f64) {
+        self.target_times.push_back(now);
+        while self.target_times.len() > 64 || self.target_times.front().is_some_and(|&t| now - t > 2.0) {
+            self.target_times.pop_front();
+        }
+    }
+
     /// SET_POSITION_TARGET_LOCAL_NED: validated, then the active target.
     pub(super) fn on_position_target(&mut self, s: &SET_POSITION_TARGET_LOCAL_NED_DATA, now: f64) {
         let sp = match parse_target(s, self.position(), self.home, &self.config.vehicle) {
@@ -194,9 +329,11 @@ impl Vehicle {
         }
         let target = sp.target;
         self.offboard_target = Some(sp);
-        self.target_times.push_back(now);
-        while self.target_times.len() > 64 || self.target_times.front().is_some_and(|&t| now - t > 2.0) {
-            self.target_times.pop_front();
+        self.note_target(now);
+        if self.att_target.take().is_some() && self.mode == Mode::Offboard {
+            // from attitude back to a position target: from where the vehicle is
+            let x = self.plant.map(|p| p.x).unwrap_or_default();
+            self.guidance.follow(Vector2::new(x[0], x[1]), Vector2::new(x[3], x[4]), self.plant_time());
         }
         if self.mode == Mode::Offboard {
             self.guidance.set(target, self.target_time(s.time_boot_ms));
@@ -360,5 +497,47 @@ mod tests {
         s.type_mask = PositionTargetTypemask::from_bits_truncate(2552 | 1024); // yaw ignored
         assert!(!yaw_ignored(&s, 0.0));
         assert!((angle_off(359.0, 1.0) - 2.0).abs() < 1e-9);
+    }
+
+    fn att(mask: u8, pitch_deg: f64, roll_deg: f64, thrust: f32) -> SET_ATTITUDE_TARGET_DATA {
+        let (p, r) = (pitch_deg.to_radians() / 2.0, roll_deg.to_radians() / 2.0);
+        // q = q_roll ⊗ q_pitch (yaw 0)
+        let (cp, sp, cr, sr) = (p.cos(), p.sin(), r.cos(), r.sin());
+        SET_ATTITUDE_TARGET_DATA {
+            q: [(cr * cp) as f32, (sr * cp) as f32, (cr * sp) as f32, (-sr * sp) as f32],
+            thrust,
+            type_mask: AttitudeTargetTypemask::from_bits_truncate(mask),
+            ..Default::default()
+        }
+    }
+
+    #[test]
+    fn attitude_setpoints_give_pitch_and_thrust_and_refuse_roll() {
+        // MAVSDK set_attitude: body rates ignored (7)
+        let a = parse_attitude(&att(7, -10.0, 0.0, 0.6), 0.0).unwrap();
+        assert!(
+            (a.pitch.unwrap() + 10f64.to_radians()).abs() < 1e-6 && a.pitch_rate.is_none() && a.thrust == 0.6f32 as f64
+        );
+        assert_eq!(parse_attitude(&att(7, 0.0, 10.0, 0.5), 0.0), Err(Refusal::Roll));
+        assert_eq!(parse_attitude(&att(7, 0.0, 0.0, 1.5), 0.0), Err(Refusal::OutOfRange));
+        assert_eq!(parse_attitude(&att(7, 0.0, 0.0, f32::NAN), 0.0), Err(Refusal::NotFinite));
+        // MAVSDK set_attitude_rate: the attitude ignored (128)
+        let mut r = att(128, 0.0, 0.0, 0.5);
+        (r.body_pitch_rate, r.body_roll_rate) = (0.2, 0.0);
+        let a = parse_attitude(&r, 0.0).unwrap();
+        assert_eq!((a.pitch, a.pitch_rate), (None, Some(0.2f32 as f64)));
+        r.body_roll_rate = 0.5;
+        assert_eq!(parse_attitude(&r, 0.0), Err(Refusal::Roll));
+        assert_eq!(parse_attitude(&att(128 | 7, 0.0, 0.0, 0.5), 0.0), Err(Refusal::NothingToFollow));
+        // a rate alone turns from the pitch it started at, up to the tilt limit
+        let t = AttitudeTarget { sp: a_rate(0.2), t0: 1.0, theta0: 0.1 };
+        let q = t.request(2.0, 0.5, 20.0);
+        assert!((q.theta - (0.1 - 0.2)).abs() < 1e-9 && (q.omega + 0.2).abs() < 1e-9 && q.thrust == 10.0);
+        let q = t.request(10.0, 0.5, 20.0);
+        assert!((q.theta + 0.5).abs() < 1e-9 && q.omega == 0.0, "held at the tilt limit: {q:?}");
+    }
+
+    fn a_rate(q: f64) -> AttitudeSetpoint {
+        AttitudeSetpoint { pitch: None, pitch_rate: Some(q), thrust: 0.5, yaw_ignored: false }
     }
 }

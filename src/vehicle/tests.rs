@@ -1443,3 +1443,42 @@ fn a_yaw_the_vehicle_cannot_fly_is_said_to_be_ignored() {
     assert!(!said(&v.on_gcs(GCS, &hdr(), &yaw_setpoint, now + 0.05), "yaw ignored"), "said every 10 s at most");
     fly_step(&mut v, &mut emu, &mut now);
 }
+
+/// OFFBOARD attitude setpoints (MAVSDK's set_attitude): the vehicle pitches
+/// as asked with the thrust asked and accelerates along the plane; when the
+/// stream stops it falls back to holding, braking from its motion.
+#[test]
+fn offboard_attitude_setpoints_are_flown_and_their_loss_brakes() {
+    let (mut v, mut emu, mut now) = taken_off_to_3m();
+    let m = v.config.model;
+    let pitch = -5f64.to_radians(); // nose down: forward (north)
+    let thrust = (m.hover_thrust() / pitch.cos() / m.thrust_max) as f32;
+    let msg = MavMessage::SET_ATTITUDE_TARGET(SET_ATTITUDE_TARGET_DATA {
+        q: [(pitch / 2.0).cos() as f32, 0.0, (pitch / 2.0).sin() as f32, 0.0],
+        thrust,
+        type_mask: AttitudeTargetTypemask::from_bits_truncate(7),
+        target_system: 1,
+        target_component: 1,
+        ..Default::default()
+    });
+    let y0 = emu.x[1];
+    for k in 0..300 {
+        if k % 5 == 0 {
+            v.on_gcs(GCS, &hdr(), &msg, now);
+        }
+        if k == 1 {
+            assert_eq!(cmd(&mut v, MavCmd::MAV_CMD_DO_SET_MODE, OFFBOARD, now).0, MavResult::MAV_RESULT_ACCEPTED);
+        }
+        fly_step(&mut v, &mut emu, &mut now);
+    }
+    assert!((emu.x[2] + pitch).abs() < 0.01, "pitched as asked: θ {:.3} for pitch {pitch:.3}", emu.x[2]);
+    let a = 9.81 * pitch.tan().abs();
+    assert!((emu.x[3] - a * 2.9).abs() < 0.5, "accelerating at g·tan(5°): vx {:.2}", emu.x[3]);
+    assert!((emu.x[1] - y0).abs() < 0.3, "about level: {:.2} m", emu.x[1] - y0);
+    // the stream stops: after COM_OF_LOSS_T the vehicle holds, braking
+    for _ in 0..1000 {
+        fly_step(&mut v, &mut emu, &mut now);
+    }
+    assert_eq!(v.mode(), Mode::Hold);
+    assert!(emu.x[3].abs() < 0.05 && emu.x[4].abs() < 0.05, "stopped: {:?}", emu.x);
+}
