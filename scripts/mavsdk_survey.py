@@ -681,10 +681,14 @@ async def walk(s, args):
     await setpoint("set_acceleration_ned", lambda n, e, dn: off.AccelerationNed(0.0, 0.0, 0.0), "zero", stays_check)
     await setpoint("set_velocity_body", lambda n, e, dn: off.VelocityBodyYawspeed(1.0, 0.0, 0.0, 0.0), "1 m/s forward",
                    moving_north)
-    await setpoint("set_attitude", lambda n, e, dn: off.Attitude(0.0, 0.0, 0.0, 0.5), "level, thrust 0.5",
+    # hover thrust of the default model: m g / F_max = 9.81 / 40
+    hover = 9.80665 / 40.0
+    await setpoint("set_attitude", lambda n, e, dn: off.Attitude(0.0, 0.0, 0.0, hover), "level, hover thrust",
                    stays_check, why="pitch and thrust are what this vehicle has")
-    await setpoint("set_attitude_rate", lambda n, e, dn: off.AttitudeRate(0.0, 0.0, 0.0, 0.5), "zero rates, thrust 0.5",
-                   stays_check)
+    await setpoint("set_attitude", lambda n, e, dn: off.Attitude(10.0, 0.0, 0.0, hover), "roll 10 deg",
+                   stays_check, why="impossible: the vehicle cannot roll; refused", start_expect="COMMAND_DENIED")
+    await setpoint("set_attitude_rate", lambda n, e, dn: off.AttitudeRate(0.0, 0.0, 0.0, hover),
+                   "zero rates, hover thrust", stays_check)
     await setpoint("set_actuator_control",
                    lambda n, e, dn: off.ActuatorControl([off.ActuatorControlGroup([NAN] * 8),
                                                          off.ActuatorControlGroup([NAN] * 8)]),

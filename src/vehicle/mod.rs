@@ -380,6 +380,7 @@ impl Vehicle {
             MavMessage::SET_POSITION_TARGET_LOCAL_NED(s) => self.on_position_target(s, now),
             MavMessage::SET_POSITION_TARGET_GLOBAL_INT(g) => self.on_global_target(g, now),
             MavMessage::SET_ATTITUDE_TARGET(a) => self.on_attitude_target(a, now),
+            MavMessage::SET_ACTUATOR_CONTROL_TARGET(_) => self.refused(offboard::Refusal::Actuators, now),
             MavMessage::PARAM_REQUEST_LIST(_) | MavMessage::PARAM_REQUEST_READ(_) | MavMessage::PARAM_SET(_) => {
                 self.on_param(peer, msg, &mut out)
             }

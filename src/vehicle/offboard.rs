@@ -27,6 +27,9 @@ pub enum Refusal {
     /// A roll, a roll rate or a body-frame thrust: motion out of the plane.
     #[error("roll: this vehicle pitches only")]
     Roll,
+    /// SET_ACTUATOR_CONTROL_TARGET: outputs past the controller.
+    #[error("direct actuator control: the controller's thrust polygon and fence rows stay in force")]
+    Actuators,
 }
 
 /// SET_ATTITUDE_TARGET as this vehicle can fly it: a pitch (NED, nose up
@@ -285,7 +288,7 @@ impl Vehicle {
 
     /// A refused setpoint, said once a second per reason (a refused stream
     /// comes at 20 Hz).
-    fn refused(&mut self, e: Refusal, now: f64) {
+    pub(super) fn refused(&mut self, e: Refusal, now: f64) {
         if self.last_refusal.is_none_or(|(r, t)| r != e || now - t >= 1.0) {
             self.last_refusal = Some((e, now));
             self.say(MavSeverity::MAV_SEVERITY_WARNING, format!("Target refused: {e}"));

@@ -8,11 +8,11 @@ use mavlink::MessageData;
 use planar_sim::ned;
 
 /// Telemetry streams with default intervals (s); 0 = off until a
-/// SET_MESSAGE_INTERVAL asks (as PX4's normal-mode link: ALTITUDE,
-/// VFR_HUD and SYSTEM_TIME are on; ODOMETRY, HIGHRES_IMU,
-/// ACTUATOR_OUTPUT_STATUS and the HIL_STATE_QUATERNION ground truth are
-/// there when asked for).
-pub const STREAMS: [(u32, f64); 19] = [
+/// SET_MESSAGE_INTERVAL asks. As on the link PX4 SITL gives MAVSDK (its
+/// onboard mode): ALTITUDE, VFR_HUD, SYSTEM_TIME, ODOMETRY and HIGHRES_IMU
+/// are on; ACTUATOR_OUTPUT_STATUS, the HIL_STATE_QUATERNION ground truth
+/// and FLIGHT_INFORMATION are there when asked for.
+pub const STREAMS: [(u32, f64); 20] = [
     (LOCAL_POSITION_NED_DATA::ID, 0.1),
     (GLOBAL_POSITION_INT_DATA::ID, 0.1),
     (ATTITUDE_DATA::ID, 0.1),
@@ -30,10 +30,11 @@ pub const STREAMS: [(u32, f64); 19] = [
     (ALTITUDE_DATA::ID, 1.0),
     (VFR_HUD_DATA::ID, 0.25),
     (SYSTEM_TIME_DATA::ID, 1.0),
-    (ODOMETRY_DATA::ID, 0.0),
-    (HIGHRES_IMU_DATA::ID, 0.0),
+    (ODOMETRY_DATA::ID, 0.1),
+    (HIGHRES_IMU_DATA::ID, 0.1),
     (ACTUATOR_OUTPUT_STATUS_DATA::ID, 0.0),
     (HIL_STATE_QUATERNION_DATA::ID, 0.0),
+    (FLIGHT_INFORMATION_DATA::ID, 0.0),
 ];
 
 /// One telemetry stream and when it is next due (wall time).

@@ -1236,10 +1236,10 @@ fn every_telemetry_message_a_px4_link_has_is_there_on_request_and_as_a_stream() 
             }
             other => panic!("{other:?}"),
         }
-        // each stream can be set to 10 Hz (FLIGHT_INFORMATION and the origin are on request only)
+        // each stream can be set to 10 Hz (the origin is on request only)
         let (r, _) =
             cmd(&mut v, MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL, [id as f32, 100_000.0, 0.0, 0.0, 0.0, 0.0, 0.0], now);
-        let stream = !matches!(id, GPS_GLOBAL_ORIGIN_DATA::ID | FLIGHT_INFORMATION_DATA::ID);
+        let stream = id != GPS_GLOBAL_ORIGIN_DATA::ID;
         assert_eq!(r == MavResult::MAV_RESULT_ACCEPTED, stream, "SET_MESSAGE_INTERVAL {id}");
         if stream {
             let n = (0..100).flat_map(|k| v.tick(now + 0.01 * k as f64)).filter(|o| o.msg.message_id() == id).count();
