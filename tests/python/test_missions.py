@@ -56,9 +56,9 @@ def start_flying_rig(procs, ports):
 
 
 def fly(m, timeout):
-    """(seq, last position (x, alt) heard) for each MISSION_ITEM_REACHED, until
-    the vehicle disarms after one or the timeout."""
-    reached, pos = [], None
+    """(seq, last position (x, alt) heard, the speed then) for each
+    MISSION_ITEM_REACHED, until the vehicle disarms after one or the timeout."""
+    reached, pos, speed = [], None, 0.0
     deadline = time.time() + timeout
     next_heartbeat = 0.0
     while time.time() < deadline:
@@ -71,9 +71,9 @@ def fly(m, timeout):
             continue
         t = msg.get_type()
         if t == "LOCAL_POSITION_NED":
-            pos = (msg.x, -msg.z)
+            pos, speed = (msg.x, -msg.z), math.hypot(msg.vx, msg.vz)
         elif t == "MISSION_ITEM_REACHED":
-            reached.append((msg.seq, pos))
+            reached.append((msg.seq, pos, speed))
         elif t == "HEARTBEAT" and msg.get_srcComponent() == 1 and reached and not (msg.base_mode & A.MAV_MODE_FLAG_SAFETY_ARMED):
             break
     return reached
@@ -86,7 +86,7 @@ def test_square_is_flown_with_items_reached_in_order(procs, ports):
     assert mavcommon.command(m, A.MAV_CMD_MISSION_START, 0, 0) == A.MAV_RESULT_ACCEPTED
     reached = fly(m, 120)
     assert [r[0] for r in reached] == [0, 1, 2, 3, 4], reached
-    for (seq, p), (_, x, alt, _, acc) in zip(reached, SQUARE):
+    for (seq, p, _), (_, x, alt, _, acc) in zip(reached, SQUARE):
         # the position heard last (50 Hz, vehicle slower than 0.3 m/s): within the radius + 1 cm
         assert p is not None and math.hypot(p[0] - x, p[1] - alt) < max(acc, 0.1) + 0.01, (seq, p)
 
@@ -189,7 +189,13 @@ def test_global_frame_mission_relative_to_home(procs, ports):
     assert mavcommon.command(m, A.MAV_CMD_DO_SET_MODE, 1, 4, 4) == A.MAV_RESULT_ACCEPTED
     reached = fly(m, 90)
     assert [r[0] for r in reached] == [0, 1, 2], reached
-    assert math.hypot(reached[1][1][0] - 8.0, reached[1][1][1] - 5.0) < 0.06, reached
+    # item 1 (no hold time, a waypoint after it) is flown through, as PX4
+    # flies it: reached inside its 0.05 m radius while moving, so the last
+    # position heard (10 Hz of wall time, the plant at 2x) may be up to
+    # 0.2 s of plant time behind
+    seq, p1, v1 = reached[1]
+    assert math.hypot(p1[0] - 8.0, p1[1] - 5.0) < 0.06 + 0.2 * v1, reached
+    assert v1 > 0.1, f"flown through, not stopped at: {reached}"
     assert math.hypot(reached[2][1][0] - 8.0, reached[2][1][1] - 12.0) < 0.06, reached
 
 
