@@ -394,7 +394,7 @@ pub const PLANT_IDS: [u32; 6] = [
 ];
 
 /// Commands worth sending (the vehicle's, and some it refuses).
-pub const COMMANDS: [MavCmd; 18] = [
+pub const COMMANDS: [MavCmd; 19] = [
     MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
     MavCmd::MAV_CMD_DO_SET_MODE,
     MavCmd::MAV_CMD_NAV_TAKEOFF,
@@ -413,10 +413,11 @@ pub const COMMANDS: [MavCmd; 18] = [
     MavCmd::MAV_CMD_NAV_LOITER_UNLIM,
     MavCmd::MAV_CMD_DO_JUMP,
     MavCmd::MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN,
+    MavCmd::MAV_CMD_DO_FLIGHTTERMINATION,
 ];
 
-/// Mission item commands (the supported ones first).
-pub const ITEM_COMMANDS: [MavCmd; 10] = [
+/// Mission item commands (the supported ones first, then refused ones; NAV_DELAY, supported since, last).
+pub const ITEM_COMMANDS: [MavCmd; 11] = [
     MavCmd::MAV_CMD_NAV_WAYPOINT,
     MavCmd::MAV_CMD_NAV_TAKEOFF,
     MavCmd::MAV_CMD_NAV_LAND,
@@ -427,6 +428,7 @@ pub const ITEM_COMMANDS: [MavCmd; 10] = [
     MavCmd::MAV_CMD_DO_JUMP,
     MavCmd::MAV_CMD_NAV_LOITER_TURNS,
     MavCmd::MAV_CMD_DO_SET_SERVO,
+    MavCmd::MAV_CMD_NAV_DELAY,
 ];
 
 pub const FRAMES: [MavFrame; 8] = [
