@@ -1,5 +1,7 @@
 //! `cargo bench`: one control step with each solver, one integrator step, a
-//! whole p2p experiment without I/O, and the Lyapunov spectrum of p2p.
+//! whole p2p experiment without I/O, the Lyapunov spectrum of p2p, and the
+//! guidance's planning (a mission leg through a waypoint, a long step):
+//! what a step that starts a new leg costs on top of the control step.
 
 use criterion::{black_box, criterion_group, criterion_main, Criterion};
 use nalgebra::Vector2;
@@ -50,5 +52,33 @@ fn whole_runs(c: &mut Criterion) {
     g.finish();
 }
 
-criterion_group!(benches, control_step, integrator_step, whole_runs);
+fn guidance_planning(c: &mut Criterion) {
+    use planar_offboard::reference::PathLimits;
+    use planar_offboard::vehicle::guidance::{AxisLimits, Guidance, Target};
+    let cfg = Config::default();
+    let fresh = || {
+        let mut g = Guidance::hold(Vector2::new(0.0, 5.0), PathLimits::from_config(&cfg))
+            .with_axes(AxisLimits::of(&cfg.vehicle));
+        g.at(0.0);
+        g
+    };
+    // circle.waypoints' first pass: 15° apart on a 10 m circle
+    let (a, b) = (Vector2::new(2.5882, 5.3407), Vector2::new(5.0, 6.3397));
+    c.bench_function("guidance/fly_leg_through_a_waypoint", |bn| {
+        bn.iter(|| {
+            let mut g = fresh();
+            g.fly_leg(black_box(a), Some(black_box(b)), 0.0, 20.0);
+            black_box(g.goal())
+        })
+    });
+    c.bench_function("guidance/position_step_40m", |bn| {
+        bn.iter(|| {
+            let mut g = fresh();
+            g.set(Target::Position(black_box(Vector2::new(40.0, 5.0))), 0.0);
+            black_box(g.goal())
+        })
+    });
+}
+
+criterion_group!(benches, control_step, integrator_step, whole_runs, guidance_planning);
 criterion_main!(benches);
