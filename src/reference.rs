@@ -72,6 +72,17 @@ impl PathLimits {
         }
     }
 
+    /// The tilt and thrust limits 0.5 % tighter: what a sampled path is
+    /// checked against, so the peaks between samples stay within the true ones.
+    pub fn tightened(&self) -> PathLimits {
+        PathLimits {
+            tilt_max: self.tilt_max * 0.995,
+            thrust_max: self.thrust_max * 0.995,
+            thrust_y_min: self.thrust_y_min * 1.005,
+            ..*self
+        }
+    }
+
     /// Whether the acceleration `a` is flyable within the tilt and thrust limits.
     pub fn accel_ok(&self, a: Vector2<f64>) -> bool {
         let t = Vector2::new(a.x, a.y + self.gravity) * self.mass;
@@ -137,12 +148,7 @@ impl Segment {
             .max((60.0 * dist / lim.jerk_max).cbrt());
         // Sampled at 1000 points against limits 0.5% tighter, so the peaks
         // between samples stay within the true limits.
-        let tight = PathLimits {
-            tilt_max: lim.tilt_max * 0.995,
-            thrust_max: lim.thrust_max * 0.995,
-            thrust_y_min: lim.thrust_y_min * 1.005,
-            ..*lim
-        };
+        let tight = lim.tightened();
         let feasible = |dur: f64| {
             let seg = Segment { from, to, start: 0.0, duration: dur };
             (0..=1000).all(|k| tight.accel_ok(seg.at(dur * k as f64 / 1000.0).a))
@@ -392,9 +398,7 @@ impl Leg {
     }
 
     /// The quickest leg from `from` at `start` to `to` whose samples all pass
-    /// `ok`, with durations tried from `t_min` up in 5 % steps to 60 × t_min
-    /// (feasibility is not monotone in the duration: a long leg between
-    /// moving ends swings out and back). `None` when none passes.
+    /// `ok` ([`Leg::quickest`] with fixed ends).
     pub fn fastest(
         from: &RefPoint,
         to: &RefPoint,
@@ -402,13 +406,21 @@ impl Leg {
         t_min: f64,
         ok: impl Fn(&RefPoint) -> bool,
     ) -> Option<Leg> {
+        Leg::quickest(t_min, |dur| Leg::new(from, to, 0.0, dur), ok).map(|l| l.starting(start))
+    }
+
+    /// The quickest of the legs `make(duration)` whose samples all pass
+    /// `ok`, with durations tried from `t_min` up in 5 % steps to 60 × t_min
+    /// (feasibility is not monotone in the duration: a long leg between
+    /// moving ends swings out and back). `None` when none passes.
+    pub fn quickest(t_min: f64, make: impl Fn(f64) -> Leg, ok: impl Fn(&RefPoint) -> bool) -> Option<Leg> {
         const SAMPLES: usize = 120;
         let t_min = t_min.max(0.02);
         let mut dur = t_min;
         while dur <= 60.0 * t_min {
-            let leg = Leg::new(from, to, 0.0, dur);
-            if (0..=SAMPLES).all(|k| ok(&leg.poly(dur * k as f64 / SAMPLES as f64))) {
-                return Some(Leg { start, ..leg });
+            let leg = make(dur);
+            if (0..=SAMPLES).all(|k| ok(&leg.poly(leg.duration * k as f64 / SAMPLES as f64))) {
+                return Some(leg);
             }
             dur *= 1.05;
         }
@@ -605,7 +617,7 @@ mod tests {
         let samples = |l: &Leg| (0..=500).map(|k| l.at(l.duration * k as f64 / 500.0)).collect::<Vec<_>>();
         assert!(samples(&leg).iter().all(|r| r.v.norm() <= 3.0 + 1e-2 && r.a.norm() <= 2.0 + 1e-2));
         let quicker = Leg::new(&from, &to, 0.0, leg.duration / 1.05);
-        assert!(!samples(&quicker).iter().all(|r| ok(r)), "a 5 % shorter leg passes too");
+        assert!(!samples(&quicker).iter().all(ok), "a 5 % shorter leg passes too");
         assert!(Leg::fastest(&from, &to, 0.0, 1.0, |r: &RefPoint| r.v.norm() <= 0.1).is_none());
     }
 }

@@ -16,6 +16,13 @@ pub fn pitch_of(theta: f64) -> f64 {
     -theta
 }
 
+/// The attitude quaternion [w, x, y, z] (NED/FRD) of planar pitch θ: a
+/// rotation by `pitch_of(θ)` about east.
+pub fn quaternion_of(theta: f64) -> [f32; 4] {
+    let half = pitch_of(theta) / 2.0;
+    [half.cos() as f32, 0.0, half.sin() as f32, 0.0]
+}
+
 /// Planar state as an ODOMETRY message at `time_usec`.
 pub fn odometry(x: &State, time_usec: u64) -> ODOMETRY_DATA {
     let pitch = pitch_of(x[2]);
@@ -29,7 +36,7 @@ pub fn odometry(x: &State, time_usec: u64) -> ODOMETRY_DATA {
         x: x[0] as f32,
         y: 0.0,
         z: -x[1] as f32,
-        q: [(pitch / 2.0).cos() as f32, 0.0, (pitch / 2.0).sin() as f32, 0.0],
+        q: quaternion_of(x[2]),
         vx: vbx as f32,
         vy: 0.0,
         vz: vbz as f32,

@@ -233,10 +233,7 @@ impl Vehicle {
             C::Reposition { speed, lat_e7, lon_e7, alt_amsl } => {
                 let r = self.reposition(speed, lat_e7, lon_e7, alt_amsl, now);
                 let heading = self.config.vehicle.plane_heading_deg;
-                if r == MAV_RESULT_ACCEPTED
-                    && p[3].is_finite()
-                    && super::offboard::angle_off(p[3] as f64, heading) > 1.0
-                {
+                if r == MAV_RESULT_ACCEPTED && super::offboard::yaw_off_plane(p[3], heading) {
                     self.say(
                         MavSeverity::MAV_SEVERITY_INFO,
                         "Reposition yaw ignored: this vehicle faces MIS_PLANE_HDG",

@@ -209,13 +209,14 @@ impl Guidance {
         self.cut
     }
 
+    /// `p` moved inside the fence (unchanged without one).
+    fn fenced(&self, p: Vector2<f64>) -> Vector2<f64> {
+        self.fence.map_or(p, |(b, inset)| b.project(p, inset))
+    }
+
     /// `goal` moved inside the fence (and `cut` set when it moved).
     fn keep_in(&mut self, goal: Vector2<f64>) -> Vector2<f64> {
-        let Some((b, inset)) = self.fence else {
-            self.cut = None;
-            return goal;
-        };
-        let g = b.project(goal, inset);
+        let g = self.fenced(goal);
         self.cut = ((g - goal).norm() > 1e-9).then_some(goal);
         g
     }
@@ -483,11 +484,9 @@ impl Guidance {
         self.last = from;
         self.last_t = t0;
         let goal = self.keep_in(goal);
-        let cut = self.cut;
         let speed = speed.min(self.limits.speed_max);
         let len = (goal - from.p).norm();
-        if let Some(next) = next.map(|n| self.keep_in(n)) {
-            self.cut = cut;
+        if let Some(next) = next.map(|n| self.fenced(n)) {
             let out_len = (next - goal).norm();
             if len > 1e-3 && out_len > 1e-3 {
                 let (u_in, u_out) = ((goal - from.p) / len, (next - goal) / out_len);
@@ -586,22 +585,10 @@ impl Guidance {
             let down = |dur: f64| {
                 Leg::new(&RefPoint { p: goal - u * (v * dur / 2.0), ..cruise }, &RefPoint::still(goal), 0.0, dur)
             };
-            // each end leg the quickest that passes: durations from the bound
-            // the speed change itself sets, in 5 % steps
-            let t_lo = (v / self.limits.accel_max).max((v / self.limits.jerk_max).sqrt()).max(0.02);
-            let sampled = |l: &Leg| (0..=120).all(|k| ok(&l.at(l.duration * k as f64 / 120.0)));
-            let quickest = |leg: &dyn Fn(f64) -> Leg| {
-                let mut dur = t_lo;
-                while dur < 60.0 * t_lo {
-                    let l = leg(dur);
-                    if sampled(&l) {
-                        return Some(l);
-                    }
-                    dur *= 1.05;
-                }
-                None
-            };
-            if let (Some(a), Some(z)) = (quickest(&up), quickest(&down)) {
+            // each end leg the quickest that passes, from the bound the speed
+            // change itself sets
+            let t_lo = (v / self.limits.accel_max).max((v / self.limits.jerk_max).sqrt());
+            if let (Some(a), Some(z)) = (Leg::quickest(t_lo, up, &ok), Leg::quickest(t_lo, down, &ok)) {
                 let (d_up, d_down) = (v * a.duration / 2.0, v * z.duration / 2.0);
                 if d_up + d_down <= len {
                     let a = a.starting(t0);
@@ -635,12 +622,7 @@ impl Guidance {
     fn leg_ok(&self, speed: f64, along: Option<Vector2<f64>>) -> impl Fn(&RefPoint) -> bool {
         let (lim, ax) = (self.limits, self.axes);
         let along = along.filter(|d| d.norm() > 1e-3).map(|d| d.normalize());
-        let tight = PathLimits {
-            tilt_max: lim.tilt_max * 0.995,
-            thrust_max: lim.thrust_max * 0.995,
-            thrust_y_min: lim.thrust_y_min * 1.005,
-            ..lim
-        };
+        let tight = lim.tightened();
         move |r: &RefPoint| {
             r.v.norm() <= speed * (1.0 + 1e-9)
                 && r.a.norm() <= lim.accel_max

@@ -401,14 +401,10 @@ impl Vehicle {
                             let n = self.mission.plan().len();
                             self.say(MavSeverity::MAV_SEVERITY_INFO, format!("Mission: {n} items"));
                             let heading = self.config.vehicle.plane_heading_deg;
-                            let yawed = self
-                                .mission
-                                .plan()
-                                .iter()
+                            let yawed = (self.mission.plan().iter())
                                 .filter(|it| {
                                     it.command == MavCmd::MAV_CMD_NAV_WAYPOINT
-                                        && it.params[3].is_finite()
-                                        && offboard::angle_off(it.params[3] as f64, heading) > 1.0
+                                        && offboard::yaw_off_plane(it.params[3], heading)
                                 })
                                 .count();
                             if yawed > 0 {

@@ -269,7 +269,12 @@ pub fn yaw_ignored(s: &SET_POSITION_TARGET_LOCAL_NED_DATA, heading_deg: f64) -> 
     use PositionTargetTypemask as M;
     let yaw = !s.type_mask.intersects(M::POSITION_TARGET_TYPEMASK_YAW_IGNORE) && s.yaw.is_finite();
     let rate = !s.type_mask.intersects(M::POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE) && s.yaw_rate.is_finite();
-    (yaw && angle_off(s.yaw.to_degrees() as f64, heading_deg) > 1.0) || (rate && s.yaw_rate.abs() > 0.02)
+    (yaw && yaw_off_plane(s.yaw.to_degrees(), heading_deg)) || (rate && s.yaw_rate.abs() > 0.02)
+}
+
+/// Whether a yaw (deg; NaN: unset) is other than the plane's heading.
+pub fn yaw_off_plane(yaw_deg: f32, heading_deg: f64) -> bool {
+    yaw_deg.is_finite() && angle_off(yaw_deg as f64, heading_deg) > 1.0
 }
 
 /// |a − b| in degrees, wrapped to 0..180.
@@ -302,14 +307,22 @@ impl Vehicle {
             Ok(sp) => sp,
             Err(e) => return self.refused(e, now),
         };
-        if sp.yaw_ignored && self.last_yaw_note.is_none_or(|t| now - t >= 10.0) {
-            self.last_yaw_note = Some(now);
-            self.say(MavSeverity::MAV_SEVERITY_INFO, "Setpoint yaw ignored: this vehicle faces MIS_PLANE_HDG");
+        if sp.yaw_ignored {
+            self.note_yaw_ignored(now);
         }
         let theta = self.plant.map_or(0.0, |p| p.x[2]);
         let kept = self.att_target.filter(|a| a.sp == sp);
         self.att_target = Some(kept.unwrap_or(AttitudeTarget { sp, t0: self.plant_time(), theta0: theta }));
         self.note_target(now);
+    }
+
+    /// A setpoint asked for a yaw the vehicle cannot fly: said every 10 s
+    /// at most (a stream comes at 20 Hz).
+    fn note_yaw_ignored(&mut self, now: f64) {
+        if self.last_yaw_note.is_none_or(|t| now - t >= 10.0) {
+            self.last_yaw_note = Some(now);
+            self.say(MavSeverity::MAV_SEVERITY_INFO, "Setpoint yaw ignored: this vehicle faces MIS_PLANE_HDG");
+        }
     }
 
     /// A setpoint arrived (the stream rule and the loss failsafe count it).
@@ -326,9 +339,8 @@ impl Vehicle {
             Ok(sp) => sp,
             Err(e) => return self.refused(e, now),
         };
-        if yaw_ignored(s, self.config.vehicle.plane_heading_deg) && self.last_yaw_note.is_none_or(|t| now - t >= 10.0) {
-            self.last_yaw_note = Some(now);
-            self.say(MavSeverity::MAV_SEVERITY_INFO, "Setpoint yaw ignored: this vehicle faces MIS_PLANE_HDG");
+        if yaw_ignored(s, self.config.vehicle.plane_heading_deg) {
+            self.note_yaw_ignored(now);
         }
         let target = sp.target;
         self.offboard_target = Some(sp);

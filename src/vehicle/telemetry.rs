@@ -224,11 +224,13 @@ impl Vehicle {
             }
             ATTITUDE_QUATERNION_DATA::ID => {
                 let x = x?;
-                let pitch = ned::pitch_of(x[2]);
+                let [q1, q2, q3, q4] = ned::quaternion_of(x[2]);
                 MavMessage::ATTITUDE_QUATERNION(ATTITUDE_QUATERNION_DATA {
                     time_boot_ms: ms,
-                    q1: (pitch / 2.0).cos() as f32,
-                    q3: (pitch / 2.0).sin() as f32,
+                    q1,
+                    q2,
+                    q3,
+                    q4,
                     pitchspeed: -x[5] as f32,
                     ..Default::default()
                 })
@@ -391,12 +393,11 @@ impl Vehicle {
                 let Some(MavMessage::GLOBAL_POSITION_INT(gp)) = self.message(GLOBAL_POSITION_INT_DATA::ID) else {
                     return None;
                 };
-                let pitch = ned::pitch_of(x[2]);
                 let f = self.applied_input().thrust / self.config.model.mass;
                 let mg = |a: f64| (a / 9.80665 * 1000.0).round().clamp(i16::MIN as f64, i16::MAX as f64) as i16;
                 MavMessage::HIL_STATE_QUATERNION(HIL_STATE_QUATERNION_DATA {
                     time_usec: (self.plant_time() * 1e6) as u64,
-                    attitude_quaternion: [(pitch / 2.0).cos() as f32, 0.0, (pitch / 2.0).sin() as f32, 0.0],
+                    attitude_quaternion: ned::quaternion_of(x[2]),
                     pitchspeed: -x[5] as f32,
                     lat: gp.lat,
                     lon: gp.lon,
