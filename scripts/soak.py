@@ -102,12 +102,12 @@ SAFE_PARAMS = {
     "COM_OBL_RC_ACT": list(range(6)), "COM_OF_LOSS_T": (0.3, 3.0), "MIS_TAKEOFF_ALT": (1.0, 15.0),
     "MPC_TKO_SPEED": (0.5, 3.0), "MPC_LAND_SPEED": (0.5, 2.0), "RTL_RETURN_ALT": (3.0, 40.0),
     "REF_SPEED_MAX": (3.0, 20.0), "REF_ACC_MAX": (3.0, 12.0), "MIS_PLANE_TOL": (0.5, 3.0),
-    "CLF_K1": (12.0, 20.0), "CLF_C": (3.0, 5.0), "EST_OBS_L": (0.0, 4.0),
+    "CLF_K1": (12.0, 20.0), "CLF_C": (3.0, 5.0), "EST_DIST_NOISE": (0.0, 4.0),
 }
 # Sets that must be refused: outside the range, not one of the choices, or breaking a rule between fields.
 BAD_PARAMS = [("COM_DL_LOSS_T", 0.5), ("COM_DL_LOSS_T", 1000.0), ("NAV_DLL_ACT", 4.0), ("NAV_DLL_ACT", -1.0),
               ("COM_DLL_EXCEPT", 8.0), ("COM_OBL_RC_ACT", 6.0), ("MPC_TILTMAX", 2.0), ("MPC_TILTMAX", 0.0),
-              ("MPC_THR_FRAC", 0.2), ("CLF_K1", -1.0), ("MIS_TAKEOFF_ALT", 0.1), ("EST_OBS_L", 51.0),
+              ("MPC_THR_FRAC", 0.2), ("CLF_K1", -1.0), ("MIS_TAKEOFF_ALT", 0.1), ("EST_DIST_NOISE", 101.0),
               ("COM_OF_LOSS_T", 0.0), ("MPC_LAND_SPEED", 1e9)]
 UNKNOWN_PARAMS = ["FOO_BAR", "", "COM_DL_LOSS_TT", "X" * 16, "mpc_tiltmax", "SYS_AUTOSTART"]
 

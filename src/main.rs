@@ -169,8 +169,9 @@ struct CommonArgs {
     #[arg(long, value_name = "S", default_value_t = 0.0)]
     motor_tau: f64,
     /// Do not tell the controller the delay and the rotor lag: keep its
-    /// config's EST_DELAY and MOT_TAU (without it they are --delay and
-    /// --motor-tau, as a user sets them for a vehicle).
+    /// config's EST_DELAY, MOT_TAU and EST_*_NOISE (without it they are
+    /// --delay, --motor-tau and --noise, as a user sets them for a vehicle,
+    /// and a noisy plant's position CLF row is softened, CLF_SOFT_V).
     #[arg(long)]
     unmodelled: bool,
 }

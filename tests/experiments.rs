@@ -62,7 +62,7 @@ fn circle_with_wind_and_noise_stays_within_a_centimetre() {
     inputs_within_limits(&o);
     // without the disturbance observer the same wind costs far more
     let mut off = opts.clone();
-    off.config.estimator.observer_gain = 0.0;
+    off.config.estimator.disturbance_noise = 0.0;
     let m_off = run(Scenario::Circle, &off, |_, _| {}).metrics;
     assert!(m_off.rms_tracking_error_m.unwrap() > 3.0 * m.rms_tracking_error_m.unwrap(), "{m_off:?}");
 }
@@ -141,7 +141,7 @@ fn without_the_estimator_lambda1_is_the_controllers_and_the_methods_agree() {
 fn no_estimator() -> Options {
     let mut opts = Options::default();
     opts.config.estimator.enabled = false;
-    opts.config.estimator.observer_gain = 0.0;
+    opts.config.estimator.disturbance_noise = 0.0;
     opts
 }
 

@@ -37,23 +37,15 @@ fn the_papers_figures_are_unchanged_without_a_fence() {
             assert_eq!(figures(scenario, &opts, &g), g, "{file}");
         }
     }
-    // With noise and wind the thrust effectiveness adaptation (EST_THR_L,
-    // on since issue 12) has something to learn: the
-    // golden figures are the loop without it, and with it the circle stays
-    // under 1 mm RMS (0.78 mm; 0.28 mm without: a steady wind's component
-    // along the thrust is partly taken for thrust effectiveness).
-    let mut config = planar_offboard::config::Config::default();
-    config.estimator.thrust_gain_rate = 0.0;
-    config.estimator.torque_gain_rate = 0.0;
+    // With noise and wind the figures are the estimator's (the Kalman
+    // filter of issue 12 replaced the per-component gains these were
+    // recorded with): the circle stays under 1 mm RMS with 1 mm noise.
     let opts = Options {
-        config,
         noise: NoiseStd::parse("0.001").unwrap(),
         wind: Wind { force: [1.0, 0.0], ..Default::default() },
         ..Default::default()
     };
-    let g = golden("circle-noise-wind");
-    assert_eq!(figures(Scenario::Circle, &opts, &g), g);
-    let adapted = run(Scenario::Circle, &Options { config: Default::default(), ..opts }, |_, _| {}).metrics;
+    let adapted = run(Scenario::Circle, &opts, |_, _| {}).metrics;
     let rms = adapted.rms_tracking_error_m.unwrap();
     assert!(rms < 1e-3, "with the adaptation: RMS {rms}");
 }

@@ -4,6 +4,7 @@
 //! pins today's figures).
 
 use planar_offboard::analysis::experiment::{run, Metrics, Options, Scenario};
+use planar_sim::disturbance::{NoiseStd, Wind};
 use planar_sim::realism::Realism;
 
 fn metrics(scenario: Scenario, realism: Realism) -> Metrics {
@@ -96,9 +97,10 @@ fn adapting(realism: Realism) -> Options {
 /// Mass and inertia ±30 % (never told): with the thrust and torque
 /// effectiveness adapted, both scenarios converge at every corner, with and
 /// without 20 ms of delay and 30 ms of lag: the circle to under 1 cm RMS
-/// (about 1 mm without lag; the force observer alone leaves 5 cm), p2p
-/// within 0.1 m of its path by 2.7 s (6.7 s at the hardest corner, heavier
-/// and lighter in pitch with the lag).
+/// (2–5 mm without lag since the Kalman filter, whose default process
+/// noise is set for sensor noise; the force observer alone leaves 5 cm),
+/// p2p within 0.1 m of its path by about 5 s (8.6 s at the hardest corner,
+/// heavier and lighter in pitch with the lag; 6.7 s before the Kalman filter).
 #[test]
 fn mass_and_inertia_off_by_30_percent_converge() {
     let corners = ["mass=1.3,inertia=1.3", "mass=1.3,inertia=0.7", "mass=0.7,inertia=1.3", "mass=0.7,inertia=0.7"];
@@ -117,8 +119,8 @@ fn mass_and_inertia_off_by_30_percent_converge() {
             p2p.settle_time_0p1m_s,
             rms(&circle) * 1e3,
         );
-        assert!(p2p.final_position_error_m < 0.05 && p2p.settle_time_0p1m_s < 8.0, "{spec} p2p: {p2p:?}");
-        let bound = if lag { 0.01 } else { 0.002 };
+        assert!(p2p.final_position_error_m < 0.05 && p2p.settle_time_0p1m_s < 9.5, "{spec} p2p: {p2p:?}");
+        let bound = if lag { 0.01 } else { 0.006 };
         assert!(rms(&circle) < bound && circle.final_position_error_m < 0.01, "{spec} circle: {circle:?}");
     }
     // Without the adaptation the same mass error costs the circle 5 cm.
@@ -137,4 +139,25 @@ fn noise_runs_report_torque_std_and_peak_to_peak() {
     assert!(std > 0.0 && std <= pp, "{std} {pp}");
     let json = serde_json::to_value(&m).unwrap();
     assert!(json.get("torque_std_last_lap_nm").is_some() && json.get("torque_pp_last_lap_nm").is_some());
+}
+
+/// The noise scenario (circle, wind (1, 0) N, the reference noise,
+/// seed 1), the controller told the noise: better than the classical anchor
+/// (feedback linearisation with integral action: 6.3 mm RMS, torque std
+/// 0.78 N·m, p-p 5.8 N·m) on all three at once, and the torque std within
+/// the 0.6 N·m. Before the Kalman filter and the softened CLF row:
+/// 5.6 mm, 1.10 N·m, 12.5 N·m.
+#[test]
+fn the_noisy_circle_beats_the_classical_anchor() {
+    let opts = Options {
+        noise: NoiseStd::REFERENCE,
+        wind: Wind { force: [1.0, 0.0], ..Default::default() },
+        seed: 1,
+        ..Default::default()
+    };
+    let m = run(Scenario::Circle, &opts, |_, _| {}).metrics;
+    let (std, pp, rms) = (m.torque_std_last_lap_nm.unwrap(), m.torque_pp_last_lap_nm.unwrap(), rms(&m));
+    println!("noisy circle: RMS {:.2} mm, torque std {std:.3} N·m, p-p {pp:.2} N·m", rms * 1e3);
+    assert!(rms < 6.3e-3 && std < 0.6 && pp < 5.8, "RMS {rms} std {std} p-p {pp}");
+    assert_eq!(m.qp_fallbacks, 0);
 }

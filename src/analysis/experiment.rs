@@ -180,6 +180,7 @@ fn closed_loop(scenario: Scenario, opts: &Options) -> ClosedLoop {
     if !opts.unmodelled {
         cfg.estimator.delay = opts.realism.delay;
         cfg.controller.motor_tau = opts.realism.motor_tau;
+        cfg = cfg.told_noise(&opts.noise);
     }
     ClosedLoop {
         dt: opts.dt,

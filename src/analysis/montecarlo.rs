@@ -191,7 +191,8 @@ pub struct Flight {
 /// Fly one case with `config` (the controller told the delay and the lag,
 /// never the mass and inertia).
 pub fn fly(case: &Case, config: &Config, seed: u64) -> Flight {
-    let mut cfg = *config;
+    let std = if case.noise { NoiseStd::REFERENCE } else { NoiseStd::default() };
+    let mut cfg = config.told_noise(&std);
     cfg.estimator.delay = case.delay;
     cfg.controller.motor_tau = case.motor_tau;
     let dt = 0.01;
@@ -203,7 +204,6 @@ pub fn fly(case: &Case, config: &Config, seed: u64) -> Flight {
     // The ground is a fence face the controller knows (as a vehicle's
     // floor, GF_FLOOR): its barrier brakes a fall as hard as the thrust allows.
     cl.controller.cascade.set_fence(Some(SafeBox { x: (f64::NEG_INFINITY, f64::INFINITY), y: (0.0, f64::INFINITY) }));
-    let std = if case.noise { NoiseStd::REFERENCE } else { NoiseStd::default() };
     let mut noise = Noise::new(std, seed ^ (case.index as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15));
     let params = cl.params;
     let steps = (DURATION / dt).round() as usize;

@@ -74,6 +74,9 @@ pub struct ControllerConfig {
     /// estimator runs them lagging and the orientation level leads its
     /// command by it (`F_c = F* + τ Ḟ*`, `M_c = M* + τ Ṁ*`); 0: instant rotors.
     pub motor_tau: f64,
+    /// Softening speed of the position CLF row (m/s; 0: the paper's hard
+    /// row), see `control::cascade::soften`.
+    pub position_softening: f64,
 }
 
 impl Default for ControllerConfig {
@@ -99,6 +102,7 @@ impl Default for ControllerConfig {
             barrier_rate: 4.0,
             barrier_margin: 0.3,
             motor_tau: 0.0,
+            position_softening: 0.0,
         }
     }
 }
@@ -128,18 +132,21 @@ impl Default for ReferenceConfig {
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct FilterConfig {
-    /// Use the filter (false: the controller sees the raw measurement).
+    /// Use the filter (false: the controller sees the raw measurement; the
+    /// disturbance is still learned from the innovation).
     pub enabled: bool,
-    /// Correction gain on x, y (per step, in (0, 1]).
-    pub position_gain: f64,
-    /// Correction gain on θ.
-    pub angle_gain: f64,
-    /// Correction gain on ẋ, ẏ.
-    pub velocity_gain: f64,
-    /// Correction gain on θ̇.
-    pub rate_gain: f64,
-    /// Bandwidth L of the disturbance observer (1/s); 0 disables it.
-    pub observer_gain: f64,
+    /// Standard deviation of the measured x, y (m, per sample) the
+    /// Kalman gains are designed for.
+    pub position_noise: f64,
+    /// The same for θ (rad).
+    pub angle_noise: f64,
+    /// The same for ẋ, ẏ (m/s).
+    pub velocity_noise: f64,
+    /// The same for θ̇ (rad/s).
+    pub rate_noise: f64,
+    /// Density of the random walk of the disturbance force (N/s/√Hz): how
+    /// fast the disturbance observer follows a change; 0 disables it.
+    pub disturbance_noise: f64,
     /// Bound on each component of the disturbance estimate (N), > 0.
     pub disturbance_max: f64,
     /// Rate (1/s) at which the thrust effectiveness (model mass / plant
@@ -152,29 +159,29 @@ pub struct FilterConfig {
     /// How late the measured state arrives (s), 0 … 0.3: the estimator
     /// predicts over it with the inputs sent since; 0: on time.
     pub delay: f64,
+    /// Density of the acceleration the model does not explain (m/s²/√Hz).
+    pub accel_noise: f64,
+    /// Density of the angular acceleration the model does not explain
+    /// (rad/s²/√Hz).
+    pub angular_accel_noise: f64,
 }
 
 impl Default for FilterConfig {
     fn default() -> Self {
         Self {
             enabled: true,
-            position_gain: 0.05,
-            angle_gain: 0.05,
-            velocity_gain: 0.02,
-            rate_gain: 0.02,
-            observer_gain: 2.0,
+            position_noise: 0.01,
+            angle_noise: 0.01,
+            velocity_noise: 0.05,
+            rate_noise: 0.05,
+            disturbance_noise: 0.002,
             disturbance_max: 5.0,
-            thrust_gain_rate: 3.0,
+            thrust_gain_rate: 1.0,
             torque_gain_rate: 0.0,
             delay: 0.0,
+            accel_noise: 0.002,
+            angular_accel_noise: 0.01,
         }
-    }
-}
-
-impl FilterConfig {
-    pub fn gains(&self) -> [f64; 6] {
-        let (p, a, v, r) = (self.position_gain, self.angle_gain, self.velocity_gain, self.rate_gain);
-        [p, p, a, v, v, r]
     }
 }
 
@@ -331,6 +338,29 @@ impl Config {
         }
     }
 
+    /// The controller told the sensors' noise, as a user sets EST_*_NOISE
+    /// for a vehicle: the Kalman gains designed for it and, unless the
+    /// config sets one, the position CLF row softened by a third of the
+    /// noise of its composite error, `σ_z = √(σ_v² + κ² σ_p²)` with
+    /// `κ = c + √(k₁/m)` (`control::cascade::soften`). No noise: unchanged.
+    pub fn told_noise(mut self, n: &planar_sim::disturbance::NoiseStd) -> Self {
+        let any = [n.position, n.angle, n.velocity, n.rate].iter().any(|s| *s > 0.0);
+        if !any {
+            return self;
+        }
+        let e = &mut self.estimator;
+        e.position_noise = n.position;
+        e.angle_noise = n.angle;
+        e.velocity_noise = n.velocity;
+        e.rate_noise = n.rate;
+        if self.controller.position_softening == 0.0 {
+            let kappa = self.controller.c + (self.controller.k1 / self.model.mass).sqrt();
+            let sigma_z = (n.velocity.powi(2) + (kappa * n.position).powi(2)).sqrt();
+            self.controller.position_softening = sigma_z / 3.0;
+        }
+        self
+    }
+
     /// The paper's literal choices: zero-force objective, no tilt limit (the
     /// step reference is chosen by the experiment).
     pub fn paper(mut self) -> Self {
@@ -340,7 +370,7 @@ impl Config {
         self.controller.approach_accel = f64::INFINITY;
         self.controller.approach_speed = f64::INFINITY;
         self.controller.attitude_approach_fraction = f64::INFINITY;
-        self.estimator.observer_gain = 0.0;
+        self.estimator.disturbance_noise = 0.0;
         self.estimator.enabled = false;
         self
     }

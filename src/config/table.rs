@@ -307,28 +307,34 @@ pub static SETTINGS: &[Setting] = &[
         "",
         |c| c.reference.limit_margin
     ),
+    // The Kalman design's measurement noise (in place of the per-component
+    // gains these indices held before the Kalman filter).
     row!(
-        "estimator.position_gain",
-        Some("EST_POS_K"),
+        "estimator.position_noise",
+        Some("EST_POS_NOISE"),
+        "m",
+        pos_to(10.0),
+        "standard deviation of the measured x, y per sample, which the Kalman gains are designed for",
         "",
-        pos_to(1.0),
-        "per-step correction gain of the state filter on x, y",
-        "",
-        |c| c.estimator.position_gain
+        |c| c.estimator.position_noise
     ),
-    row!("estimator.angle_gain", Some("EST_ANG_K"), "", pos_to(1.0), "the same on θ", "", |c| c.estimator.angle_gain),
-    row!("estimator.velocity_gain", Some("EST_VEL_K"), "", pos_to(1.0), "the same on ẋ, ẏ", "", |c| c
+    row!("estimator.angle_noise", Some("EST_ANG_NOISE"), "rad", pos_to(1.0), "the same for θ", "", |c| c
         .estimator
-        .velocity_gain),
-    row!("estimator.rate_gain", Some("EST_RATE_K"), "", pos_to(1.0), "the same on θ̇", "", |c| c.estimator.rate_gain),
+        .angle_noise),
+    row!("estimator.velocity_noise", Some("EST_VEL_NOISE"), "m/s", pos_to(10.0), "the same for ẋ, ẏ", "", |c| c
+        .estimator
+        .velocity_noise),
+    row!("estimator.rate_noise", Some("EST_RATE_NOISE"), "rad/s", pos_to(10.0), "the same for θ̇", "", |c| c
+        .estimator
+        .rate_noise),
     row!(
-        "estimator.observer_gain",
-        Some("EST_OBS_L"),
-        "1/s",
-        closed(0.0, 50.0),
-        "disturbance-observer bandwidth L; 0 disables it",
+        "estimator.disturbance_noise",
+        Some("EST_DIST_NOISE"),
+        "N/s/√Hz",
+        closed(0.0, 100.0),
+        "random-walk density of the disturbance force: how fast the disturbance observer follows a change; 0 disables it",
         "",
-        |c| c.estimator.observer_gain
+        |c| c.estimator.disturbance_noise
     ),
     row!(
         "estimator.disturbance_max",
@@ -611,6 +617,33 @@ pub static SETTINGS: &[Setting] = &[
         "",
         |c| c.estimator.torque_gain_rate
     ),
+    row!(
+        "estimator.accel_noise",
+        Some("EST_ACC_NOISE"),
+        "m/s²/√Hz",
+        pos_to(100.0),
+        "density of the acceleration the model does not explain (Kalman process noise)",
+        "",
+        |c| c.estimator.accel_noise
+    ),
+    row!(
+        "estimator.angular_accel_noise",
+        Some("EST_AACC_NOISE"),
+        "rad/s²/√Hz",
+        pos_to(1000.0),
+        "the same for the pitch acceleration",
+        "",
+        |c| c.estimator.angular_accel_noise
+    ),
+    row!(
+        "controller.position_softening",
+        Some("CLF_SOFT_V"),
+        "m/s",
+        closed(0.0, 10.0),
+        "softening speed s of the position CLF row (the relaxed CLF-QP with slack weight 1/s²): keeps sensor noise near the reference from jerking the thrust direction; 0: the paper's hard row",
+        "",
+        |c| c.controller.position_softening
+    ),
     // TOML only from here on.
     row!("model.mass", None, "kg", POSITIVE, "m", "", |c| c.model.mass),
     row!("model.inertia", None, "kg·m²", POSITIVE, "J, pitch inertia", "", |c| c.model.inertia),
@@ -801,7 +834,7 @@ mod tests {
         let tilt = by_key("controller.tilt_max").unwrap();
         assert!(tilt.check(std::f64::consts::FRAC_PI_2).is_err());
         assert!(tilt.range_text().contains("π/2"));
-        let obs = by_key("estimator.observer_gain").unwrap();
+        let obs = by_key("estimator.disturbance_noise").unwrap();
         assert!(obs.check(0.0).is_ok() && obs.check(-1e-9).is_err() && obs.check(f64::NAN).is_err());
         let appr = by_key("controller.approach_accel").unwrap();
         assert!(appr.check(f64::INFINITY).is_ok() && appr.check(f64::NEG_INFINITY).is_err());

@@ -305,6 +305,7 @@ impl Cascade {
         let f_ff = if cfg.feedforward { r.a * m - dist } else { Vector2::zeros() };
         let mut qp = PositionQp::new(Vector2::new(cfg.q[0], cfg.q[1]), f_ff);
         let (a, b) = row.as_row(cfg.eta1);
+        let b = soften(a, b, f_ff, cfg.q, cfg.position_softening);
         qp.push(a, b);
         if cfg.saturation_aware {
             qp.push_polygon(&self.thrust_polygon);
@@ -658,6 +659,25 @@ pub fn thrust_polygon(cfg: &ControllerConfig, thrust_max: f64, mg: f64) -> Polyg
     let t = [[-floor * tan, floor], [floor * tan, floor], [top * s, top * c], [0.0, top], [-top * s, top * c]];
     let v: Vec<[f64; 2]> = t.iter().map(|p| [p[0], p[1] - mg]).collect();
     Polygon::from_vertices(&v)
+}
+
+/// The position CLF row `a·f ≤ b` softened by the speed `s` (m/s; 0: the
+/// row as it is). The min-norm answer of a hard row moves the force by
+/// `viol / (aᵀQ⁻¹a)` along `Q⁻¹a`, with `viol = a·f_ff − b`; as the composite
+/// error z (and with it `a = L_g V = z/√m`) passes near zero its direction
+/// turns while that step does not shrink (it tends to the velocity error
+/// along ẑ), so measurement noise near the reference turns into force, and
+/// thrust-direction, jumps. Softened, the step is
+/// `viol / (aᵀQ⁻¹a + s²)`: the relaxed CLF-QP with slack weight 1/s², which
+/// is Lipschitz at z = 0 and the hard row once `|a| ≫ s`. The row is
+/// returned with `b` moved so that its hard projection is that step.
+pub fn soften(a: Vector2<f64>, b: f64, f_ff: Vector2<f64>, q: [f64; 2], s: f64) -> f64 {
+    let viol = a.dot(&f_ff) - b;
+    if !(s > 0.0) || !(viol > 0.0) {
+        return b;
+    }
+    let n2 = a.x * a.x / q[0] + a.y * a.y / q[1];
+    a.dot(&f_ff) - viol * n2 / (n2 + s * s)
 }
 
 /// θ̇ and θ̈ of the thrust direction θ = atan2(T_x, T_y) from T and its first

@@ -38,6 +38,7 @@
 
 use crate::config::FilterConfig;
 use crate::control::clf::wrap_angle;
+use crate::control::kalman::Gains;
 use nalgebra::Vector2;
 use planar_sim::model::External;
 use planar_sim::realism::Rotors;
@@ -155,6 +156,7 @@ impl FilterState {
 /// the caller records the input it then commands ([`FilterState::with_applied`]).
 pub fn estimate(
     cfg: &FilterConfig,
+    gains: &Gains,
     params: &PlanarParams,
     motor_tau: f64,
     mem: &FilterState,
@@ -212,18 +214,31 @@ pub fn estimate(
         // A bad measurement: coast on the model.
         (pred, mem.disturbance, mem.thrust_gain_error, mem.torque_gain_error)
     } else {
+        // The Kalman correction per channel (kalman.rs): [p, v, b] of each
+        // axis from its [p, v] innovation, [θ, ω] from theirs.
+        let kt_ = &gains.translation;
+        let kp_ = &gains.pitch;
+        let mut corr = [0.0; 6];
+        let mut db = Vector2::zeros();
+        for j in 0..2 {
+            let (ip, iv) = (y[j] - pred[j], y[3 + j] - pred[3 + j]);
+            corr[j] = kt_[(0, 0)] * ip + kt_[(0, 1)] * iv;
+            corr[3 + j] = kt_[(1, 0)] * ip + kt_[(1, 1)] * iv;
+            db[j] = kt_[(2, 0)] * ip + kt_[(2, 1)] * iv;
+        }
+        let (ia, iw) = (wrap_angle(y[2] - pred[2]), y[5] - pred[5]);
+        corr[2] = kp_[(0, 0)] * ia + kp_[(0, 1)] * iw;
+        corr[5] = kp_[(1, 0)] * ia + kp_[(1, 1)] * iw;
         let x = if cfg.enabled {
-            let k = cfg.gains();
             let mut x = pred;
             for i in 0..6 {
-                let innov = if i == 2 { wrap_angle(y[i] - pred[i]) } else { y[i] - pred[i] };
-                x[i] = pred[i] + k[i] * innov;
+                x[i] = pred[i] + corr[i];
             }
             x
         } else {
             *y
         };
-        let dv = Vector2::new(x[3] - pred[3], x[4] - pred[4]);
+        let dv = Vector2::new(corr[3], corr[4]);
         // The thrust effectiveness takes the part of the velocity error
         // along the thrust (a mass or rotor-efficiency error scales the
         // thrust); the force observer the rest, and the parallel part only
@@ -244,12 +259,12 @@ pub fn estimate(
         let kt = adapted(
             cfg.torque_gain_rate,
             mem.torque_gain_error,
-            u_then.map(|_| cfg.torque_gain_rate * params.inertia * (x[5] - pred[5]) * m / (m * m + m0 * m0)),
+            u_then.map(|_| cfg.torque_gain_rate * params.inertia * corr[5] * m / (m * m + m0 * m0)),
         );
-        let d = if cfg.observer_gain > 0.0 {
-            let dv_force = if adapt { dv - along * along.dot(&dv) } else { dv };
-            (mem.disturbance + dv_force * (cfg.observer_gain * params.mass))
-                .map(|c| c.clamp(-cfg.disturbance_max, cfg.disturbance_max))
+        let d = if cfg.disturbance_noise > 0.0 {
+            let dd = db * params.mass;
+            let dd = if adapt { dd - along * along.dot(&dd) } else { dd };
+            (mem.disturbance + dd).map(|c| c.clamp(-cfg.disturbance_max, cfg.disturbance_max))
         } else {
             Vector2::zeros()
         };
@@ -297,6 +312,7 @@ fn external(d: Vector2<f64>) -> External {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::control::kalman::Noise as KNoise;
     use planar_sim::disturbance::{Noise, NoiseStd};
     use planar_sim::model::Held;
     use planar_sim::DormandPrince;
@@ -315,7 +331,8 @@ mod tests {
         let mut x = mem.estimate;
         for _ in 0..100 {
             x = DormandPrince::step(&Held { params: &p, input: u, external: External::default() }, &x, 0.01);
-            mem = estimate(&cfg, &p, 0.0, &mem, &x, 0.01).with_applied(u);
+            mem = estimate(&cfg, &Gains::design(&KNoise::of(&cfg, p.mass), 0.01), &p, 0.0, &mem, &x, 0.01)
+                .with_applied(u);
         }
         assert!((mem.estimate - x).norm() < 1e-12);
         assert!(mem.disturbance.norm() < 1e-9, "{}", mem.disturbance);
@@ -332,7 +349,8 @@ mod tests {
         let (mut raw, mut filt) = (0.0, 0.0);
         for k in 0..2000 {
             let y = noise.measure(&x);
-            mem = estimate(&cfg, &p, 0.0, &mem, &y, 0.01).with_applied(hover);
+            mem = estimate(&cfg, &Gains::design(&KNoise::of(&cfg, p.mass), 0.01), &p, 0.0, &mem, &y, 0.01)
+                .with_applied(hover);
             if k > 200 {
                 raw += (y[2] - x[2]).powi(2);
                 filt += (mem.estimate[2] - x[2]).powi(2);
@@ -347,7 +365,10 @@ mod tests {
         let cfg = FilterConfig { enabled: false, ..Default::default() };
         let y = State::new(1.0, 2.0, 3.0, 4.0, 5.0, 6.0);
         let mem = FilterState { started: true, ..Default::default() };
-        assert_eq!(estimate(&cfg, &p, 0.0, &mem, &y, 0.01).estimate, y);
+        assert_eq!(
+            estimate(&cfg, &Gains::design(&KNoise::of(&cfg, p.mass), 0.01), &p, 0.0, &mem, &y, 0.01).estimate,
+            y
+        );
     }
 
     #[test]
@@ -355,16 +376,19 @@ mod tests {
         let p = PlanarParams::default();
         // the force observer alone (a force along the thrust would otherwise
         // be shared with the thrust effectiveness)
-        let cfg = FilterConfig { enabled: false, thrust_gain_rate: 0.0, torque_gain_rate: 0.0, ..Default::default() };
+        let cfg = FilterConfig { thrust_gain_rate: 0.0, torque_gain_rate: 0.0, ..Default::default() };
         let hover = Input::new(p.hover_thrust(), 0.0);
         let wind = External { force_x: 1.0, force_y: -0.5, torque: 0.0 };
         let mut x = State::new(0.0, 5.0, 0.0, 0.0, 0.0, 0.0);
-        let mut mem = estimate(&cfg, &p, 0.0, &FilterState::default(), &x, 0.01).with_applied(hover);
-        for _ in 0..300 {
+        let mut mem =
+            estimate(&cfg, &Gains::design(&KNoise::of(&cfg, p.mass), 0.01), &p, 0.0, &FilterState::default(), &x, 0.01)
+                .with_applied(hover);
+        for _ in 0..2000 {
             x = DormandPrince::step(&Held { params: &p, input: hover, external: wind }, &x, 0.01);
-            mem = estimate(&cfg, &p, 0.0, &mem, &x, 0.01).with_applied(hover);
+            mem = estimate(&cfg, &Gains::design(&KNoise::of(&cfg, p.mass), 0.01), &p, 0.0, &mem, &x, 0.01)
+                .with_applied(hover);
         }
-        // 3 s at L = 2/s: within e^-6 of the truth.
+        // 20 s: the disturbance state's slowest pole is about 0.6/s at the defaults.
         assert!((mem.disturbance - Vector2::new(1.0, -0.5)).norm() < 1e-2, "{}", mem.disturbance);
     }
 
@@ -381,7 +405,8 @@ mod tests {
         for k in 0..200 {
             let u = Input::new(p.hover_thrust() + (k as f64 * 0.1).sin(), 0.3 * (k as f64 * 0.07).cos());
             let seen = line.push(x);
-            mem = estimate(&cfg, &p, tau, &mem, &seen, 0.01).with_applied(u);
+            mem = estimate(&cfg, &Gains::design(&KNoise::of(&cfg, p.mass), 0.01), &p, tau, &mem, &seen, 0.01)
+                .with_applied(u);
             if k > 10 {
                 // the estimate is of now, not of 30 ms ago, and so are the rotors
                 assert!((mem.estimate - x).norm() < 1e-9, "step {k}: {} vs {}", mem.estimate, x);
@@ -396,16 +421,24 @@ mod tests {
     fn the_thrust_effectiveness_is_learned() {
         let model = PlanarParams::default();
         let plant = PlanarParams { mass: 0.7 * model.mass, ..model };
-        let cfg = FilterConfig { enabled: false, thrust_gain_rate: 3.0, ..Default::default() };
+        let cfg = FilterConfig { thrust_gain_rate: 1.0, ..Default::default() };
         let mut x = State::new(0.0, 5.0, 0.0, 0.0, 0.0, 0.0);
-        let mut mem = estimate(&cfg, &model, 0.0, &FilterState::default(), &x, 0.01);
-        for k in 0..600 {
+        let mut mem = estimate(
+            &cfg,
+            &Gains::design(&KNoise::of(&cfg, model.mass), 0.01),
+            &model,
+            0.0,
+            &FilterState::default(),
+            &x,
+            0.01,
+        );
+        for k in 0..1500 {
             // a thrust that swings and tilts: the effectiveness shows
             let u =
                 Input::new(0.7 * model.hover_thrust() + 2.0 * (k as f64 * 0.05).sin(), 0.05 * (k as f64 * 0.03).sin());
             mem = mem.with_applied(u);
             x = DormandPrince::step(&Held { params: &plant, input: u, external: External::default() }, &x, 0.01);
-            mem = estimate(&cfg, &model, 0.0, &mem, &x, 0.01);
+            mem = estimate(&cfg, &Gains::design(&KNoise::of(&cfg, model.mass), 0.01), &model, 0.0, &mem, &x, 0.01);
         }
         // model mass / plant mass = 1/0.7: the error is 0.43
         assert!((mem.thrust_gain_error - (1.0 / 0.7 - 1.0)).abs() < 0.02, "{}", mem.thrust_gain_error);

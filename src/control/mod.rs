@@ -10,6 +10,7 @@ pub mod barrier;
 pub mod cascade;
 pub mod clf;
 pub mod estimator;
+pub mod kalman;
 pub mod qp;
 pub mod step;
 

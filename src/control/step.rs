@@ -4,6 +4,7 @@
 
 use super::cascade::{AttitudeRequest, Cascade, Command, Pieces, SolverKind};
 use super::estimator::{estimate, FilterState};
+use super::kalman::{Gains, Noise};
 use crate::config::{Config, FilterConfig};
 use crate::reference::RefPoint;
 use planar_sim::{Input, PlanarParams, State};
@@ -14,14 +15,21 @@ pub struct ControlStep {
     pub cascade: Cascade,
     pub filter: FilterConfig,
     pub model: PlanarParams,
+    /// The estimator's Kalman gains and the (filter, mass, step) they were
+    /// designed for: designed again when any of them changes.
+    gains: Gains,
+    gains_for: (FilterConfig, f64, f64),
 }
 
 impl ControlStep {
     pub fn new(config: &Config, solver: SolverKind) -> Self {
+        let dt = 0.01;
         Self {
             cascade: Cascade::new(config.model, config.controller, solver),
             filter: config.estimator,
             model: config.model,
+            gains: Gains::design(&Noise::of(&config.estimator, config.model.mass), dt),
+            gains_for: (config.estimator, config.model.mass, dt),
         }
     }
 
@@ -88,10 +96,26 @@ impl ControlStep {
         law: impl FnOnce(&mut Cascade, &FilterState, f64) -> Command,
     ) -> (Command, FilterState) {
         let tau = self.cascade.config().motor_tau;
-        let est = estimate(&self.filter, &self.model, tau, mem, y, dt);
+        let gains = self.gains(dt);
+        let est = estimate(&self.filter, &gains, &self.model, tau, mem, y, dt);
         let mut cmd = law(&mut self.cascade, &est, tau);
         cmd = self.cascade.with_gains(cmd, 1.0 + est.thrust_gain_error, 1.0 + est.torque_gain_error);
         let input = if enabled { cmd.input } else { Input::ZERO };
         (cmd, est.with_applied(input))
+    }
+
+    /// The Kalman gains for steps of `dt`: kept while the filter settings,
+    /// the mass and the step stay (a step within 2 % of the design's counts
+    /// as the same: the gains change smoothly with it, and a plant's time
+    /// stamps jitter), designed again otherwise (no allocation).
+    pub fn gains(&mut self, dt: f64) -> Gains {
+        let (f, m, d) = self.gains_for;
+        let same_dt = (dt - d).abs() <= 0.02 * d || !(dt > 0.0 && dt.is_finite());
+        if f != self.filter || m != self.model.mass || !same_dt {
+            let dt = if dt > 0.0 && dt.is_finite() { dt } else { d };
+            self.gains = Gains::design(&Noise::of(&self.filter, self.model.mass), dt);
+            self.gains_for = (self.filter, self.model.mass, dt);
+        }
+        self.gains
     }
 }

@@ -224,7 +224,13 @@ mod tests {
         assert_eq!(index_of("MOT_TAU"), Some(51));
         assert_eq!(index_of("EST_THR_L"), Some(52));
         assert_eq!(index_of("EST_TRQ_L"), Some(53));
-        assert_eq!(count(), 54);
+        // the Kalman filter's noise rows took the indices of the per-component gains
+        assert_eq!(index_of("EST_POS_NOISE"), index_of("EST_DIST_MAX").map(|i| i - 5));
+        assert_eq!(index_of("EST_DIST_NOISE"), index_of("EST_DIST_MAX").map(|i| i - 1));
+        assert_eq!(index_of("EST_ACC_NOISE"), Some(54));
+        assert_eq!(index_of("EST_AACC_NOISE"), Some(55));
+        assert_eq!(index_of("CLF_SOFT_V"), Some(56));
+        assert_eq!(count(), 57);
     }
 
     #[test]

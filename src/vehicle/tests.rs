@@ -375,7 +375,7 @@ fn parameters_list_read_set_and_refuse() {
 
 #[test]
 fn a_gain_changed_in_flight_changes_the_response() {
-    // Hold at (0, 5) against a 1 N wind; the disturbance observer (EST_OBS_L)
+    // Hold at (0, 5) against a 1 N wind; the disturbance observer (EST_DIST_NOISE)
     // cancels it. Turning the observer off in flight leaves a steady error.
     let mut v = vehicle();
     let mut emu = planar_sim::emulator::Emulator::new(planar_sim::emulator::EmulatorConfig {
@@ -400,7 +400,7 @@ fn a_gain_changed_in_flight_changes_the_response() {
     err_at(&mut v, &mut emu, 1, &mut now);
     cmd(&mut v, MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, ARM, now);
     let with_observer = err_at(&mut v, &mut emu, 800, &mut now);
-    assert_eq!(param_set(&mut v, "EST_OBS_L", 0.0, now).0, 0.0);
+    assert_eq!(param_set(&mut v, "EST_DIST_NOISE", 0.0, now).0, 0.0);
     let without = err_at(&mut v, &mut emu, 800, &mut now);
     assert!(with_observer < 2e-3, "{with_observer}");
     assert!(without > 5.0 * with_observer && without > 5e-3, "with {with_observer} without {without}");
