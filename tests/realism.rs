@@ -96,11 +96,11 @@ fn adapting(realism: Realism) -> Options {
 
 /// Mass and inertia ±30 % (never told): with the thrust and torque
 /// effectiveness adapted, both scenarios converge at every corner, with and
-/// without 20 ms of delay and 30 ms of lag: the circle to under 1 cm RMS
-/// (2–5 mm without lag since the Kalman filter, whose default process
-/// noise is set for sensor noise; the force observer alone leaves 5 cm),
-/// p2p within 0.1 m of its path by about 5 s (8.6 s at the hardest corner,
-/// heavier and lighter in pitch with the lag; 6.7 s before the Kalman filter).
+/// without 20 ms of delay and 30 ms of lag: the circle to 0.15–0.33 mm RMS
+/// (the controller told the plant is noise-free: the Kalman filter then
+/// takes the positions and velocities almost as measured; 0.5–1 mm before
+/// it), p2p within 0.1 m of its path by 1.2 s (2.7 s, and 6.7 s at the
+/// hardest corner, before). The force observer alone leaves 1 cm.
 #[test]
 fn mass_and_inertia_off_by_30_percent_converge() {
     let corners = ["mass=1.3,inertia=1.3", "mass=1.3,inertia=0.7", "mass=0.7,inertia=1.3", "mass=0.7,inertia=0.7"];
@@ -119,16 +119,16 @@ fn mass_and_inertia_off_by_30_percent_converge() {
             p2p.settle_time_0p1m_s,
             rms(&circle) * 1e3,
         );
-        assert!(p2p.final_position_error_m < 0.05 && p2p.settle_time_0p1m_s < 9.5, "{spec} p2p: {p2p:?}");
-        let bound = if lag { 0.01 } else { 0.006 };
+        assert!(p2p.final_position_error_m < 0.005 && p2p.settle_time_0p1m_s < 2.0, "{spec} p2p: {p2p:?}");
+        let bound = if lag { 0.001 } else { 5e-4 };
         assert!(rms(&circle) < bound && circle.final_position_error_m < 0.01, "{spec} circle: {circle:?}");
     }
-    // Without the adaptation the same mass error costs the circle 5 cm.
+    // Without the adaptation the same mass error costs the circle 1 cm.
     let mut config = planar_offboard::config::Config::default();
     config.estimator.thrust_gain_rate = 0.0;
     let r = Realism::default().with_mismatch("mass=1.3").unwrap();
     let plain = run(Scenario::Circle, &Options { config, realism: r, ..Default::default() }, |_, _| {}).metrics;
-    assert!(rms(&plain) > 0.03, "{plain:?}");
+    assert!(rms(&plain) > 0.005, "{plain:?}");
 }
 
 /// The noise figures the issue asks every noise run to report.

@@ -129,6 +129,10 @@ impl Default for ReferenceConfig {
 }
 
 /// The state estimator in front of the cascade (`control::estimator`).
+/// The smallest sensor noise the controller is told (a fraction of the
+/// reference noise), see [`Config::told_noise`].
+pub const TOLD_NOISE_FLOOR: f64 = 0.01;
+
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct FilterConfig {
@@ -339,20 +343,25 @@ impl Config {
     }
 
     /// The controller told the sensors' noise, as a user sets EST_*_NOISE
-    /// for a vehicle: the Kalman gains designed for it and, unless the
-    /// config sets one, the position CLF row softened by a third of the
-    /// noise of its composite error, `σ_z = √(σ_v² + κ² σ_p²)` with
-    /// `κ = c + √(k₁/m)` (`control::cascade::soften`). No noise: unchanged.
+    /// for a vehicle: the Kalman gains designed for it (the position and
+    /// velocity σ at least [`TOLD_NOISE_FLOOR`] of the reference noise's: a
+    /// noise-free plant gets a translational filter that all but takes the
+    /// measurement, and learns a mass error at once; the pitch σ at least
+    /// the reference's) and, unless the config sets one, the position CLF row
+    /// softened by a third of the noise of its composite error,
+    /// `σ_z = √(σ_v² + κ² σ_p²)` with `κ = c + √(k₁/m)`
+    /// (`control::cascade::soften`; none for a noise-free plant).
     pub fn told_noise(mut self, n: &planar_sim::disturbance::NoiseStd) -> Self {
-        let any = [n.position, n.angle, n.velocity, n.rate].iter().any(|s| *s > 0.0);
-        if !any {
-            return self;
-        }
+        let r = planar_sim::disturbance::NoiseStd::REFERENCE;
+        let floor = |s: f64, r: f64| s.max(TOLD_NOISE_FLOOR * r);
         let e = &mut self.estimator;
-        e.position_noise = n.position;
-        e.angle_noise = n.angle;
-        e.velocity_noise = n.velocity;
-        e.rate_noise = n.rate;
+        e.position_noise = floor(n.position, r.position);
+        // The pitch filter stays at least as slow as for the reference noise:
+        // faster, a plant heavier in pitch with 20–30 ms of rotor lag keeps
+        // a 0.15 m limit cycle (Monte Carlo: 98.3 % at 30 % of it, 99.6 % so).
+        e.angle_noise = n.angle.max(r.angle);
+        e.velocity_noise = floor(n.velocity, r.velocity);
+        e.rate_noise = n.rate.max(r.rate);
         if self.controller.position_softening == 0.0 {
             let kappa = self.controller.c + (self.controller.k1 / self.model.mass).sqrt();
             let sigma_z = (n.velocity.powi(2) + (kappa * n.position).powi(2)).sqrt();
