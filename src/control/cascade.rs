@@ -10,7 +10,7 @@
 //! fallbacks), so it stays in one file.
 
 use super::barrier::{stop_at, Barrier, SafeBox, REFERENCE_INSET_MARGINS};
-use super::clf::{AttitudeCommand, OrientationClf, PositionClf};
+use super::clf::{wrap_angle, AttitudeCommand, OrientationClf, PositionClf};
 use super::qp::clarabel::{ClarabelAttitude, ClarabelPosition};
 use super::qp::exact::{ExactAttitude, ExactPosition};
 use super::qp::{AttitudeQp, AttitudeSolution, AttitudeSolver, Polygon, PositionQp, PositionSolver, QpError};
@@ -19,6 +19,16 @@ use crate::reference::RefPoint;
 use nalgebra::Vector2;
 use planar_sim::model::idx;
 use planar_sim::{Input, PlanarParams, RotorThrusts, State};
+
+/// The fraction of M_max/J the floor recovery counts on to level the body
+/// (a plant up to 1/this heavier in pitch is still levelled without overshoot).
+pub const FLOOR_RECOVERY_ACCEL: f64 = 0.75;
+/// The share of the best braking (level, full thrust) a fall onto a floor
+/// may need before the floor recovery takes over.
+pub const FLOOR_RECOVERY_NEED: f64 = 0.1;
+/// The angle band (rad) within which the recovery's torque is linear in
+/// the switching function.
+pub const FLOOR_RECOVERY_BAND: f64 = 0.05;
 
 /// Which solver backs both QPs.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
@@ -368,6 +378,15 @@ impl Cascade {
             |f: Vector2<f64>, r: &super::qp::Row| r.a.dot(&f) - r.b <= 1e-9 * (1.0 + r.b.abs() + r.a.norm() * f.norm());
         // The filter QP is built only when a barrier row refuses the CLF-QP's force.
         let barrier_active = barriers[..n_barriers].iter().any(|br| !holds(nominal, &br.row));
+        // Falling onto a floor fast enough to need more than
+        // FLOOR_RECOVERY_NEED of the best braking there is (level, full
+        // thrust): the recovery, not the cascade.
+        let brake = (self.params.thrust_max - mg) / m;
+        let floor_recovery = barriers[..n_barriers].iter().any(|br| {
+            let floor = br.row.a.y < -0.9 * br.row.a.norm();
+            let d = (br.h + self.barrier.margin).max(1e-3);
+            floor && br.h_dot < 0.0 && br.h_dot * br.h_dot / (2.0 * d) > FLOOR_RECOVERY_NEED * brake
+        });
         let force = if !barrier_active {
             nominal
         } else {
@@ -383,11 +402,11 @@ impl Cascade {
                 Ok(f) => f,
                 Err(QpError::Infeasible) => {
                     out_of_reach = true;
-                    self.barriers_out_of_reach(&filter, first_barrier)
+                    self.barriers_out_of_reach(&filter, first_barrier).0
                 }
                 Err(e) => {
                     faults.position = Some(e);
-                    self.barriers_out_of_reach(&filter, first_barrier)
+                    self.barriers_out_of_reach(&filter, first_barrier).0
                 }
             }
         };
@@ -458,7 +477,8 @@ impl Cascade {
                 )
             }
         };
-        let input = Input::new(sol.thrust, sol.torque);
+        let input = if floor_recovery { self.floor_recovery(theta, omega) } else { Input::new(sol.thrust, sol.torque) };
+        limited |= floor_recovery;
         let attitude_active = match self.switch_rule {
             SwitchRule::InUse => (sol.torque - torque_ff).abs() > 1e-12 * (1.0 + torque_ff.abs()),
             SwitchRule::Active => aqp.clf_a * torque_ff > aqp.clf_b,
@@ -573,12 +593,17 @@ impl Cascade {
     /// point of the polygon that least violates the most violated barrier
     /// (nearest the CLF-QP's force along it). Without the polygon
     /// (`saturation_aware` off) that barrier's own projection.
-    fn barriers_out_of_reach(&self, filter: &PositionQp, first_barrier: usize) -> Vector2<f64> {
+    ///
+    /// Also says whether that barrier is a floor (its row asks for more
+    /// upward force): falling onto it, the cascade then flies
+    /// [`Self::floor_recovery`] instead of the orientation QP.
+    fn barriers_out_of_reach(&self, filter: &PositionQp, first_barrier: usize) -> (Vector2<f64>, bool) {
         let f0 = filter.f_ff;
         let barriers = &filter.rows()[first_barrier..];
         let Some(worst) = barriers.iter().max_by(|x, y| (x.a.dot(&f0) - x.b).total_cmp(&(y.a.dot(&f0) - y.b))) else {
-            return f0;
+            return (f0, false);
         };
+        let floor = worst.a.y < -0.9 * worst.a.norm();
         let n = worst.a.norm().max(f64::MIN_POSITIVE);
         let (a, b) = ([worst.a.x / n, worst.a.y / n], worst.b / n);
         let f = if self.cfg.saturation_aware {
@@ -597,10 +622,26 @@ impl Cascade {
             one.on_row(0)
         };
         if f.x.is_finite() && f.y.is_finite() {
-            f
+            (f, floor)
         } else {
-            Vector2::zeros()
+            (Vector2::zeros(), floor)
         }
+    }
+
+    /// Falling onto a floor faster than its barrier can brake within the
+    /// thrust polygon (tilt limit, thrust_fraction): the recovery that
+    /// loses least height, full thrust with the body levelled as fast as
+    /// the torque allows (time-optimal switching curve
+    /// `θ + ω|ω|/(2α)` = 0, α a fraction of M_max/J for an inertia error,
+    /// linear within a band to end without chatter). The barrier row is
+    /// met again once level and braking; the cascade then takes over.
+    fn floor_recovery(&self, theta: f64, omega: f64) -> Input {
+        let p = &self.params;
+        let alpha = FLOOR_RECOVERY_ACCEL * p.torque_max / p.inertia;
+        let sigma = wrap_angle(theta) + omega * omega.abs() / (2.0 * alpha);
+        let torque = -p.torque_max * (sigma / FLOOR_RECOVERY_BAND).clamp(-1.0, 1.0);
+        let torque = if torque.is_finite() { torque } else { 0.0 };
+        self.toward(Input::new(0.5 * p.thrust_max, 0.0), Input::new(p.thrust_max, torque))
     }
 
     /// Fallback when the position QP result is refused: the fixed-gain law
@@ -839,5 +880,27 @@ mod tests {
         let near = c.compute_request(&State::new(9.0, 10.0, 0.3, 3.0, 0.0, 0.0), Vector2::zeros(), &req);
         assert!(near.barrier_active && near.force.x < 0.0, "brakes before the fence: {:?}", near.force);
         assert!(near.attitude_c.theta < 0.0, "tilted back: {}", near.attitude_c.theta);
+    }
+
+    /// Falling fast onto a floor: full thrust, and the torque levels the
+    /// body (toward θ = 0, braking the spin as it gets there); a slow
+    /// descent to the same floor is the cascade's.
+    #[test]
+    fn a_fast_fall_onto_the_floor_is_a_full_thrust_levelling_recovery() {
+        let p = PlanarParams::default();
+        let mut c = Cascade::new(p, ControllerConfig::default(), SolverKind::Exact);
+        c.set_fence(Some(SafeBox { x: (f64::NEG_INFINITY, f64::INFINITY), y: (0.0, f64::INFINITY) }));
+        let r = RefPoint::still(Vector2::new(0.0, 20.0));
+        for (theta, omega) in [(0.5, 0.0), (-0.5, 0.0), (0.1, -3.0)] {
+            let cmd = c.compute(&State::new(0.0, 1.0, theta, 0.0, -4.0, omega), Vector2::zeros(), &r);
+            assert_eq!(cmd.input.thrust, p.thrust_max, "θ {theta} ω {omega}: {:?}", cmd.input);
+            // the switching curve θ + ω|ω|/(2α) gives the torque's sign
+            let alpha = FLOOR_RECOVERY_ACCEL * p.torque_max / p.inertia;
+            let sigma = theta + omega * omega.abs() / (2.0 * alpha);
+            assert!(cmd.input.torque * sigma < 0.0 && cmd.limited, "θ {theta} ω {omega}: {:?}", cmd.input);
+        }
+        let here = RefPoint::still(Vector2::new(0.0, 5.0));
+        let slow = c.compute(&State::new(0.0, 5.0, 0.0, 0.0, -0.5, 0.0), Vector2::zeros(), &here);
+        assert!(slow.input.thrust < 0.9 * p.thrust_max && !slow.limited, "{:?}", slow.input);
     }
 }
