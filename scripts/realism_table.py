@@ -47,7 +47,7 @@ def run(bin_path, scenario, args, config=None):
 
 
 def mm(v):
-    return "–" if v is None else (f"{v * 1e3:.2f}" if v < 1 else f"{v:.1f} m")
+    return "–" if v is None else ((f"{v * 1e3:.2f}" if v >= 1e-4 else f"{v * 1e3:.4f}") if v < 1 else f"{v:.1f} m")
 
 
 def main():

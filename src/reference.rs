@@ -38,6 +38,20 @@ impl RefPoint {
     pub fn is_finite(&self) -> bool {
         [self.p, self.v, self.a, self.j, self.s].iter().all(|w| w.iter().all(|x| x.is_finite()))
     }
+
+    /// The point `h` seconds on, from this one's derivatives (Taylor to
+    /// the snap, which is held): exact for the polynomial pieces up to
+    /// degree 4, O(h⁵) otherwise.
+    pub fn ahead(&self, h: f64) -> Self {
+        let (h2, h3, h4) = (h * h / 2.0, h * h * h / 6.0, h * h * h * h / 24.0);
+        Self {
+            p: self.p + self.v * h + self.a * h2 + self.j * h3 + self.s * h4,
+            v: self.v + self.a * h + self.j * h2 + self.s * h3,
+            a: self.a + self.j * h + self.s * h2,
+            j: self.j + self.s * h,
+            s: self.s,
+        }
+    }
 }
 
 /// Limits a generated path must respect.

@@ -29,6 +29,21 @@ fn p2p_reaches_the_target_within_a_millimetre_inside_the_tilt_limit() {
     inputs_within_limits(&o);
 }
 
+/// The ideal circle to the classical anchor's precision (feedback
+/// linearisation with integral action: 4.5 µm) at the torque the circle
+/// needs (p-p ≤ 0.05 N·m): the law evaluated at the middle of the step its
+/// input is held over (1.4 µm; 0.107 mm at the step's start).
+#[test]
+fn the_ideal_circle_is_flown_to_the_classical_anchors_precision() {
+    let m = run(Scenario::Circle, &Options::default(), |_, _| {}).metrics;
+    let (rms, pp) = (m.rms_tracking_error_m.unwrap(), m.torque_pp_last_lap_nm.unwrap());
+    assert!(rms <= 4.5e-6 && pp <= 0.05, "RMS {rms} m, torque p-p {pp} N·m");
+    let mut start = Options::default();
+    start.config.controller.midpoint = false;
+    let at_start = run(Scenario::Circle, &start, |_, _| {}).metrics.rms_tracking_error_m.unwrap();
+    assert!(at_start > 20.0 * rms, "at the step's start {at_start} m, at its middle {rms} m");
+}
+
 #[test]
 fn circle_tracks_better_than_lqr_without_torque_chatter() {
     let o = run(Scenario::Circle, &Options::default(), |_, _| {});
@@ -172,7 +187,8 @@ fn converge_without_the_shaped_saturation_aware_position_level_oscillates_at_the
     let m = &o.metrics;
     // the unshaped CLF demands more than the thrust can give and the run from
     // (5,5) swings between the tilt limits for most of the run
-    assert!(m.second_run_settle_time_0p1m_s.unwrap() > 8.0, "{m:?}");
+    // (NaN: never within 0.1 m to the end)
+    assert!(!(m.second_run_settle_time_0p1m_s.unwrap() <= 8.0), "{m:?}");
     assert!(m.second_run_tilt_limited_steps.unwrap() > 300, "{m:?}");
 }
 

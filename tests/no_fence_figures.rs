@@ -31,7 +31,10 @@ fn golden(name: &str) -> serde_json::Value {
 fn the_papers_figures_are_unchanged_without_a_fence() {
     for (name, scenario) in [("p2p", Scenario::P2p), ("circle", Scenario::Circle), ("converge", Scenario::Converge)] {
         for paper in [false, true] {
-            let opts = Options { paper, ..Default::default() };
+            // the law at the step's start, as then (the midpoint came later)
+            let mut config = planar_offboard::config::Config::default();
+            config.controller.midpoint = false;
+            let opts = Options { paper, config, ..Default::default() };
             let file = format!("{name}{}", if paper { "--paper" } else { "" });
             let g = golden(&file);
             assert_eq!(figures(scenario, &opts, &g), g, "{file}");

@@ -77,6 +77,11 @@ pub struct ControllerConfig {
     /// Softening speed of the position CLF row (m/s; 0: the paper's hard
     /// row), see `control::cascade::soften`.
     pub position_softening: f64,
+    /// Evaluate the law at the middle of the step the input is held over
+    /// (the state predicted there, the reference taken there), so that the
+    /// held input is the law's mean over the step (false: at its start, as
+    /// the paper does).
+    pub midpoint: bool,
 }
 
 impl Default for ControllerConfig {
@@ -103,6 +108,7 @@ impl Default for ControllerConfig {
             barrier_margin: 0.3,
             motor_tau: 0.0,
             position_softening: 0.0,
+            midpoint: true,
         }
     }
 }
@@ -374,6 +380,7 @@ impl Config {
     /// step reference is chosen by the experiment).
     pub fn paper(mut self) -> Self {
         self.controller.feedforward = false;
+        self.controller.midpoint = false;
         self.controller.tilt_max = std::f64::consts::FRAC_PI_2 - 1e-9;
         self.controller.saturation_aware = false;
         self.controller.approach_accel = f64::INFINITY;

@@ -679,6 +679,12 @@ pub static SETTINGS: &[Setting] = &[
          (false: the CLF row alone, then clamps)",
         |c| c.controller.saturation_aware
     ),
+    row!(
+        "controller.midpoint",
+        flag,
+        "evaluate the law at the middle of the step the input is held over (state predicted there, reference taken there), so the held input is its mean over the step (false: at the step's start, as the paper does)",
+        |c| c.controller.midpoint
+    ),
     row!("estimator.enabled", flag, "state filter on (false: the controller sees the raw measurement)", |c| c
         .estimator
         .enabled),

@@ -152,6 +152,8 @@ pub struct Cascade {
     /// The forces f the position level may ask for (thrust vector f + [0, mg]
     /// within the tilt limit, above the T_y floor, below thrust_fraction·F_max).
     thrust_polygon: Polygon,
+    /// tan(tilt_max), kept with the config.
+    tan_tilt_max: f64,
     pos_solver: Box<dyn PositionSolver>,
     /// The geofence as a box around the vehicle, if any, and its barrier.
     fence: Option<SafeBox>,
@@ -180,6 +182,7 @@ impl Cascade {
             att_clf: OrientationClf { inertia: 0.0, k2: 0.0, approach_accel: f64::INFINITY },
             polygon: Polygon::actuator_limits(0.0, 0.0, None),
             thrust_polygon: Polygon::actuator_limits(0.0, 0.0, None),
+            tan_tilt_max: 0.0,
             pos_solver,
             att_solver,
             fence: None,
@@ -209,6 +212,7 @@ impl Cascade {
         let rotors = cfg.rotor_limits.then_some((params.arm_length, params.rotor_thrust_max));
         self.polygon = Polygon::actuator_limits(params.thrust_max, params.torque_max, rotors);
         self.thrust_polygon = thrust_polygon(&cfg, params.thrust_max, params.hover_thrust());
+        self.tan_tilt_max = cfg.tilt_max.tan();
         self.barrier = Barrier { mass: params.mass, rate: cfg.barrier_rate, margin: cfg.barrier_margin };
     }
 
@@ -429,7 +433,7 @@ impl Cascade {
             t.y = cfg.thrust_y_min;
             limited = true;
         }
-        let tx_max = t.y * cfg.tilt_max.tan();
+        let tx_max = t.y * self.tan_tilt_max;
         if t.x.abs() > tx_max {
             t.x = tx_max.copysign(t.x);
             limited = true;

@@ -57,11 +57,29 @@ impl ControlStep {
         enabled: bool,
     ) -> (Command, FilterState) {
         let model = self.model;
+        let midpoint = self.cascade.config().midpoint && dt > 0.0 && dt.is_finite();
         self.step_with(mem, y, dt, enabled, |cascade, est, tau| {
-            let cmd = cascade.compute_on(&est.estimate, est.disturbance, r, on);
+            // The input is held over the coming step: evaluated at the step's
+            // middle, the law's value there is its mean over the step to
+            // second order (at the start, the held input lags the law by
+            // dt/2: 0.107 mm on the ideal circle, 1.4 µm so). The middle
+            // state needs the input itself: one fixed-point pass, from the
+            // input held over the last step.
+            let (x, r, rotors) = if midpoint {
+                let h = 0.5 * dt;
+                let rh = r.ahead(h);
+                let held = effective(est.applied, est);
+                let (x0, _) = midway(&model, est, held, tau, h);
+                let first = cascade.compute_on(&x0, est.disturbance, &rh, on);
+                let (x1, rot) = midway(&model, est, first.input, tau, h);
+                (x1, rh, rot)
+            } else {
+                (est.estimate, *r, est.rotors)
+            };
+            let cmd = cascade.compute_on(&x, est.disturbance, &r, on);
             if tau > 0.0 {
-                let actual = model.mix(est.rotors);
-                return cascade.lead(cmd, &est.estimate, est.disturbance, r, actual, tau, dt);
+                let actual = model.mix(rotors);
+                return cascade.lead(cmd, &x, est.disturbance, &r, actual, tau, dt);
             }
             cmd
         })
@@ -118,4 +136,37 @@ impl ControlStep {
         }
         self.gains
     }
+}
+
+/// The model's state and rotors `h` on from the estimate, the rotors
+/// commanded to `u` (as the model takes it: the law's input). The rotors'
+/// mean thrust over `h` (exact for the first-order lag) drives one
+/// midpoint-rule step: over half a control period its error is O(h³), a
+/// fraction of a micrometre, at a quarter of a Dormand–Prince step's cost.
+fn midway(model: &PlanarParams, est: &FilterState, u: Input, tau: f64, h: f64) -> (State, planar_sim::RotorThrusts) {
+    let now = model.mix(est.rotors);
+    let (mean, end) = if tau > 0.0 {
+        let k = (-h / tau).exp();
+        let m = (1.0 - k) * tau / h;
+        let toward =
+            |w: f64| Input::new(u.thrust + (now.thrust - u.thrust) * w, u.torque + (now.torque - u.torque) * w);
+        (toward(m), toward(k))
+    } else {
+        (u, u)
+    };
+    let ext = planar_sim::model::External { force_x: est.disturbance.x, force_y: est.disturbance.y, torque: 0.0 };
+    let x0 = est.estimate;
+    let k1 = model.deriv(&x0, mean, &ext);
+    let k2 = model.deriv(&(x0 + k1 * (0.5 * h)), mean, &ext);
+    let x = x0 + k2 * h;
+    if x.iter().all(|v| v.is_finite()) {
+        (x, model.unmix(end))
+    } else {
+        (est.estimate, est.rotors)
+    }
+}
+
+/// The input sent (divided by the learned effectiveness) as the model takes it.
+fn effective(sent: Input, est: &FilterState) -> Input {
+    Input::new(sent.thrust * (1.0 + est.thrust_gain_error), sent.torque * (1.0 + est.torque_gain_error))
 }
