@@ -56,6 +56,10 @@ pub const GAIN_ERROR_MAX: f64 = 0.6;
 /// effectiveness little (its update is normalised by M² + (this·M_max)²).
 pub const TORQUE_GAIN_NORM: f64 = 0.05;
 
+/// The torque effectiveness is learned only from steps whose pitch
+/// innovations are within this many of the measurement's σ.
+pub const TORQUE_GAIN_GATE: f64 = 3.0;
+
 /// Filter memory: the estimate and the input applied since it was made.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct FilterState {
@@ -259,7 +263,13 @@ pub fn estimate(
         let kt = adapted(
             cfg.torque_gain_rate,
             mem.torque_gain_error,
-            u_then.map(|_| cfg.torque_gain_rate * params.inertia * corr[5] * m / (m * m + m0 * m0)),
+            // only while the pitch filter is converged: in a transient its
+            // rate lags the plant's, and what it teaches has the wrong sign
+            u_then
+                .filter(|_| {
+                    ia.abs() <= TORQUE_GAIN_GATE * cfg.angle_noise && iw.abs() <= TORQUE_GAIN_GATE * cfg.rate_noise
+                })
+                .map(|_| cfg.torque_gain_rate * params.inertia * corr[5] * m / (m * m + m0 * m0)),
         );
         let d = if cfg.disturbance_noise > 0.0 {
             let dd = db * params.mass;
@@ -443,5 +453,27 @@ mod tests {
         // model mass / plant mass = 1/0.7: the error is 0.43
         assert!((mem.thrust_gain_error - (1.0 / 0.7 - 1.0)).abs() < 0.02, "{}", mem.thrust_gain_error);
         assert!(mem.disturbance.norm() < 0.2, "{}", mem.disturbance);
+    }
+
+    /// A pitch transient the filter has not caught up with (innovations
+    /// beyond TORQUE_GAIN_GATE σ) teaches the torque effectiveness nothing;
+    /// a converged one does.
+    #[test]
+    fn the_torque_effectiveness_learns_only_from_a_converged_pitch_filter() {
+        let p = PlanarParams::default();
+        let cfg = FilterConfig { torque_gain_rate: 3.0, ..Default::default() };
+        let gains = Gains::design(&KNoise::of(&cfg, p.mass), 0.01);
+        let u = Input::new(p.hover_thrust(), 2.0);
+        let x = State::new(0.0, 5.0, 0.0, 0.0, 0.0, 0.0);
+        let mem = FilterState { estimate: x, applied: u, started: true, ..Default::default() }.with_applied(u);
+        let exact = DormandPrince::step(&Held { params: &p, input: u, external: External::default() }, &x, 0.01);
+        // the plant turned 1 rad/s faster than the model says: a transient
+        let mut far = exact;
+        far[5] += 1.0;
+        assert_eq!(estimate(&cfg, &gains, &p, 0.0, &mem, &far, 0.01).torque_gain_error, 0.0);
+        // a small error, within the gate: learned from
+        let mut near = exact;
+        near[5] += 0.05;
+        assert!(estimate(&cfg, &gains, &p, 0.0, &mem, &near, 0.01).torque_gain_error > 0.0);
     }
 }
