@@ -716,6 +716,8 @@ pub fn thrust_polygon(cfg: &ControllerConfig, thrust_max: f64, mg: f64) -> Polyg
 /// `viol / (aᵀQ⁻¹a + s²)`: the relaxed CLF-QP with slack weight 1/s², which
 /// is Lipschitz at z = 0 and the hard row once `|a| ≫ s`. The row is
 /// returned with `b` moved so that its hard projection is that step.
+// The negated comparisons are meant: a NaN speed or violation leaves the row as it is.
+#[allow(clippy::neg_cmp_op_on_partial_ord)]
 pub fn soften(a: Vector2<f64>, b: f64, f_ff: Vector2<f64>, q: [f64; 2], s: f64) -> f64 {
     let viol = a.dot(&f_ff) - b;
     if !(s > 0.0) || !(viol > 0.0) {
@@ -906,5 +908,30 @@ mod tests {
         let here = RefPoint::still(Vector2::new(0.0, 5.0));
         let slow = c.compute(&State::new(0.0, 5.0, 0.0, 0.0, -0.5, 0.0), Vector2::zeros(), &here);
         assert!(slow.input.thrust < 0.9 * p.thrust_max && !slow.limited, "{:?}", slow.input);
+    }
+
+    /// The softened row's min-norm step is `viol/(aᵀQ⁻¹a + s²)` along
+    /// `Q⁻¹a`: the hard row's for `|a| ≫ s` or s = 0, shrinking with |a|
+    /// near z = 0 (Lipschitz there), and a row the feed-forward meets, or
+    /// a NaN, is left alone.
+    #[test]
+    fn the_softened_row_is_the_relaxed_clf_qp() {
+        let (f_ff, q) = (Vector2::new(1.0, 2.0), [1.0, 4.0]);
+        let step = |a: Vector2<f64>, b: f64, s: f64| {
+            let b2 = soften(a, b, f_ff, q, s);
+            let n2 = a.x * a.x / q[0] + a.y * a.y / q[1];
+            (a.dot(&f_ff) - b2) / n2 // the hard projection's multiplier on the softened row
+        };
+        let a = Vector2::new(0.3, -0.4);
+        let b = a.dot(&f_ff) - 0.5; // violated by 0.5
+        let n2 = 0.09 + 0.16 / 4.0;
+        assert!((step(a, b, 0.0) - 0.5 / n2).abs() < 1e-12, "s = 0: the hard row");
+        assert!((step(a, b, 0.2) - 0.5 / (n2 + 0.04)).abs() < 1e-12);
+        // near z = 0 the correction shrinks with |a| (hard: it would not)
+        let tiny = a * 1e-3;
+        let (soft, hard) = (step(tiny, tiny.dot(&f_ff) - 5e-4, 0.2) * tiny.norm(), 5e-4 / tiny.norm());
+        assert!(soft < 1e-3 * hard, "soft {soft}, hard {hard}");
+        assert_eq!(soften(a, a.dot(&f_ff) + 1.0, f_ff, q, 0.2), a.dot(&f_ff) + 1.0, "met: unchanged");
+        assert_eq!(soften(a, b, f_ff, q, f64::NAN), b);
     }
 }
