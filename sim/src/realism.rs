@@ -111,21 +111,34 @@ impl Rotors {
             return DormandPrince::step(&held, x, dt);
         }
         let target = params.unmix(cmd);
-        let (t1, t2) = (target.u1, target.u2);
         let n = ((dt / self.tau).ceil() as usize).clamp(1, MAX_SUBSTEPS);
         let h = dt / n as f64;
-        let k = (-h / self.tau).exp();
         let mut x = *x;
         for _ in 0..n {
             // the thrust over this sub-step: the mean of the exponential
-            let (a1, a2) = (self.actual.u1, self.actual.u2);
-            let m = (1.0 - k) * self.tau / h; // mean of e^{-s/τ} over [0, h]
-            let mean = RotorThrusts { u1: t1 + (a1 - t1) * m, u2: t2 + (a2 - t2) * m };
+            let (mean, end) = self.over(target, h);
             let held = Held { params, input: params.mix(mean), external };
             x = DormandPrince::step(&held, &x, h);
-            self.actual = RotorThrusts { u1: t1 + (a1 - t1) * k, u2: t2 + (a2 - t2) * k };
+            self.actual = end;
         }
         x
+    }
+
+    /// The rotors commanded to `target` for `h` from where they are: their
+    /// mean thrust over it and the thrust they end at (exact for the
+    /// first-order lag; without lag, the command throughout).
+    pub fn over(&self, target: RotorThrusts, h: f64) -> (RotorThrusts, RotorThrusts) {
+        if self.tau <= 0.0 || h <= 0.0 {
+            return (target, target);
+        }
+        let (t1, t2) = (target.u1, target.u2);
+        let (a1, a2) = (self.actual.u1, self.actual.u2);
+        let k = (-h / self.tau).exp();
+        let m = (1.0 - k) * self.tau / h; // mean of e^{-s/τ} over [0, h]
+        (
+            RotorThrusts { u1: t1 + (a1 - t1) * m, u2: t2 + (a2 - t2) * m },
+            RotorThrusts { u1: t1 + (a1 - t1) * k, u2: t2 + (a2 - t2) * k },
+        )
     }
 }
 

@@ -406,11 +406,11 @@ impl Cascade {
                 Ok(f) => f,
                 Err(QpError::Infeasible) => {
                     out_of_reach = true;
-                    self.barriers_out_of_reach(&filter, first_barrier).0
+                    self.barriers_out_of_reach(&filter, first_barrier)
                 }
                 Err(e) => {
                     faults.position = Some(e);
-                    self.barriers_out_of_reach(&filter, first_barrier).0
+                    self.barriers_out_of_reach(&filter, first_barrier)
                 }
             }
         };
@@ -597,17 +597,12 @@ impl Cascade {
     /// point of the polygon that least violates the most violated barrier
     /// (nearest the CLF-QP's force along it). Without the polygon
     /// (`saturation_aware` off) that barrier's own projection.
-    ///
-    /// Also says whether that barrier is a floor (its row asks for more
-    /// upward force): falling onto it, the cascade then flies
-    /// [`Self::floor_recovery`] instead of the orientation QP.
-    fn barriers_out_of_reach(&self, filter: &PositionQp, first_barrier: usize) -> (Vector2<f64>, bool) {
+    fn barriers_out_of_reach(&self, filter: &PositionQp, first_barrier: usize) -> Vector2<f64> {
         let f0 = filter.f_ff;
         let barriers = &filter.rows()[first_barrier..];
         let Some(worst) = barriers.iter().max_by(|x, y| (x.a.dot(&f0) - x.b).total_cmp(&(y.a.dot(&f0) - y.b))) else {
-            return (f0, false);
+            return f0;
         };
-        let floor = worst.a.y < -0.9 * worst.a.norm();
         let n = worst.a.norm().max(f64::MIN_POSITIVE);
         let (a, b) = ([worst.a.x / n, worst.a.y / n], worst.b / n);
         let f = if self.cfg.saturation_aware {
@@ -626,9 +621,9 @@ impl Cascade {
             one.on_row(0)
         };
         if f.x.is_finite() && f.y.is_finite() {
-            (f, floor)
+            f
         } else {
-            (Vector2::zeros(), floor)
+            Vector2::zeros()
         }
     }
 

@@ -311,7 +311,7 @@ fn adapted(rate: f64, old: f64, step: Option<f64>) -> f64 {
 }
 
 /// The input as the plant takes it: thrust and torque times their effectiveness.
-fn effective(u: Input, gains: (f64, f64)) -> Input {
+pub(crate) fn effective(u: Input, gains: (f64, f64)) -> Input {
     Input::new(u.thrust * (1.0 + gains.0), u.torque * (1.0 + gains.1))
 }
 
@@ -323,6 +323,11 @@ fn external(d: Vector2<f64>) -> External {
 mod tests {
     use super::*;
     use crate::control::kalman::Noise as KNoise;
+
+    /// One estimator step with the gains the settings design for 10 ms.
+    fn est(cfg: &FilterConfig, p: &PlanarParams, tau: f64, mem: &FilterState, y: &State) -> FilterState {
+        estimate(cfg, &Gains::design(&KNoise::of(cfg, p.mass), 0.01), p, tau, mem, y, 0.01)
+    }
     use planar_sim::disturbance::{Noise, NoiseStd};
     use planar_sim::model::Held;
     use planar_sim::DormandPrince;
@@ -341,8 +346,7 @@ mod tests {
         let mut x = mem.estimate;
         for _ in 0..100 {
             x = DormandPrince::step(&Held { params: &p, input: u, external: External::default() }, &x, 0.01);
-            mem = estimate(&cfg, &Gains::design(&KNoise::of(&cfg, p.mass), 0.01), &p, 0.0, &mem, &x, 0.01)
-                .with_applied(u);
+            mem = est(&cfg, &p, 0.0, &mem, &x).with_applied(u);
         }
         assert!((mem.estimate - x).norm() < 1e-12);
         assert!(mem.disturbance.norm() < 1e-9, "{}", mem.disturbance);
@@ -359,8 +363,7 @@ mod tests {
         let (mut raw, mut filt) = (0.0, 0.0);
         for k in 0..2000 {
             let y = noise.measure(&x);
-            mem = estimate(&cfg, &Gains::design(&KNoise::of(&cfg, p.mass), 0.01), &p, 0.0, &mem, &y, 0.01)
-                .with_applied(hover);
+            mem = est(&cfg, &p, 0.0, &mem, &y).with_applied(hover);
             if k > 200 {
                 raw += (y[2] - x[2]).powi(2);
                 filt += (mem.estimate[2] - x[2]).powi(2);
@@ -375,10 +378,7 @@ mod tests {
         let cfg = FilterConfig { enabled: false, ..Default::default() };
         let y = State::new(1.0, 2.0, 3.0, 4.0, 5.0, 6.0);
         let mem = FilterState { started: true, ..Default::default() };
-        assert_eq!(
-            estimate(&cfg, &Gains::design(&KNoise::of(&cfg, p.mass), 0.01), &p, 0.0, &mem, &y, 0.01).estimate,
-            y
-        );
+        assert_eq!(est(&cfg, &p, 0.0, &mem, &y).estimate, y);
     }
 
     #[test]
@@ -390,13 +390,10 @@ mod tests {
         let hover = Input::new(p.hover_thrust(), 0.0);
         let wind = External { force_x: 1.0, force_y: -0.5, torque: 0.0 };
         let mut x = State::new(0.0, 5.0, 0.0, 0.0, 0.0, 0.0);
-        let mut mem =
-            estimate(&cfg, &Gains::design(&KNoise::of(&cfg, p.mass), 0.01), &p, 0.0, &FilterState::default(), &x, 0.01)
-                .with_applied(hover);
+        let mut mem = est(&cfg, &p, 0.0, &FilterState::default(), &x).with_applied(hover);
         for _ in 0..2000 {
             x = DormandPrince::step(&Held { params: &p, input: hover, external: wind }, &x, 0.01);
-            mem = estimate(&cfg, &Gains::design(&KNoise::of(&cfg, p.mass), 0.01), &p, 0.0, &mem, &x, 0.01)
-                .with_applied(hover);
+            mem = est(&cfg, &p, 0.0, &mem, &x).with_applied(hover);
         }
         // 20 s: the disturbance state's slowest pole is about 0.6/s at the defaults.
         assert!((mem.disturbance - Vector2::new(1.0, -0.5)).norm() < 1e-2, "{}", mem.disturbance);
@@ -415,8 +412,7 @@ mod tests {
         for k in 0..200 {
             let u = Input::new(p.hover_thrust() + (k as f64 * 0.1).sin(), 0.3 * (k as f64 * 0.07).cos());
             let seen = line.push(x);
-            mem = estimate(&cfg, &Gains::design(&KNoise::of(&cfg, p.mass), 0.01), &p, tau, &mem, &seen, 0.01)
-                .with_applied(u);
+            mem = est(&cfg, &p, tau, &mem, &seen).with_applied(u);
             if k > 10 {
                 // the estimate is of now, not of 30 ms ago, and so are the rotors
                 assert!((mem.estimate - x).norm() < 1e-9, "step {k}: {} vs {}", mem.estimate, x);
@@ -433,22 +429,14 @@ mod tests {
         let plant = PlanarParams { mass: 0.7 * model.mass, ..model };
         let cfg = FilterConfig { thrust_gain_rate: 1.0, ..Default::default() };
         let mut x = State::new(0.0, 5.0, 0.0, 0.0, 0.0, 0.0);
-        let mut mem = estimate(
-            &cfg,
-            &Gains::design(&KNoise::of(&cfg, model.mass), 0.01),
-            &model,
-            0.0,
-            &FilterState::default(),
-            &x,
-            0.01,
-        );
+        let mut mem = est(&cfg, &model, 0.0, &FilterState::default(), &x);
         for k in 0..1500 {
             // a thrust that swings and tilts: the effectiveness shows
             let u =
                 Input::new(0.7 * model.hover_thrust() + 2.0 * (k as f64 * 0.05).sin(), 0.05 * (k as f64 * 0.03).sin());
             mem = mem.with_applied(u);
             x = DormandPrince::step(&Held { params: &plant, input: u, external: External::default() }, &x, 0.01);
-            mem = estimate(&cfg, &Gains::design(&KNoise::of(&cfg, model.mass), 0.01), &model, 0.0, &mem, &x, 0.01);
+            mem = est(&cfg, &model, 0.0, &mem, &x);
         }
         // model mass / plant mass = 1/0.7: the error is 0.43
         assert!((mem.thrust_gain_error - (1.0 / 0.7 - 1.0)).abs() < 0.02, "{}", mem.thrust_gain_error);

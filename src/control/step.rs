@@ -3,7 +3,7 @@
 //! cascade → the input actually applied, which the estimator remembers.
 
 use super::cascade::{AttitudeRequest, Cascade, Command, Pieces, SolverKind};
-use super::estimator::{estimate, FilterState};
+use super::estimator::{effective, estimate, FilterState};
 use super::kalman::{Gains, Noise};
 use crate::config::{Config, FilterConfig};
 use crate::reference::RefPoint;
@@ -68,7 +68,7 @@ impl ControlStep {
             let (x, r, rotors) = if midpoint {
                 let h = 0.5 * dt;
                 let rh = r.ahead(h);
-                let held = effective(est.applied, est);
+                let held = effective(est.applied, (est.thrust_gain_error, est.torque_gain_error));
                 let (x0, _) = midway(&model, est, held, tau, h);
                 let first = cascade.compute_on(&x0, est.disturbance, &rh, on);
                 let (x1, rot) = midway(&model, est, first.input, tau, h);
@@ -140,33 +140,20 @@ impl ControlStep {
 
 /// The model's state and rotors `h` on from the estimate, the rotors
 /// commanded to `u` (as the model takes it: the law's input). The rotors'
-/// mean thrust over `h` (exact for the first-order lag) drives one
-/// midpoint-rule step: over half a control period its error is O(h³), a
-/// fraction of a micrometre, at a quarter of a Dormand–Prince step's cost.
+/// mean thrust over `h` (`Rotors::over`) drives one midpoint-rule step:
+/// over half a control period its error is O(h³), a fraction of a
+/// micrometre, at a quarter of a Dormand–Prince step's cost.
 fn midway(model: &PlanarParams, est: &FilterState, u: Input, tau: f64, h: f64) -> (State, planar_sim::RotorThrusts) {
-    let now = model.mix(est.rotors);
-    let (mean, end) = if tau > 0.0 {
-        let k = (-h / tau).exp();
-        let m = (1.0 - k) * tau / h;
-        let toward =
-            |w: f64| Input::new(u.thrust + (now.thrust - u.thrust) * w, u.torque + (now.torque - u.torque) * w);
-        (toward(m), toward(k))
-    } else {
-        (u, u)
-    };
+    let (mean, end) = planar_sim::realism::Rotors { tau, actual: est.rotors }.over(model.unmix(u), h);
+    let mean = model.mix(mean);
     let ext = planar_sim::model::External { force_x: est.disturbance.x, force_y: est.disturbance.y, torque: 0.0 };
     let x0 = est.estimate;
     let k1 = model.deriv(&x0, mean, &ext);
     let k2 = model.deriv(&(x0 + k1 * (0.5 * h)), mean, &ext);
     let x = x0 + k2 * h;
     if x.iter().all(|v| v.is_finite()) {
-        (x, model.unmix(end))
+        (x, end)
     } else {
         (est.estimate, est.rotors)
     }
-}
-
-/// The input sent (divided by the learned effectiveness) as the model takes it.
-fn effective(sent: Input, est: &FilterState) -> Input {
-    Input::new(sent.thrust * (1.0 + est.thrust_gain_error), sent.torque * (1.0 + est.torque_gain_error))
 }
