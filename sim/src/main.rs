@@ -142,11 +142,23 @@ async fn main() -> Result<()> {
                 std::fs::File::create(&path).with_context(|| format!("creating {}", path.display()))?,
             );
             writeln!(w, "{}", Record::CSV_HEADER)?;
-            while let Some(r) = rec_rx.blocking_recv() {
-                writeln!(w, "{}", r.csv_line())?;
+            // Drained every 20 ms rather than woken per record: a wake-up
+            // per step (a futex and a context switch on the other core)
+            // cost lockstep a third of its speed (297x against 421x, median
+            // of 6 alternating runs of scripts/bench_lockstep.py).
+            loop {
+                loop {
+                    match rec_rx.try_recv() {
+                        Ok(r) => writeln!(w, "{}", r.csv_line())?,
+                        Err(tokio::sync::mpsc::error::TryRecvError::Empty) => break,
+                        Err(tokio::sync::mpsc::error::TryRecvError::Disconnected) => {
+                            w.flush()?;
+                            return Ok(());
+                        }
+                    }
+                }
+                std::thread::sleep(std::time::Duration::from_millis(20));
             }
-            w.flush()?;
-            Ok(())
         })
     });
     tracing::info!("planar-sim on {:?}, {:?}, {} Hz", cli.link, pacing, cli.rate);
