@@ -6,6 +6,9 @@
 //!    socket: one loopback round trip plus the codec, the least any plant
 //!    link can cost. The client polls too, so that no measurement includes
 //!    the wake-up of a sleeping core (tens of µs on this VM).
+//!    The same echo again while the flood of 3. arrives at a second socket
+//!    it drains and decodes: the flood's cost to the machine (the flooder's
+//!    thread, the loopback, the codec) before any of the daemon's.
 //! 2. The daemon (`planar-offboard run`, the release binary, its own
 //!    process): plant state in → HIL_ACTUATOR_CONTROLS out, timed from the
 //!    send of each ODOMETRY to the receipt of the setpoint that echoes its
@@ -76,16 +79,25 @@ fn measure(sock: &UdpSocket, to: std::net::SocketAddr, samples: usize, t0_usec: 
 
 /// The echo, until `stop` is set (a spinning thread left behind would take
 /// a core from the daemon).
-fn echo_server(stop: std::sync::Arc<std::sync::atomic::AtomicBool>) -> std::net::SocketAddr {
+fn echo_server(stop: std::sync::Arc<std::sync::atomic::AtomicBool>, drain: Option<UdpSocket>) -> std::net::SocketAddr {
     let sock = UdpSocket::bind("127.0.0.1:0").unwrap();
     sock.set_nonblocking(true).unwrap();
     let addr = sock.local_addr().unwrap();
+    if let Some(d) = &drain {
+        d.set_nonblocking(true).unwrap();
+    }
     // polls its socket, as the client does: the least a round trip costs
     std::thread::spawn(move || {
         let mut buf = [0u8; 2048];
         let p = planar_sim::PlanarParams::default();
         let mut seq = 0u8;
         while !stop.load(std::sync::atomic::Ordering::Relaxed) {
+            // a ground station's messages, decoded and dropped
+            if let Some(d) = &drain {
+                while let Ok((n, _)) = d.recv_from(&mut buf) {
+                    std::hint::black_box(decode_all(&buf[..n]));
+                }
+            }
             let Ok((n, from)) = sock.recv_from(&mut buf) else {
                 std::hint::spin_loop();
                 continue;
@@ -118,6 +130,66 @@ fn stats(name: &str, v: &mut [f64]) -> (f64, f64) {
     (q(0.5), q(0.99))
 }
 
+/// A ground station sending valid messages to `to` at `rate` per second
+/// (HEARTBEAT and SET_POSITION_TARGET_LOCAL_NED), from its own thread.
+struct Flood {
+    stop: std::sync::Arc<std::sync::atomic::AtomicBool>,
+    thread: std::thread::JoinHandle<f64>,
+}
+
+impl Flood {
+    fn start(to: std::net::SocketAddr, flood_rate: f64) -> Flood {
+        let gcs_sock = UdpSocket::bind("127.0.0.1:0").unwrap();
+        let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+        let thread = {
+            let stop = stop.clone();
+            std::thread::spawn(move || {
+                // bursts every millisecond, sleeping between them (a spinning
+                // flooder would take the daemon's core on this 2-core machine)
+                let per_ms = (flood_rate / 1000.0).max(1.0) as u64;
+                let hb = MavMessage::HEARTBEAT(HEARTBEAT_DATA {
+                    mavtype: MavType::MAV_TYPE_GCS,
+                    autopilot: MavAutopilot::MAV_AUTOPILOT_INVALID,
+                    ..Default::default()
+                });
+                let sp = MavMessage::SET_POSITION_TARGET_LOCAL_NED(SET_POSITION_TARGET_LOCAL_NED_DATA {
+                    x: 1.0,
+                    z: -2.0,
+                    type_mask: PositionTargetTypemask::from_bits_truncate(2552),
+                    target_system: 1,
+                    target_component: 1,
+                    coordinate_frame: MavFrame::MAV_FRAME_LOCAL_NED,
+                    ..Default::default()
+                });
+                let h = MavHeader { system_id: 255, component_id: 190, sequence: 0 };
+                let (a, b) = (encode(h, &hb), encode(h, &sp));
+                let start = Instant::now();
+                let mut k = 0u64;
+                while !stop.load(std::sync::atomic::Ordering::Relaxed) {
+                    let due = (k as f64 / flood_rate * 1e6) as u64;
+                    let now = start.elapsed().as_micros() as u64;
+                    if now >= due {
+                        for _ in 0..per_ms {
+                            let _ = gcs_sock.send_to(if k % 10 == 0 { &a } else { &b }, to);
+                            k += 1;
+                        }
+                    } else {
+                        std::thread::sleep(Duration::from_micros(due - now));
+                    }
+                }
+                k as f64 / start.elapsed().as_secs_f64()
+            })
+        };
+        Flood { stop, thread }
+    }
+
+    /// Stop it; the rate it reached.
+    fn stop(self) -> f64 {
+        self.stop.store(true, std::sync::atomic::Ordering::Relaxed);
+        self.thread.join().unwrap()
+    }
+}
+
 fn arg(name: &str, default: f64) -> f64 {
     let args: Vec<String> = std::env::args().collect();
     args.iter().position(|a| a == name).and_then(|i| args.get(i + 1)).and_then(|v| v.parse().ok()).unwrap_or(default)
@@ -132,13 +204,25 @@ fn main() {
 
     // 1. the bare echo
     let echo_stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
-    let echo = echo_server(echo_stop.clone());
+    let echo = echo_server(echo_stop.clone(), None);
     let mut base = measure(&client, echo, samples, 0);
+    echo_stop.store(true, std::sync::atomic::Ordering::Relaxed);
+
+    // 1b. the echo while the same flood arrives at a second socket it
+    // drains: what the flood costs the machine (the flooder's thread, the
+    // loopback, the decoding) before the daemon's share
+    let echo_stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let drain = UdpSocket::bind("127.0.0.1:0").unwrap();
+    let drain_addr = drain.local_addr().unwrap();
+    let echo = echo_server(echo_stop.clone(), Some(drain));
+    let flood = Flood::start(drain_addr, flood_rate);
+    std::thread::sleep(Duration::from_millis(300));
+    let mut base_flooded = measure(&client, echo, samples, 50_000_000);
+    let base_rate = flood.stop();
     echo_stop.store(true, std::sync::atomic::Ordering::Relaxed);
 
     // 2. the daemon, as its own process, its plant link pointed at us
     let plant = client.local_addr().unwrap();
-    let gcs_sock = UdpSocket::bind("127.0.0.1:0").unwrap();
     let gcs_port = {
         let s = UdpSocket::bind("127.0.0.1:0").unwrap();
         s.local_addr().unwrap().port()
@@ -163,56 +247,19 @@ fn main() {
 
     // 3. the same under a ground-station flood
     let gcs_to: std::net::SocketAddr = format!("127.0.0.1:{gcs_port}").parse().unwrap();
-    let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
-    let flood = {
-        let stop = stop.clone();
-        std::thread::spawn(move || {
-            // bursts every millisecond, sleeping between them (a spinning
-            // flooder would take the daemon's core on this 2-core machine)
-            let per_ms = (flood_rate / 1000.0).max(1.0) as u64;
-            let hb = MavMessage::HEARTBEAT(HEARTBEAT_DATA {
-                mavtype: MavType::MAV_TYPE_GCS,
-                autopilot: MavAutopilot::MAV_AUTOPILOT_INVALID,
-                ..Default::default()
-            });
-            let sp = MavMessage::SET_POSITION_TARGET_LOCAL_NED(SET_POSITION_TARGET_LOCAL_NED_DATA {
-                x: 1.0,
-                z: -2.0,
-                type_mask: PositionTargetTypemask::from_bits_truncate(2552),
-                target_system: 1,
-                target_component: 1,
-                coordinate_frame: MavFrame::MAV_FRAME_LOCAL_NED,
-                ..Default::default()
-            });
-            let h = MavHeader { system_id: 255, component_id: 190, sequence: 0 };
-            let (a, b) = (encode(h, &hb), encode(h, &sp));
-            let start = Instant::now();
-            let mut k = 0u64;
-            while !stop.load(std::sync::atomic::Ordering::Relaxed) {
-                let due = (k as f64 / flood_rate * 1e6) as u64;
-                let now = start.elapsed().as_micros() as u64;
-                if now >= due {
-                    for _ in 0..per_ms {
-                        let _ = gcs_sock.send_to(if k % 10 == 0 { &a } else { &b }, gcs_to);
-                        k += 1;
-                    }
-                } else {
-                    std::thread::sleep(Duration::from_micros(due - now));
-                }
-            }
-            k as f64 / start.elapsed().as_secs_f64()
-        })
-    };
+    let flood = Flood::start(gcs_to, flood_rate);
     std::thread::sleep(Duration::from_millis(300));
     let mut flooded = measure(&client, daemon_addr, samples, 100_000_000);
-    stop.store(true, std::sync::atomic::Ordering::Relaxed);
-    let rate = flood.join().unwrap();
+    let rate = flood.stop();
 
     println!("latency over loopback UDP (µs), state in → setpoint out, {samples} samples each");
     println!("{:<42} {:>9} {:>9} {:>9} {:>9} {:>8}", "", "median", "p90", "p99", "max", "n");
     let (b50, b99) = stats("bare rust-mavlink echo (baseline)", &mut base);
     let (q50, q99) = stats("planar-offboard run", &mut quiet);
+    let (_, bf99) = stats(&format!("bare echo, flood {base_rate:.0}/s on a 2nd socket"), &mut base_flooded);
     let (f50, f99) = stats(&format!("planar-offboard run, GCS flood {rate:.0}/s"), &mut flooded);
     println!("median vs baseline: {:.2}x quiet, {:.2}x flooded (target ≤ 2x)", q50 / b50, f50 / b50);
-    println!("p99: {q99:.1} µs quiet, {f99:.1} µs flooded (target ≤ 100 µs); baseline p99 {b99:.1} µs");
+    println!(
+        "p99: {q99:.1} µs quiet, {f99:.1} µs flooded (target ≤ 100 µs); baseline p99 {b99:.1} µs quiet, {bf99:.1} µs flooded"
+    );
 }
