@@ -121,8 +121,9 @@ fn p2p_lambda1_is_negative_and_power_iteration_agrees_with_qr() {
     let (p, q) = (e.lambda1_power, e.spectrum[0]);
     assert!(p < 0.0 && q < 0.0, "{e:?}");
     assert!((p - q).abs() <= 0.05 * q.abs(), "power {p} vs QR {q}");
-    // The slowest modes are the estimator's (≈ −1 /s at hover, see docs/LYAPUNOV.md).
-    assert!((-1.2..-0.8).contains(&q), "{q}");
+    // The slowest modes are the estimator's disturbance observer's (−0.80 /s
+    // with the defaults, see docs/LYAPUNOV.md).
+    assert!((-0.9..-0.7).contains(&q), "{q}");
 }
 
 #[test]

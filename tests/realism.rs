@@ -145,23 +145,25 @@ fn noise_runs_report_torque_std_and_peak_to_peak() {
 }
 
 /// The noise scenario (circle, wind (1, 0) N, the reference noise,
-/// seed 1), the controller told the noise: the torque within the issue's
-/// targets (std ≤ 0.6 N·m, p-p ≤ 4 N·m) and better than the classical
-/// anchor (feedback linearisation with integral action: 6.3 mm RMS, torque
-/// std 0.78 N·m, p-p 5.8 N·m) on all three at once; the 5 mm RMS is
-/// not reached (5.3 mm). Before the Kalman filter, the softened CLF row and
-/// the midpoint: 5.6 mm, 1.10 N·m, 12.5 N·m.
+/// seeds 0–4), the controller told the noise: within the targets on
+/// every seed (RMS ≤ 5 mm, torque std ≤ 0.6 N·m, p-p ≤ 4 N·m), so better
+/// than the classical anchor (feedback linearisation with integral action:
+/// 6.3 mm RMS, torque std 0.78 N·m, p-p 5.8 N·m) on all three at once.
+/// Measured: 4.27–4.79 mm, 0.28–0.36 N·m, 2.2–3.6 N·m. Before the Kalman
+/// filter, the softened rows and the midpoint: 5.6 mm, 1.10 N·m, 12.5 N·m.
 #[test]
-fn the_noisy_circle_beats_the_classical_anchor() {
-    let opts = Options {
-        noise: NoiseStd::REFERENCE,
-        wind: Wind { force: [1.0, 0.0], ..Default::default() },
-        seed: 1,
-        ..Default::default()
-    };
-    let m = run(Scenario::Circle, &opts, |_, _| {}).metrics;
-    let (std, pp, rms) = (m.torque_std_last_lap_nm.unwrap(), m.torque_pp_last_lap_nm.unwrap(), rms(&m));
-    println!("noisy circle: RMS {:.2} mm, torque std {std:.3} N·m, p-p {pp:.2} N·m", rms * 1e3);
-    assert!(rms < 6.3e-3 && std < 0.6 && pp < 4.0, "RMS {rms} std {std} p-p {pp}");
-    assert_eq!(m.qp_fallbacks, 0);
+fn the_noisy_circle_meets_the_targets_and_beats_the_classical_anchor() {
+    for seed in 0..5 {
+        let opts = Options {
+            noise: NoiseStd::REFERENCE,
+            wind: Wind { force: [1.0, 0.0], ..Default::default() },
+            seed,
+            ..Default::default()
+        };
+        let m = run(Scenario::Circle, &opts, |_, _| {}).metrics;
+        let (std, pp, rms) = (m.torque_std_last_lap_nm.unwrap(), m.torque_pp_last_lap_nm.unwrap(), rms(&m));
+        println!("noisy circle, seed {seed}: RMS {:.2} mm, torque std {std:.3} N·m, p-p {pp:.2} N·m", rms * 1e3);
+        assert!(rms <= 5e-3 && std <= 0.6 && pp <= 4.0, "seed {seed}: RMS {rms} std {std} p-p {pp}");
+        assert_eq!(m.qp_fallbacks, 0);
+    }
 }

@@ -82,6 +82,12 @@ pub struct ControllerConfig {
     /// held input is the law's mean over the step (false: at its start, as
     /// the paper does).
     pub midpoint: bool,
+    /// The orientation QP stays closest to the torque on its CLF row's
+    /// boundary (the one that makes V_θ decay at exactly η₂), so that
+    /// inside the actuator polygon the attitude law is one smooth feedback
+    /// (false: closest to the feed-forward J θ̈_c, and the row corrects only
+    /// when that alone decreases V_θ too slowly, as the paper's QP does).
+    pub attitude_nominal: bool,
 }
 
 impl Default for ControllerConfig {
@@ -109,6 +115,7 @@ impl Default for ControllerConfig {
             motor_tau: 0.0,
             position_softening: 0.0,
             midpoint: true,
+            attitude_nominal: false,
         }
     }
 }
@@ -134,10 +141,16 @@ impl Default for ReferenceConfig {
     }
 }
 
-/// The state estimator in front of the cascade (`control::estimator`).
 /// The smallest sensor noise the controller is told (a fraction of the
 /// reference noise), see [`Config::told_noise`].
 pub const TOLD_NOISE_FLOOR: f64 = 0.01;
+
+/// The largest orientation CLF rate η₂ (1/s) with noisy sensors, see
+/// [`Config::told_noise`]: each 1/s of it is 3.6 N·m/rad more of the
+/// attitude noise in the torque.
+pub const TOLD_NOISE_ETA2: f64 = 40.0;
+
+/// The state estimator in front of the cascade (`control::estimator`).
 
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -170,6 +183,8 @@ pub struct FilterConfig {
     /// predicts over it with the inputs sent since; 0: on time.
     pub delay: f64,
     /// Density of the acceleration the model does not explain (m/s²/√Hz).
+    /// It includes the pitch estimate's error, which tilts the thrust the
+    /// model assumes (g × 1.5 mrad at the reference noise).
     pub accel_noise: f64,
     /// Density of the angular acceleration the model does not explain
     /// (rad/s²/√Hz).
@@ -184,12 +199,12 @@ impl Default for FilterConfig {
             angle_noise: 0.01,
             velocity_noise: 0.05,
             rate_noise: 0.05,
-            disturbance_noise: 0.002,
+            disturbance_noise: 0.004,
             disturbance_max: 5.0,
             thrust_gain_rate: 1.0,
             torque_gain_rate: 0.0,
             delay: 0.0,
-            accel_noise: 0.002,
+            accel_noise: 0.005,
             angular_accel_noise: 0.01,
         }
     }
@@ -356,7 +371,9 @@ impl Config {
     /// the reference's) and, unless the config sets one, the position CLF row
     /// softened by a third of the noise of its composite error,
     /// `σ_z = √(σ_v² + κ² σ_p²)` with `κ = c + √(k₁/m)`
-    /// (`control::cascade::soften`; none for a noise-free plant).
+    /// (`control::cascade::soften`; none for a noise-free plant), and the
+    /// orientation QP's objective on its row's boundary
+    /// (`controller.attitude_nominal`; not for a noise-free plant).
     pub fn told_noise(mut self, n: &planar_sim::disturbance::NoiseStd) -> Self {
         let r = planar_sim::disturbance::NoiseStd::REFERENCE;
         let floor = |s: f64, r: f64| s.max(TOLD_NOISE_FLOOR * r);
@@ -373,6 +390,16 @@ impl Config {
             let sigma_z = (n.velocity.powi(2) + (kappa * n.position).powi(2)).sqrt();
             self.controller.position_softening = sigma_z / 3.0;
         }
+        // Noisy sensors: the attitude law smooth as well. Closest to the
+        // feed-forward, the orientation row switches on and off with the
+        // noise and passes it on rectified (torque p-p on the noisy windy
+        // circle 4.9 N·m at most over seeds 0–4, 3.8 so); on exact data the
+        // paper's one-sided law stays (with the hard position row the smooth
+        // one passes that row's kinks on whole).
+        if !n.is_zero() {
+            self.controller.attitude_nominal = true;
+            self.controller.eta2 = self.controller.eta2.min(TOLD_NOISE_ETA2);
+        }
         self
     }
 
@@ -381,6 +408,7 @@ impl Config {
     pub fn paper(mut self) -> Self {
         self.controller.feedforward = false;
         self.controller.midpoint = false;
+        self.controller.attitude_nominal = false;
         self.controller.tilt_max = std::f64::consts::FRAC_PI_2 - 1e-9;
         self.controller.saturation_aware = false;
         self.controller.approach_accel = f64::INFINITY;
@@ -399,6 +427,25 @@ mod tests {
     #[test]
     fn defaults_validate() {
         Config::default().validate().unwrap();
+    }
+
+    /// Told noisy sensors, both levels are made smooth and the attitude loop
+    /// slower; told exact ones, the law stays as configured.
+    #[test]
+    fn told_noise_smooths_both_levels_only_for_noisy_sensors() {
+        use planar_sim::disturbance::NoiseStd;
+        let c = Config::default().told_noise(&NoiseStd::REFERENCE);
+        assert!(c.controller.position_softening > 0.0);
+        assert!(c.controller.attitude_nominal);
+        assert_eq!(c.controller.eta2, TOLD_NOISE_ETA2);
+        let c = Config::default().told_noise(&NoiseStd::default());
+        assert_eq!(c.controller.position_softening, 0.0);
+        assert!(!c.controller.attitude_nominal);
+        assert_eq!(c.controller.eta2, ControllerConfig::default().eta2);
+        // a slower rate set by the user is kept
+        let mut slow = Config::default();
+        slow.controller.eta2 = 20.0;
+        assert_eq!(slow.told_noise(&NoiseStd::REFERENCE).controller.eta2, 20.0);
     }
 
     #[test]

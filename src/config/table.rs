@@ -622,7 +622,7 @@ pub static SETTINGS: &[Setting] = &[
         Some("EST_ACC_NOISE"),
         "m/s²/√Hz",
         pos_to(100.0),
-        "density of the acceleration the model does not explain (Kalman process noise)",
+        "density of the acceleration the model does not explain (Kalman process noise), including the thrust tilted by the pitch estimate's error (g × 1.5 mrad at the reference noise)",
         "",
         |c| c.estimator.accel_noise
     ),
@@ -684,6 +684,12 @@ pub static SETTINGS: &[Setting] = &[
         flag,
         "evaluate the law at the middle of the step the input is held over (state predicted there, reference taken there), so the held input is its mean over the step (false: at the step's start, as the paper does)",
         |c| c.controller.midpoint
+    ),
+    row!(
+        "controller.attitude_nominal",
+        flag,
+        "the orientation QP stays closest to the torque on its CLF row's boundary (V̇_θ = −η₂V_θ exactly), so inside the actuator polygon the attitude law is one smooth feedback that sensor noise cannot switch on and off (false: closest to the feed-forward J θ̈_c, the row correcting only when that alone decreases V_θ too slowly, as the paper's QP does); the experiments set it, and η₂ ≤ 40 /s, when they tell the controller its sensors are noisy",
+        |c| c.controller.attitude_nominal
     ),
     row!("estimator.enabled", flag, "state filter on (false: the controller sees the raw measurement)", |c| c
         .estimator

@@ -453,7 +453,15 @@ impl Cascade {
         // --- orientation level ----------------------------------------------
         let arow = self.att_clf.eval(theta, omega, &attitude_c);
         let (aa, ab) = arow.as_row(cfg.eta2);
-        let torque_ff = if cfg.feedforward { self.params.inertia * attitude_c.alpha } else { 0.0 };
+        // The torque the objective stays closest to: the row's boundary
+        // (attitude_nominal), or the feed-forward.
+        let torque_ff = if cfg.attitude_nominal {
+            self.att_clf.boundary_torque(theta, omega, &attitude_c, cfg.eta2)
+        } else if cfg.feedforward {
+            self.params.inertia * attitude_c.alpha
+        } else {
+            0.0
+        };
         let aqp = AttitudeQp {
             lambda1: cfg.lambda1,
             lambda2: cfg.lambda2,

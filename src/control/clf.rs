@@ -144,6 +144,16 @@ impl OrientationClf {
         let drift = -sj * c.alpha + self.k2.sqrt() * self.shaped(theta, c).1 * (omega - c.omega);
         ClfRow { v: 0.5 * s * s, lf_v: s * drift, lg_v: Vector2::new(0.0, s / sj) }
     }
+
+    /// The torque on the decrease condition's boundary for rate `eta`: the
+    /// one with `ṡ = −η s / 2`, so `V̇_θ = −η V_θ` exactly:
+    /// `M = √J (√J θ̈_c − √k₂ σ′ (θ̇ − θ̇_c) − η s / 2)`. Linear in the errors
+    /// (no division by `L_g V`, which vanishes with s).
+    pub fn boundary_torque(&self, theta: f64, omega: f64, c: &AttitudeCommand, eta: f64) -> f64 {
+        let sj = self.inertia.sqrt();
+        let s = self.composite(theta, omega, c);
+        sj * (sj * c.alpha - self.k2.sqrt() * self.shaped(theta, c).1 * (omega - c.omega) - 0.5 * eta * s)
+    }
 }
 
 /// Wrap to (−π, π].
@@ -232,6 +242,29 @@ mod tests {
         let num = (clf.eval(th + w * h, w + wd * h, &cp).v - clf.eval(th - w * h, w - wd * h, &cm).v) / (2.0 * h);
         assert!((num - vdot).abs() < 1e-6, "{num} vs {vdot}");
         assert_eq!(row.lg_v[0], 0.0, "thrust does not act on V_θ");
+    }
+
+    /// The boundary torque meets the decrease condition with equality
+    /// (a·M = b for the row of rate η), and it is linear in the errors: it
+    /// stays finite and continuous through s = 0, where L_g V vanishes.
+    #[test]
+    fn the_boundary_torque_is_on_the_row_and_smooth_through_zero() {
+        let eta = 60.0;
+        for accel in [f64::INFINITY, 2.0] {
+            let clf = OrientationClf { inertia: 0.25, k2: 200.0, approach_accel: accel };
+            let c = AttitudeCommand { theta: 0.2, omega: -0.3, alpha: 0.7 };
+            for (th, w) in [(0.5, 0.4), (0.2, -0.3), (-0.4, 1.0), (0.21, -0.31)] {
+                let m = clf.boundary_torque(th, w, &c, eta);
+                let (a, b) = clf.eval(th, w, &c).as_row(eta);
+                assert!((a[1] * m - b).abs() <= 1e-12 * (1.0 + b.abs()), "a·M {} vs b {b}", a[1] * m);
+            }
+            // at s = 0 (on the command) only the feed-forward is left
+            assert!((clf.boundary_torque(0.2, -0.3, &c, eta) - 0.25 * 0.7).abs() < 1e-12);
+            // across s = 0 the torque moves by the gain times the step
+            let (m0, m1) = (clf.boundary_torque(0.2, -0.3, &c, eta), clf.boundary_torque(0.2 + 1e-9, -0.3, &c, eta));
+            let gain = 0.5 * eta * (0.25f64 * 200.0).sqrt();
+            assert!(((m0 - m1) / 1e-9 - gain).abs() < 1e-3 * gain, "{}", (m0 - m1) / 1e-9);
+        }
     }
 
     #[test]
