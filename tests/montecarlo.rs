@@ -20,6 +20,10 @@ fn two_hundred_random_flights_all_succeed() {
         .filter(|f| f.failure == Some(Failure::Ground) && f.case.ground_unavoidable(&config.model))
         .collect();
     assert_eq!(s.successes + unavoidable.len(), 200, "{s:?}");
+    // the bound is only a bound if no flight it calls hopeless succeeded
+    for f in flights.iter().filter(|f| f.case.ground_unavoidable(&config.model)) {
+        assert_eq!(f.failure, Some(Failure::Ground), "{f:?}");
+    }
     assert_eq!(s.failures_input_limit, 0);
     assert_eq!(s.fallbacks, 0);
     // the draw really was wide: tilts past the limit, plants far off the model

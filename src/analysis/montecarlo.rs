@@ -109,13 +109,17 @@ impl Case {
 
     /// No vehicle with this plant could keep off the ground from this
     /// start. Its best case: the rotors spin up from rest (first-order, its
-    /// lag) to the full thrust F_MAX, and the body levels as fast as the
-    /// full torque M_MAX turns it (θ within the reach of θ₀ + ω₀t ± ½αt²,
-    /// α = M_MAX/J), so the upward acceleration is at most
+    /// lag τ) to the full thrust F_MAX, and the body levels as fast as the
+    /// full torque M_MAX turns it. The torque comes from the same lagged
+    /// rotors, so from rest |M(t)| ≤ M_MAX(1 − e^{−t/τ}) whatever is
+    /// commanded within the limits, and θ stays within the reach of
+    /// θ₀ + ω₀t ± α(t²/2 − τt + τ²(1 − e^{−t/τ})) (α = M_MAX/J; ± ½αt²
+    /// without lag). The upward acceleration is then at most
     /// F(t)·cos(least |θ| reachable)/m − g. If even that meets the ground, no
-    /// controller could avoid it: a bound from the physics alone, so such a
-    /// case is not the controller's failure; the draw keeps it and the
-    /// summary says so.
+    /// controller could avoid it: a bound from the physics alone (full
+    /// thrust and full torque at once, no delay, are more than any
+    /// controller has), so such a case is not the controller's failure; the
+    /// draw keeps it and the summary says so.
     pub fn ground_unavoidable(&self, model: &PlanarParams) -> bool {
         let (mut y, mut v) = (self.start[1], self.start[4]);
         let m = model.mass * self.mass_factor;
@@ -129,7 +133,13 @@ impl Case {
             } else {
                 model.thrust_max
             };
-            let (lo, hi) = (th0 + w0 * t - 0.5 * alpha * t * t, th0 + w0 * t + 0.5 * alpha * t * t);
+            let tau = self.motor_tau;
+            let reach = if tau > 0.0 {
+                alpha * (0.5 * t * t - tau * t + tau * tau * (1.0 - (-t / tau).exp()))
+            } else {
+                0.5 * alpha * t * t
+            };
+            let (lo, hi) = (th0 + w0 * t - reach, th0 + w0 * t + reach);
             let least = if lo <= 0.0 && hi >= 0.0 { 0.0 } else { lo.abs().min(hi.abs()) };
             let a = thrust * least.min(std::f64::consts::FRAC_PI_2).cos() / m - model.gravity;
             y += v * h + 0.5 * a * h * h;
@@ -368,5 +378,30 @@ mod tests {
         assert!(Case { start: [0.0, 0.40, 0.0, 0.0, -5.0, 0.0], ..case }.ground_unavoidable(&model));
         // a lag leaves less
         assert!(Case { start: [0.0, 0.45, 0.0, 0.0, -5.0, 0.0], motor_tau: 0.03, ..case }.ground_unavoidable(&model));
+    }
+
+    /// The torque spins up with the rotors too: flight 5021 of the default
+    /// draw (0.57 m up, falling at 4.9 m/s, 48° tilted and turning away,
+    /// J×1.22, 10 ms of lag), which reaches 17 mm below the ground, cannot
+    /// level in time even at full thrust and full torque once both lag; with
+    /// the torque taken as instant it would have counted as avoidable. Less
+    /// tilted (40°), the same fall is avoidable.
+    #[test]
+    fn the_torque_lags_with_the_rotors_in_the_ground_bound() {
+        let model = PlanarParams::default();
+        let case = Case {
+            index: 5021,
+            start: [14.26, 0.56897, -0.84455, 4.673, -4.92207, -0.86010],
+            mass_factor: 0.89659,
+            inertia_factor: 1.21507,
+            delay: 0.0074,
+            motor_tau: 0.0099543,
+            wind: [0.0, 0.0],
+            noise: false,
+        };
+        assert!(case.ground_unavoidable(&model));
+        let mut less = case;
+        less.start[2] = -0.7;
+        assert!(!less.ground_unavoidable(&model));
     }
 }
