@@ -393,7 +393,7 @@ impl Config {
         // Noisy sensors: the attitude law smooth as well. Closest to the
         // feed-forward, the orientation row switches on and off with the
         // noise and passes it on rectified (torque p-p on the noisy windy
-        // circle 4.9 N·m at most over seeds 0–4, 3.8 so); on exact data the
+        // circle 4.9 N·m at most over seeds 0–4, 3.6 so); on exact data the
         // paper's one-sided law stays (with the hard position row the smooth
         // one passes that row's kinks on whole).
         if !n.is_zero() {
