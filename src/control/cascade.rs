@@ -89,6 +89,8 @@ pub struct Command {
     /// a fence) and whether a barrier row shaped the force.
     pub barrier_h: f64,
     pub barrier_active: bool,
+    /// The floor recovery, not the cascade, gave the input.
+    pub recovery: bool,
 }
 
 /// How [`Pieces`] names the piece on the switching surface of a CLF row.
@@ -519,6 +521,7 @@ impl Cascade {
             pieces,
             barrier_h,
             barrier_active,
+            recovery: floor_recovery,
         }
     }
 
@@ -551,7 +554,11 @@ impl Cascade {
         let xh = x + self.params.deriv(x, actual, &ext) * h;
         let rh = RefPoint { p: r.p + r.v * h, v: r.v + r.a * h, a: r.a + r.j * h, j: r.j + r.s * h, s: r.s };
         let ahead = self.compute_on(&xh, dist, &rh, Some(cmd.pieces));
-        if ahead.faults.any() {
+        // Not across the hand-over between the floor recovery and the
+        // cascade: the difference there is a jump, not a rate (led, it cut
+        // the thrust of a fast fall to zero for two steps as the recovery
+        // ended), and the recovery asks the limits anyway.
+        if ahead.faults.any() || cmd.recovery || ahead.recovery {
             return cmd;
         }
         let (u, w) = (cmd.input, ahead.input);
@@ -911,6 +918,36 @@ mod tests {
         let here = RefPoint::still(Vector2::new(0.0, 5.0));
         let slow = c.compute(&State::new(0.0, 5.0, 0.0, 0.0, -0.5, 0.0), Vector2::zeros(), &here);
         assert!(slow.input.thrust < 0.9 * p.thrust_max && !slow.limited, "{:?}", slow.input);
+    }
+
+    /// Leading the command through the rotor lag differentiates it over a
+    /// step; across the hand-over between the floor recovery and the cascade
+    /// that difference is a jump, and led it cut a fast fall's thrust to
+    /// zero. The recovery's command is not led, nor the cascade's at the
+    /// hand-over: falling at 3.3 m/s, the thrust stays above hover at every
+    /// height through the hand-over.
+    #[test]
+    fn the_rotor_lead_is_not_taken_across_the_floor_recoverys_hand_over() {
+        let p = PlanarParams::default();
+        let mut c = Cascade::new(p, ControllerConfig::default(), SolverKind::Exact);
+        c.set_fence(Some(SafeBox { x: (f64::NEG_INFINITY, f64::INFINITY), y: (0.0, f64::INFINITY) }));
+        let r = RefPoint::still(Vector2::new(0.0, 20.0));
+        let actual = Input::new(p.thrust_max, p.torque_max);
+        let (mut seen_recovery, mut seen_cascade) = (false, false);
+        for k in 0..200 {
+            let h = 0.5 + 0.01 * k as f64;
+            let x = State::new(0.0, h, -0.3, 0.0, -3.3, 5.0);
+            let cmd = c.compute(&x, Vector2::zeros(), &r);
+            let led = c.lead(cmd.clone(), &x, Vector2::zeros(), &r, actual, 0.023, 0.01);
+            if cmd.recovery {
+                seen_recovery = true;
+                assert_eq!(led.input, cmd.input, "h {h}: the recovery is not led");
+            } else {
+                seen_cascade = true;
+            }
+            assert!(led.input.thrust > p.hover_thrust(), "h {h}: {:?} (recovery {})", led.input, cmd.recovery);
+        }
+        assert!(seen_recovery && seen_cascade, "the sweep crosses the hand-over");
     }
 
     /// The softened row's min-norm step is `viol/(aᵀQ⁻¹a + s²)` along
