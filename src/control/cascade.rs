@@ -898,15 +898,21 @@ mod tests {
         assert!(near.attitude_c.theta < 0.0, "tilted back: {}", near.attitude_c.theta);
     }
 
+    /// The default cascade with a floor at y = 0 (the Monte Carlo's ground),
+    /// and a target 20 m above it.
+    fn over_a_floor() -> (PlanarParams, Cascade, RefPoint) {
+        let p = PlanarParams::default();
+        let mut c = Cascade::new(p, ControllerConfig::default(), SolverKind::Exact);
+        c.set_fence(Some(SafeBox { x: (f64::NEG_INFINITY, f64::INFINITY), y: (0.0, f64::INFINITY) }));
+        (p, c, RefPoint::still(Vector2::new(0.0, 20.0)))
+    }
+
     /// Falling fast onto a floor: full thrust, and the torque levels the
     /// body (toward θ = 0, braking the spin as it gets there); a slow
     /// descent to the same floor is the cascade's.
     #[test]
     fn a_fast_fall_onto_the_floor_is_a_full_thrust_levelling_recovery() {
-        let p = PlanarParams::default();
-        let mut c = Cascade::new(p, ControllerConfig::default(), SolverKind::Exact);
-        c.set_fence(Some(SafeBox { x: (f64::NEG_INFINITY, f64::INFINITY), y: (0.0, f64::INFINITY) }));
-        let r = RefPoint::still(Vector2::new(0.0, 20.0));
+        let (p, mut c, r) = over_a_floor();
         for (theta, omega) in [(0.5, 0.0), (-0.5, 0.0), (0.1, -3.0)] {
             let cmd = c.compute(&State::new(0.0, 1.0, theta, 0.0, -4.0, omega), Vector2::zeros(), &r);
             assert_eq!(cmd.input.thrust, p.thrust_max, "θ {theta} ω {omega}: {:?}", cmd.input);
@@ -928,10 +934,7 @@ mod tests {
     /// height through the hand-over.
     #[test]
     fn the_rotor_lead_is_not_taken_across_the_floor_recoverys_hand_over() {
-        let p = PlanarParams::default();
-        let mut c = Cascade::new(p, ControllerConfig::default(), SolverKind::Exact);
-        c.set_fence(Some(SafeBox { x: (f64::NEG_INFINITY, f64::INFINITY), y: (0.0, f64::INFINITY) }));
-        let r = RefPoint::still(Vector2::new(0.0, 20.0));
+        let (p, mut c, r) = over_a_floor();
         let actual = Input::new(p.thrust_max, p.torque_max);
         let (mut seen_recovery, mut seen_cascade) = (false, false);
         for k in 0..200 {
