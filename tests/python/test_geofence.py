@@ -9,8 +9,10 @@ rectangle north -20 m ... +10 m, east +-5 m around home; the vehicle's plane
 is the north axis through home (MIS_PLANE_HDG 0), so the fence leaves it
 x in [-20, 10] m."""
 import asyncio
+import contextlib
 import csv
 import math
+import threading
 import time
 import warnings
 
@@ -87,6 +89,27 @@ class Gcs:
     def drain(self, seconds):
         """Listen for `seconds`, noting everything."""
         self.recv([], seconds)
+
+    @contextlib.contextmanager
+    def listening(self):
+        """Keep reading (and noting) from a thread while the caller waits on
+        something else, such as a MAVSDK call: a socket left unread for half
+        a second fills with the streams and drops what comes next (a
+        STATUSTEXT, on a loaded machine). Nothing else may use this ground
+        station meanwhile."""
+        stop = threading.Event()
+
+        def loop():
+            while not stop.is_set():
+                self.recv([], 0.1)
+
+        t = threading.Thread(target=loop, daemon=True)
+        t.start()
+        try:
+            yield self
+        finally:
+            stop.set()
+            t.join()
 
     def command(self, cmd, *params, timeout=5.0):
         """COMMAND_LONG, resent until its COMMAND_ACK; the MAV_RESULT."""
@@ -415,7 +438,8 @@ def test_mavsdk_upload_and_clear_geofence(procs):
                     return
         await asyncio.wait_for(connected(), 30)
         await first(drone.telemetry.position(), 15)  # the vehicle is talking
-        await drone.geofence.upload_geofence(GeofenceData([polygon], [circle]))
+        with g.listening():
+            await drone.geofence.upload_geofence(GeofenceData([polygon], [circle]))
         uploaded = download_fence(g)
         want = [(INCLUSION, 4.0, *lat_lon(home, n, e)) for n, e in corners]
         want.append((CIRCLE_INCLUSION, 25.0, *lat_lon(home, 0.0, 0.0)))
@@ -443,7 +467,8 @@ def test_mavsdk_upload_and_clear_geofence(procs):
             assert e._result.result == e._result.Result.ERROR, e
         assert [(i.command, i.param1, i.x, i.y) for i in download_fence(g)] == want, "the fence in force stays"
 
-        await drone.geofence.clear_geofence()
+        with g.listening():
+            await drone.geofence.clear_geofence()
         assert download_fence(g) == []
         g.drain(0.3)
         assert g.said("Geofence cleared"), g.texts
