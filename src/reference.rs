@@ -99,8 +99,14 @@ impl PathLimits {
 
     /// Whether the acceleration `a` is flyable within the tilt and thrust limits.
     pub fn accel_ok(&self, a: Vector2<f64>) -> bool {
+        self.accel_ok_within(a, self.tilt_max.tan())
+    }
+
+    /// [`Self::accel_ok`] with `tan(tilt_max)` given: a check run on every
+    /// sample of every candidate leg takes it once.
+    pub fn accel_ok_within(&self, a: Vector2<f64>, tan_tilt_max: f64) -> bool {
         let t = Vector2::new(a.x, a.y + self.gravity) * self.mass;
-        t.y >= self.thrust_y_min && t.x.abs() <= t.y * self.tilt_max.tan() && t.norm() <= self.thrust_max
+        t.y >= self.thrust_y_min && t.x.abs() <= t.y * tan_tilt_max && t.norm() <= self.thrust_max
     }
 }
 
@@ -163,9 +169,10 @@ impl Segment {
         // Sampled at 1000 points against limits 0.5% tighter, so the peaks
         // between samples stay within the true limits.
         let tight = lim.tightened();
+        let tan_tilt = tight.tilt_max.tan();
         let feasible = |dur: f64| {
             let seg = Segment { from, to, start: 0.0, duration: dur };
-            (0..=1000).all(|k| tight.accel_ok(seg.at(dur * k as f64 / 1000.0).a))
+            (0..=1000).all(|k| tight.accel_ok_within(seg.at(dur * k as f64 / 1000.0).a, tan_tilt))
         };
         if feasible(t) {
             return t;

@@ -623,6 +623,7 @@ impl Guidance {
         let (lim, ax) = (self.limits, self.axes);
         let along = along.filter(|d| d.norm() > 1e-3).map(|d| d.normalize());
         let tight = lim.tightened();
+        let tan_tilt = tight.tilt_max.tan();
         move |r: &RefPoint| {
             r.v.norm() <= speed * (1.0 + 1e-9)
                 && r.a.norm() <= lim.accel_max
@@ -633,7 +634,7 @@ impl Guidance {
                 && r.a.x.abs() <= ax.acc_hor
                 && r.a.y <= ax.acc_up
                 && -r.a.y <= ax.acc_down
-                && tight.accel_ok(r.a)
+                && tight.accel_ok_within(r.a, tan_tilt)
                 && along.is_none_or(|u| r.v.dot(&u) >= -1e-6)
         }
     }
