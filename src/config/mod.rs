@@ -151,7 +151,6 @@ pub const TOLD_NOISE_FLOOR: f64 = 0.01;
 pub const TOLD_NOISE_ETA2: f64 = 40.0;
 
 /// The state estimator in front of the cascade (`control::estimator`).
-
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct FilterConfig {

@@ -483,12 +483,7 @@ impl Cascade {
             Ok(s) => s,
             Err(e) => {
                 faults.attitude = Some(e);
-                self.attitude_fallback(
-                    &aqp,
-                    arow.v.sqrt() * std::f64::consts::SQRT_2 * (aa[1]).signum(),
-                    omega,
-                    &attitude_c,
-                )
+                self.attitude_fallback(&aqp, theta, omega, &attitude_c)
             }
         };
         let input = if floor_recovery { self.floor_recovery(theta, omega) } else { Input::new(sol.thrust, sol.torque) };
@@ -676,12 +671,10 @@ impl Cascade {
     }
 
     /// Fallback when the orientation QP result is refused: `F = F_c` and the
-    /// torque making `ṡ = −(η₂/2) s`, both clamped into the box and the polygon
+    /// torque making `ṡ = −(η₂/2) s` (the row's boundary, [`OrientationClf::boundary_torque`]), both clamped into the box and the polygon
     /// (torque first shrunk toward 0 until the point is inside).
-    fn attitude_fallback(&self, qp: &AttitudeQp, _s_signed: f64, omega: f64, c: &AttitudeCommand) -> AttitudeSolution {
-        let sj = self.params.inertia.sqrt();
-        let s = qp.clf_a * sj; // a = s/√J
-        let m_raw = sj * (-0.5 * self.cfg.eta2 * s + sj * c.alpha - self.cfg.k2.sqrt() * (omega - c.omega));
+    fn attitude_fallback(&self, qp: &AttitudeQp, theta: f64, omega: f64, c: &AttitudeCommand) -> AttitudeSolution {
+        let m_raw = self.att_clf.boundary_torque(theta, omega, c, self.cfg.eta2);
         let fmax = self.params.thrust_max;
         let mmax = self.params.torque_max;
         let f = if qp.thrust_c.is_finite() { qp.thrust_c.clamp(0.0, fmax) } else { self.params.hover_thrust() };
