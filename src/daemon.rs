@@ -3,6 +3,7 @@
 
 use crate::config::Config;
 use crate::control::SolverKind;
+use crate::links::LinkSpec;
 use crate::vehicle::{Dest, Out, PeerId, Vehicle, VehicleConfig};
 use mavlink::dialects::common::MavMessage;
 use mavlink::MavHeader;
@@ -23,8 +24,12 @@ pub struct DaemonOptions {
     pub config: Config,
     pub solver: SolverKind,
     pub vehicle: VehicleConfig,
-    pub gcs: Vec<Address>,
+    /// The ground-station links: by default PX4 SITL's GCS and API links of
+    /// `instance` ([`crate::links`]).
+    pub gcs: Vec<LinkSpec>,
     pub plant: Address,
+    /// PX4 SITL's instance number (its ports; errors name it).
+    pub instance: u16,
     pub tlog: Option<PathBuf>,
     /// Parameters kept across restarts (`NAME = value` lines, written atomically).
     pub params: Option<PathBuf>,
@@ -47,8 +52,9 @@ impl Default for DaemonOptions {
             config: Config::default(),
             solver: SolverKind::Exact,
             vehicle: VehicleConfig::default(),
-            gcs: vec![Address::UdpIn("127.0.0.1:14550".into())],
-            plant: Address::UdpOut("127.0.0.1:4560".into()),
+            gcs: vec![crate::links::gcs_link(0), crate::links::api_link(0)],
+            plant: crate::links::plant_link(0),
+            instance: 0,
             tlog: None,
             params: None,
             mission: None,
@@ -94,6 +100,9 @@ struct Router {
     compid: u8,
     /// Frames dropped by the signature check.
     dropped: u64,
+    /// (ground-station link, bytes) of each frame sent since the vehicle
+    /// was last told (its links' budgets count them).
+    sent: Vec<(usize, usize)>,
     /// Signing of the ground-station links and of the plant link.
     gcs_keys: KeyStore,
     plant_keys: KeyStore,
@@ -118,6 +127,7 @@ impl Router {
             sysid,
             compid,
             dropped: 0,
+            sent: Vec::new(),
             gcs_keys,
             plant_keys,
         }
@@ -202,6 +212,8 @@ impl Router {
                     }
                     t
                 }
+                Dest::Link(l) if l < self.plant => vec![(l, None)],
+                Dest::Link(_) => vec![],
                 Dest::Plant => vec![(self.plant, None)],
             };
             let now = signing_now();
@@ -224,6 +236,9 @@ impl Router {
                 };
                 self.record(&bytes);
                 self.links[l].send(p, &bytes).await;
+                if l != self.plant {
+                    self.sent.push((l, bytes.len()));
+                }
             }
         }
     }
@@ -324,11 +339,21 @@ pub async fn run(
     let (tx, mut rx) = mpsc::channel::<Incoming>(4096);
     let (ptx, mut prx) = mpsc::channel::<Incoming>(64);
     let mut links = Vec::new();
-    for (i, a) in opts.gcs.iter().enumerate() {
-        links.push(Link::open(i, a, tx.clone()).await?);
+    for (i, spec) in opts.gcs.iter().enumerate() {
+        let what = format!("{} link {}", spec.role.name(), spec.address);
+        links.push(
+            Link::open(i, &spec.address, tx.clone())
+                .await
+                .map_err(|e| open_error(e, &what, &spec.address, opts.instance))?,
+        );
     }
     let plant_index = links.len();
-    links.push(Link::open_polling(plant_index, &opts.plant, ptx, planar_sim::link::plant_link_poll()).await?);
+    let what = format!("plant link {}", opts.plant);
+    links.push(
+        Link::open_polling(plant_index, &opts.plant, ptx, planar_sim::link::plant_link_poll())
+            .await
+            .map_err(|e| open_error(e, &what, &opts.plant, opts.instance))?,
+    );
     drop(tx);
     if let Some(r) = ready {
         let _ = r.send(Ready {
@@ -355,6 +380,11 @@ pub async fn run(
         }
     }
     let mut vehicle = Vehicle::new(config, opts.vehicle, opts.solver);
+    vehicle.set_links(opts.gcs.iter().map(LinkSpec::telemetry).collect());
+    tracing::info!("instance {}, sysid {}, plant {}", opts.instance, opts.vehicle.sysid, opts.plant);
+    for spec in &opts.gcs {
+        tracing::info!("{spec}");
+    }
     if let Some(m) = &opts.mission {
         vehicle.load_mission(m).map_err(|e| anyhow::anyhow!("mission: {e}"))?;
         tracing::info!("mission loaded: {} items", m.items.len());
@@ -418,6 +448,7 @@ pub async fn run(
                     continue;
                 }
                 let id = router.peer_id(inc.link, inc.peer);
+                vehicle.set_peer_link(id, inc.link);
                 if let MavMessage::SETUP_SIGNING(m) = &inc.msg {
                     let outs = setup_signing(&mut router.gcs_keys, m, verdict, vehicle.armed(), opts.vehicle.sysid, id);
                     router.send(outs).await;
@@ -430,6 +461,10 @@ pub async fn run(
                     break;
                 }
             }
+        }
+        let now = start.elapsed().as_secs_f64();
+        for (l, n) in router.sent.drain(..) {
+            vehicle.sent(l, n, now);
         }
         if let (Some(w), Some(text)) = (&params_writer, vehicle.take_changed_params()) {
             let _ = w.send(text.into_bytes());
@@ -451,6 +486,17 @@ pub async fn run(
     router.flush()?;
     tracing::info!("daemon stopped: thrust zeroed, logs flushed");
     Ok(())
+}
+
+/// A link that would not open, as one line: a taken port says who
+/// usually holds it and the flag to use ([`crate::links::port_taken`]).
+fn open_error(e: anyhow::Error, what: &str, address: &Address, instance: u16) -> anyhow::Error {
+    match address.bound_port() {
+        Some(port) if planar_sim::link::is_addr_in_use(&e) => {
+            anyhow::anyhow!(crate::links::port_taken(what, port, instance))
+        }
+        _ => anyhow::anyhow!("{what}: {e:#}"),
+    }
 }
 
 /// A SETUP_SIGNING from ground-station peer `peer` (already through the

@@ -96,7 +96,7 @@ pub async fn demo(opts: DemoOptions, mut progress: impl FnMut(f64, &str)) -> any
     ));
     let plant = erx.await?.ok_or_else(|| anyhow::anyhow!("emulator has no address"))?;
     let mut dopts = opts.daemon.clone();
-    dopts.gcs = vec![Address::UdpIn("127.0.0.1:0".into())];
+    dopts.gcs = vec![Address::UdpIn("127.0.0.1:0".into()).into()];
     dopts.plant = Address::UdpOut(plant.to_string());
     let tlog = opts.out.join("flight.tlog");
     dopts.tlog = Some(tlog.clone());

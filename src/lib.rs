@@ -11,6 +11,7 @@ pub mod control;
 pub mod daemon;
 pub mod demo;
 pub mod gcs;
+pub mod links;
 pub mod reference;
 // SET_MODE and GET_HOME_POSITION are deprecated but still sent by the tools we serve.
 #[allow(deprecated)]

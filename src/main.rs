@@ -7,6 +7,7 @@ use planar_offboard::analysis::lyapunov::{scenario_exponents_with, Method};
 use planar_offboard::config::Config;
 use planar_offboard::control::SolverKind;
 use planar_offboard::control::SwitchRule;
+use planar_offboard::links::LinkSpec;
 use planar_offboard::sim::cli::{init_logging, parse_pair};
 use planar_offboard::sim::disturbance::{NoiseStd, Wind};
 use planar_offboard::sim::emulator::shutdown_signal;
@@ -53,15 +54,27 @@ struct RunArgs {
     /// TOML config (gains, limits, model).
     #[arg(long)]
     config: Option<PathBuf>,
-    /// Ground-station link (repeatable): udpin:HOST:PORT, udpout:HOST:PORT, serial:PATH:BAUD.
-    #[arg(long = "gcs")]
-    gcs: Vec<Address>,
-    /// Plant link.
-    #[arg(long, default_value = "udpout:127.0.0.1:4560")]
-    plant: Address,
-    /// MAVLink system id of the vehicle.
-    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u8).range(1..=250))]
-    sysid: u8,
+    /// PX4 SITL's instance (px4 -i): sysid i+1, the GCS link bound to 18570+i sending to
+    /// 127.0.0.1:14550, the API link bound to 14580+i sending to 127.0.0.1:14540+i, the plant on
+    /// 4560+i.
+    #[arg(long, default_value = "0", value_parser = planar_offboard::links::parse_instance)]
+    instance: u16,
+    /// Ground-station link, in place of the instance's GCS link (repeatable; PX4's normal streams):
+    /// udpin:HOST:PORT, udpout:HOST:PORT, udp:BIND_HOST:BIND_PORT:REMOTE_HOST:REMOTE_PORT,
+    /// udp://[BIND_HOST]:BIND_PORT@REMOTE_HOST:REMOTE_PORT, serial:PATH:BAUD; options after commas:
+    /// mode=normal|onboard, rate=BYTES_PER_S (serial: baud/20), radio_ctl=on|off.
+    #[arg(long = "gcs", value_name = "LINK")]
+    gcs: Vec<LinkSpec>,
+    /// The API (offboard) link in place of the instance's (PX4's onboard streams: MAVSDK,
+    /// MAVROS), in the forms of --gcs; `off` for none.
+    #[arg(long, value_name = "LINK|off")]
+    api: Option<String>,
+    /// Plant link (default udpout:127.0.0.1:4560+instance).
+    #[arg(long, value_name = "LINK")]
+    plant: Option<Address>,
+    /// MAVLink system id of the vehicle (default instance + 1).
+    #[arg(long, value_parser = clap::value_parser!(u8).range(1..=250))]
+    sysid: Option<u8>,
     /// Record every frame sent and received as a .tlog.
     #[arg(long)]
     tlog: Option<PathBuf>,
@@ -250,7 +263,16 @@ fn runtime() -> std::io::Result<tokio::runtime::Runtime> {
     tokio::runtime::Builder::new_current_thread().enable_all().build()
 }
 
-fn main() -> Result<()> {
+/// Errors end the program with one line and exit code 2 (clap's usage
+/// errors do the same), never a backtrace.
+fn main() {
+    if let Err(e) = real_main() {
+        eprintln!("planar-offboard: {e:#}");
+        std::process::exit(2);
+    }
+}
+
+fn real_main() -> Result<()> {
     init_logging();
     let cli = Cli::parse();
     match cli.cmd {
@@ -282,10 +304,23 @@ fn main() -> Result<()> {
         }
         Cmd::Run(a) => {
             let config = Config::load_or_default(a.config.as_deref()).context("loading the config")?;
+            let i = a.instance;
+            let mut links = if a.gcs.is_empty() { vec![planar_offboard::links::gcs_link(i)] } else { a.gcs };
+            match a.api.as_deref() {
+                Some("off") => {}
+                Some(l) => links.push(
+                    l.parse::<LinkSpec>()
+                        .map_err(|e| anyhow::anyhow!("--api: {e}"))?
+                        .with_role(planar_offboard::links::Role::Api),
+                ),
+                None => links.push(planar_offboard::links::api_link(i)),
+            }
             let mut opts = planar_offboard::daemon::DaemonOptions {
                 config,
                 solver: a.solver,
-                plant: a.plant,
+                gcs: links,
+                instance: i,
+                plant: a.plant.unwrap_or_else(|| planar_offboard::links::plant_link(i)),
                 tlog: a.tlog,
                 params: a.params,
                 mission: a.mission.as_deref().map(load_mission_file).transpose()?,
@@ -301,10 +336,7 @@ fn main() -> Result<()> {
                 plant_signing: a.plant_signing,
                 ..Default::default()
             };
-            if !a.gcs.is_empty() {
-                opts.gcs = a.gcs;
-            }
-            opts.vehicle.sysid = a.sysid;
+            opts.vehicle.sysid = a.sysid.unwrap_or(i as u8 + 1);
             if let Some(t) = a.offboard_loss_timeout {
                 opts.config.vehicle.offboard_loss_timeout = t;
                 opts.config.validate().context("--offboard-loss-timeout")?;
@@ -312,7 +344,6 @@ fn main() -> Result<()> {
             let rt = runtime()?;
             rt.block_on(async move {
                 let (stop, stop_rx) = tokio::sync::watch::channel(false);
-                tracing::info!("planar-offboard run: gcs {:?}, plant {:?}", opts.gcs, opts.plant);
                 let mut daemon = tokio::spawn(planar_offboard::daemon::run(opts, stop_rx, None));
                 tokio::select! {
                     r = &mut daemon => return r?,
@@ -362,8 +393,8 @@ fn main() -> Result<()> {
                     println!(
                         "demo: takeoff, 3 laps of the r = 10 m circle at 5 m/s, landing; lockstep over loopback UDP"
                     );
-                    println!("  RMS tracking error after lap 1  {:>10.4} m", report.rms_tracking_error_m);
-                    println!("  max tracking error after lap 1  {:>10.4} m", report.max_tracking_error_m);
+                    println!("  RMS tracking error after lap 1  {:>10.4} mm", 1e3 * report.rms_tracking_error_m);
+                    println!("  max tracking error after lap 1  {:>10.4} mm", 1e3 * report.max_tracking_error_m);
                 }
                 println!(
                     "  thrust min / max                {:>7.3} / {:.3} N",

@@ -13,6 +13,24 @@ pub fn parse_pair(s: &str) -> Result<[f64; 2], String> {
     }
 }
 
+/// The highest PX4 SITL instance: PX4's MAV_SYS_ID is at most 250, and
+/// instance i is sysid i+1.
+pub const MAX_INSTANCE: u16 = 249;
+
+/// An instance number as the command line gives it (`--instance`, PX4's
+/// `px4 -i`).
+pub fn parse_instance(s: &str) -> Result<u16, String> {
+    s.parse::<u16>().ok().filter(|i| *i <= MAX_INSTANCE).ok_or_else(|| {
+        format!("instance `{s}`: expected 0 to {MAX_INSTANCE} (PX4's px4 -i; the sysid is instance + 1)")
+    })
+}
+
+/// The emulator's link of instance `i`: it listens on 127.0.0.1:4560+i
+/// (PX4 SITL's simulator port).
+pub fn sim_link(i: u16) -> crate::wire::Address {
+    crate::wire::Address::UdpIn(format!("127.0.0.1:{}", 4560 + i))
+}
+
 /// Log to stderr at `RUST_LOG` (default `info`), in colour only when stderr
 /// is a terminal (no ANSI codes in files and pipes).
 pub fn init_logging() {

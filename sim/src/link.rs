@@ -79,9 +79,19 @@ impl Peers {
 }
 
 enum Kind {
-    UdpIn { sock: Arc<UdpSocket>, peers: Arc<Mutex<Peers>> },
-    UdpOut { sock: Arc<UdpSocket> },
-    Serial { tx: std::sync::mpsc::Sender<Vec<u8>> },
+    /// A bound socket answering its peers; with `remote`, also sending to
+    /// that address from the start, heard from or not.
+    UdpIn {
+        sock: Arc<UdpSocket>,
+        peers: Arc<Mutex<Peers>>,
+        remote: Option<SocketAddr>,
+    },
+    UdpOut {
+        sock: Arc<UdpSocket>,
+    },
+    Serial {
+        tx: std::sync::mpsc::Sender<Vec<u8>>,
+    },
 }
 
 /// An open link.
@@ -160,6 +170,17 @@ async fn recv_polling(
     }
 }
 
+/// Bind a UDP socket; the error keeps the `std::io::Error` (its kind tells
+/// a taken port, `AddrInUse`) under a line that names the address.
+pub async fn bind_udp(hp: &str) -> anyhow::Result<UdpSocket> {
+    UdpSocket::bind(hp).await.map_err(|e| anyhow::Error::new(e).context(format!("cannot bind udp {hp}")))
+}
+
+/// Whether an error from [`Link::open`] is a taken port.
+pub fn is_addr_in_use(e: &anyhow::Error) -> bool {
+    e.chain().any(|c| c.downcast_ref::<std::io::Error>().is_some_and(|io| io.kind() == std::io::ErrorKind::AddrInUse))
+}
+
 /// Read frames from a byte stream (a serial port) until `forward` returns
 /// false. The crate's reader keeps a partial frame across the port's read
 /// timeouts and skips bytes that are not one; at the end of the stream (a
@@ -199,25 +220,13 @@ impl Link {
         poll: std::time::Duration,
     ) -> anyhow::Result<Link> {
         let kind = match address {
-            Address::UdpIn(hp) => {
-                let sock =
-                    Arc::new(UdpSocket::bind(hp).await.map_err(|e| anyhow::anyhow!("cannot listen on udp {hp}: {e}"))?);
-                let peers: Arc<Mutex<Peers>> = Arc::default();
-                let (s, p) = (sock.clone(), peers.clone());
-                tokio::spawn(async move {
-                    let mut buf = vec![0u8; 65536];
-                    let mut st = PollState::new();
-                    loop {
-                        let Ok((n, from)) = recv_polling(&s, &mut buf, poll, &mut st).await else { continue };
-                        p.lock().expect("peer table").seen(from, std::time::Instant::now());
-                        for f in decode_frames(&buf[..n]) {
-                            if incoming.send(Incoming::new(index, Peer::Udp(from), f)).await.is_err() {
-                                return;
-                            }
-                        }
-                    }
-                });
-                Kind::UdpIn { sock, peers }
+            Address::UdpIn(hp) => Self::udp_bound(index, hp, None, incoming, poll).await?,
+            Address::Udp { bind, remote } => {
+                let r =
+                    tokio::net::lookup_host(remote.as_str()).await.ok().and_then(|mut a| a.next()).ok_or_else(
+                        || anyhow::anyhow!("udp remote `{remote}`: not an address this host can resolve"),
+                    )?;
+                Self::udp_bound(index, bind, Some(r), incoming, poll).await?
             }
             Address::UdpOut(hp) => {
                 let sock = UdpSocket::bind("127.0.0.1:0").await?;
@@ -274,15 +283,56 @@ impl Link {
         Ok(Link { index, address: address.clone(), kind })
     }
 
+    /// A UDP socket bound to `hp` that forwards what it hears and
+    /// remembers who sent it; with `remote`, a peer that is always sent to.
+    async fn udp_bound(
+        index: usize,
+        hp: &str,
+        remote: Option<SocketAddr>,
+        incoming: mpsc::Sender<Incoming>,
+        poll: std::time::Duration,
+    ) -> anyhow::Result<Kind> {
+        let sock = Arc::new(bind_udp(hp).await?);
+        let peers: Arc<Mutex<Peers>> = Arc::default();
+        let (s, p) = (sock.clone(), peers.clone());
+        tokio::spawn(async move {
+            let mut buf = vec![0u8; 65536];
+            let mut st = PollState::new();
+            loop {
+                let (n, from) = match recv_polling(&s, &mut buf, poll, &mut st).await {
+                    Ok(r) => r,
+                    // ICMP port unreachable from a remote nobody listens on yet
+                    Err(_) => {
+                        tokio::time::sleep(std::time::Duration::from_millis(5)).await;
+                        continue;
+                    }
+                };
+                if Some(from) != remote {
+                    p.lock().expect("peer table").seen(from, std::time::Instant::now());
+                }
+                for f in decode_frames(&buf[..n]) {
+                    if incoming.send(Incoming::new(index, Peer::Udp(from), f)).await.is_err() {
+                        return;
+                    }
+                }
+            }
+        });
+        Ok(Kind::UdpIn { sock, peers, remote })
+    }
+
     /// Send raw bytes to `peer`, or to every known peer when `None`.
     /// Failures are dropped: a datagram link is lossy by nature.
     pub async fn send(&self, peer: Option<Peer>, bytes: &[u8]) {
         match &self.kind {
-            Kind::UdpIn { sock, peers } => {
+            Kind::UdpIn { sock, peers, remote } => {
                 let targets: Vec<SocketAddr> = match peer {
                     Some(Peer::Udp(a)) => vec![a],
                     Some(Peer::Serial) => vec![],
-                    None => peers.lock().expect("peer table").live(std::time::Instant::now()),
+                    None => {
+                        let mut t = peers.lock().expect("peer table").live(std::time::Instant::now());
+                        t.extend(*remote);
+                        t
+                    }
                 };
                 for t in targets {
                     let _ = sock.send_to(bytes, t).await;

@@ -18,9 +18,14 @@ use std::path::PathBuf;
     about = "Planar quadrotor plant emulator speaking MAVLink (ODOMETRY out, HIL_ACTUATOR_CONTROLS in)"
 )]
 struct Cli {
-    /// Link: udpin:HOST:PORT, udpout:HOST:PORT or serial:PATH:BAUD.
-    #[arg(long, default_value = "udpin:127.0.0.1:4560")]
-    link: Address,
+    /// PX4 SITL's instance (px4 -i): the plant listens on 127.0.0.1:4560+i, where
+    /// `planar-offboard run --instance i` sends.
+    #[arg(long, default_value = "0", value_parser = planar_sim::cli::parse_instance)]
+    instance: u16,
+    /// Link (default udpin:127.0.0.1:4560+instance): udpin:HOST:PORT, udpout:HOST:PORT,
+    /// udp:BIND_HOST:BIND_PORT:REMOTE_HOST:REMOTE_PORT or serial:PATH:BAUD.
+    #[arg(long)]
+    link: Option<Address>,
     /// Advance only when the setpoint for the last state has arrived (default).
     #[arg(long, conflicts_with = "realtime")]
     lockstep: bool,
@@ -81,12 +86,26 @@ struct ConfigFile {
     model: PlanarParams,
 }
 
-// One thread: lockstep waits on the link, and a wake-up across threads costs
-// more than a plant step.
-#[tokio::main(flavor = "current_thread")]
-async fn main() -> Result<()> {
+/// Errors end the program with one line and exit code 2 (clap's usage
+/// errors do the same), never a backtrace.
+fn main() {
+    // One thread: lockstep waits on the link, and a wake-up across threads
+    // costs more than a plant step.
+    let r = tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()
+        .map_err(anyhow::Error::from)
+        .and_then(|rt| rt.block_on(real_main()));
+    if let Err(e) = r {
+        eprintln!("planar-sim: {e:#}");
+        std::process::exit(2);
+    }
+}
+
+async fn real_main() -> Result<()> {
     init_logging();
     let cli = Cli::parse();
+    let link = cli.link.clone().unwrap_or_else(|| planar_sim::cli::sim_link(cli.instance));
     anyhow::ensure!(cli.rate.is_finite() && cli.rate >= 1.0 && cli.rate <= 2000.0, "--rate must be in [1, 2000] Hz");
     anyhow::ensure!(cli.speed.is_finite() && cli.speed >= 0.0, "--speed must be >= 0");
     for (n, v) in [("--x0", cli.x0), ("--y0", cli.y0), ("--theta0", cli.theta0)] {
@@ -161,7 +180,7 @@ async fn main() -> Result<()> {
             }
         })
     });
-    tracing::info!("planar-sim on {:?}, {:?}, {} Hz", cli.link, pacing, cli.rate);
+    tracing::info!("planar-sim on {link}, {:?}, {} Hz", pacing, cli.rate);
     if !realism.is_ideal() || cli.mass.is_some() || cli.inertia.is_some() {
         tracing::info!(
             "plant: mass {} kg, inertia {} kg·m², delay {} s, rotor lag {} s",
@@ -171,10 +190,17 @@ async fn main() -> Result<()> {
             cli.motor_tau
         );
     }
-    let server =
-        tokio::spawn(serve(cfg, cli.link.clone(), pacing, stop_rx, cli.log_csv.as_ref().map(|_| rec_tx), None));
+    let server = tokio::spawn(serve(cfg, link.clone(), pacing, stop_rx, cli.log_csv.as_ref().map(|_| rec_tx), None));
     tokio::select! {
-        r = server => { r??; }
+        r = server => {
+            r?.map_err(|e| match link.bound_port() {
+                Some(port) if planar_sim::link::is_addr_in_use(&e) => anyhow::anyhow!(
+                    "link {link}: udp port {port} is taken (another planar-sim or simulator of instance {} holds it); start this one with --instance N, the daemon's instance",
+                    port.saturating_sub(4560)
+                ),
+                _ => e,
+            })?;
+        }
         _ = shutdown_signal() => { let _ = stop_tx.send(true); }
     }
     if let Some(w) = writer {

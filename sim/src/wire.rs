@@ -142,37 +142,103 @@ pub enum Address {
     UdpIn(String),
     /// Send to HOST:PORT from a random local port.
     UdpOut(String),
+    /// Bound to `bind`, sending to `remote` from the start, and answering
+    /// whoever else sends to `bind` (PX4 SITL's links: bound to 18570+i,
+    /// sending to QGroundControl's 14550).
+    Udp { bind: String, remote: String },
     /// A serial device at a baud rate.
     Serial { path: String, baud: u32 },
+}
+
+/// The link forms both binaries accept, for error messages.
+pub const ADDRESS_FORMS: &str = "udpin:HOST:PORT, udpout:HOST:PORT, udp:BIND_HOST:BIND_PORT:REMOTE_HOST:REMOTE_PORT, udp://[BIND_HOST]:BIND_PORT@[REMOTE_HOST:REMOTE_PORT] (MAVROS), udp:HOST:PORT (listen, as pymavlink), serial:PATH:BAUD";
+
+impl Address {
+    /// The local UDP port this link binds, if it binds a known one.
+    pub fn bound_port(&self) -> Option<u16> {
+        let port = |hp: &str| hp.rsplit_once(':').and_then(|(_, p)| p.parse::<u16>().ok());
+        match self {
+            Address::UdpIn(hp) => port(hp),
+            Address::Udp { bind, .. } => port(bind),
+            _ => None,
+        }
+    }
+}
+
+impl std::fmt::Display for Address {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Address::UdpIn(hp) => write!(f, "udpin:{hp}"),
+            Address::UdpOut(hp) => write!(f, "udpout:{hp}"),
+            Address::Udp { bind, remote } => write!(f, "udp:{bind}:{remote}"),
+            Address::Serial { path, baud } => write!(f, "serial:{path}:{baud}"),
+        }
+    }
+}
+
+/// `HOST:PORT` checked: a host (empty: `empty_host`, or an error when
+/// `None`) and a port in 0..=65535 (`allow_zero`: 0 too, the kernel's pick).
+fn host_port(whole: &str, r: &str, empty_host: Option<&str>, allow_zero: bool) -> Result<String, String> {
+    let (h, p) = r
+        .rsplit_once(':')
+        .ok_or_else(|| format!("address `{whole}`: expected HOST:PORT in `{r}` (accepted: {ADDRESS_FORMS})"))?;
+    let port = p.parse::<u16>().map_err(|_| format!("address `{whole}`: bad port `{p}` (a number in 1..=65535)"))?;
+    if port == 0 && !allow_zero {
+        return Err(format!("address `{whole}`: port 0 (a number in 1..=65535)"));
+    }
+    let h = match (h.is_empty(), empty_host) {
+        (false, _) => h,
+        (true, Some(d)) => d,
+        (true, None) => return Err(format!("address `{whole}`: empty host in `{r}` (accepted: {ADDRESS_FORMS})")),
+    };
+    Ok(format!("{h}:{port}"))
 }
 
 impl std::str::FromStr for Address {
     type Err = String;
     fn from_str(s: &str) -> Result<Self, String> {
-        let (kind, rest) = s
-            .split_once(':')
-            .ok_or_else(|| format!("address `{s}`: expected udpin:HOST:PORT, udpout:HOST:PORT or serial:PATH:BAUD"))?;
-        let host_port = |r: &str| -> Result<String, String> {
-            let (h, p) = r.rsplit_once(':').ok_or_else(|| format!("address `{s}`: expected HOST:PORT"))?;
-            p.parse::<u16>().map_err(|_| format!("address `{s}`: bad port `{p}`"))?;
-            if h.is_empty() {
-                return Err(format!("address `{s}`: empty host"));
-            }
-            Ok(format!("{h}:{p}"))
-        };
+        if let Some(rest) = s.strip_prefix("udp://") {
+            // MAVROS: udp://[BIND_HOST]:BIND_PORT@[REMOTE_HOST:REMOTE_PORT]
+            let (bind, remote) = rest.split_once('@').ok_or_else(|| {
+                format!("address `{s}`: expected udp://[BIND_HOST]:BIND_PORT@[REMOTE_HOST:REMOTE_PORT]")
+            })?;
+            let bind = host_port(s, bind, Some("0.0.0.0"), true)?;
+            return Ok(if remote.is_empty() {
+                Address::UdpIn(bind)
+            } else {
+                Address::Udp { bind, remote: host_port(s, remote, None, false)? }
+            });
+        }
+        let (kind, rest) =
+            s.split_once(':').ok_or_else(|| format!("address `{s}`: no link kind (accepted: {ADDRESS_FORMS})"))?;
         match kind {
-            "udpin" => Ok(Address::UdpIn(host_port(rest)?)),
-            "udpout" | "udp" => Ok(Address::UdpOut(host_port(rest)?)),
+            "udpin" => Ok(Address::UdpIn(host_port(s, rest, None, true)?)),
+            "udpout" => Ok(Address::UdpOut(host_port(s, rest, None, false)?)),
+            "udp" => match rest.split(':').count() {
+                // pymavlink's and MAVProxy's udp:HOST:PORT listens
+                2 => Ok(Address::UdpIn(host_port(s, rest, None, true)?)),
+                4 => {
+                    let mut it = rest.splitn(3, ':');
+                    let (bh, bp, remote) = (it.next().unwrap_or(""), it.next().unwrap_or(""), it.next().unwrap_or(""));
+                    let bind = host_port(s, &format!("{bh}:{bp}"), None, true)?;
+                    Ok(Address::Udp { bind, remote: host_port(s, remote, None, false)? })
+                }
+                _ => Err(format!(
+                    "address `{s}`: expected udp:HOST:PORT or udp:BIND_HOST:BIND_PORT:REMOTE_HOST:REMOTE_PORT"
+                )),
+            },
             "serial" => {
                 let (path, baud) =
                     rest.rsplit_once(':').ok_or_else(|| format!("address `{s}`: expected serial:PATH:BAUD"))?;
-                let baud = baud.parse::<u32>().map_err(|_| format!("address `{s}`: bad baud rate `{baud}`"))?;
+                let baud = baud
+                    .parse::<u32>()
+                    .map_err(|_| format!("address `{s}`: bad baud rate `{baud}` (a number such as 57600)"))?;
                 if path.is_empty() || baud == 0 {
-                    return Err(format!("address `{s}`: empty path or zero baud"));
+                    return Err(format!("address `{s}`: empty path or zero baud (expected serial:PATH:BAUD)"));
                 }
                 Ok(Address::Serial { path: path.into(), baud })
             }
-            other => Err(format!("address `{s}`: unknown link kind `{other}` (udpin, udpout, serial)")),
+            other => Err(format!("address `{s}`: unknown link kind `{other}` (accepted: {ADDRESS_FORMS})")),
         }
     }
 }
@@ -295,5 +361,23 @@ mod tests {
         );
         assert!("tcp:1.2.3.4:5".parse::<Address>().is_err());
         assert!("udpin:host:99999".parse::<Address>().is_err());
+        assert!("udpout:127.0.0.1:0".parse::<Address>().is_err(), "nobody listens on port 0");
+        // both ends, in our spelling and MAVROS's
+        let both = Address::Udp { bind: "0.0.0.0:18570".into(), remote: "127.0.0.1:14550".into() };
+        assert_eq!("udp:0.0.0.0:18570:127.0.0.1:14550".parse(), Ok(both.clone()));
+        assert_eq!(both.to_string().parse(), Ok(both.clone()));
+        assert_eq!(both.bound_port(), Some(18570));
+        assert_eq!(
+            "udp://:14540@127.0.0.1:14557".parse(),
+            Ok(Address::Udp { bind: "0.0.0.0:14540".into(), remote: "127.0.0.1:14557".into() })
+        );
+        assert_eq!("udp://127.0.0.1:14540@".parse(), Ok(Address::UdpIn("127.0.0.1:14540".into())));
+        // pymavlink's udp:HOST:PORT listens
+        assert_eq!("udp:0.0.0.0:14550".parse(), Ok(Address::UdpIn("0.0.0.0:14550".into())));
+        for bad in ["udp:1:2:3", "udp://:14540", "udp://:x@1.2.3.4:5", "udp:a:1:b:70000", "serial:/dev/x:fast", "bogus"]
+        {
+            let e = bad.parse::<Address>().unwrap_err();
+            assert!(e.contains(bad), "{bad}: {e}");
+        }
     }
 }

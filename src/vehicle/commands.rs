@@ -242,7 +242,7 @@ impl Vehicle {
                 r
             }
             C::SetMessageInterval { id, interval_us } => {
-                if self.set_interval(id, interval_us, now) {
+                if self.set_interval(peer, id, interval_us, now) {
                     MAV_RESULT_ACCEPTED
                 } else {
                     MAV_RESULT_UNSUPPORTED

@@ -23,6 +23,7 @@ mod control;
 pub mod fence;
 pub mod geofence;
 pub mod guidance;
+pub mod links;
 pub mod mission;
 pub mod mission_exec;
 pub mod mission_file;
@@ -50,7 +51,10 @@ pub type PeerId = usize;
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Dest {
     Peer(PeerId),
+    /// Every ground-station link (every peer of each).
     AllGcs,
+    /// One ground-station link (its streams), by the shell's index.
+    Link(usize),
     Plant,
 }
 
@@ -112,7 +116,12 @@ pub struct Vehicle {
     offboard_target: Option<offboard::Setpoint>,
     home: Vector2<f64>,
     landed_since: Option<f64>,
-    streams: Vec<telemetry::Stream>,
+    /// Each ground-station link's streams and budget, by the shell's
+    /// index; and the link each peer is on.
+    links: Vec<links::LinkTelemetry>,
+    peer_links: Vec<usize>,
+    /// When an absurd RADIO_STATUS was last said.
+    last_radio_note: Option<f64>,
     next_heartbeat: f64,
     step_time_us: f64,
     status: VecDeque<(MavSeverity, String)>,
@@ -193,7 +202,9 @@ impl Vehicle {
             offboard_target: None,
             home: Vector2::zeros(),
             landed_since: None,
-            streams: telemetry::default_streams(),
+            links: vec![links::LinkTelemetry::new(links::LinkMode::Onboard, links::UDP_DATARATE)],
+            peer_links: Vec::new(),
+            last_radio_note: None,
             next_heartbeat: 0.0,
             step_time_us: 0.0,
             status: VecDeque::new(),
@@ -268,6 +279,52 @@ impl Vehicle {
     /// Where the plane is (home and heading), for missions.
     pub fn geo(&self) -> mission::Geo {
         mission::Geo::of(&self.config.vehicle)
+    }
+
+    /// The ground-station links the shell has, in its order (the vehicle
+    /// starts with one onboard link at UDP's rate).
+    pub fn set_links(&mut self, links: Vec<links::LinkTelemetry>) {
+        if !links.is_empty() {
+            self.links = links;
+        }
+    }
+
+    /// Ground-station peer `peer` is on link `link`.
+    pub fn set_peer_link(&mut self, peer: PeerId, link: usize) {
+        if peer >= self.peer_links.len() {
+            self.peer_links.resize(peer + 1, 0);
+        }
+        self.peer_links[peer] = link.min(self.links.len() - 1);
+    }
+
+    fn link_of(&self, peer: PeerId) -> usize {
+        self.peer_links.get(peer).copied().unwrap_or(0)
+    }
+
+    /// The shell sent `bytes` on ground-station link `link` at `now` (every
+    /// frame: the link's budget counts them all).
+    pub fn sent(&mut self, link: usize, bytes: usize, now: f64) {
+        if let Some(l) = self.links.get_mut(link) {
+            l.sent(bytes, now);
+        }
+    }
+
+    /// A ground-station link's telemetry (its mode, budget, rate).
+    pub fn link(&self, link: usize) -> Option<&links::LinkTelemetry> {
+        self.links.get(link)
+    }
+
+    /// A RADIO_STATUS from `peer`: its link's streams follow the radio's
+    /// buffer (PX4's software throttling); an absurd one is ignored, said
+    /// at most every 10 s.
+    fn on_radio_status(&mut self, peer: PeerId, r: &RADIO_STATUS_DATA, now: f64) {
+        let l = self.link_of(peer);
+        if self.links[l].radio_status(r.txbuf, now) == links::RadioVerdict::Absurd
+            && self.last_radio_note.is_none_or(|t| now - t >= 10.0)
+        {
+            self.last_radio_note = Some(now);
+            self.say(MavSeverity::MAV_SEVERITY_WARNING, format!("RADIO_STATUS ignored: txbuf {} % (0-100)", r.txbuf));
+        }
     }
 
     fn say(&mut self, sev: MavSeverity, text: impl Into<String>) {
@@ -380,6 +437,7 @@ impl Vehicle {
             MavMessage::SET_POSITION_TARGET_LOCAL_NED(s) => self.on_position_target(s, now),
             MavMessage::SET_POSITION_TARGET_GLOBAL_INT(g) => self.on_global_target(g, now),
             MavMessage::SET_ATTITUDE_TARGET(a) => self.on_attitude_target(a, now),
+            MavMessage::RADIO_STATUS(r) => self.on_radio_status(peer, r, now),
             MavMessage::SET_ACTUATOR_CONTROL_TARGET(_) => self.refused(offboard::Refusal::Actuators, now),
             MavMessage::PARAM_REQUEST_LIST(_) | MavMessage::PARAM_REQUEST_READ(_) | MavMessage::PARAM_SET(_) => {
                 self.on_param(peer, msg, &mut out)

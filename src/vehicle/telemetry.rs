@@ -2,52 +2,10 @@
 //! (intervals settable with SET_MESSAGE_INTERVAL), messages on request
 //! (REQUEST_MESSAGE), the controller's NAMED_VALUE_FLOATs, STATUSTEXT.
 
-use super::{Dest, Mode, Out, Vehicle};
+use super::{Dest, Mode, Out, PeerId, Vehicle};
 use mavlink::dialects::common::*;
 use mavlink::MessageData;
 use planar_sim::ned;
-
-/// Telemetry streams with default intervals (s); 0 = off until a
-/// SET_MESSAGE_INTERVAL asks. As on the link PX4 SITL gives MAVSDK (its
-/// onboard mode): ALTITUDE, VFR_HUD, SYSTEM_TIME, ODOMETRY and HIGHRES_IMU
-/// are on; ACTUATOR_OUTPUT_STATUS, the HIL_STATE_QUATERNION ground truth
-/// and FLIGHT_INFORMATION are there when asked for.
-pub const STREAMS: [(u32, f64); 20] = [
-    (LOCAL_POSITION_NED_DATA::ID, 0.1),
-    (GLOBAL_POSITION_INT_DATA::ID, 0.1),
-    (ATTITUDE_DATA::ID, 0.1),
-    (ATTITUDE_QUATERNION_DATA::ID, 0.1),
-    (POSITION_TARGET_LOCAL_NED_DATA::ID, 0.25),
-    (EXTENDED_SYS_STATE_DATA::ID, 1.0),
-    (SYS_STATUS_DATA::ID, 1.0),
-    (GPS_RAW_INT_DATA::ID, 1.0),
-    (HOME_POSITION_DATA::ID, 2.0),
-    // the controller's values, sent as a group by `named_values`
-    (NAMED_VALUE_FLOAT_DATA::ID, 0.25),
-    (MISSION_CURRENT_DATA::ID, 1.0),
-    // also sent when the breach status changes
-    (FENCE_STATUS_DATA::ID, 1.0),
-    (ALTITUDE_DATA::ID, 1.0),
-    (VFR_HUD_DATA::ID, 0.25),
-    (SYSTEM_TIME_DATA::ID, 1.0),
-    (ODOMETRY_DATA::ID, 0.1),
-    (HIGHRES_IMU_DATA::ID, 0.1),
-    (ACTUATOR_OUTPUT_STATUS_DATA::ID, 0.0),
-    (HIL_STATE_QUATERNION_DATA::ID, 0.0),
-    (FLIGHT_INFORMATION_DATA::ID, 0.0),
-];
-
-/// One telemetry stream and when it is next due (wall time).
-#[derive(Debug, Clone, Copy)]
-pub(super) struct Stream {
-    pub id: u32,
-    pub interval: f64,
-    pub next: f64,
-}
-
-pub(super) fn default_streams() -> Vec<Stream> {
-    STREAMS.iter().map(|&(id, interval)| Stream { id, interval, next: 0.0 }).collect()
-}
 
 /// A text as STATUSTEXT messages: one (id 0) when it fits the 50-byte field,
 /// else chunks of 50 bytes under one non-zero `id` with `chunk_seq` 0, 1, …,
@@ -72,26 +30,15 @@ pub fn statustext(severity: MavSeverity, text: &str, id: u16) -> Vec<MavMessage>
 }
 
 impl Vehicle {
-    /// SET_MESSAGE_INTERVAL: `us` < 0 stops the stream, 0 restores its
-    /// default, > 0 sets it (at most 1 kHz). False for a message that is
-    /// not a stream.
-    pub(super) fn set_interval(&mut self, id: u32, us: f32, now: f64) -> bool {
-        let Some(s) = self.streams.iter_mut().find(|s| s.id == id) else {
-            return false;
-        };
-        let default = STREAMS.iter().find(|d| d.0 == id).map_or(1.0, |d| d.1);
-        s.interval = if us < 0.0 {
-            0.0
-        } else if us == 0.0 {
-            default
-        } else {
-            (us as f64 * 1e-6).max(0.001)
-        };
-        s.next = now;
-        true
+    /// SET_MESSAGE_INTERVAL from `peer`: on the link it came on (as PX4's
+    /// per-instance streams). False for a message that is not a stream.
+    pub(super) fn set_interval(&mut self, peer: PeerId, id: u32, us: f32, now: f64) -> bool {
+        let l = self.link_of(peer);
+        self.links[l].set_interval(id, us, now)
     }
 
-    /// The heartbeat and the streams that are due.
+    /// The heartbeat (every link, once a second, never scaled: PX4's is a
+    /// constant-rate stream) and each link's streams that are due.
     pub(super) fn telemetry(&mut self, now: f64, out: &mut Vec<Out>) {
         if now >= self.next_heartbeat {
             out.push(Out { dest: Dest::AllGcs, msg: self.heartbeat() });
@@ -100,17 +47,21 @@ impl Vehicle {
                 self.next_heartbeat = now + 1.0;
             }
         }
-        for i in 0..self.streams.len() {
-            let s = self.streams[i];
-            if s.interval > 0.0 && now >= s.next {
-                if s.id == NAMED_VALUE_FLOAT_DATA::ID {
-                    out.extend(self.named_values().into_iter().map(|m| Out { dest: Dest::AllGcs, msg: m }));
-                } else if let Some(m) = self.message(s.id) {
-                    out.push(Out { dest: Dest::AllGcs, msg: m });
-                }
-                let next = s.next + s.interval;
-                self.streams[i].next = if next < now { now + s.interval } else { next };
-            }
+        let mut links = std::mem::take(&mut self.links);
+        let mut msgs = Vec::new();
+        for (l, link) in links.iter_mut().enumerate() {
+            link.due(now, |id, o| self.stream(id, o), &mut msgs);
+            out.extend(msgs.drain(..).map(|msg| Out { dest: Dest::Link(l), msg }));
+        }
+        self.links = links;
+    }
+
+    /// The messages of stream `id` now (none when there is nothing yet).
+    fn stream(&self, id: u32, out: &mut Vec<MavMessage>) {
+        if id == NAMED_VALUE_FLOAT_DATA::ID {
+            out.extend(self.named_values());
+        } else if let Some(m) = self.message(id) {
+            out.push(m);
         }
     }
 

@@ -144,7 +144,7 @@ fn unknown_commands_are_unsupported_and_intervals_change_rates() {
             .count()
     };
     let before = count(&mut v, 0.0);
-    assert!((9..=11).contains(&before), "10 Hz default: {before}");
+    assert!((29..=31).contains(&before), "30 Hz on an onboard link, as PX4: {before}");
     let (r, _) = cmd(&mut v, MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL, [32.0, 20_000.0, 0.0, 0.0, 0.0, 0.0, 0.0], 1.0);
     assert_eq!(r, MavResult::MAV_RESULT_ACCEPTED);
     let after = count(&mut v, 1.0);
@@ -1236,15 +1236,12 @@ fn every_telemetry_message_a_px4_link_has_is_there_on_request_and_as_a_stream() 
             }
             other => panic!("{other:?}"),
         }
-        // each stream can be set to 10 Hz (the origin is on request only)
+        // each stream can be set to 10 Hz (PX4 streams the origin too, at 1 Hz by default)
         let (r, _) =
             cmd(&mut v, MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL, [id as f32, 100_000.0, 0.0, 0.0, 0.0, 0.0, 0.0], now);
-        let stream = id != GPS_GLOBAL_ORIGIN_DATA::ID;
-        assert_eq!(r == MavResult::MAV_RESULT_ACCEPTED, stream, "SET_MESSAGE_INTERVAL {id}");
-        if stream {
-            let n = (0..100).flat_map(|k| v.tick(now + 0.01 * k as f64)).filter(|o| o.msg.message_id() == id).count();
-            assert!((9..=11).contains(&n), "{id} at 10 Hz: {n}");
-        }
+        assert_eq!(r, MavResult::MAV_RESULT_ACCEPTED, "SET_MESSAGE_INTERVAL {id}");
+        let n = (0..100).flat_map(|k| v.tick(now + 0.01 * k as f64)).filter(|o| o.msg.message_id() == id).count();
+        assert!((9..=11).contains(&n), "{id} at 10 Hz: {n}");
     }
     // with the shell's clock: UNIX time
     v.unix_time_at_start = Some(1.8e9);
