@@ -46,7 +46,7 @@ def run(args, mission, csv):
     sim = subprocess.Popen([os.path.join(bindir, "planar-sim"), "--lockstep", "--speed", "0",
                             "--link", f"udpin:127.0.0.1:{plant_port}", "--log-csv", csv], env=env)
     daemon = subprocess.Popen([os.path.join(bindir, "planar-offboard"), "run", "--mission", mission,
-                               "--gcs", f"udpin:127.0.0.1:{gcs_port}",
+                               "--gcs", f"udpin:127.0.0.1:{gcs_port}", "--api", "off",
                                "--plant", f"udpout:127.0.0.1:{plant_port}"], env=env)
     try:
         m = connect(f"udpout:127.0.0.1:{gcs_port}")

@@ -98,7 +98,7 @@ class Rig:
                 self.sims[k] = self._start([bins["planar-sim"], "--lockstep", "--speed", str(speed),
                                             "--link", f"udpin:127.0.0.1:{plant}"], f"sim{k}", env)
                 self.daemons[k] = self._start([bins["planar-offboard"], "run", "--sysid", str(k),
-                                               "--gcs", f"udpout:127.0.0.1:{self.fleet.port}",
+                                               "--gcs", f"udpout:127.0.0.1:{self.fleet.port}", "--api", "off",
                                                "--plant", f"udpout:127.0.0.1:{plant}"], f"daemon{k}", env)
         except BaseException:
             self.close()

@@ -23,7 +23,7 @@ GCS=$("$PY" -c 'import sys; sys.path.insert(0, "scripts"); import mavcommon; pri
 PLANT=$("$PY" -c 'import sys; sys.path.insert(0, "scripts"); import mavcommon; print(mavcommon.free_udp_port())')
 "$BIN/planar-sim" --link "udpin:127.0.0.1:$PLANT" --speed 1 >"$T/sim.log" 2>&1 &
 SIM=$!
-"$BIN/planar-offboard" run --gcs "udpin:127.0.0.1:$GCS" --plant "udpout:127.0.0.1:$PLANT" --signing "$T/key" >"$T/daemon.log" 2>&1 &
+"$BIN/planar-offboard" run --gcs "udpin:127.0.0.1:$GCS" --api off --plant "udpout:127.0.0.1:$PLANT" --signing "$T/key" >"$T/daemon.log" 2>&1 &
 DAEMON=$!
 trap 'kill $SIM $DAEMON 2>/dev/null; wait 2>/dev/null; rm -rf "$T"' EXIT
 sleep 1

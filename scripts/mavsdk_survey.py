@@ -5,7 +5,7 @@ a lockstep planar-sim, in one flight; each outcome recorded.
 
     scripts/mavsdk_survey.py [--bin-dir DIR] [--json OUT] [--speed 4] [--timeout 10]
 
-Starts `planar-sim --lockstep --speed 4` and `planar-offboard run --gcs
+Starts `planar-sim --lockstep --speed 4` and `planar-offboard run --api
 udpout:127.0.0.1:PORT` (as tests/python/test_mavsdk.py does), connects
 MAVSDK (the wheel's mavsdk_server, `udpin://0.0.0.0:PORT`) and walks the
 plugins in an order where each call means something: on the ground
@@ -843,7 +843,7 @@ async def run(args):
         if not os.path.exists(b):
             sys.exit(f"{b} not found (cargo build --release --bins, or --bin-dir)")
     start([sim, "--lockstep", "--speed", str(args.speed), "--link", f"udpin:127.0.0.1:{plant}"], "sim")
-    start([daemon, "run", "--gcs", f"udpout:127.0.0.1:{mavsdk_port}", "--plant", f"udpout:127.0.0.1:{plant}"],
+    start([daemon, "run", "--api", f"udpout:127.0.0.1:{mavsdk_port}", "--gcs", "udpin:127.0.0.1:0", "--plant", f"udpout:127.0.0.1:{plant}"],
           "daemon")
     drone = System(port=free_tcp_port())
     t0 = time.monotonic()

@@ -1391,7 +1391,7 @@ def run(args, seed, duration, rss_every, out):
                             "--link", f"udpin:127.0.0.1:{plant_port}", "--log-csv", csv],
                            stdout=sim_log, stderr=subprocess.STDOUT, env=env, start_new_session=True)
     daemon = subprocess.Popen([os.path.join(args.bin_dir, "planar-offboard"), "run",
-                               "--gcs", f"udpin:127.0.0.1:{gcs_port}", "--plant", f"udpout:127.0.0.1:{plant_port}",
+                               "--gcs", f"udpin:127.0.0.1:{gcs_port}", "--api", "off", "--plant", f"udpout:127.0.0.1:{plant_port}",
                                "--tlog", os.path.join(out, "soak.tlog"), "--params", os.path.join(out, "params.txt")],
                               stdout=daemon_log, stderr=subprocess.STDOUT, env=env, start_new_session=True)
     proxy = Proxy(gcs_port, args.loss, random.Random(seed + 1), log, drops=not args.no_drops,

@@ -274,7 +274,7 @@ fn main() {
 
 fn real_main() -> Result<()> {
     init_logging();
-    let cli = Cli::parse();
+    let cli: Cli = planar_offboard::sim::cli::parse_or_exit("planar-offboard");
     match cli.cmd {
         Cmd::Experiment(a) => {
             let scenario = match a.scenario {

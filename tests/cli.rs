@@ -37,6 +37,8 @@ fn the_geofence_of_a_plan_is_checked_and_loaded() {
             "udpin:127.0.0.1:0",
             "--plant",
             "udpout:127.0.0.1:9",
+            "--api",
+            "off",
         ])
         .current_dir(root)
         .output()
@@ -54,7 +56,7 @@ fn the_geofence_of_a_plan_is_checked_and_loaded() {
     let f = dir.path().join("moved.plan");
     std::fs::write(&f, moved.to_string()).unwrap();
     let out = bin()
-        .args(["run", "--gcs", "udpin:127.0.0.1:0", "--plant", "udpout:127.0.0.1:9", "--fence"])
+        .args(["run", "--gcs", "udpin:127.0.0.1:0", "--api", "off", "--plant", "udpout:127.0.0.1:9", "--fence"])
         .arg(&f)
         .output()
         .unwrap();
@@ -118,6 +120,8 @@ mod run {
             "run".to_string(),
             "--gcs".into(),
             format!("udpin:127.0.0.1:{gcs}"),
+            "--api".into(),
+            "off".into(),
             "--plant".into(),
             format!("udpout:127.0.0.1:{plant}"),
         ];

@@ -30,7 +30,7 @@ impl Rig {
             Some(etx),
         ));
         let plant = erx.await.unwrap().unwrap();
-        opts.gcs = vec![Address::UdpIn("127.0.0.1:0".into())];
+        opts.gcs = vec![Address::UdpIn("127.0.0.1:0".into()).into()];
         opts.plant = Address::UdpOut(plant.to_string());
         let (dtx, drx) = oneshot::channel::<Ready>();
         let d = tokio::spawn(run(opts, stop_rx, Some(dtx)));
@@ -210,7 +210,7 @@ async fn arming_is_refused_without_plant_state() {
     let dead = std::net::UdpSocket::bind("127.0.0.1:0").unwrap().local_addr().unwrap();
     let (stop, stop_rx) = watch::channel(false);
     let opts = DaemonOptions {
-        gcs: vec![Address::UdpIn("127.0.0.1:0".into())],
+        gcs: vec![Address::UdpIn("127.0.0.1:0".into()).into()],
         plant: Address::UdpOut(dead.to_string()),
         ..Default::default()
     };
@@ -291,7 +291,7 @@ async fn lockstep_over_a_serial_pty_pair_reaches_the_target() {
         None,
     ));
     let opts = DaemonOptions {
-        gcs: vec![Address::UdpIn("127.0.0.1:0".into())],
+        gcs: vec![Address::UdpIn("127.0.0.1:0".into()).into()],
         plant: Address::Serial { path: b, baud: 921_600 },
         ..Default::default()
     };
@@ -321,7 +321,7 @@ async fn parameters_persist_across_restarts() {
         let dead = std::net::UdpSocket::bind("127.0.0.1:0").unwrap().local_addr().unwrap();
         let (stop, stop_rx) = watch::channel(false);
         let opts = DaemonOptions {
-            gcs: vec![Address::UdpIn("127.0.0.1:0".into())],
+            gcs: vec![Address::UdpIn("127.0.0.1:0".into()).into()],
             plant: Address::UdpOut(dead.to_string()),
             params: Some(file.clone()),
             ..Default::default()
@@ -365,7 +365,7 @@ async fn several_gcs_links_at_once() {
     let dead = std::net::UdpSocket::bind("127.0.0.1:0").unwrap().local_addr().unwrap();
     let (stop, stop_rx) = watch::channel(false);
     let opts = DaemonOptions {
-        gcs: vec![Address::UdpIn("127.0.0.1:0".into()), Address::UdpIn("127.0.0.1:0".into())],
+        gcs: vec![Address::UdpIn("127.0.0.1:0".into()).into(), Address::UdpIn("127.0.0.1:0".into()).into()],
         plant: Address::UdpOut(dead.to_string()),
         ..Default::default()
     };

@@ -31,6 +31,31 @@ pub fn sim_link(i: u16) -> crate::wire::Address {
     crate::wire::Address::UdpIn(format!("127.0.0.1:{}", 4560 + i))
 }
 
+/// The command line parsed, or one line on stderr and exit code 2 (clap's
+/// own error is several: the message, tips, the usage); `--help` and
+/// `--version` print as clap prints them.
+pub fn parse_or_exit<T: clap::Parser>(program: &str) -> T {
+    match T::try_parse() {
+        Ok(t) => t,
+        Err(e) if !e.use_stderr() => e.exit(),
+        Err(e) => {
+            eprintln!("{program}: {}", one_line(&e.to_string()));
+            std::process::exit(2);
+        }
+    }
+}
+
+/// A clap error's lines up to its usage, as one line.
+fn one_line(text: &str) -> String {
+    text.lines()
+        .take_while(|l| !l.starts_with("Usage:") && !l.starts_with("For more information"))
+        .map(|l| l.trim())
+        .filter(|l| !l.is_empty())
+        .map(|l| l.strip_prefix("error: ").unwrap_or(l))
+        .collect::<Vec<_>>()
+        .join("; ")
+}
+
 /// Log to stderr at `RUST_LOG` (default `info`), in colour only when stderr
 /// is a terminal (no ANSI codes in files and pipes).
 pub fn init_logging() {
@@ -44,6 +69,12 @@ pub fn init_logging() {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn clap_errors_become_one_line() {
+        let e = "error: the following required arguments were not provided:\n  <SCENARIO>\n\nUsage: x <SCENARIO>\n\nFor more information, try '--help'.\n";
+        assert_eq!(one_line(e), "the following required arguments were not provided:; <SCENARIO>");
+    }
 
     #[test]
     fn pairs() {

@@ -104,7 +104,7 @@ fn main() {
 
 async fn real_main() -> Result<()> {
     init_logging();
-    let cli = Cli::parse();
+    let cli: Cli = planar_sim::cli::parse_or_exit("planar-sim");
     let link = cli.link.clone().unwrap_or_else(|| planar_sim::cli::sim_link(cli.instance));
     anyhow::ensure!(cli.rate.is_finite() && cli.rate >= 1.0 && cli.rate <= 2000.0, "--rate must be in [1, 2000] Hz");
     anyhow::ensure!(cli.speed.is_finite() && cli.speed >= 0.0, "--speed must be >= 0");

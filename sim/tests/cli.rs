@@ -1,5 +1,5 @@
-//! planar-sim's command line: bad input gets a clear error and a non-zero
-//! exit, never a panic. (This test also makes `cargo test` build the
+//! planar-sim's command line: bad input gets one clear line and exit code
+//! 2, never a panic or a backtrace. (This test also makes `cargo test` build the
 //! planar-sim binary itself, which the Python tests then run.)
 
 use std::process::{Command, Output};
@@ -41,7 +41,7 @@ fn a_signing_file_of_the_wrong_size_is_refused_before_any_link_opens() {
     let key = dir.path().join("key");
     std::fs::write(&key, [0u8; 7]).unwrap();
     let o = sim(&["--signing", key.to_str().unwrap(), "--link", "udpin:127.0.0.1:0"]);
-    assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
     let e = stderr(&o);
     assert!(e.contains("40 bytes") && e.contains("this one 7"), "{e}");
     assert!(!e.contains("panicked"), "{e}");
@@ -50,7 +50,7 @@ fn a_signing_file_of_the_wrong_size_is_refused_before_any_link_opens() {
 #[test]
 fn a_missing_config_file_is_refused_by_name() {
     let o = sim(&["--config", "/nonexistent/planar.toml", "--link", "udpin:127.0.0.1:0"]);
-    assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
     let e = stderr(&o);
     assert!(e.contains("/nonexistent/planar.toml"), "{e}");
     assert!(!e.contains("panicked"), "{e}");
@@ -67,8 +67,40 @@ fn a_plant_off_the_model_is_checked() {
         let mut a = args.to_vec();
         a.extend(["--link", "udpin:127.0.0.1:0"]);
         let o = sim(&a);
-        assert_eq!(o.status.code(), Some(1), "{args:?}: {}", stderr(&o));
+        assert_eq!(o.status.code(), Some(2), "{args:?}: {}", stderr(&o));
         let e = stderr(&o);
         assert!(e.contains(want) && !e.contains("panicked"), "{args:?}: {e}");
     }
+}
+
+/// A start-up error is one line on stderr, whatever the error.
+fn one_line(o: &Output) {
+    let e = stderr(o);
+    assert_eq!(e.trim_end().lines().count(), 1, "{e}");
+}
+
+#[test]
+fn a_taken_port_and_a_bad_instance_are_one_line_each() {
+    let holder = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
+    let port = holder.local_addr().unwrap().port();
+    let o = Command::new(env!("CARGO_BIN_EXE_planar-sim"))
+        .args(["--link", &format!("udpin:127.0.0.1:{port}")])
+        .env("RUST_LOG", "warn")
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    one_line(&o);
+    let e = stderr(&o);
+    assert!(e.contains(&format!("udp port {port} is taken")) && e.contains("--instance N"), "{e}");
+    for bad in ["250", "-1", "x"] {
+        let o = sim(&[&format!("--instance={bad}")]);
+        assert_eq!(o.status.code(), Some(2));
+        one_line(&o);
+        assert!(stderr(&o).contains("0 to 249"), "{}", stderr(&o));
+    }
+    let o = sim(&["--link", "tcp:1.2.3.4:5"]);
+    one_line(&o);
+    assert!(stderr(&o).contains("udpin:HOST:PORT"), "the accepted forms: {}", stderr(&o));
+    let o = sim(&["--config", "/nonexistent/planar.toml", "--link", "udpin:127.0.0.1:0"]);
+    one_line(&o);
 }

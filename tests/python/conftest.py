@@ -35,7 +35,7 @@ class Procs:
         return p
 
     def daemon(self, gcs_port, plant_port, tlog=None):
-        args = [bin_path("planar-offboard"), "run", "--gcs", f"udpin:127.0.0.1:{gcs_port}", "--plant", f"udpout:127.0.0.1:{plant_port}"]
+        args = [bin_path("planar-offboard"), "run", "--gcs", f"udpin:127.0.0.1:{gcs_port}", "--api", "off", "--plant", f"udpout:127.0.0.1:{plant_port}"]
         if tlog:
             args += ["--tlog", tlog]
         return self.start(args, "daemon")

@@ -43,11 +43,12 @@ def test_arming_modes_intervals_and_unknown_commands(procs, ports, tmp_path):
     assert m.flightmode == "OFFBOARD"
     assert m.motors_armed()
     # telemetry rate changed by SET_MESSAGE_INTERVAL, measured
+    # (a UDP GCS link: PX4 SITL's, ATTITUDE at 50 Hz)
     before = count(m, "ATTITUDE", 2.0) / 2.0
-    assert mavcommon.command(m, A.MAV_CMD_SET_MESSAGE_INTERVAL, A.MAVLINK_MSG_ID_ATTITUDE, 25_000) == A.MAV_RESULT_ACCEPTED
+    assert mavcommon.command(m, A.MAV_CMD_SET_MESSAGE_INTERVAL, A.MAVLINK_MSG_ID_ATTITUDE, 100_000) == A.MAV_RESULT_ACCEPTED
     after = count(m, "ATTITUDE", 2.0) / 2.0
-    assert 7 <= before <= 13, before
-    assert 30 <= after <= 45, after
+    assert 40 <= before <= 55, before
+    assert 7 <= after <= 13, after
     # unknown command
     assert mavcommon.command(m, A.MAV_CMD_DO_SET_RELAY, 1) == A.MAV_RESULT_UNSUPPORTED
     # ids the common dialect does not have at all: UNSUPPORTED with the id they came with, as PX4 answers

@@ -413,7 +413,7 @@ def test_mavsdk_upload_and_clear_geofence(procs):
     clear_geofence succeeds and the fence is empty ("Geofence cleared")."""
     mavsdk_port, gcs_port, plant = free_udp_port(), free_udp_port(), free_udp_port()
     procs.start([bin_path("planar-sim"), "--lockstep", "--speed", "1", "--link", f"udpin:127.0.0.1:{plant}"], "sim")
-    procs.start([bin_path("planar-offboard"), "run", "--gcs", f"udpout:127.0.0.1:{mavsdk_port}",
+    procs.start([bin_path("planar-offboard"), "run", "--api", f"udpout:127.0.0.1:{mavsdk_port}",
                  "--gcs", f"udpin:127.0.0.1:{gcs_port}", "--plant", f"udpout:127.0.0.1:{plant}"], "daemon")
     g = Gcs(gcs_port)
     assert g.recv("LOCAL_POSITION_NED", 10) is not None

@@ -35,7 +35,7 @@ async def until(gen, pred, timeout):
 def test_mavsdk_position_takeoff_goto_and_return(procs):
     mavsdk_port, plant = free_udp_port(), free_udp_port()
     procs.start([bin_path("planar-sim"), "--lockstep", "--speed", "4", "--link", f"udpin:127.0.0.1:{plant}"], "sim")
-    procs.start([bin_path("planar-offboard"), "run", "--gcs", f"udpout:127.0.0.1:{mavsdk_port}",
+    procs.start([bin_path("planar-offboard"), "run", "--api", f"udpout:127.0.0.1:{mavsdk_port}", "--gcs", "udpin:127.0.0.1:0",
                  "--plant", f"udpout:127.0.0.1:{plant}"], "daemon")
 
     async def fly():
@@ -91,7 +91,7 @@ def test_mavsdk_health_telemetry_mission_offboard_and_terminate(procs):
     nan = float("nan")
     mavsdk_port, plant = free_udp_port(), free_udp_port()
     procs.start([bin_path("planar-sim"), "--lockstep", "--speed", "4", "--link", f"udpin:127.0.0.1:{plant}"], "sim")
-    procs.start([bin_path("planar-offboard"), "run", "--gcs", f"udpout:127.0.0.1:{mavsdk_port}",
+    procs.start([bin_path("planar-offboard"), "run", "--api", f"udpout:127.0.0.1:{mavsdk_port}", "--gcs", "udpin:127.0.0.1:0",
                  "--plant", f"udpout:127.0.0.1:{plant}"], "daemon")
 
     async def fly():

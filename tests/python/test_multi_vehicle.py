@@ -38,7 +38,7 @@ def start_vehicles(procs, gcs_port, sysids):
         procs.start([bin_path("planar-sim"), "--lockstep", "--speed", SPEED,
                      "--link", f"udpin:127.0.0.1:{plant}"], f"sim{k}")
         procs.start([bin_path("planar-offboard"), "run", "--sysid", str(k),
-                     "--gcs", f"udpout:127.0.0.1:{gcs_port}",
+                     "--gcs", f"udpout:127.0.0.1:{gcs_port}", "--api", "off",
                      "--plant", f"udpout:127.0.0.1:{plant}"], f"daemon{k}")
 
 

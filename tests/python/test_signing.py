@@ -32,7 +32,7 @@ def write_key(path, key, ts=0):
 
 def start(procs, gcs_port, plant_port, key_file):
     return procs.start(
-        [bin_path("planar-offboard"), "run", "--gcs", f"udpin:127.0.0.1:{gcs_port}",
+        [bin_path("planar-offboard"), "run", "--gcs", f"udpin:127.0.0.1:{gcs_port}", "--api", "off",
          "--plant", f"udpout:127.0.0.1:{plant_port}", "--signing", str(key_file)],
         "daemon")
 
@@ -256,7 +256,7 @@ def test_plant_signing_flags_of_both_binaries(procs, tmp_path):
         write_key(daemon_file, b"\x05" * 32, 1)
         write_key(sim_file, sim_key, 1)
         d = procs.start(
-            [bin_path("planar-offboard"), "run", "--gcs", f"udpin:127.0.0.1:{gcs_port}",
+            [bin_path("planar-offboard"), "run", "--gcs", f"udpin:127.0.0.1:{gcs_port}", "--api", "off",
              "--plant", f"udpout:127.0.0.1:{plant_port}", "--plant-signing", str(daemon_file)], "daemon")
         s = procs.sim(plant_port, "--signing", str(sim_file))
         m = mavcommon.connect(f"udpout:127.0.0.1:{gcs_port}")
