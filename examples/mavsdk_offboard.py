@@ -47,7 +47,8 @@ async def main(args):
     for north in (5.0, 0.0):
         await drone.offboard.set_position_ned(PositionNedYaw(north, 0.0, -3.0, 0.0))
         p = await until(drone.telemetry.position_velocity_ned(),
-                        lambda pv: abs(pv.position.north_m - north) < 0.1 and abs(pv.position.down_m + 3.0) < 0.1,
+                        lambda pv: abs(pv.position.north_m - north) < 0.05 and abs(pv.position.down_m + 3.0) < 0.05
+                        and abs(pv.velocity.north_m_s) < 0.05,
                         30, f"{north} m north")
         print(f"offboard: at {p.position.north_m:.2f} m north, {-p.position.down_m:.2f} m up")
     await drone.offboard.stop()

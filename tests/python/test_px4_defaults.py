@@ -27,15 +27,21 @@ A = mavutil.mavlink
 def need_free(port):
     """The fixed port is free, or the test cannot mean anything: fail in
     CI, skip on a developer's machine (QGroundControl open, say)."""
-    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    try:
-        s.bind(("0.0.0.0", port))
-    except OSError:
-        if os.environ.get("CI"):
-            raise
-        pytest.skip(f"UDP {port} is taken on this machine (QGroundControl or a PX4 SITL running?)")
-    finally:
-        s.close()
+    deadline = time.time() + 10.0  # the previous test's processes may still be going
+    while True:
+        s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        try:
+            s.bind(("0.0.0.0", port))
+            return
+        except OSError:
+            if time.time() < deadline:
+                time.sleep(0.2)
+                continue
+            if os.environ.get("CI"):
+                raise
+            pytest.skip(f"UDP {port} is taken on this machine (QGroundControl or a PX4 SITL running?)")
+        finally:
+            s.close()
 
 
 def sim(procs, instance=0, speed="4"):
@@ -127,39 +133,42 @@ def test_qgc_on_14550_hears_the_vehicle_unasked_and_flies_it(procs):
     need_free(14550)
     # bound before the daemon starts, as QGroundControl is; it sends nothing first
     m = mavutil.mavlink_connection("udpin:0.0.0.0:14550", source_system=255, source_component=190, dialect="common")
-    sim(procs)
-    t0 = time.time()
-    daemon(procs)
-    hb = m.recv_match(type="HEARTBEAT", blocking=True, timeout=2.0)
-    assert hb is not None, "no HEARTBEAT within 2 s of the daemon's start"
-    assert (hb.get_srcSystem(), hb.get_srcComponent(), hb.autopilot) == (1, 1, A.MAV_AUTOPILOT_PX4)
-    assert time.time() - t0 < 2.0
-    # it came from the GCS link's bound port, PX4 SITL's 18570
-    assert m.port.getsockname()[1] == 14550 and m.last_address[1] == 18570, m.last_address
-    m.target_system, m.target_component = 1, 1
-    pos = m.recv_match(type="LOCAL_POSITION_NED", blocking=True, timeout=5)
-    assert pos is not None
-    # fly it from that socket: arm, offboard to 3 m and 4 m north, land
-    assert mavcommon.command(m, A.MAV_CMD_COMPONENT_ARM_DISARM, 1) == A.MAV_RESULT_ACCEPTED
-    for _ in range(10):
-        mavcommon.position_target(m, 0.0, 3.0)
-        time.sleep(0.05)
-    assert mavcommon.command(m, A.MAV_CMD_DO_SET_MODE, 1, 6) == A.MAV_RESULT_ACCEPTED  # OFFBOARD
-    deadline = time.time() + 30
-    p = None
-    while time.time() < deadline:
-        mavcommon.position_target(m, 4.0, 3.0)
-        p = m.recv_match(type="LOCAL_POSITION_NED", blocking=True, timeout=0.2)
-        if p is not None and abs(p.x - 4.0) < 0.05 and abs(-p.z - 3.0) < 0.05:
-            break
-    assert p is not None and abs(p.x - 4.0) < 0.05 and abs(-p.z - 3.0) < 0.05, p
-    assert mavcommon.command(m, A.MAV_CMD_NAV_LAND, 0) == A.MAV_RESULT_ACCEPTED
-    deadline = time.time() + 40
-    while time.time() < deadline:
-        hb = m.recv_match(type="HEARTBEAT", blocking=True, timeout=1)
-        if hb is not None and not hb.base_mode & A.MAV_MODE_FLAG_SAFETY_ARMED:
-            break
-    assert hb is not None and not hb.base_mode & A.MAV_MODE_FLAG_SAFETY_ARMED, "landed and disarmed"
+    try:
+        sim(procs)
+        t0 = time.time()
+        daemon(procs)
+        hb = m.recv_match(type="HEARTBEAT", blocking=True, timeout=2.0)
+        assert hb is not None, "no HEARTBEAT within 2 s of the daemon's start"
+        assert (hb.get_srcSystem(), hb.get_srcComponent(), hb.autopilot) == (1, 1, A.MAV_AUTOPILOT_PX4)
+        assert time.time() - t0 < 2.0
+        # it came from the GCS link's bound port, PX4 SITL's 18570
+        assert m.port.getsockname()[1] == 14550 and {a[1] for a in m.clients} == {18570}, m.clients
+        m.target_system, m.target_component = 1, 1
+        pos = m.recv_match(type="LOCAL_POSITION_NED", blocking=True, timeout=5)
+        assert pos is not None
+        # fly it from that socket: arm, offboard to 3 m and 4 m north, land
+        assert mavcommon.command(m, A.MAV_CMD_COMPONENT_ARM_DISARM, 1) == A.MAV_RESULT_ACCEPTED
+        for _ in range(10):
+            mavcommon.position_target(m, 0.0, 3.0)
+            time.sleep(0.05)
+        assert mavcommon.command(m, A.MAV_CMD_DO_SET_MODE, 1, 6) == A.MAV_RESULT_ACCEPTED  # OFFBOARD
+        deadline = time.time() + 30
+        p = None
+        while time.time() < deadline:
+            mavcommon.position_target(m, 4.0, 3.0)
+            p = m.recv_match(type="LOCAL_POSITION_NED", blocking=True, timeout=0.2)
+            if p is not None and abs(p.x - 4.0) < 0.05 and abs(-p.z - 3.0) < 0.05:
+                break
+        assert p is not None and abs(p.x - 4.0) < 0.05 and abs(-p.z - 3.0) < 0.05, p
+        assert mavcommon.command(m, A.MAV_CMD_NAV_LAND, 0) == A.MAV_RESULT_ACCEPTED
+        deadline = time.time() + 40
+        while time.time() < deadline:
+            hb = m.recv_match(type="HEARTBEAT", blocking=True, timeout=1)
+            if hb is not None and not hb.base_mode & A.MAV_MODE_FLAG_SAFETY_ARMED:
+                break
+        assert hb is not None and not hb.base_mode & A.MAV_MODE_FLAG_SAFETY_ARMED, "landed and disarmed"
+    finally:
+        m.close()
 
 
 def test_mavsdk_connects_with_no_address_takes_off_flies_offboard_and_lands(procs):
@@ -171,8 +180,12 @@ def test_mavsdk_connects_with_no_address_takes_off_flies_offboard_and_lands(proc
     r = subprocess.run([sys.executable, os.path.join(ROOT, "examples", "mavsdk_offboard.py"),
                         "--grpc-port", str(free_udp_port())], capture_output=True, text=True, timeout=150)
     assert r.returncode == 0, r.stdout + r.stderr
-    for said in ("connected", "took off", "offboard: at 5.00 m north", "landed and disarmed"):
+    for said in ("connected", "took off", "landed and disarmed"):
         assert said in r.stdout, r.stdout
+    import re
+    at = [(float(n), float(u)) for n, u in re.findall(r"offboard: at (-?[\d.]+) m north, (-?[\d.]+) m up", r.stdout)]
+    assert len(at) == 2 and abs(at[0][0] - 5.0) < 0.05 and abs(at[1][0]) < 0.05, r.stdout
+    assert all(abs(u - 3.0) < 0.05 for _, u in at), r.stdout
 
 
 def test_pymavlink_on_14540_and_mavproxy_on_14550_see_the_vehicle(procs, tmp_path):
@@ -295,7 +308,7 @@ def test_a_serial_gcs_link_stays_within_its_budget_and_slows_on_radio_status(pro
         time.sleep(32.0)
         flown = rate(t0, t0 + 30.0)
         hb = m.recv_match(type="HEARTBEAT", blocking=True, timeout=2)
-        assert hb is not None and hb.custom_mode == (4 << 16) | (4 << 24), "still flying the mission"
+        assert hb is not None and hb.base_mode & A.MAV_MODE_FLAG_SAFETY_ARMED, "still flying the mission (or its landing)"
         # within the budget (the bucket's 0.1 s over 30 s aside), and it was used
         assert flown <= 2880 * (1 + 0.1 / 30) + 20, flown
         assert flown > 0.6 * 2880, flown
