@@ -92,6 +92,44 @@ fn a_bad_config_is_refused_naming_the_field() {
     assert!(String::from_utf8_lossy(&out.stderr).contains("controller.k1"), "{}", String::from_utf8_lossy(&out.stderr));
 }
 
+/// Bad links, ports and instances are one line on stderr and exit code 2,
+/// before anything opens.
+#[test]
+fn bad_links_and_instances_are_one_line_and_exit_2() {
+    for (args, says) in [
+        (&["--gcs", "tcp:1.2.3.4:5"][..], "unknown link kind"),
+        (&["--gcs", "udpin:127.0.0.1:70000"][..], "bad port `70000`"),
+        (&["--gcs", "udpin:127.0.0.1:0,mode=fast"][..], "normal or onboard"),
+        (&["--gcs", "serial:/dev/null:57600,rate=-5"][..], "10 to 10000000"),
+        (&["--api", "udpout:127.0.0.1:0"][..], "port 0"),
+        (&["--plant", "udp:1:2:3"][..], "udp:BIND_HOST"),
+        (&["--instance=250"][..], "0 to 249"),
+        (&["--instance", "x"][..], "0 to 249"),
+        (&["--sysid", "0"][..], "sysid"),
+    ] {
+        let mut a = vec!["run"];
+        a.extend(args);
+        let out = bin().args(&a).env_remove("RUST_LOG").output().unwrap();
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{args:?}: {err}");
+        assert_eq!(err.trim_end().lines().count(), 1, "{args:?}: {err}");
+        assert!(err.contains(says) && !err.contains("panicked"), "{args:?}: {err}");
+    }
+    // a port held by another program names the port, its link and the flag
+    let holder = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
+    let port = holder.local_addr().unwrap().port();
+    let out = bin()
+        .args(["run", "--gcs", &format!("udpin:127.0.0.1:{port}"), "--api", "off", "--plant", "udpout:127.0.0.1:9"])
+        .env_remove("RUST_LOG")
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert_eq!(err.trim_end().lines().count(), 1, "{err}");
+    assert!(err.contains(&format!("GCS link udpin:127.0.0.1:{port}: udp port {port} is taken")), "{err}");
+    assert!(err.contains("--instance N"), "{err}");
+}
+
 /// `planar-offboard run` as a user starts it, spoken to over UDP.
 mod run {
     use mavlink::dialects::common::*;

@@ -1479,3 +1479,54 @@ fn offboard_attitude_setpoints_are_flown_and_their_loss_brakes() {
     assert_eq!(v.mode(), Mode::Hold);
     assert!(emu.x[3].abs() < 0.05 && emu.x[4].abs() < 0.05, "stopped: {:?}", emu.x);
 }
+
+/// Each link keeps its own streams: SET_MESSAGE_INTERVAL and RADIO_STATUS
+/// act on the link they came on; an absurd RADIO_STATUS is said and
+/// ignored, and the streams go on as before.
+#[test]
+fn links_keep_their_own_streams_intervals_and_radio_throttle() {
+    use links::{LinkMode, LinkTelemetry};
+    let mut v = vehicle();
+    v.set_links(vec![
+        LinkTelemetry::new(LinkMode::Normal, links::UDP_DATARATE),
+        LinkTelemetry::new(LinkMode::Normal, 2880.0).with_radio_ctl(true),
+    ]);
+    let (udp, radio) = (GCS, GCS + 1);
+    v.set_peer_link(udp, 0);
+    v.set_peer_link(radio, 1);
+    state(&mut v, State::zeros(), 10_000, 0.0);
+    let count = |v: &mut Vehicle, from: f64, link: usize, id: u32| -> usize {
+        (0..200)
+            .flat_map(|k| v.tick(from + 0.01 * k as f64))
+            .filter(|o| o.dest == Dest::Link(link) && o.msg.message_id() == id)
+            .count()
+    };
+    assert_eq!(count(&mut v, 0.0, 0, ATTITUDE_DATA::ID), 30, "15 Hz on a normal link");
+    assert_eq!(count(&mut v, 2.0, 1, ATTITUDE_DATA::ID), 30);
+    // an interval set from the peer on link 1 changes link 1 only
+    let msg = crate::gcs::command_long(MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL, [30.0, 200_000.0, 0., 0., 0., 0., 0.], 0);
+    v.on_gcs(radio, &hdr(), &msg, 4.0);
+    assert_eq!(count(&mut v, 4.0, 1, ATTITUDE_DATA::ID), 10, "5 Hz on link 1");
+    assert_eq!(count(&mut v, 6.0, 0, ATTITUDE_DATA::ID), 30, "15 Hz on link 0");
+    // RADIO_STATUS at 10 % txbuf slows link 1 (serial-like: radio_ctl), not link 0
+    let rs = |txbuf: u8| MavMessage::RADIO_STATUS(RADIO_STATUS_DATA { txbuf, rssi: 200, ..Default::default() });
+    for k in 0..10 {
+        v.on_gcs(radio, &MavHeader { system_id: 51, component_id: 68, sequence: k }, &rs(10), 8.0 + 0.01 * k as f64);
+    }
+    assert!(v.link(1).unwrap().rate_mult() < 0.2, "{}", v.link(1).unwrap().rate_mult());
+    assert_eq!(v.link(0).unwrap().rate_mult(), 1.0);
+    let slowed = count(&mut v, 8.1, 1, ATTITUDE_DATA::ID);
+    assert!(slowed <= 2, "5 Hz x 0.107: {slowed}");
+    // an absurd one: a STATUSTEXT, and nothing changes
+    let before = v.link(1).unwrap().rate_mult();
+    let out = v.on_gcs(radio, &hdr(), &rs(250), 10.2);
+    let out: Vec<Out> = out.into_iter().chain(v.tick(10.2)).collect();
+    assert!(out.iter().any(|o| matches!(&o.msg, MavMessage::STATUSTEXT(t)
+        if String::from_utf8_lossy(&t.text[..]).contains("RADIO_STATUS ignored: txbuf 250"))));
+    assert_eq!(v.link(1).unwrap().rate_mult(), before);
+    // once said, not again for 10 s
+    let again: Vec<Out> = v.on_gcs(radio, &hdr(), &rs(250), 11.0).into_iter().chain(v.tick(11.0)).collect();
+    assert!(!again.iter().any(|o| matches!(&o.msg, MavMessage::STATUSTEXT(_))));
+    // the radio gone quiet for MAV_RADIO_TOUT: back to the set rate
+    assert_eq!(count(&mut v, 16.0, 1, ATTITUDE_DATA::ID), 10);
+}
