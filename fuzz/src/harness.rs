@@ -356,7 +356,7 @@ pub fn wire_stream(data: &[u8]) {
 // ──────────────────────────── vehicle fixtures ────────────────────────────
 
 /// Messages a ground station sends that the vehicle handles (or might).
-pub const GCS_IDS: [u32; 24] = [
+pub const GCS_IDS: [u32; 25] = [
     HEARTBEAT_DATA::ID,
     SET_MODE_DATA::ID,
     PARAM_REQUEST_READ_DATA::ID,
@@ -381,6 +381,8 @@ pub const GCS_IDS: [u32; 24] = [
     TIMESYNC_DATA::ID,
     SYSTEM_TIME_DATA::ID,
     COMMAND_ACK_DATA::ID,
+    // appended (issue 21): the links' radio throttle
+    RADIO_STATUS_DATA::ID,
 ];
 
 /// Messages a plant sends.
@@ -591,13 +593,38 @@ impl World {
     }
 
     pub fn with_config(config: Config, solver: SolverKind) -> Self {
-        let v = Vehicle::new(config, VehicleConfig::default(), solver);
+        let mut v = Vehicle::new(config, VehicleConfig::default(), solver);
+        // peers 0 and 1 on a UDP link, peer 2 on a 57600-baud radio link
+        // (its budget and RADIO_STATUS throttle in play: `sent` below)
+        use planar_offboard::vehicle::links::{LinkMode, LinkTelemetry, UDP_DATARATE};
+        v.set_links(vec![
+            LinkTelemetry::new(LinkMode::Normal, UDP_DATARATE).sitl_gcs(),
+            LinkTelemetry::new(LinkMode::Normal, 2880.0).with_radio_ctl(true),
+        ]);
+        for peer in 0..3 {
+            v.set_peer_link(peer, peer / 2);
+        }
         World { v, emu: Emulator::new(Default::default()), now: 0.0, flown: 0, ticks: 0 }
+    }
+
+    /// What the shell does with outputs: each frame on a ground-station
+    /// link counted against its budget.
+    fn sent(&mut self, out: &[Out]) {
+        for o in out {
+            let n = planar_offboard::vehicle::links::frame_len(&o.msg);
+            match o.dest {
+                Dest::Link(l) => self.v.sent(l, n, self.now),
+                Dest::AllGcs => (0..2).for_each(|l| self.v.sent(l, n, self.now)),
+                Dest::Peer(p) => self.v.sent(p / 2, n, self.now),
+                Dest::Plant => {}
+            }
+        }
     }
 
     pub fn gcs(&mut self, peer: usize, h: MavHeader, msg: &MavMessage) -> Vec<Out> {
         let out = self.v.on_gcs(peer, &h, msg, self.now);
         check_outputs(&self.v, &out, true);
+        self.sent(&out);
         out
     }
 
@@ -629,6 +656,7 @@ impl World {
         self.now += dt;
         let out = self.v.tick(self.now);
         check_outputs(&self.v, &out, self.ticks % 8 == 0);
+        self.sent(&out);
         self.ticks += 1;
     }
 
