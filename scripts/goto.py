@@ -26,7 +26,8 @@ def parse_point(s):
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("points", nargs="+", type=parse_point, help="X,ALT points to visit in order")
-    ap.add_argument("--connect", default="udpout:127.0.0.1:14550", help="pymavlink address of the vehicle")
+    ap.add_argument("--connect", default="udpin:0.0.0.0:14540",
+                    help="pymavlink address of the vehicle (default: the API link of instance 0, as PX4 SITL)")
     ap.add_argument("--tolerance", type=float, default=0.05, help="reach radius (m)")
     ap.add_argument("--settle", type=float, default=0.5, help="seconds within the tolerance that count as reached")
     ap.add_argument("--timeout", type=float, default=60.0, help="seconds per point")

@@ -16,7 +16,8 @@ EXIT_UNSUPPORTED = 3
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("file", help="QGC WPL 110 .waypoints or QGroundControl .plan")
-    ap.add_argument("--connect", default="udpout:127.0.0.1:14550")
+    ap.add_argument("--connect", default="udpin:0.0.0.0:14540",
+                    help="pymavlink address of the vehicle (default: the API link of instance 0, as PX4 SITL)")
     ap.add_argument("--legacy", action="store_true", help="upload float MISSION_ITEMs (as pymavlink's mavwp and older tools do)")
     args = ap.parse_args(argv)
     try:
