@@ -2,7 +2,7 @@
 //! sending to a fixed peer) and serial. Each link forwards decoded frames to
 //! one channel and sends raw frames where it is told.
 
-use crate::wire::{decode_frames, Address, Frame, RawFrame};
+use crate::wire::{decode_frames, Address, Frame, RawFrame, StreamDecoder};
 use mavlink::dialects::common::MavMessage;
 use mavlink::error::MessageReadError;
 use mavlink::MavHeader;
@@ -10,7 +10,7 @@ use std::collections::HashMap;
 use std::io::Write;
 use std::net::SocketAddr;
 use std::sync::{Arc, Mutex};
-use tokio::net::UdpSocket;
+use tokio::net::{TcpListener, TcpStream, UdpSocket};
 use tokio::sync::mpsc;
 
 /// The signing timestamp of the wall clock now ([`crate::signing`]).
@@ -25,6 +25,8 @@ pub fn signing_now() -> u64 {
 pub enum Peer {
     Udp(SocketAddr),
     Serial,
+    /// One connection of a TCP link, numbered from 1 as they come.
+    Tcp(u32),
 }
 
 /// One decoded frame and where it came from.
@@ -92,7 +94,12 @@ enum Kind {
     Serial {
         tx: std::sync::mpsc::Sender<Vec<u8>>,
     },
+    /// A TCP link's live connections (one for a client, any number for a server).
+    Tcp { conns: Conns, listening: Option<SocketAddr> },
 }
+
+/// The live connections of a TCP link, by number.
+type Conns = Arc<Mutex<Vec<(u32, Arc<TcpStream>)>>>;
 
 /// An open link.
 pub struct Link {
@@ -181,6 +188,76 @@ pub fn is_addr_in_use(e: &anyhow::Error) -> bool {
     e.chain().any(|c| c.downcast_ref::<std::io::Error>().is_some_and(|io| io.kind() == std::io::ErrorKind::AddrInUse))
 }
 
+/// Write all of `bytes` to a TCP stream shared with its reader. A write
+/// that does not finish within a second is an error (a peer that stopped
+/// reading must not hold the loop).
+async fn write_all(stream: &TcpStream, mut bytes: &[u8]) -> std::io::Result<()> {
+    let deadline = tokio::time::Instant::now() + std::time::Duration::from_secs(1);
+    while !bytes.is_empty() {
+        match stream.try_write(bytes) {
+            Ok(0) => return Err(std::io::ErrorKind::WriteZero.into()),
+            Ok(n) => bytes = &bytes[n..],
+            Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => {
+                tokio::time::timeout_at(deadline, stream.writable())
+                    .await
+                    .map_err(|_| std::io::Error::from(std::io::ErrorKind::TimedOut))??;
+            }
+            Err(e) => return Err(e),
+        }
+    }
+    Ok(())
+}
+
+/// Forward the frames of one TCP connection until it closes (true) or
+/// the daemon stops listening (false). While bytes come less than `poll`
+/// apart, the socket is polled for up to `poll` ([`PLANT_LINK_POLL`]).
+async fn read_tcp(
+    index: usize,
+    id: u32,
+    stream: &TcpStream,
+    incoming: &mpsc::Sender<Incoming>,
+    poll: std::time::Duration,
+) -> bool {
+    let mut buf = vec![0u8; 65536];
+    let mut decoder = StreamDecoder::default();
+    let mut frames = Vec::new();
+    let mut st = PollState::new();
+    loop {
+        if poll.is_zero() {
+            tokio::task::yield_now().await;
+        }
+        let polling = st.gap < poll;
+        let n = loop {
+            match stream.try_read(&mut buf) {
+                Ok(n) => {
+                    let now = std::time::Instant::now();
+                    st.gap = now - st.last;
+                    st.last = now;
+                    break n;
+                }
+                Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => {
+                    if polling && st.last.elapsed() < poll {
+                        std::thread::yield_now();
+                        tokio::task::yield_now().await;
+                    } else if stream.readable().await.is_err() {
+                        return true;
+                    }
+                }
+                Err(_) => return true,
+            }
+        };
+        if n == 0 {
+            return true;
+        }
+        decoder.push(&buf[..n], &mut frames);
+        for f in frames.drain(..) {
+            if incoming.send(Incoming::new(index, Peer::Tcp(id), f)).await.is_err() {
+                return false;
+            }
+        }
+    }
+}
+
 /// Read frames from a byte stream (a serial port) until `forward` returns
 /// false. The crate's reader keeps a partial frame across the port's read
 /// timeouts and skips bytes that are not one; at the end of the stream (a
@@ -259,6 +336,70 @@ impl Link {
                 });
                 Kind::UdpOut { sock }
             }
+            Address::Tcp(hp) => {
+                let conns: Conns = Arc::default();
+                let (c, hp) = (conns.clone(), hp.clone());
+                tokio::spawn(async move {
+                    let (mut id, mut waiting_said) = (0u32, false);
+                    loop {
+                        match TcpStream::connect(hp.as_str()).await {
+                            Ok(stream) => {
+                                let _ = stream.set_nodelay(true);
+                                id += 1;
+                                waiting_said = false;
+                                tracing::info!("tcp {hp}: connected");
+                                let stream = Arc::new(stream);
+                                c.lock().expect("connections").push((id, stream.clone()));
+                                let more = read_tcp(index, id, &stream, &incoming, poll).await;
+                                c.lock().expect("connections").retain(|(i, _)| *i != id);
+                                if !more {
+                                    return;
+                                }
+                                tracing::warn!("tcp {hp}: connection closed, reconnecting");
+                            }
+                            Err(e) if !waiting_said => {
+                                tracing::info!("tcp {hp}: waiting for it to listen ({e})");
+                                waiting_said = true;
+                            }
+                            Err(_) => {}
+                        }
+                        tokio::time::sleep(std::time::Duration::from_millis(200)).await;
+                    }
+                });
+                Kind::Tcp { conns, listening: None }
+            }
+            Address::TcpIn(hp) => {
+                let listener = TcpListener::bind(hp.as_str())
+                    .await
+                    .map_err(|e| anyhow::Error::new(e).context(format!("cannot listen on tcp {hp}")))?;
+                let listening = listener.local_addr().ok();
+                let conns: Conns = Arc::default();
+                let c = conns.clone();
+                tokio::spawn(async move {
+                    let mut id = 0u32;
+                    loop {
+                        let Ok((stream, from)) = listener.accept().await else {
+                            tokio::time::sleep(std::time::Duration::from_millis(20)).await;
+                            continue;
+                        };
+                        let _ = stream.set_nodelay(true);
+                        id += 1;
+                        tracing::info!("tcp: connection {id} from {from}");
+                        let stream = Arc::new(stream);
+                        c.lock().expect("connections").push((id, stream.clone()));
+                        let (c, inc, this) = (c.clone(), incoming.clone(), id);
+                        tokio::spawn(async move {
+                            read_tcp(index, this, &stream, &inc, poll).await;
+                            c.lock().expect("connections").retain(|(i, _)| *i != this);
+                            tracing::info!("tcp: connection {this} closed");
+                        });
+                        if incoming.is_closed() {
+                            return;
+                        }
+                    }
+                });
+                Kind::Tcp { conns, listening }
+            }
             Address::Serial { path, baud } => {
                 let port = serialport::new(path, *baud)
                     .timeout(std::time::Duration::from_millis(50))
@@ -327,7 +468,7 @@ impl Link {
             Kind::UdpIn { sock, peers, remote } => {
                 let targets: Vec<SocketAddr> = match peer {
                     Some(Peer::Udp(a)) => vec![a],
-                    Some(Peer::Serial) => vec![],
+                    Some(Peer::Serial | Peer::Tcp(_)) => vec![],
                     None => {
                         let mut t = peers.lock().expect("peer table").live(std::time::Instant::now());
                         t.extend(*remote);
@@ -351,6 +492,19 @@ impl Link {
             Kind::Serial { tx } => {
                 let _ = tx.send(bytes.to_vec());
             }
+            Kind::Tcp { conns, .. } => {
+                let targets: Vec<Arc<TcpStream>> = conns
+                    .lock()
+                    .expect("connections")
+                    .iter()
+                    .filter(|(id, _)| peer.is_none() || peer == Some(Peer::Tcp(*id)))
+                    .map(|(_, s)| s.clone())
+                    .collect();
+                for t in targets {
+                    // an error closes the connection: its reader sees it and drops it
+                    let _ = write_all(&t, bytes).await;
+                }
+            }
         }
     }
 
@@ -359,6 +513,8 @@ impl Link {
         match &self.kind {
             Kind::UdpIn { sock, .. } | Kind::UdpOut { sock } => sock.local_addr().ok(),
             Kind::Serial { .. } => None,
+            Kind::Tcp { listening: Some(a), .. } => Some(*a),
+            Kind::Tcp { conns, .. } => conns.lock().expect("connections").first().and_then(|(_, s)| s.local_addr().ok()),
         }
     }
 }
@@ -394,6 +550,56 @@ mod tests {
         drop(t); // detached: it sleeps between reads and dies with the test binary
                  // 200 ms at one read per 20 ms; a spinning reader does millions
         assert!(n <= 20, "{n} reads in 200 ms at EOF");
+    }
+
+    /// A TCP client finds its server, frames cross both ways in pieces,
+    /// and after the server's side drops the client connects again.
+    #[tokio::test]
+    async fn tcp_links_connect_carry_frames_and_reconnect() {
+        use mavlink::dialects::common::HEARTBEAT_DATA;
+        let (stx, mut srx) = mpsc::channel(16);
+        let server = Link::open(0, &Address::TcpIn("127.0.0.1:0".into()), stx).await.unwrap();
+        let port = server.local_addr().unwrap().port();
+        let (ctx, mut crx) = mpsc::channel(16);
+        let client = Link::open(1, &Address::Tcp(format!("127.0.0.1:{port}")), ctx).await.unwrap();
+        let h = MavHeader { system_id: 7, component_id: 1, sequence: 0 };
+        let hb = crate::wire::encode(h, &MavMessage::HEARTBEAT(HEARTBEAT_DATA::default()));
+        // the client sends as soon as it is connected
+        let got = loop {
+            client.send(None, &hb).await;
+            if let Ok(Some(i)) = tokio::time::timeout(Duration::from_millis(50), srx.recv()).await {
+                break i;
+            }
+        };
+        assert_eq!(got.header.system_id, 7);
+        assert!(matches!(got.peer, Peer::Tcp(1)));
+        server.send(Some(got.peer), &hb).await;
+        let back = tokio::time::timeout(Duration::from_secs(5), crx.recv()).await.unwrap().unwrap();
+        assert_eq!(back.header.system_id, 7);
+        // the server drops the connection (its peer's socket shut): the client reconnects as connection 2
+        if let Kind::Tcp { conns, .. } = &server.kind {
+            let s = conns.lock().unwrap()[0].1.clone();
+            let fd = std::os::fd::AsRawFd::as_raw_fd(&*s);
+            // SAFETY: shutting down a socket we own; the fd stays valid
+            unsafe { libc_shutdown(fd) };
+        }
+        let again = loop {
+            client.send(None, &hb).await;
+            if let Ok(Some(i)) = tokio::time::timeout(Duration::from_millis(50), srx.recv()).await {
+                if i.peer == Peer::Tcp(2) {
+                    break i;
+                }
+            }
+        };
+        assert_eq!(again.header.system_id, 7);
+    }
+
+    extern "C" {
+        fn shutdown(fd: i32, how: i32) -> i32;
+    }
+
+    unsafe fn libc_shutdown(fd: i32) {
+        shutdown(fd, 2);
     }
 
     #[test]

@@ -131,6 +131,64 @@ pub fn decode_all(buf: &[u8]) -> Vec<(MavHeader, MavMessage)> {
     decode_frames(buf).into_iter().map(|f| (f.header, f.msg)).collect()
 }
 
+/// Frames out of a byte stream that arrives in arbitrary pieces (a TCP
+/// connection): bytes are kept until they make a whole frame; a frame
+/// whose checksum fails, or bytes that are not one, are skipped one byte
+/// at a time to the next magic byte. Pure, and bounded: it never holds
+/// more than one frame's worth of bytes between calls.
+#[derive(Debug, Default)]
+pub struct StreamDecoder {
+    buf: Vec<u8>,
+}
+
+/// The longest MAVLink frame: a v2 header of 10, 255 payload bytes, the
+/// checksum and a signature.
+pub const MAX_FRAME_LEN: usize = 10 + 255 + 2 + 13;
+
+impl StreamDecoder {
+    /// Add `bytes` and decode every frame they complete into `out`.
+    pub fn push(&mut self, bytes: &[u8], out: &mut Vec<Frame>) {
+        self.buf.extend_from_slice(bytes);
+        let mut at = 0;
+        while at < self.buf.len() {
+            let rest = &self.buf[at..];
+            let len = match rest[0] {
+                0xFD if rest.len() >= 3 => 10 + rest[1] as usize + 2 + if rest[2] & 1 != 0 { 13 } else { 0 },
+                0xFE if rest.len() >= 2 => 6 + rest[1] as usize + 2,
+                0xFD | 0xFE => break, // the length is still to come
+                _ => {
+                    at += 1;
+                    continue;
+                }
+            };
+            if rest.len() < len {
+                break;
+            }
+            let frames = decode_frames(&rest[..len]);
+            match frames.into_iter().next() {
+                // a whole frame, checksum good: taken
+                Some(f) if f.raw.bytes().len() == len => {
+                    out.push(f);
+                    at += len;
+                }
+                // not a frame after all (a magic byte inside garbage): resynchronise
+                _ => at += 1,
+            }
+        }
+        self.buf.drain(..at);
+        // a partial frame is never longer than the longest frame
+        if self.buf.len() > MAX_FRAME_LEN {
+            let cut = self.buf.len() - MAX_FRAME_LEN;
+            self.buf.drain(..cut);
+        }
+    }
+
+    /// Bytes held for a frame still to complete.
+    pub fn pending(&self) -> usize {
+        self.buf.len()
+    }
+}
+
 // Byte streams (serial) are read with the mavlink crate's own
 // `MavlinkReader`, which keeps a partial frame across reads and read
 // timeouts and resynchronises after garbage (tested below); see `link.rs`.
@@ -148,10 +206,16 @@ pub enum Address {
     Udp { bind: String, remote: String },
     /// A serial device at a baud rate.
     Serial { path: String, baud: u32 },
+    /// Connect to a TCP server at HOST:PORT (retrying until it listens,
+    /// reconnecting after a drop): PX4's way to its simulator.
+    Tcp(String),
+    /// Listen for TCP connections on HOST:PORT (each one a peer): a PX4
+    /// simulator's side, or MAVProxy's and QGroundControl's TCP links.
+    TcpIn(String),
 }
 
 /// The link forms both binaries accept, for error messages.
-pub const ADDRESS_FORMS: &str = "udpin:HOST:PORT, udpout:HOST:PORT, udp:BIND_HOST:BIND_PORT:REMOTE_HOST:REMOTE_PORT, udp://[BIND_HOST]:BIND_PORT@[REMOTE_HOST:REMOTE_PORT] (MAVROS), udp:HOST:PORT (listen, as pymavlink), serial:PATH:BAUD";
+pub const ADDRESS_FORMS: &str = "udpin:HOST:PORT, udpout:HOST:PORT, udp:BIND_HOST:BIND_PORT:REMOTE_HOST:REMOTE_PORT, udp://[BIND_HOST]:BIND_PORT@[REMOTE_HOST:REMOTE_PORT] (MAVROS), udp:HOST:PORT (listen, as pymavlink), tcp:HOST:PORT (connect), tcpin:HOST:PORT (listen), serial:PATH:BAUD";
 
 impl Address {
     /// The local UDP port this link binds, if it binds a known one.
@@ -160,6 +224,7 @@ impl Address {
         match self {
             Address::UdpIn(hp) => port(hp),
             Address::Udp { bind, .. } => port(bind),
+            Address::TcpIn(hp) => port(hp),
             _ => None,
         }
     }
@@ -172,6 +237,8 @@ impl std::fmt::Display for Address {
             Address::UdpOut(hp) => write!(f, "udpout:{hp}"),
             Address::Udp { bind, remote } => write!(f, "udp:{bind}:{remote}"),
             Address::Serial { path, baud } => write!(f, "serial:{path}:{baud}"),
+            Address::Tcp(hp) => write!(f, "tcp:{hp}"),
+            Address::TcpIn(hp) => write!(f, "tcpin:{hp}"),
         }
     }
 }
@@ -214,6 +281,8 @@ impl std::str::FromStr for Address {
         match kind {
             "udpin" => Ok(Address::UdpIn(host_port(s, rest, None, true)?)),
             "udpout" => Ok(Address::UdpOut(host_port(s, rest, None, false)?)),
+            "tcp" | "tcpout" => Ok(Address::Tcp(host_port(s, rest, None, false)?)),
+            "tcpin" => Ok(Address::TcpIn(host_port(s, rest, None, true)?)),
             "udp" => match rest.split(':').count() {
                 // pymavlink's and MAVProxy's udp:HOST:PORT listens
                 2 => Ok(Address::UdpIn(host_port(s, rest, None, true)?)),
@@ -353,13 +422,51 @@ mod tests {
     }
 
     #[test]
+    fn the_stream_decoder_takes_frames_in_any_pieces() {
+        let h = MavHeader { system_id: 1, component_id: 1, sequence: 3 };
+        let hb = MavMessage::HEARTBEAT(HEARTBEAT_DATA::default());
+        let long = MavMessage::COMMAND_LONG(mavlink::dialects::common::COMMAND_LONG_DATA {
+            param1: 1.0,
+            param7: 7.0,
+            ..Default::default()
+        });
+        let mut bytes = vec![0x00, 0xFD, 0x55];
+        bytes.extend(encode(h, &hb));
+        bytes.extend([0xFE, 0x22, 0x00]); // a false start
+        bytes.extend(encode(h, &long));
+        let mut corrupt = encode(h, &hb);
+        let n = corrupt.len();
+        corrupt[n - 1] ^= 0xFF; // bad checksum: skipped
+        bytes.extend(corrupt);
+        bytes.extend(encode(h, &hb));
+        for piece in [1, 2, 3, 7, 64, bytes.len()] {
+            let mut d = StreamDecoder::default();
+            let mut out = Vec::new();
+            for c in bytes.chunks(piece) {
+                d.push(c, &mut out);
+            }
+            let got: Vec<_> = out.iter().map(|f| f.msg.clone()).collect();
+            assert_eq!(got, vec![hb.clone(), long.clone(), hb.clone()], "pieces of {piece}");
+            assert!(d.pending() <= MAX_FRAME_LEN);
+        }
+        // garbage alone is not kept
+        let mut d = StreamDecoder::default();
+        d.push(&[0x00; 5000], &mut Vec::new());
+        assert_eq!(d.pending(), 0);
+        d.push(&[0xFD; 5000], &mut Vec::new());
+        assert!(d.pending() <= MAX_FRAME_LEN);
+    }
+
+    #[test]
     fn addresses() {
         assert_eq!("udpin:127.0.0.1:14550".parse(), Ok(Address::UdpIn("127.0.0.1:14550".into())));
         assert_eq!(
             "serial:/dev/ttyUSB0:57600".parse(),
             Ok(Address::Serial { path: "/dev/ttyUSB0".into(), baud: 57600 })
         );
-        assert!("tcp:1.2.3.4:5".parse::<Address>().is_err());
+        assert_eq!("tcp:127.0.0.1:4560".parse(), Ok(Address::Tcp("127.0.0.1:4560".into())));
+        assert_eq!("tcpin:0.0.0.0:4560".parse(), Ok(Address::TcpIn("0.0.0.0:4560".into())));
+        assert!("tcp:127.0.0.1:0".parse::<Address>().is_err(), "nobody listens on port 0");
         assert!("udpin:host:99999".parse::<Address>().is_err());
         assert!("udpout:127.0.0.1:0".parse::<Address>().is_err(), "nobody listens on port 0");
         // both ends, in our spelling and MAVROS's
