@@ -24,6 +24,7 @@ pub mod emulator;
 pub mod integrate;
 pub mod link;
 pub mod model;
+pub mod motors;
 pub mod ned;
 pub mod realism;
 pub mod signing;

@@ -39,7 +39,9 @@ impl Input {
     }
 }
 
-/// Thrust of each rotor (N). Rotor 1 is on the +x side: `u₁ > u₂` pitches up (+θ).
+/// Thrust of each rotor (N): `u₁ > u₂` increases θ (tilts the thrust toward
+/// +x). On a vehicle facing +x (north) rotor 1 is the back rotor: pushing
+/// harder behind drops the nose, which is +θ (see [`crate::motors`]).
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct RotorThrusts {
     pub u1: f64,
