@@ -425,8 +425,11 @@ pub async fn run(
                 if !router.admit(&inc).accepted() {
                     continue;
                 }
-                if let MavMessage::ODOMETRY(o) = &inc.msg {
-                    last_plant_time = o.time_usec;
+                match &inc.msg {
+                    MavMessage::ODOMETRY(o) => last_plant_time = o.time_usec,
+                    MavMessage::HIL_SENSOR(s) => last_plant_time = s.time_usec,
+                    MavMessage::HIL_STATE_QUATERNION(h) => last_plant_time = h.time_usec,
+                    _ => {}
                 }
                 let t0 = Instant::now();
                 let outs = vehicle.on_plant(&inc.msg, start.elapsed().as_secs_f64());

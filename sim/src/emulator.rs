@@ -38,7 +38,30 @@ pub struct EmulatorConfig {
     pub delay: f64,
     /// Rotor thrust lag, first order (s; `--motor-tau`); 0: none.
     pub motor_tau: f64,
+    /// PX4's simulator API (`--px4-api`) in place of the plant protocol.
+    pub px4: Option<Px4Sim>,
 }
+
+/// How the emulator speaks PX4's simulator API ([`crate::px4sim`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Px4Sim {
+    /// The motors the per-motor outputs drive.
+    pub layout: crate::motors::MotorLayout,
+    /// Where the plane is on the earth (HIL_GPS, HIL_STATE_QUATERNION).
+    pub origin: crate::px4sim::Origin,
+    /// Send ODOMETRY every step too (as a simulator that has mocap or
+    /// vision); without it the autopilot flies from HIL_STATE_QUATERNION.
+    pub odometry: bool,
+}
+
+impl Default for Px4Sim {
+    fn default() -> Self {
+        Self { layout: Default::default(), origin: Default::default(), odometry: true }
+    }
+}
+
+/// HIL_GPS's rate (Hz), a GNSS receiver's.
+pub const GPS_RATE: f64 = 10.0;
 
 impl Default for EmulatorConfig {
     fn default() -> Self {
@@ -53,6 +76,7 @@ impl Default for EmulatorConfig {
             signing: None,
             delay: 0.0,
             motor_tau: 0.0,
+            px4: None,
         }
     }
 }
@@ -69,6 +93,8 @@ pub struct Emulator {
     delay: DelayLine,
     /// What the plant reports for the current step (noisy, delayed).
     measured: State,
+    /// PX4's API: when the next HIL_GPS is due (µs of plant time).
+    next_gps_usec: u64,
 }
 
 impl Emulator {
@@ -77,7 +103,18 @@ impl Emulator {
         let x = cfg.x0;
         let rotors = Rotors::new(cfg.motor_tau);
         let delay = DelayLine::new(cfg.delay, cfg.dt);
-        let mut e = Self { cfg, x, time_usec: 0, input: Input::ZERO, landed: false, noise, rotors, delay, measured: x };
+        let mut e = Self {
+            cfg,
+            x,
+            time_usec: 0,
+            input: Input::ZERO,
+            landed: false,
+            noise,
+            rotors,
+            delay,
+            measured: x,
+            next_gps_usec: 0,
+        };
         e.ground_contact();
         e.measure();
         e
@@ -100,9 +137,55 @@ impl Emulator {
         MavMessage::ODOMETRY(ned::odometry(&self.measured, self.time_usec))
     }
 
-    /// Apply a setpoint message; returns the `time_usec` it answers.
+    /// A step's messages on PX4's simulator API: HIL_SENSOR (its time
+    /// is the lockstep clock), HIL_GPS at [`GPS_RATE`], HIL_STATE_QUATERNION
+    /// (ground truth), and ODOMETRY (the measured state) when the config
+    /// says so. The sensors and the truth are noise-free.
+    pub fn px4_messages(&mut self, out: &mut Vec<MavMessage>) {
+        let Some(px4) = self.cfg.px4 else { return };
+        let (acc, g, t) = (self.acceleration(), self.cfg.params.gravity, self.time_usec);
+        out.push(MavMessage::HIL_SENSOR(crate::px4sim::hil_sensor(&self.x, acc, g, &px4.origin, t)));
+        if t >= self.next_gps_usec {
+            out.push(MavMessage::HIL_GPS(crate::px4sim::hil_gps(&self.x, &px4.origin, t)));
+            self.next_gps_usec = t + (1e6 / GPS_RATE) as u64;
+        }
+        out.push(MavMessage::HIL_STATE_QUATERNION(crate::px4sim::hil_state_quaternion(
+            &self.x,
+            acc,
+            g,
+            &px4.origin,
+            t,
+        )));
+        if px4.odometry {
+            out.push(self.state_message());
+        }
+    }
+
+    /// The acceleration now (m/s², planar), from the thrust the rotors give
+    /// and the wind; zero while resting on the ground.
+    pub fn acceleration(&self) -> [f64; 2] {
+        if self.landed {
+            return [0.0, 0.0];
+        }
+        let p = &self.cfg.params;
+        let f = if self.cfg.motor_tau > 0.0 { p.mix(self.rotors.actual).thrust } else { self.input.thrust };
+        let w = self.cfg.wind.at(self.time());
+        let th = self.x[2];
+        [(f * th.sin() + w.force_x) / p.mass, (f * th.cos() + w.force_y) / p.mass - p.gravity]
+    }
+
+    /// Apply a setpoint message; returns the `time_usec` it answers. On
+    /// PX4's API a HIL_ACTUATOR_CONTROLS carries one output per motor
+    /// (nothing while its armed bit is clear).
     pub fn apply(&mut self, msg: &MavMessage) -> Option<u64> {
         match msg {
+            MavMessage::HIL_ACTUATOR_CONTROLS(c) if self.cfg.px4.is_some() => {
+                let layout = self.cfg.px4.map(|p| p.layout).unwrap_or_default();
+                let armed = c.mode.contains(MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED);
+                self.input =
+                    if armed { self.cfg.params.mix(layout.rotor_thrusts_of(&c.controls)) } else { Input::ZERO };
+                Some(c.time_usec)
+            }
             MavMessage::HIL_ACTUATOR_CONTROLS(c) => {
                 self.input = ned::input_from_controls(&c.controls, &self.cfg.params);
                 Some(c.time_usec)
@@ -287,8 +370,15 @@ pub async fn serve(
             link.send(None, &wire.frame(&emu.landed_message())).await;
             next_heartbeat += Duration::from_secs(1);
         }
-        let state = emu.state_message();
-        link.send(None, &wire.frame(&state)).await;
+        // the step's messages: the state, or PX4's sensors, GPS and truth
+        let mut step_msgs = Vec::with_capacity(4);
+        if emu.cfg.px4.is_some() {
+            emu.px4_messages(&mut step_msgs);
+        } else {
+            step_msgs.push(emu.state_message());
+        }
+        let state: Vec<u8> = step_msgs.iter().flat_map(|m| wire.frame(m)).collect();
+        link.send(None, &state).await;
         match pacing {
             Pacing::Lockstep { speed } => {
                 // Wait for the answer to this state; resend the state every
@@ -300,7 +390,7 @@ pub async fn serve(
                         _ = shutdown.changed() => return Ok(()),
                         _ = &mut resend => {
                             resend.as_mut().reset(tokio::time::Instant::now() + resend_every);
-                            link.send(None, &wire.frame(&state)).await;
+                            link.send(None, &state).await;
                             if Instant::now() >= next_heartbeat {
                                 link.send(None, &wire.frame(&heartbeat)).await;
                                 next_heartbeat += Duration::from_secs(1);

@@ -26,6 +26,7 @@ pub mod link;
 pub mod model;
 pub mod motors;
 pub mod ned;
+pub mod px4sim;
 pub mod realism;
 pub mod signing;
 pub mod wire;

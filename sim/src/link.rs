@@ -95,7 +95,10 @@ enum Kind {
         tx: std::sync::mpsc::Sender<Vec<u8>>,
     },
     /// A TCP link's live connections (one for a client, any number for a server).
-    Tcp { conns: Conns, listening: Option<SocketAddr> },
+    Tcp {
+        conns: Conns,
+        listening: Option<SocketAddr>,
+    },
 }
 
 /// The live connections of a TCP link, by number.
@@ -514,7 +517,9 @@ impl Link {
             Kind::UdpIn { sock, .. } | Kind::UdpOut { sock } => sock.local_addr().ok(),
             Kind::Serial { .. } => None,
             Kind::Tcp { listening: Some(a), .. } => Some(*a),
-            Kind::Tcp { conns, .. } => conns.lock().expect("connections").first().and_then(|(_, s)| s.local_addr().ok()),
+            Kind::Tcp { conns, .. } => {
+                conns.lock().expect("connections").first().and_then(|(_, s)| s.local_addr().ok())
+            }
         }
     }
 }

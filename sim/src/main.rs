@@ -78,12 +78,23 @@ struct Cli {
     /// Each rotor's thrust follows its command with this first-order time constant (s; at most 1).
     #[arg(long, value_name = "S", default_value_t = 0.0, allow_hyphen_values = true)]
     motor_tau: f64,
+    /// Speak PX4's simulator API, as Gazebo and jMAVSim do: listen on TCP 4560+instance (unless
+    /// --link says otherwise), send HIL_SENSOR every step, HIL_GPS at 10 Hz, HIL_STATE_QUATERNION
+    /// and ODOMETRY every step, and take per-motor HIL_ACTUATOR_CONTROLS through the config's
+    /// [motors] (PX4's CA_ROTOR* layout; default two rotors).
+    #[arg(long)]
+    px4_api: bool,
+    /// With --px4-api: send no ODOMETRY (the autopilot flies from HIL_STATE_QUATERNION).
+    #[arg(long, requires = "px4_api")]
+    no_odometry: bool,
 }
 
 #[derive(serde::Deserialize, Default)]
 #[serde(default)]
 struct ConfigFile {
     model: PlanarParams,
+    /// The motors (`[motors]`: count, px, ct, thr_mdl_fac; the daemon reads the same table).
+    motors: Option<planar_sim::motors::MotorLayout>,
 }
 
 /// Errors end the program with one line and exit code 2 (clap's usage
@@ -105,20 +116,26 @@ fn main() {
 async fn real_main() -> Result<()> {
     init_logging();
     let cli: Cli = planar_sim::cli::parse_or_exit("planar-sim");
-    let link = cli.link.clone().unwrap_or_else(|| planar_sim::cli::sim_link(cli.instance));
+    let link = cli.link.clone().unwrap_or_else(|| {
+        if cli.px4_api {
+            planar_sim::wire::Address::TcpIn(format!("127.0.0.1:{}", 4560 + cli.instance))
+        } else {
+            planar_sim::cli::sim_link(cli.instance)
+        }
+    });
     anyhow::ensure!(cli.rate.is_finite() && cli.rate >= 1.0 && cli.rate <= 2000.0, "--rate must be in [1, 2000] Hz");
     anyhow::ensure!(cli.speed.is_finite() && cli.speed >= 0.0, "--speed must be >= 0");
     for (n, v) in [("--x0", cli.x0), ("--y0", cli.y0), ("--theta0", cli.theta0)] {
         anyhow::ensure!(v.is_finite(), "{n} must be finite");
     }
-    let params = match &cli.config {
+    let (params, motors) = match &cli.config {
         Some(p) => {
             let s = std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?;
             let c: ConfigFile = toml::from_str(&s).with_context(|| format!("parsing {}", p.display()))?;
             c.model.validate()?;
-            c.model
+            (c.model, c.motors)
         }
-        None => PlanarParams::default(),
+        None => (PlanarParams::default(), None),
     };
     let mut params = params;
     if let Some(m) = cli.mass {
@@ -150,8 +167,16 @@ async fn real_main() -> Result<()> {
         signing,
         delay: cli.delay,
         motor_tau: cli.motor_tau,
+        px4: None,
         ..Default::default()
     };
+    let mut cfg = cfg;
+    if cli.px4_api {
+        let layout = motors.unwrap_or_else(|| planar_sim::motors::MotorLayout::two_rotor(&cfg.params));
+        // the plant is the layout's: its arm and per-rotor limit
+        cfg.params = layout.model(&cfg.params).map_err(|e| anyhow::anyhow!("[motors]: {e}"))?;
+        cfg.px4 = Some(planar_sim::emulator::Px4Sim { layout, odometry: !cli.no_odometry, ..Default::default() });
+    }
     let pacing = if cli.realtime { Pacing::RealTime } else { Pacing::Lockstep { speed: cli.speed } };
     let (stop_tx, stop_rx) = tokio::sync::watch::channel(false);
     let (rec_tx, mut rec_rx) = tokio::sync::mpsc::unbounded_channel::<Record>();

@@ -114,7 +114,12 @@ impl MotorLayout {
             && (front.0 + back.0).abs() <= 1e-9 * front.0.abs()
             && (front.1 - back.1).abs() <= 1e-9 * front.1;
         if !sym {
-            return Err(LayoutError::Asymmetric { front_px: front.0, front_ct: front.1, back_px: back.0, back_ct: back.1 });
+            return Err(LayoutError::Asymmetric {
+                front_px: front.0,
+                front_ct: front.1,
+                back_px: back.0,
+                back_ct: back.1,
+            });
         }
         Ok((2.0 * front.0, front.1))
     }

@@ -8,6 +8,7 @@
 
 pub mod table;
 
+use planar_sim::motors::{LayoutError, MotorLayout};
 use planar_sim::PlanarParams;
 use serde::{Deserialize, Serialize};
 use std::path::Path;
@@ -315,14 +316,39 @@ pub struct Config {
     pub reference: ReferenceConfig,
     pub estimator: FilterConfig,
     pub vehicle: VehicleSettings,
+    /// PX4's motors (CA_ROTOR_COUNT, CA_ROTORn_PX, CA_ROTORn_CT,
+    /// THR_MDL_FAC): what the outputs drive on PX4's simulator API, and the
+    /// controller's rotor polygon there ([`planar_sim::motors`]).
+    pub motors: MotorLayout,
 }
 
 impl Config {
+    /// The model the controller flies on PX4's simulator API: the
+    /// layout's arm and per-rotor limit, the rotor polygon in force.
+    pub fn with_motors(&self) -> Config {
+        let mut c = *self;
+        if let Ok(m) = self.motors.model(&self.model) {
+            c.model = m;
+            c.controller.rotor_limits = true;
+        }
+        c
+    }
+
     /// Every field in its range ([`table::SETTINGS`]), then the rules
     /// between fields; the first violation names its field.
     pub fn validate(&self) -> Result<(), ConfigError> {
         for s in table::SETTINGS {
             s.check(s.get(self))?;
+        }
+        if let Err(e) = self.motors.planar() {
+            let (field, value) = match e {
+                LayoutError::Count(n) => ("motors.count", n as f64),
+                LayoutError::Ct(_, v) => ("motors.ct", v),
+                LayoutError::Px(_, v) => ("motors.px", v),
+                LayoutError::Curve(v) => ("motors.thr_mdl_fac", v),
+                LayoutError::Asymmetric { front_px, .. } => ("motors.px", front_px),
+            };
+            return Err(ConfigError::Invalid { field, value, reason: e.to_string() });
         }
         let hover = self.model.hover_thrust();
         if hover >= self.model.thrust_max {

@@ -644,6 +644,97 @@ pub static SETTINGS: &[Setting] = &[
         "",
         |c| c.controller.position_softening
     ),
+    Setting {
+        key: "motors.count",
+        param: Some("CA_ROTOR_COUNT"),
+        unit: "",
+        kind: Kind::Choice(&[2, 3, 4]),
+        doc: "rotors on PX4's simulator API (HIL_ACTUATOR_CONTROLS' controls[0..n]); not while armed",
+        why: "",
+        get: |c: &Config| c.motors.count as f64,
+        set: |c: &mut Config, x: f64| c.motors.count = x as usize,
+    },
+    row!(
+        "motors.px[0]",
+        Some("CA_ROTOR0_PX"),
+        "m",
+        closed(-5.0, 5.0),
+        "rotor 0's position along the body's x axis, forward (north when level) positive; not while armed",
+        "",
+        |c| c.motors.px[0]
+    ),
+    row!(
+        "motors.px[1]",
+        Some("CA_ROTOR1_PX"),
+        "m",
+        closed(-5.0, 5.0),
+        "rotor 1's position along the body's x axis, forward (north when level) positive; not while armed",
+        "",
+        |c| c.motors.px[1]
+    ),
+    row!(
+        "motors.px[2]",
+        Some("CA_ROTOR2_PX"),
+        "m",
+        closed(-5.0, 5.0),
+        "rotor 2's position along the body's x axis, forward (north when level) positive; not while armed",
+        "",
+        |c| c.motors.px[2]
+    ),
+    row!(
+        "motors.px[3]",
+        Some("CA_ROTOR3_PX"),
+        "m",
+        closed(-5.0, 5.0),
+        "rotor 3's position along the body's x axis, forward (north when level) positive; not while armed",
+        "",
+        |c| c.motors.px[3]
+    ),
+    row!(
+        "motors.ct[0]",
+        Some("CA_ROTOR0_CT"),
+        "N",
+        closed(0.0, 1000.0),
+        "rotor 0's thrust at full output (PX4: thrust = CT · rel(u)); not while armed",
+        "",
+        |c| c.motors.ct[0]
+    ),
+    row!(
+        "motors.ct[1]",
+        Some("CA_ROTOR1_CT"),
+        "N",
+        closed(0.0, 1000.0),
+        "rotor 1's thrust at full output (PX4: thrust = CT · rel(u)); not while armed",
+        "",
+        |c| c.motors.ct[1]
+    ),
+    row!(
+        "motors.ct[2]",
+        Some("CA_ROTOR2_CT"),
+        "N",
+        closed(0.0, 1000.0),
+        "rotor 2's thrust at full output (PX4: thrust = CT · rel(u)); not while armed",
+        "",
+        |c| c.motors.ct[2]
+    ),
+    row!(
+        "motors.ct[3]",
+        Some("CA_ROTOR3_CT"),
+        "N",
+        closed(0.0, 1000.0),
+        "rotor 3's thrust at full output (PX4: thrust = CT · rel(u)); not while armed",
+        "",
+        |c| c.motors.ct[3]
+    ),
+    row!(
+        "motors.thr_mdl_fac",
+        Some("THR_MDL_FAC"),
+        "",
+        closed(0.0, 1.0),
+        "thrust curve: rel(u) = f·u² + (1 − f)·u of a motor's output u (0 linear, 1 quadratic), inverted exactly; not while armed",
+        "",
+        |c| c.motors.thr_mdl_fac
+    ),
     // TOML only from here on.
     row!("model.mass", None, "kg", POSITIVE, "m", "", |c| c.model.mass),
     row!("model.inertia", None, "kg·m²", POSITIVE, "J, pitch inertia", "", |c| c.model.inertia),

@@ -2,7 +2,7 @@
 //! out; then what depends on where the vehicle is (takeoff complete,
 //! mission progress, landing detection), all on plant time.
 
-use super::{mission_exec, Dest, Mode, Out, PlantSample, Vehicle};
+use super::{mission_exec, Dest, Mode, Out, PlantSample, StateSource, Vehicle};
 use crate::control::estimator::FilterState;
 use mavlink::dialects::common::*;
 use nalgebra::Vector2;
@@ -23,6 +23,49 @@ impl Vehicle {
     /// A frame from the plant: a state gets the control step's setpoint.
     pub fn on_plant(&mut self, msg: &MavMessage, now: f64) -> Vec<Out> {
         let (x, time_usec) = match msg {
+            // PX4's simulator API: the first of its messages says so
+            MavMessage::HIL_SENSOR(s) => {
+                self.px4_api_heard();
+                // no state from the simulator yet: answer so that it steps
+                // on (motors off), as PX4 answers every sensor step
+                return match self.state_source {
+                    StateSource::None => vec![self.setpoint(planar_sim::Input::ZERO, s.time_usec)],
+                    _ => Vec::new(),
+                };
+            }
+            MavMessage::HIL_GPS(_) => {
+                self.px4_api_heard();
+                return Vec::new();
+            }
+            MavMessage::HIL_STATE_QUATERNION(h) => {
+                self.px4_api_heard();
+                if self.state_source == StateSource::Odometry {
+                    // ground truth only, when the simulator sends ODOMETRY
+                    return Vec::new();
+                }
+                if self.state_source == StateSource::None && !self.armed && self.plant.is_none() {
+                    self.origin_from_fix(h.lat, h.lon, h.alt);
+                }
+                self.state_source = StateSource::GroundTruth;
+                match planar_sim::px4sim::from_hil_state_quaternion(h, &self.origin()) {
+                    Ok(x) => (x, h.time_usec),
+                    Err(e) => {
+                        self.say(MavSeverity::MAV_SEVERITY_ERROR, format!("Plant state refused: {e}"));
+                        return self.drain_status();
+                    }
+                }
+            }
+            MavMessage::ODOMETRY(o) if self.state_source != StateSource::Odometry => {
+                // from now on the state comes from ODOMETRY; a first one for
+                // the time already answered (after the same step's ground
+                // truth) gets no second answer
+                let before = self.state_source;
+                self.state_source = StateSource::Odometry;
+                if before == StateSource::GroundTruth && self.plant.is_some_and(|p| p.time_usec == o.time_usec) {
+                    return Vec::new();
+                }
+                return self.on_plant(msg, now);
+            }
             MavMessage::ODOMETRY(o) => match ned::from_odometry(o) {
                 Ok(x) => (x, o.time_usec),
                 Err(e) => {
@@ -144,18 +187,50 @@ impl Vehicle {
     /// The HIL_ACTUATOR_CONTROLS for the state at `time_usec`: zero when
     /// disarmed (also when the mode logic has just disarmed, or for a state
     /// resent after a disarm, whose input was computed armed).
+    /// On PX4's simulator API the controls are one normalised output per
+    /// motor through the mixer ([`planar_sim::motors`]), 0 when disarmed,
+    /// never NaN; on the plant protocol, group 0's pitch and thrust.
     fn setpoint(&self, input: planar_sim::Input, time_usec: u64) -> Out {
         let input = if self.armed { input } else { planar_sim::Input::ZERO };
-        Out {
-            dest: Dest::Plant,
-            msg: MavMessage::HIL_ACTUATOR_CONTROLS(ned::actuator_controls(
-                input,
-                &self.config.model,
-                time_usec,
-                self.armed,
-                self.cfg.lockstep,
-            )),
+        let mut c = ned::actuator_controls(input, &self.config.model, time_usec, self.armed, self.cfg.lockstep);
+        if self.px4_api {
+            let model = self.config.motors.model(&self.config.model).unwrap_or(self.config.model);
+            c.controls = self.config.motors.outputs(input, &model);
         }
+        Out { dest: Dest::Plant, msg: MavMessage::HIL_ACTUATOR_CONTROLS(c) }
+    }
+
+    /// A message of PX4's simulator API: from the first one on, the
+    /// outputs are per motor and the controller flies the motors' polygon.
+    fn px4_api_heard(&mut self) {
+        if !self.px4_api {
+            self.px4_api = true;
+            self.controller.set_config(&self.config.with_motors());
+            let n = self.config.motors.count;
+            self.say(MavSeverity::MAV_SEVERITY_INFO, format!("PX4 simulator API: {n} motors"));
+        }
+    }
+
+    /// Take the simulator's first fix as the global origin, as PX4's
+    /// estimator does (home and the plane's origin move there).
+    fn origin_from_fix(&mut self, lat: i32, lon: i32, alt_mm: i32) {
+        let (lat, lon, alt) = (lat as f64 * 1e-7, lon as f64 * 1e-7, alt_mm as f64 * 1e-3);
+        if !(lat.abs() <= 90.0 && lon.abs() <= 180.0 && alt.is_finite()) {
+            return;
+        }
+        let mut c = self.config;
+        if (c.vehicle.home_lat, c.vehicle.home_lon, c.vehicle.home_alt) == (lat, lon, alt) {
+            return;
+        }
+        (c.vehicle.home_lat, c.vehicle.home_lon, c.vehicle.home_alt) = (lat, lon, alt);
+        self.apply_config(c, self.cfg);
+        self.say(MavSeverity::MAV_SEVERITY_INFO, "Global origin set from the simulator's first fix");
+    }
+
+    /// The plane's origin as PX4's simulator messages are read against it.
+    fn origin(&self) -> planar_sim::px4sim::Origin {
+        let g = self.geo();
+        planar_sim::px4sim::Origin { lat: g.lat, lon: g.lon, alt: g.alt, heading_deg: g.heading_deg }
     }
 
     /// Land at `x` (descending from where a smooth stop ends).

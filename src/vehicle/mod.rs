@@ -80,6 +80,18 @@ impl Default for VehicleConfig {
     }
 }
 
+/// Where the plant's states come from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum StateSource {
+    /// None yet.
+    None,
+    /// ODOMETRY (the plant protocol; a PX4 simulator's mocap/vision), or
+    /// LOCAL_POSITION_NED + ATTITUDE.
+    Odometry,
+    /// PX4's simulator API without ODOMETRY: HIL_STATE_QUATERNION.
+    GroundTruth,
+}
+
 /// The last plant state.
 #[derive(Debug, Clone, Copy)]
 struct PlantSample {
@@ -122,6 +134,9 @@ pub struct Vehicle {
     peer_links: Vec<usize>,
     /// When an absurd RADIO_STATUS was last said.
     last_radio_note: Option<f64>,
+    /// The plant speaks PX4's simulator API (per-motor outputs).
+    px4_api: bool,
+    state_source: StateSource,
     next_heartbeat: f64,
     step_time_us: f64,
     status: VecDeque<(MavSeverity, String)>,
@@ -205,6 +220,8 @@ impl Vehicle {
             links: vec![links::LinkTelemetry::new(links::LinkMode::Onboard, links::UDP_DATARATE)],
             peer_links: Vec::new(),
             last_radio_note: None,
+            px4_api: false,
+            state_source: StateSource::None,
             next_heartbeat: 0.0,
             step_time_us: 0.0,
             status: VecDeque::new(),
@@ -252,6 +269,10 @@ impl Vehicle {
     }
     pub fn mode(&self) -> Mode {
         self.mode
+    }
+    /// Whether the plant speaks PX4's simulator API, and where its states come from.
+    pub fn plant_api(&self) -> (bool, StateSource) {
+        (self.px4_api, self.state_source)
     }
     /// The planar state last reported by the plant.
     pub fn plant_state(&self) -> Option<State> {
@@ -374,6 +395,15 @@ impl Vehicle {
 
     /// Set parameter `i`; accepted values take effect at the next control step.
     pub fn set_param(&mut self, i: usize, value: f64) -> Result<(), params::ParamError> {
+        let row = params::all()[i];
+        if self.armed && row.key.starts_with("motors.") && value != row.get(&self.config) {
+            return Err(params::ParamError::Refused {
+                name: row.param.unwrap_or(row.key),
+                value,
+                field: row.key,
+                reason: "cannot change while armed (the motors are in use)".into(),
+            });
+        }
         let mut c = self.config;
         params::set(i, value, &mut c)?;
         self.apply_config(c, self.cfg);
@@ -387,7 +417,7 @@ impl Vehicle {
         }
         self.config = c;
         self.cfg = v;
-        self.controller.set_config(&c);
+        self.controller.set_config(&if self.px4_api { c.with_motors() } else { c });
         self.guidance.limits = PathLimits::from_config(&c);
         self.guidance.axes = guidance::AxisLimits::of(&c.vehicle);
         self.mission.geo = mission::Geo::of(&c.vehicle);
