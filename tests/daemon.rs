@@ -3,7 +3,7 @@
 
 use planar_offboard::daemon::{run, DaemonOptions, Ready};
 use planar_offboard::gcs::{arm_and_offboard, GcsClient};
-use planar_sim::emulator::{serve, EmulatorConfig, Pacing, Record};
+use planar_sim::emulator::{serve, EmulatorConfig, Pacing, Px4Sim, Record};
 use planar_sim::wire::Address;
 use std::net::SocketAddr;
 use std::time::Duration;
@@ -50,6 +50,66 @@ impl Rig {
         }
         out
     }
+}
+
+impl Rig {
+    /// The emulator as a PX4 simulator (TCP server, PX4's messages,
+    /// per-motor outputs) and the daemon connecting to it, as to Gazebo.
+    async fn start_px4(emu: EmulatorConfig, mut opts: DaemonOptions) -> Rig {
+        let (stop, stop_rx) = watch::channel(false);
+        let (rec_tx, records) = mpsc::unbounded_channel();
+        let (etx, erx) = oneshot::channel();
+        let pacing = Pacing::Lockstep { speed: 0.0 };
+        let e = tokio::spawn(serve(emu, Address::TcpIn("127.0.0.1:0".into()), pacing, stop_rx.clone(), Some(rec_tx), Some(etx)));
+        let plant = erx.await.unwrap().unwrap();
+        opts.gcs = vec![Address::UdpIn("127.0.0.1:0".into()).into()];
+        opts.plant = Address::Tcp(plant.to_string());
+        let (dtx, drx) = oneshot::channel::<Ready>();
+        let d = tokio::spawn(run(opts, stop_rx, Some(dtx)));
+        let ready = drx.await.unwrap();
+        Rig { gcs_addr: ready.gcs[0].unwrap(), stop, records, tasks: vec![e, d] }
+    }
+}
+
+/// Lockstep through PX4's simulator API over TCP: the target is reached,
+/// plant time advances in exact steps, and every output is a motor's.
+async fn px4_api_reaches_the_target(px4: Px4Sim, config: planar_offboard::config::Config, tolerance: f64) {
+    let emu = EmulatorConfig { params: px4.layout.model(&config.model).unwrap(), px4: Some(px4), ..Default::default() };
+    let opts = DaemonOptions { config, ..Default::default() };
+    let mut rig = Rig::start_px4(emu, opts).await;
+    let mut gcs = GcsClient::connect(rig.gcs_addr).await.unwrap();
+    let (ok, seen) = fly_to_10_5(&mut gcs, &mut rig.records, Duration::from_secs(40)).await;
+    let last = seen.last().expect("plant ran");
+    assert!(ok, "not within 5 cm for 1 s: last {:?} at t={}", last.x, last.t);
+    assert!(seen.windows(2).all(|w| ((w[1].t - w[0].t) - 0.01).abs() < 1e-9), "one step per answer");
+    // settled: within the tolerance of (10, 5)
+    let end = seen.last().unwrap();
+    let err = ((end.x[0] - 10.0).powi(2) + (end.x[1] - 5.0).powi(2)).sqrt();
+    assert!(err < tolerance, "{err} m off at the end");
+    drop(gcs);
+    rig.stop().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn px4_api_lockstep_over_tcp_from_odometry_reaches_the_target() {
+    px4_api_reaches_the_target(Px4Sim::default(), Default::default(), 1e-3).await;
+}
+
+/// Without ODOMETRY the daemon flies from HIL_STATE_QUATERNION: degE7
+/// positions and cm/s velocities, so it settles to about a centimetre.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn px4_api_from_ground_truth_alone_reaches_the_target() {
+    px4_api_reaches_the_target(Px4Sim { odometry: false, ..Default::default() }, Default::default(), 0.02).await;
+}
+
+/// Four rotors (a front pair and a back pair) on both sides, with a
+/// quadratic thrust curve.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn px4_api_four_rotors_with_a_quadratic_curve_reach_the_target() {
+    let mut config = planar_offboard::config::Config::default();
+    config.motors = planar_sim::motors::MotorLayout { thr_mdl_fac: 1.0, ..planar_sim::motors::MotorLayout::four_rotor(&config.model) };
+    config.validate().unwrap();
+    px4_api_reaches_the_target(Px4Sim { layout: config.motors, ..Default::default() }, config, 1e-3).await;
 }
 
 /// Stream (10, 5) at 20 Hz until the true position is within 5 cm (or time runs out).

@@ -345,6 +345,9 @@ impl Link {
                 tokio::spawn(async move {
                     let (mut id, mut waiting_said) = (0u32, false);
                     loop {
+                        if incoming.is_closed() {
+                            return;
+                        }
                         match TcpStream::connect(hp.as_str()).await {
                             Ok(stream) => {
                                 let _ = stream.set_nodelay(true);
@@ -381,7 +384,12 @@ impl Link {
                 tokio::spawn(async move {
                     let mut id = 0u32;
                     loop {
-                        let Ok((stream, from)) = listener.accept().await else {
+                        // the listener goes (its port free again) when nobody reads the link any more
+                        let accepted = tokio::select! {
+                            a = listener.accept() => a,
+                            _ = incoming.closed() => return,
+                        };
+                        let Ok((stream, from)) = accepted else {
                             tokio::time::sleep(std::time::Duration::from_millis(20)).await;
                             continue;
                         };

@@ -1530,3 +1530,92 @@ fn links_keep_their_own_streams_intervals_and_radio_throttle() {
     // the radio gone quiet for MAV_RADIO_TOUT: back to the set rate
     assert_eq!(count(&mut v, 16.0, 1, ATTITUDE_DATA::ID), 10);
 }
+
+/// PX4's simulator API on the plant link: detected from its messages,
+/// answered per motor through the mixer (0 while disarmed, the rest of the
+/// slots 0), flown from HIL_STATE_QUATERNION until ODOMETRY comes (then
+/// from ODOMETRY only, one answer per step), the motor parameters held
+/// while armed, bad ground truth refused with a STATUSTEXT.
+#[test]
+fn px4_simulator_api_per_motor_outputs_and_the_motors_held_in_flight() {
+    use planar_sim::px4sim::{hil_state_quaternion, Origin};
+    let mut v = vehicle();
+    let answers = |out: &[Out]| -> Vec<HIL_ACTUATOR_CONTROLS_DATA> {
+        out.iter()
+            .filter_map(|o| match &o.msg {
+                MavMessage::HIL_ACTUATOR_CONTROLS(c) if o.dest == Dest::Plant => Some(c.clone()),
+                _ => None,
+            })
+            .collect()
+    };
+    // a HIL_SENSOR before any state: PX4's API from now on, answered with motors off
+    let out = v.on_plant(&MavMessage::HIL_SENSOR(HIL_SENSOR_DATA { time_usec: 10_000, ..Default::default() }), 0.0);
+    assert_eq!(answers(&out).len(), 1);
+    assert_eq!(answers(&out)[0].controls, [0.0; 16]);
+    assert_eq!(v.plant_api(), (true, StateSource::None));
+    let o = Origin::default();
+    let hsq = |x: &State, t: u64| MavMessage::HIL_STATE_QUATERNION(hil_state_quaternion(x, [0.0, 0.0], 9.81, &o, t));
+    let mut t = 10_000u64;
+    let mut now = 0.0;
+    for _ in 0..20 {
+        t += 10_000;
+        now += 0.01;
+        let a = answers(&v.on_plant(&hsq(&State::zeros(), t), now));
+        assert_eq!(a.len(), 1);
+        assert_eq!(a[0].controls, [0.0; 16], "disarmed: every motor off");
+        assert_eq!(a[0].time_usec, t);
+    }
+    assert_eq!(v.plant_api().1, StateSource::GroundTruth);
+    assert_eq!(cmd(&mut v, MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, [1.0, 0., 0., 0., 0., 0., 0.], now).0, MavResult::MAV_RESULT_ACCEPTED);
+    // armed at rest on the ground, hover-level commands: two motors, the rest of the slots 0
+    t += 10_000;
+    let a = answers(&v.on_plant(&hsq(&State::new(0.0, 1.0, 0.0, 0.0, 0.0, 0.0), t), now + 0.01));
+    let c = a[0].controls;
+    assert!(c[0] > 0.0 && c[0] <= 1.0 && c[1] > 0.0 && c[1] <= 1.0, "{c:?}");
+    assert!(c[2..].iter().all(|&u| u == 0.0) && c.iter().all(|u| u.is_finite()));
+    assert!(a[0].mode.contains(MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED));
+    // ODOMETRY for the same step: no second answer; from then on ground truth is not flown
+    assert!(answers(&v.on_plant(&MavMessage::ODOMETRY(ned::odometry(&State::new(0.0, 1.0, 0.0, 0.0, 0.0, 0.0), t)), now + 0.01)).is_empty());
+    assert_eq!(v.plant_api().1, StateSource::Odometry);
+    assert!(answers(&v.on_plant(&hsq(&State::zeros(), t + 10_000), now + 0.02)).is_empty());
+    assert_eq!(answers(&v.on_plant(&MavMessage::ODOMETRY(ned::odometry(&State::new(0.0, 1.0, 0.0, 0.0, 0.0, 0.0), t + 10_000)), now + 0.02)).len(), 1);
+    // the motors cannot change while armed: PARAM_VALUE with the old value, and why
+    let (val, out) = param_set(&mut v, "CA_ROTOR0_PX", 0.4, now + 0.03);
+    assert_eq!(val, 0.25);
+    assert!(out.iter().any(|o| matches!(&o.msg, MavMessage::STATUSTEXT(_))) || !v.drain_status().is_empty());
+    let (val, _) = param_set(&mut v, "CA_ROTOR_COUNT", 4.0, now + 0.03);
+    assert_eq!(super::params::decode(MavParamType::MAV_PARAM_TYPE_INT32, val), 2.0);
+    // a gain may (as before)
+    assert!((param_set(&mut v, "CBF_RATE", 2.0, now + 0.03).0 - 2.0).abs() < 1e-6);
+    // disarmed, an asymmetric layout is refused by name, a symmetric one taken
+    cmd(&mut v, MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, [0.0, 21196.0, 0., 0., 0., 0., 0.], now + 0.04);
+    let (val, out) = param_set(&mut v, "CA_ROTOR0_PX", 0.4, now + 0.05);
+    assert_eq!(val, 0.25);
+    let said: Vec<String> = out
+        .iter()
+        .chain(v.drain_status().iter())
+        .filter_map(|o| match &o.msg {
+            MavMessage::STATUSTEXT(t) => Some(String::from_utf8_lossy(&t.text[..]).into_owned()),
+            _ => None,
+        })
+        .collect();
+    assert!(said.iter().any(|t| t.contains("CA_ROTOR0_PX")), "{said:?}");
+    assert!((param_set(&mut v, "CA_ROTOR0_CT", 20.0, now + 0.05).0 - 20.0).abs() < 1e-6);
+}
+
+/// Bad ground truth from a PX4 simulator is refused and said; the last
+/// good state stands.
+#[test]
+fn bad_ground_truth_is_refused_and_said() {
+    use planar_sim::px4sim::{hil_state_quaternion, Origin};
+    let mut v = vehicle();
+    let mut h = hil_state_quaternion(&State::zeros(), [0.0, 0.0], 9.81, &Origin::default(), 10_000);
+    v.on_plant(&MavMessage::HIL_STATE_QUATERNION(h.clone()), 0.0);
+    h.time_usec = 20_000;
+    h.attitude_quaternion = [f32::NAN, 0.0, 0.0, 0.0];
+    let out = v.on_plant(&MavMessage::HIL_STATE_QUATERNION(h), 0.01);
+    assert!(out.iter().any(|o| matches!(&o.msg, MavMessage::STATUSTEXT(t)
+        if String::from_utf8_lossy(&t.text[..]).contains("Plant state refused"))));
+    assert!(!out.iter().any(|o| o.dest == Dest::Plant));
+    assert_eq!(v.plant_state(), Some(State::zeros()));
+}
