@@ -57,7 +57,7 @@ class Quad:
     (x north, y up, theta = -FRD pitch), MuJoCo's inside."""
 
     def __init__(self, model=MODEL, ct=20.0, thr_mdl_fac=0.0, motor_tau=0.0, drag=0.0, x0=0.0, y0=0.0, theta0=0.0,
-                 ground_offset=True):
+                 ground_offset=True, lag_pieces=0):
         import mujoco
         self.mj = mujoco
         self.m = mujoco.MjModel.from_xml_path(model)
@@ -73,6 +73,7 @@ class Quad:
         # rotor arms along body x (PX4's CA_ROTORn_PX, FRD x = body x)
         self.px = [float(m.site_pos[m.actuator_trnid[i, 0]][0]) for i in range(m.nu)]
         self.ct, self.fac, self.tau = ct, thr_mdl_fac, motor_tau
+        self.lag_pieces = lag_pieces
         for j in ("x", "z"):
             m.dof_damping[m.joint(j).dofadr[0]] = drag
         self.cmd = [0.0] * m.nu  # commanded thrust per rotor (N)
@@ -136,15 +137,22 @@ class Quad:
     # --- physics ------------------------------------------------------
     def step(self, dt):
         """Advance by dt: physics steps of at most the model's timestep; the
-        rotor thrusts move exactly (exponentially) toward the command, each
-        physics step seeing their mean over it."""
-        n = max(1, int(math.ceil(dt / self.h0 - 1e-9)))
-        h = dt / n
-        self.m.opt.timestep = h
-        if self.tau > 0.0:
-            k = math.exp(-h / self.tau)
-            mean = (1.0 - k) * self.tau / h
-        for _ in range(n):
+        rotor thrusts move exactly (exponentially) toward the command. By
+        default each physics step sees their mean over it; with lag_pieces
+        N > 0 the step is cut into N pieces, each holding the thrusts' mean
+        over it (planar-sim's discretisation is N = ceil(dt / tau) in 1..4)."""
+        pieces = self.lag_pieces if (self.tau > 0.0 and self.lag_pieces > 0) else 0
+        if pieces:
+            hp = dt / pieces
+            n = max(1, int(math.ceil(hp / self.h0 - 1e-9)))
+            plan = [(hp, n)] * pieces
+        else:
+            n = max(1, int(math.ceil(dt / self.h0 - 1e-9)))
+            plan = [(dt / n, 1)] * n
+        for hp, n in plan:
+            if self.tau > 0.0:
+                k = math.exp(-hp / self.tau)
+                mean = (1.0 - k) * self.tau / hp
             for i, t in enumerate(self.cmd):
                 a = self.actual[i]
                 if self.tau > 0.0:
@@ -152,7 +160,9 @@ class Quad:
                     self.actual[i] = t + (a - t) * k
                 else:
                     self.d.ctrl[i] = self.actual[i] = t
-            self.mj.mj_step(self.m, self.d)
+            self.m.opt.timestep = hp / n
+            for _ in range(n):
+                self.mj.mj_step(self.m, self.d)
         self.m.opt.timestep = self.h0
         self.forward()
 
@@ -514,6 +524,9 @@ def main(argv=None):
     ap.add_argument("--ct", type=float, default=20.0, help="rotor thrust at full output (N), CA_ROTORn_CT")
     ap.add_argument("--thr-mdl-fac", type=float, default=0.0, help="THR_MDL_FAC f: rel = f u^2 + (1-f) u")
     ap.add_argument("--motor-tau", type=float, default=0.0, help="rotor thrust lag, first order (s); 0 = none")
+    ap.add_argument("--lag-pieces", type=int, default=0,
+                    help="with --motor-tau: hold the thrusts at their exact mean over N pieces of each step "
+                         "(0: over each physics step; planar-sim's is ceil(dt/tau) in 1..4)")
     ap.add_argument("--drag", type=float, default=0.0, help="linear drag on north and up velocity (N s/m)")
     ap.add_argument("--x0", type=float, default=0.0)
     ap.add_argument("--y0", type=float, default=0.0, help="initial altitude (m)")
@@ -534,6 +547,8 @@ def main(argv=None):
         ap.error("--ct must be > 0")
     if not (0.0 <= args.motor_tau <= 1.0):
         ap.error("--motor-tau must be in [0, 1] s")
+    if not (0 <= args.lag_pieces <= 100):
+        ap.error("--lag-pieces must be in 0..100")
     if not (args.drag >= 0.0):
         ap.error("--drag must be >= 0")
     try:
@@ -545,7 +560,7 @@ def main(argv=None):
     if args.selftest:
         return selftest(args)
     quad = Quad(args.model, ct=args.ct, thr_mdl_fac=args.thr_mdl_fac, motor_tau=args.motor_tau, drag=args.drag,
-                x0=args.x0, y0=args.y0, theta0=args.theta0)
+                x0=args.x0, y0=args.y0, theta0=args.theta0, lag_pieces=args.lag_pieces)
     bridge = Bridge(args, quad)
 
     def on_signal(signum, frame):

@@ -211,7 +211,7 @@ mod tests {
             ("udpin:0.0.0.0:1,rate=nan", "10 to 10000000"),
             ("udpin:0.0.0.0:1,speed=3", "unknown option"),
             ("udpin:0.0.0.0:1,radio_ctl", "KEY=VALUE"),
-            ("tcp:1.2.3.4:5", "unknown link kind"),
+            ("sctp:1.2.3.4:5", "unknown link kind"),
         ] {
             let e = bad.parse::<LinkSpec>().unwrap_err();
             assert!(e.contains(says) && !e.contains('\n'), "{bad}: {e}");

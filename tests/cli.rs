@@ -97,7 +97,7 @@ fn a_bad_config_is_refused_naming_the_field() {
 #[test]
 fn bad_links_and_instances_are_one_line_and_exit_2() {
     for (args, says) in [
-        (&["--gcs", "tcp:1.2.3.4:5"][..], "unknown link kind"),
+        (&["--gcs", "sctp:1.2.3.4:5"][..], "unknown link kind"),
         (&["--gcs", "udpin:127.0.0.1:70000"][..], "bad port `70000`"),
         (&["--gcs", "udpin:127.0.0.1:0,mode=fast"][..], "normal or onboard"),
         (&["--gcs", "serial:/dev/null:57600,rate=-5"][..], "10 to 10000000"),

@@ -60,7 +60,14 @@ impl Rig {
         let (rec_tx, records) = mpsc::unbounded_channel();
         let (etx, erx) = oneshot::channel();
         let pacing = Pacing::Lockstep { speed: 0.0 };
-        let e = tokio::spawn(serve(emu, Address::TcpIn("127.0.0.1:0".into()), pacing, stop_rx.clone(), Some(rec_tx), Some(etx)));
+        let e = tokio::spawn(serve(
+            emu,
+            Address::TcpIn("127.0.0.1:0".into()),
+            pacing,
+            stop_rx.clone(),
+            Some(rec_tx),
+            Some(etx),
+        ));
         let plant = erx.await.unwrap().unwrap();
         opts.gcs = vec![Address::UdpIn("127.0.0.1:0".into()).into()];
         opts.plant = Address::Tcp(plant.to_string());
@@ -107,7 +114,10 @@ async fn px4_api_from_ground_truth_alone_reaches_the_target() {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn px4_api_four_rotors_with_a_quadratic_curve_reach_the_target() {
     let mut config = planar_offboard::config::Config::default();
-    config.motors = planar_sim::motors::MotorLayout { thr_mdl_fac: 1.0, ..planar_sim::motors::MotorLayout::four_rotor(&config.model) };
+    config.motors = planar_sim::motors::MotorLayout {
+        thr_mdl_fac: 1.0,
+        ..planar_sim::motors::MotorLayout::four_rotor(&config.model)
+    };
     config.validate().unwrap();
     px4_api_reaches_the_target(Px4Sim { layout: config.motors, ..Default::default() }, config, 1e-3).await;
 }

@@ -95,6 +95,8 @@ pub struct Emulator {
     measured: State,
     /// PX4's API: when the next HIL_GPS is due (µs of plant time).
     next_gps_usec: u64,
+    /// Said that outputs came for motors this plant does not have.
+    warned_motors: bool,
 }
 
 impl Emulator {
@@ -114,6 +116,7 @@ impl Emulator {
             delay,
             measured: x,
             next_gps_usec: 0,
+            warned_motors: false,
         };
         e.ground_contact();
         e.measure();
@@ -182,6 +185,13 @@ impl Emulator {
             MavMessage::HIL_ACTUATOR_CONTROLS(c) if self.cfg.px4.is_some() => {
                 let layout = self.cfg.px4.map(|p| p.layout).unwrap_or_default();
                 let armed = c.mode.contains(MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED);
+                if !self.warned_motors && c.controls[layout.count.min(16)..].iter().any(|&u| u != 0.0) {
+                    self.warned_motors = true;
+                    tracing::warn!(
+                        "HIL_ACTUATOR_CONTROLS drives motors past this plant's {} (the autopilot's CA_ROTOR_COUNT differs?): those outputs are ignored",
+                        layout.count
+                    );
+                }
                 self.input =
                     if armed { self.cfg.params.mix(layout.rotor_thrusts_of(&c.controls)) } else { Input::ZERO };
                 Some(c.time_usec)

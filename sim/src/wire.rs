@@ -439,6 +439,9 @@ mod tests {
         corrupt[n - 1] ^= 0xFF; // bad checksum: skipped
         bytes.extend(corrupt);
         bytes.extend(encode(h, &hb));
+        // a false start claims up to 280 bytes: the frames after it come
+        // out once that many have arrived (as MAVLink's own parsers do)
+        bytes.extend([0u8; 300]);
         for piece in [1, 2, 3, 7, 64, bytes.len()] {
             let mut d = StreamDecoder::default();
             let mut out = Vec::new();

@@ -98,7 +98,7 @@ fn a_taken_port_and_a_bad_instance_are_one_line_each() {
         one_line(&o);
         assert!(stderr(&o).contains("0 to 249"), "{}", stderr(&o));
     }
-    let o = sim(&["--link", "tcp:1.2.3.4:5"]);
+    let o = sim(&["--link", "sctp:1.2.3.4:5"]);
     one_line(&o);
     assert!(stderr(&o).contains("udpin:HOST:PORT"), "the accepted forms: {}", stderr(&o));
     let o = sim(&["--config", "/nonexistent/planar.toml", "--link", "udpin:127.0.0.1:0"]);

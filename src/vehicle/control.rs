@@ -109,10 +109,20 @@ impl Vehicle {
                 }
                 return self.last_setpoint_again(time_usec);
             }
-            Some(p) if time_usec < p && p - time_usec <= RESTART_BACK_USEC => return self.drain_status(),
+            Some(p) if time_usec < p && p - time_usec <= RESTART_BACK_USEC => {
+                // reordered (UDP), or a simulator whose clock went back a little: dropped, said once a second
+                if self.last_time_back_note.is_none_or(|t| now - t >= 1.0) {
+                    self.last_time_back_note = Some(now);
+                    self.say(MavSeverity::MAV_SEVERITY_WARNING, "Plant time went back: state dropped");
+                }
+                return self.drain_status();
+            }
             Some(p) if time_usec > p && time_usec - p <= GAP_USEC => (time_usec - p) as f64 * 1e-6,
             _ => {
                 // First state, or a restart / jump of plant time: start the estimator afresh.
+                if prev.is_some() {
+                    self.say(MavSeverity::MAV_SEVERITY_WARNING, "Plant restarted (its time jumped): estimator reset");
+                }
                 self.estimator = FilterState::default();
                 0.01
             }

@@ -137,6 +137,8 @@ pub struct Vehicle {
     /// The plant speaks PX4's simulator API (per-motor outputs).
     px4_api: bool,
     state_source: StateSource,
+    /// When a plant time going back was last said.
+    last_time_back_note: Option<f64>,
     next_heartbeat: f64,
     step_time_us: f64,
     status: VecDeque<(MavSeverity, String)>,
@@ -222,6 +224,7 @@ impl Vehicle {
             last_radio_note: None,
             px4_api: false,
             state_source: StateSource::None,
+            last_time_back_note: None,
             next_heartbeat: 0.0,
             step_time_us: 0.0,
             status: VecDeque::new(),

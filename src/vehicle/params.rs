@@ -230,7 +230,12 @@ mod tests {
         assert_eq!(index_of("EST_ACC_NOISE"), Some(54));
         assert_eq!(index_of("EST_AACC_NOISE"), Some(55));
         assert_eq!(index_of("CLF_SOFT_V"), Some(56));
-        assert_eq!(count(), 57);
+        // PX4's motors, appended (issue 22)
+        assert_eq!(index_of("CA_ROTOR_COUNT"), Some(57));
+        assert_eq!(index_of("CA_ROTOR0_PX"), Some(58));
+        assert_eq!(index_of("CA_ROTOR0_CT"), Some(62));
+        assert_eq!(index_of("THR_MDL_FAC"), Some(66));
+        assert_eq!(count(), 67);
     }
 
     #[test]

@@ -1566,7 +1566,10 @@ fn px4_simulator_api_per_motor_outputs_and_the_motors_held_in_flight() {
         assert_eq!(a[0].time_usec, t);
     }
     assert_eq!(v.plant_api().1, StateSource::GroundTruth);
-    assert_eq!(cmd(&mut v, MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, [1.0, 0., 0., 0., 0., 0., 0.], now).0, MavResult::MAV_RESULT_ACCEPTED);
+    assert_eq!(
+        cmd(&mut v, MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, [1.0, 0., 0., 0., 0., 0., 0.], now).0,
+        MavResult::MAV_RESULT_ACCEPTED
+    );
     // armed at rest on the ground, hover-level commands: two motors, the rest of the slots 0
     t += 10_000;
     let a = answers(&v.on_plant(&hsq(&State::new(0.0, 1.0, 0.0, 0.0, 0.0, 0.0), t), now + 0.01));
@@ -1575,10 +1578,20 @@ fn px4_simulator_api_per_motor_outputs_and_the_motors_held_in_flight() {
     assert!(c[2..].iter().all(|&u| u == 0.0) && c.iter().all(|u| u.is_finite()));
     assert!(a[0].mode.contains(MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED));
     // ODOMETRY for the same step: no second answer; from then on ground truth is not flown
-    assert!(answers(&v.on_plant(&MavMessage::ODOMETRY(ned::odometry(&State::new(0.0, 1.0, 0.0, 0.0, 0.0, 0.0), t)), now + 0.01)).is_empty());
+    assert!(answers(
+        &v.on_plant(&MavMessage::ODOMETRY(ned::odometry(&State::new(0.0, 1.0, 0.0, 0.0, 0.0, 0.0), t)), now + 0.01)
+    )
+    .is_empty());
     assert_eq!(v.plant_api().1, StateSource::Odometry);
     assert!(answers(&v.on_plant(&hsq(&State::zeros(), t + 10_000), now + 0.02)).is_empty());
-    assert_eq!(answers(&v.on_plant(&MavMessage::ODOMETRY(ned::odometry(&State::new(0.0, 1.0, 0.0, 0.0, 0.0, 0.0), t + 10_000)), now + 0.02)).len(), 1);
+    assert_eq!(
+        answers(&v.on_plant(
+            &MavMessage::ODOMETRY(ned::odometry(&State::new(0.0, 1.0, 0.0, 0.0, 0.0, 0.0), t + 10_000)),
+            now + 0.02
+        ))
+        .len(),
+        1
+    );
     // the motors cannot change while armed: PARAM_VALUE with the old value, and why
     let (val, out) = param_set(&mut v, "CA_ROTOR0_PX", 0.4, now + 0.03);
     assert_eq!(val, 0.25);

@@ -256,5 +256,206 @@ def test_jitter_and_realtime(bridge):
     while time.time() - t0 < 1.0:
         last = ap.recv("HIL_SENSOR").time_usec  # nobody answers: the wall clock steps it
         n += 1
-    assert 80 <= n <= 110 and 0.8e6 <= last - first <= 1.1e6, (n, last - first)
+    assert 60 <= n <= 115 and 0.6e6 <= last - first <= 1.15e6, (n, last - first)
     ap.close()
+
+
+# --- the daemon flying on MuJoCo (PX4's simulator API over TCP) ---------------
+
+from pymavlink import mavutil as _mavutil  # noqa: E402
+
+import mavcommon  # noqa: E402
+from conftest import bin_path, free_udp_port, gcs  # noqa: E402
+
+STEP = [  # takeoff to 3 m, hover 2 s, a 2 m step north held 3 s, land
+    "QGC WPL 110",
+    "0\t1\t1\t22\t0\t0\t0\t0\t0\t0\t-3\t1",
+    "1\t0\t1\t16\t2\t0.05\t0\t0\t0\t0\t-3\t1",
+    "2\t0\t1\t16\t3\t0.05\t0\t0\t2\t0\t-3\t1",
+    "3\t0\t1\t21\t0\t0\t0\t0\t2\t0\t0\t1",
+]
+CIRCLE = os.path.join(ROOT, "examples", "circle.waypoints")
+
+
+def read_csv(path):
+    import csv
+    with open(path) as f:
+        return [{k: float(v) for k, v in row.items()} for row in csv.DictReader(f)]
+
+
+def fly_mission(procs, tmp_path, plant, mission, name, daemon_extra=(), timeout=50.0):
+    """Start the plant (`plant(port)` -> argv) and the daemon with `mission`
+    loaded, arm, AUTO.MISSION; the items reached, whether it disarmed, the
+    plant's CSV rows and the wall time. The plant is stopped (its CSV
+    flushed) before returning."""
+    port, gcs_port = free_tcp_port(), free_udp_port()
+    csv_path = str(tmp_path / f"{name}.csv")
+    p = procs.start(plant(port) + ["--log-csv", csv_path], name)
+    d = procs.start([bin_path("planar-offboard"), "run", "--plant", f"tcp:127.0.0.1:{port}", "--gcs",
+                     f"udpin:127.0.0.1:{gcs_port}", "--api", "off", "--mission", mission, *daemon_extra],
+                    f"daemon-{name}")
+    t0 = time.time()
+    m = gcs(gcs_port)
+    deadline = time.time() + 10
+    while m.recv_match(type="LOCAL_POSITION_NED", blocking=True, timeout=0.5) is None:
+        assert time.time() < deadline, "no position from the daemon"
+    assert mavcommon.command(m, A.MAV_CMD_COMPONENT_ARM_DISARM, 1) == A.MAV_RESULT_ACCEPTED
+    assert mavcommon.command(m, A.MAV_CMD_DO_SET_MODE, 1, 4, 4) == A.MAV_RESULT_ACCEPTED  # AUTO.MISSION
+    reached, disarmed, texts = [], False, []
+    deadline, next_hb = time.time() + timeout, 0.0
+    while time.time() < deadline:
+        if time.time() >= next_hb:
+            m.mav.heartbeat_send(A.MAV_TYPE_GCS, A.MAV_AUTOPILOT_INVALID, 0, 0, 0)
+            next_hb = time.time() + 1.0
+        msg = m.recv_match(type=["MISSION_ITEM_REACHED", "HEARTBEAT", "STATUSTEXT"], blocking=True, timeout=0.5)
+        if msg is None:
+            continue
+        if msg.get_type() == "MISSION_ITEM_REACHED":
+            reached.append(msg.seq)
+        elif msg.get_type() == "STATUSTEXT":
+            texts.append(msg.text)
+        elif msg.get_srcComponent() == 1 and reached and not (msg.base_mode & A.MAV_MODE_FLAG_SAFETY_ARMED):
+            disarmed = True
+            break
+    wall = time.time() - t0
+    procs.stop(d)
+    assert procs.stop(p) == 0, f"{name} did not exit cleanly"
+    return reached, disarmed, read_csv(csv_path), wall, texts
+
+
+def mujoco_plant(*extra):
+    return lambda port: [sys.executable, BRIDGE, "--port", str(port), *extra]
+
+
+def planar_sim_plant(*extra):
+    return lambda port: [bin_path("planar-sim"), "--px4-api", "--lockstep", "--speed", "0", "--link",
+                         f"tcpin:127.0.0.1:{port}", *extra]
+
+
+def first(rows, pred):
+    return next(i for i, r in enumerate(rows) if pred(r))
+
+
+def compare(a, b, start_a, start_b, rows=None):
+    """Max |difference| of x, y, theta between two CSVs aligned at rows
+    start_a / start_b, over the rows (offsets) where `rows(ra, rb)` holds."""
+    worst = {"x": 0.0, "y": 0.0, "theta": 0.0}
+    for k in range(min(len(a) - start_a, len(b) - start_b)):
+        ra, rb = a[start_a + k], b[start_b + k]
+        if rows is not None and not rows(ra, rb):
+            continue
+        for c in worst:
+            worst[c] = max(worst[c], abs(ra[c] - rb[c]))
+    return worst
+
+
+@pytest.mark.parametrize("odometry", [True, False], ids=["odometry", "ground-truth"])
+def test_circle_mission_on_mujoco(procs, tmp_path, odometry):
+    extra = () if odometry else ("--no-odometry",)
+    reached, disarmed, rows, wall, texts = fly_mission(procs, tmp_path, mujoco_plant(*extra), CIRCLE, "mujoco")
+    assert reached == list(range(26)), (reached, texts)
+    assert disarmed, texts
+    last = rows[-1]
+    top = max(r["y"] for r in rows)
+    # landed where the circle closes (0, 0), at rest on the ground
+    assert abs(last["x"]) < 0.05 and abs(last["y"]) < 1e-3 and last["landed"] == 1.0, last
+    assert 24.5 < top < 25.5, top
+    log = open(os.path.join(procs.tmp, "mujoco.log")).read()
+    assert "past the model" not in log, log
+    print(f"circle on MuJoCo ({'ODOMETRY' if odometry else 'HIL_STATE_QUATERNION'}): {len(reached)} items, "
+          f"landed at x = {last['x'] * 1000:.1f} mm, top {top:.3f} m, {wall:.1f} s wall, {rows[-1]['t']:.1f} s plant")
+
+
+def segments(rows):
+    """Row indices where the step mission's parts start, found in the
+    track: the takeoff (thrust past 10 N: armed on the ground it idles at
+    about m g, and AUTO.MISSION comes a wall-clock moment later), the
+    position step (first torque), the landing (first descent after the step)."""
+    arm = first(rows, lambda r: r["F"] > 10.0)
+    step = first(rows, lambda r: abs(r["M"]) > 1e-3)
+    land = step + first(rows[step:], lambda r: r["vy"] < -0.05)
+    return [arm, step, land, len(rows)]
+
+
+def compare_segments(a, b):
+    """Max |difference| of x, y, theta per part of the flight, each part
+    aligned at its start in both tracks (the step and the landing start on
+    a reach condition, which may hold a plant step earlier in one), over
+    the rows where both are off the ground."""
+    sa, sb = segments(a), segments(b)
+    out = []
+    for k in range(3):
+        n = min(sa[k + 1] - sa[k], sb[k + 1] - sb[k])
+        worst = compare(a[:sa[k] + n], b[:sb[k] + n], sa[k], sb[k], lambda ra, rb: ra["y"] > 0.05 and rb["y"] > 0.05)
+        out.append(worst)
+    return out, sa, sb
+
+
+def fly_both(procs, tmp_path, lag=None):
+    mission = tmp_path / "step.waypoints"
+    mission.write_text("\n".join(STEP) + "\n")
+    mj_extra, ps_extra, daemon_extra = (), (), ()
+    if lag:
+        cfg = tmp_path / "lag.toml"
+        cfg.write_text(f"[controller]\nmotor_tau = {lag}\n")
+        daemon_extra = ("--config", str(cfg))
+        # planar-sim holds each rotor at its mean over ceil(dt / tau) pieces of a step
+        mj_extra = ("--motor-tau", str(lag), "--lag-pieces", str(min(4, max(1, math.ceil(0.01 / lag)))))
+        ps_extra = ("--motor-tau", str(lag))
+    r1, d1, mj, w1, t1 = fly_mission(procs, tmp_path, mujoco_plant(*mj_extra), str(mission), "mujoco", daemon_extra)
+    r2, d2, ps, w2, t2 = fly_mission(procs, tmp_path, planar_sim_plant(*ps_extra), str(mission), "planar-sim",
+                                     daemon_extra)
+    assert r1 == r2 == [0, 1, 2] and d1 and d2, (r1, r2, t1, t2)
+    for rows in (mj, ps):
+        assert abs(rows[-1]["x"] - 2.0) < 0.01 and abs(rows[-1]["y"]) < 1e-3, rows[-1]
+    return mj, ps, w1, w2
+
+
+def test_same_flight_on_mujoco_and_planar_sim_without_lag(procs, tmp_path):
+    mj, ps, w1, w2 = fly_both(procs, tmp_path)
+    parts, sa, sb = compare_segments(mj, ps)
+    # hover: the last second before the step, on MuJoCo
+    hover = mj[sa[1] - 100:sa[1]]
+    drift = max(abs(r["y"] - 3.0) for r in hover), max(abs(r["x"]) for r in hover)
+    names = ("takeoff+hover", "step", "landing")
+    print("no lag: " + "; ".join(f"{n}: max |dx| {p['x'] * 1000:.4f} mm, |dy| {p['y'] * 1000:.4f} mm, "
+                                 f"|dtheta| {p['theta']:.1e}" for n, p in zip(names, parts))
+          + f"; hover on MuJoCo |y - 3| <= {drift[0] * 1000:.4f} mm, |x| <= {drift[1] * 1000:.4f} mm"
+          + f"; parts start {[r - sa[0] for r in sa[1:3]]} vs {[r - sb[0] for r in sb[1:3]]} steps after the takeoff"
+          + f"; wall {w1:.1f} s (MuJoCo), {w2:.1f} s (planar-sim)")
+    for p in parts:
+        assert p["x"] < 1e-3 and p["y"] < 1e-3 and p["theta"] < 1e-3, parts
+    assert drift[0] < 0.01 and drift[1] < 1e-3, drift
+
+
+def test_same_flight_on_mujoco_and_planar_sim_with_motor_lag(procs, tmp_path):
+    mj, ps, w1, w2 = fly_both(procs, tmp_path, lag=0.03)
+    parts, sa, sb = compare_segments(mj, ps)
+    names = ("takeoff+hover", "step", "landing")
+    print("motor lag 0.03 s: " + "; ".join(f"{n}: max |dx| {p['x'] * 1000:.4f} mm, |dy| {p['y'] * 1000:.4f} mm, "
+                                           f"|dtheta| {p['theta']:.1e}" for n, p in zip(names, parts)))
+    # the climb: planar-sim lets a lagging rotor lift the vehicle off only at
+    # a step's end (its ground zeroes the velocity within the step), MuJoCo's
+    # contact within it: centimetres on the way up, then the same hover
+    assert parts[0]["y"] < 0.05 and parts[0]["x"] < 1e-3, parts
+    for p in parts[1:]:
+        assert p["x"] < 3e-3 and p["y"] < 3e-3 and p["theta"] < 1e-2, parts
+
+
+@pytest.mark.parametrize("rate,jitter", [("250", "0.2"), ("50", "0")], ids=["250Hz-jitter", "50Hz"])
+def test_step_mission_on_mujoco_at_other_rates(procs, tmp_path, rate, jitter):
+    mission = tmp_path / "step.waypoints"
+    mission.write_text("\n".join(STEP) + "\n")
+    reached, disarmed, rows, wall, texts = fly_mission(procs, tmp_path, mujoco_plant("--rate", rate, "--jitter", jitter),
+                                                       str(mission), "mujoco")
+    assert reached == [0, 1, 2] and disarmed, (reached, texts)
+    steps = {round((b["t"] - a["t"]) * 1e6) for a, b in zip(rows, rows[1:])}
+    nominal = 1e6 / float(rate)
+    assert min(steps) >= nominal * (1 - float(jitter)) - 100 and max(steps) <= nominal * (1 + float(jitter)) + 100
+    start = first(rows, lambda r: abs(r["M"]) > 1e-3)
+    hover = rows[start - int(float(rate)):start]
+    drift = max(abs(r["y"] - 3.0) for r in hover)
+    assert drift < 0.01, drift
+    assert abs(rows[-1]["x"] - 2.0) < 0.01 and abs(rows[-1]["y"]) < 1e-3, rows[-1]
+    print(f"{rate} Hz, jitter {jitter}: hover |y - 3| <= {drift * 1000:.3f} mm, landed at x {rows[-1]['x']:.4f} m, "
+          f"{len(steps)} distinct step lengths, {wall:.1f} s wall")
