@@ -532,3 +532,59 @@ async fn a_signed_plant_link_flies_and_a_wrong_key_stops_it() {
     assert_eq!(steps, 0, "with the wrong key no setpoint is accepted: the plant never steps");
     rig.stop().await;
 }
+
+/// A PX4 simulator that goes away mid-flight and comes back restarted
+/// (time from 0, on the ground): the daemon says the link was lost,
+/// reconnects by itself, says the restart, and flies the new plant to
+/// the target it still holds.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn px4_api_simulator_restart_is_reconnected_and_flown_on() {
+    let emu = || EmulatorConfig { px4: Some(Px4Sim::default()), ..Default::default() };
+    let pacing = Pacing::Lockstep { speed: 0.0 };
+    let (stop1, stop1_rx) = watch::channel(false);
+    let (rec1, mut records1) = mpsc::unbounded_channel();
+    let (etx, erx) = oneshot::channel();
+    let sim1 = tokio::spawn(serve(emu(), Address::TcpIn("127.0.0.1:0".into()), pacing, stop1_rx, Some(rec1), Some(etx)));
+    let addr = erx.await.unwrap().unwrap();
+    let (stop, stop_rx) = watch::channel(false);
+    let mut opts = DaemonOptions::default();
+    opts.gcs = vec![Address::UdpIn("127.0.0.1:0".into()).into()];
+    opts.plant = Address::Tcp(addr.to_string());
+    opts.config.vehicle.plant_stale = 0.3;
+    let (dtx, drx) = oneshot::channel::<Ready>();
+    let daemon = tokio::spawn(run(opts, stop_rx, Some(dtx)));
+    let mut gcs = GcsClient::connect(drx.await.unwrap().gcs[0].unwrap()).await.unwrap();
+    let (ok, _) = fly_to_10_5(&mut gcs, &mut records1, Duration::from_secs(30)).await;
+    assert!(ok, "the first simulator's flight");
+    // the simulator goes away
+    let _ = stop1.send(true);
+    sim1.await.unwrap().unwrap();
+    assert!(
+        gcs.wait_for(Duration::from_secs(5), |h| h.statustext.iter().any(|t| t.contains("Plant link lost"))).await,
+        "{:?}",
+        gcs.snapshot().statustext
+    );
+    // and comes back on the same port, restarted
+    let (stop2, stop2_rx) = watch::channel(false);
+    let (rec2, mut records2) = mpsc::unbounded_channel();
+    let (etx, erx) = oneshot::channel();
+    let sim2 = tokio::spawn(serve(emu(), Address::TcpIn(addr.to_string()), pacing, stop2_rx, Some(rec2), Some(etx)));
+    assert_eq!(erx.await.unwrap(), Some(addr));
+    let deadline = tokio::time::Instant::now() + Duration::from_secs(30);
+    let mut reached = false;
+    while tokio::time::Instant::now() < deadline && !reached {
+        gcs.target([10.0, 5.0], None, None).await;
+        tokio::time::sleep(Duration::from_millis(50)).await;
+        while let Ok(r) = records2.try_recv() {
+            reached |= ((r.x[0] - 10.0).powi(2) + (r.x[1] - 5.0).powi(2)).sqrt() < 0.05;
+        }
+    }
+    let said = gcs.snapshot().statustext;
+    assert!(reached, "the restarted plant flown to the target: {said:?}");
+    assert!(said.iter().any(|t| t.contains("Plant restarted")), "{said:?}");
+    assert!(said.iter().any(|t| t.contains("Plant link back")), "{said:?}");
+    let _ = stop2.send(true);
+    let _ = stop.send(true);
+    sim2.await.unwrap().unwrap();
+    tokio::time::timeout(Duration::from_secs(5), daemon).await.unwrap().unwrap().unwrap();
+}
