@@ -544,7 +544,8 @@ async fn px4_api_simulator_restart_is_reconnected_and_flown_on() {
     let (stop1, stop1_rx) = watch::channel(false);
     let (rec1, mut records1) = mpsc::unbounded_channel();
     let (etx, erx) = oneshot::channel();
-    let sim1 = tokio::spawn(serve(emu(), Address::TcpIn("127.0.0.1:0".into()), pacing, stop1_rx, Some(rec1), Some(etx)));
+    let sim1 =
+        tokio::spawn(serve(emu(), Address::TcpIn("127.0.0.1:0".into()), pacing, stop1_rx, Some(rec1), Some(etx)));
     let addr = erx.await.unwrap().unwrap();
     let (stop, stop_rx) = watch::channel(false);
     let mut opts = DaemonOptions::default();

@@ -143,3 +143,20 @@ fn wire_datagram_unknown_command_id_in_a_mavlink1_frame() {
         "{got:?}"
     );
 }
+
+/// The TCP stream reader on a stream of real frames with garbage between
+/// them (not a crash: the target's seed input, kept so the harness runs in CI).
+#[test]
+fn tcp_stream_harness_runs_on_frames_and_garbage() {
+    let h = MavHeader { system_id: 1, component_id: 1, sequence: 2 };
+    let mut data = vec![1u8, 77];
+    for k in 0..20u8 {
+        data.extend(planar_sim::wire::encode(
+            h,
+            &MavMessage::HEARTBEAT(HEARTBEAT_DATA { custom_mode: k as u32, ..Default::default() }),
+        ));
+        data.extend([0xFD, k, 0x01, 0xFE]);
+    }
+    data.extend([0u8; 300]);
+    harness::tcp_stream(&data);
+}

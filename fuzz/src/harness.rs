@@ -353,6 +353,42 @@ pub fn wire_stream(data: &[u8]) {
     );
 }
 
+/// `wire::StreamDecoder` (the TCP links' reader) fed the bytes in chunks
+/// whose sizes come from byte 1 (byte 0 bit 0: repair checksums).
+/// Checked: no panic; the frames are the same whatever the chunking (all
+/// at once, or byte by byte); it never holds more than one frame's bytes;
+/// each frame it gives re-encodes to a frame with a valid checksum.
+pub fn tcp_stream(data: &[u8]) {
+    let mut b = Bytes::new(data);
+    let ctl = b.u8();
+    let mut seed = b.u8() as u32 | 1;
+    let mut bytes = b.rest().to_vec();
+    if ctl & 1 == 1 {
+        repair_crcs(&mut bytes);
+    }
+    let whole = {
+        let mut d = planar_sim::wire::StreamDecoder::default();
+        let mut out = Vec::new();
+        d.push(&bytes, &mut out);
+        out.iter().map(|f| (f.header, f.raw.bytes().to_vec())).collect::<Vec<_>>()
+    };
+    let mut d = planar_sim::wire::StreamDecoder::default();
+    let mut out = Vec::new();
+    let mut at = 0;
+    while at < bytes.len() {
+        seed = seed.wrapping_mul(1_103_515_245).wrapping_add(12_345);
+        let n = ((seed >> 16) as usize % 97 + 1).min(bytes.len() - at);
+        d.push(&bytes[at..at + n], &mut out);
+        assert!(d.pending() <= planar_sim::wire::MAX_FRAME_LEN, "holds {} bytes", d.pending());
+        at += n;
+    }
+    let chunked: Vec<_> = out.iter().map(|f| (f.header, f.raw.bytes().to_vec())).collect();
+    assert_eq!(chunked, whole, "chunking changed the frames");
+    for f in &out {
+        assert_eq!(planar_sim::wire::decode_frames(f.raw.bytes()).len(), 1, "a frame it gave does not decode alone");
+    }
+}
+
 // ──────────────────────────── vehicle fixtures ────────────────────────────
 
 /// Messages a ground station sends that the vehicle handles (or might).
@@ -386,13 +422,16 @@ pub const GCS_IDS: [u32; 25] = [
 ];
 
 /// Messages a plant sends.
-pub const PLANT_IDS: [u32; 6] = [
+pub const PLANT_IDS: [u32; 8] = [
     ODOMETRY_DATA::ID,
     LOCAL_POSITION_NED_DATA::ID,
     ATTITUDE_DATA::ID,
     HEARTBEAT_DATA::ID,
     HIL_STATE_QUATERNION_DATA::ID,
     EXTENDED_SYS_STATE_DATA::ID,
+    // appended (issue 22): the rest of PX4's simulator API
+    HIL_SENSOR_DATA::ID,
+    HIL_GPS_DATA::ID,
 ];
 
 /// Commands worth sending (the vehicle's, and some it refuses).
@@ -642,6 +681,8 @@ impl World {
         assert!(setpoints.len() <= 1, "{} setpoints for one state", setpoints.len());
         let time = match msg {
             MavMessage::ODOMETRY(o) => Some(o.time_usec),
+            MavMessage::HIL_STATE_QUATERNION(h) => Some(h.time_usec),
+            MavMessage::HIL_SENSOR(s) => Some(s.time_usec),
             MavMessage::LOCAL_POSITION_NED(p) => Some(p.time_boot_ms as u64 * 1000),
             _ => None,
         };
