@@ -1,5 +1,6 @@
 #!/usr/bin/env python3
-"""Lockstep speed of two processes over loopback UDP, as a user runs them.
+"""Lockstep speed of two processes over loopback UDP (or, with --px4-api,
+PX4's simulator API over TCP), as a user runs them.
 
 Starts `planar-sim --lockstep --speed 0` and `planar-offboard run --mission
 FILE` (release binaries), arms and starts the mission from pymavlink, and
@@ -43,11 +44,16 @@ def run(args, mission, csv):
     bindir = args.bin_dir
     gcs_port, plant_port = free_udp_port(), free_udp_port()
     env = dict(os.environ, RUST_LOG="warn")
+    if args.px4_api:
+        # PX4's simulator API: planar-sim a TCP server, the daemon connecting (as PX4 to Gazebo)
+        sim_link, plant_link = f"tcpin:127.0.0.1:{plant_port}", f"tcp:127.0.0.1:{plant_port}"
+    else:
+        sim_link, plant_link = f"udpin:127.0.0.1:{plant_port}", f"udpout:127.0.0.1:{plant_port}"
     sim = subprocess.Popen([os.path.join(bindir, "planar-sim"), "--lockstep", "--speed", "0",
-                            "--link", f"udpin:127.0.0.1:{plant_port}", "--log-csv", csv], env=env)
+                            "--link", sim_link, "--log-csv", csv] + (["--px4-api"] if args.px4_api else []), env=env)
     daemon = subprocess.Popen([os.path.join(bindir, "planar-offboard"), "run", "--mission", mission,
                                "--gcs", f"udpin:127.0.0.1:{gcs_port}", "--api", "off",
-                               "--plant", f"udpout:127.0.0.1:{plant_port}"], env=env)
+                               "--plant", plant_link], env=env)
     try:
         m = connect(f"udpout:127.0.0.1:{gcs_port}")
         wait_vehicle(m, timeout=20)
@@ -97,6 +103,8 @@ def main(argv=None):
     ap.add_argument("--runs", type=int, default=3)
     ap.add_argument("--timeout", type=float, default=300.0)
     ap.add_argument("--dt", type=float, default=0.01, help="the plant's step (planar-sim --rate 100)")
+    ap.add_argument("--px4-api", action="store_true",
+                    help="through PX4's simulator API over TCP (planar-sim --px4-api) instead of the plant protocol")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args(argv)
     import tempfile
@@ -111,7 +119,8 @@ def main(argv=None):
     if args.json:
         print(json.dumps(out))
     else:
-        print(f"lockstep, 2 processes over loopback UDP, {args.mission} (loop x{args.repeats + 1})")
+        how = "PX4's simulator API over loopback TCP" if args.px4_api else "loopback UDP"
+        print(f"lockstep, 2 processes over {how}, {args.mission} (loop x{args.repeats + 1})")
         print(f"{'run':>4} {'plant s':>9} {'wall s':>8} {'x real time':>12} {'wall/step (us)':>15}")
         for i, r in enumerate(results):
             print(f"{i:>4} {r['plant_s']:>9} {r['wall_s']:>8} {r['rate']:>12} {r['wall_per_step_us']:>15}")

@@ -347,7 +347,8 @@ class Bridge:
         armed = bool(msg.mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
         extra = self.quad.set_outputs(list(msg.controls), armed)
         if extra and not self.warned_extra:
-            log(f"HIL_ACTUATOR_CONTROLS has {extra} non-zero output(s) past the model's {self.quad.n_rotors} rotors: ignored")
+            log(f"HIL_ACTUATOR_CONTROLS has {extra} non-zero output(s) past the model's "
+                f"{self.quad.n_rotors} rotors: ignored")
             self.warned_extra = True
         self.answered_usec = msg.time_usec
         self.answered_here = True

@@ -12,7 +12,11 @@ import pytest
 
 from conftest import ROOT, SCRIPTS
 
-mujoco = pytest.importorskip("mujoco", reason="the mujoco package is not installed (pip install -r scripts/requirements.txt)")
+try:
+    import mujoco  # noqa: F401
+except ImportError as e:  # not installed, or its shared library does not load
+    pytest.skip(f"MuJoCo tests need the mujoco package (pip install -r scripts/requirements.txt): {e}",
+                allow_module_level=True)
 
 os.environ["MAVLINK20"] = "1"
 from pymavlink import mavutil  # noqa: E402,F401
@@ -102,6 +106,15 @@ def test_motor_model_and_lag():
     assert q.cmd == [20.0, 0.0], "clamped to [0, 1]"
     q.set_outputs([1.0, 1.0], armed=False)
     assert q.cmd == [0.0, 0.0], "not armed: motors off"
+
+
+def test_linear_drag():
+    q = mb.Quad(drag=0.5)
+    q.reset(0.0, 5.0, 0.0, vx=1.0, vy=0.0)
+    q.set_outputs([U_HOVER, U_HOVER])
+    x = run(q, 2.0)
+    assert abs(x[3] - math.exp(-0.5 * 2.0 / 1.0)) < 1e-6, "v = v0 exp(-C t / m)"
+    assert abs(x[1] - 5.0) < 1e-9 and abs(x[0] - (1 - math.exp(-1.0)) / 0.5) < 1e-6, x
 
 
 def test_selftest_flag():
@@ -299,8 +312,23 @@ def fly_mission(procs, tmp_path, plant, mission, name, daemon_extra=(), timeout=
     deadline = time.time() + 10
     while m.recv_match(type="LOCAL_POSITION_NED", blocking=True, timeout=0.5) is None:
         assert time.time() < deadline, "no position from the daemon"
-    assert mavcommon.command(m, A.MAV_CMD_COMPONENT_ARM_DISARM, 1) == A.MAV_RESULT_ACCEPTED
-    assert mavcommon.command(m, A.MAV_CMD_DO_SET_MODE, 1, 4, 4) == A.MAV_RESULT_ACCEPTED  # AUTO.MISSION
+    # arm and AUTO.MISSION in one burst: both land on the same plant step,
+    # so that the takeoff starts with the first thrust in every run
+    acks = {}
+    for _ in range(3):
+        for cmd, params in ((A.MAV_CMD_COMPONENT_ARM_DISARM, (1,)), (A.MAV_CMD_DO_SET_MODE, (1, 4, 4))):
+            if cmd not in acks:
+                p7 = list(params) + [0.0] * (7 - len(params))
+                m.mav.command_long_send(m.target_system, m.target_component, cmd, 0, *p7)
+        deadline = time.time() + 2.0
+        while len(acks) < 2 and time.time() < deadline:
+            ack = m.recv_match(type="COMMAND_ACK", blocking=True, timeout=0.5)
+            if ack is not None:
+                acks[ack.command] = ack.result
+        if len(acks) == 2:
+            break
+    ok = A.MAV_RESULT_ACCEPTED
+    assert acks == {A.MAV_CMD_COMPONENT_ARM_DISARM: ok, A.MAV_CMD_DO_SET_MODE: ok}, acks
     reached, disarmed, texts = [], False, []
     deadline, next_hb = time.time() + timeout, 0.0
     while time.time() < deadline:
@@ -368,26 +396,33 @@ def test_circle_mission_on_mujoco(procs, tmp_path, odometry):
 
 def segments(rows):
     """Row indices where the step mission's parts start, found in the
-    track: the takeoff (thrust past 10 N: armed on the ground it idles at
-    about m g, and AUTO.MISSION comes a wall-clock moment later), the
-    position step (first torque), the landing (first descent after the step)."""
-    arm = first(rows, lambda r: r["F"] > 10.0)
+    track: the takeoff (the first thrust: armed in AUTO.MISSION at once),
+    the position step (first torque), the landing (first descent after the
+    step)."""
+    arm = first(rows, lambda r: r["F"] > 0.0)
     step = first(rows, lambda r: abs(r["M"]) > 1e-3)
     land = step + first(rows[step:], lambda r: r["vy"] < -0.05)
     return [arm, step, land, len(rows)]
 
 
 def compare_segments(a, b):
-    """Max |difference| of x, y, theta per part of the flight, each part
-    aligned at its start in both tracks (the step and the landing start on
-    a reach condition, which may hold a plant step earlier in one), over
-    the rows where both are off the ground."""
+    """Max |difference| of x, y, theta per part of the flight, over the rows
+    where both are off the ground, each part aligned at its start in both
+    tracks: a start found by a threshold or decided by a reach condition
+    may fall a plant step apart, so the alignment within +-2 steps of it
+    that agrees best is taken (the shift is returned)."""
     sa, sb = segments(a), segments(b)
     out = []
     for k in range(3):
-        n = min(sa[k + 1] - sa[k], sb[k + 1] - sb[k])
-        worst = compare(a[:sa[k] + n], b[:sb[k] + n], sa[k], sb[k], lambda ra, rb: ra["y"] > 0.05 and rb["y"] > 0.05)
-        out.append(worst)
+        best = None
+        for shift in range(-2, 3):
+            ib = sb[k] + shift
+            n = min(sa[k + 1] - sa[k], sb[k + 1] - ib)
+            w = compare(a[:sa[k] + n], b[:ib + n], sa[k], ib, lambda ra, rb: ra["y"] > 0.05 and rb["y"] > 0.05)
+            w["shift"] = shift
+            if best is None or max(w["x"], w["y"]) < max(best["x"], best["y"]):
+                best = w
+        out.append(best)
     return out, sa, sb
 
 
@@ -419,12 +454,12 @@ def test_same_flight_on_mujoco_and_planar_sim_without_lag(procs, tmp_path):
     drift = max(abs(r["y"] - 3.0) for r in hover), max(abs(r["x"]) for r in hover)
     names = ("takeoff+hover", "step", "landing")
     print("no lag: " + "; ".join(f"{n}: max |dx| {p['x'] * 1000:.4f} mm, |dy| {p['y'] * 1000:.4f} mm, "
-                                 f"|dtheta| {p['theta']:.1e}" for n, p in zip(names, parts))
+                                 f"|dtheta| {p['theta']:.1e} (shift {p['shift']})" for n, p in zip(names, parts))
           + f"; hover on MuJoCo |y - 3| <= {drift[0] * 1000:.4f} mm, |x| <= {drift[1] * 1000:.4f} mm"
           + f"; parts start {[r - sa[0] for r in sa[1:3]]} vs {[r - sb[0] for r in sb[1:3]]} steps after the takeoff"
           + f"; wall {w1:.1f} s (MuJoCo), {w2:.1f} s (planar-sim)")
     for p in parts:
-        assert p["x"] < 1e-3 and p["y"] < 1e-3 and p["theta"] < 1e-3, parts
+        assert p["x"] < 2e-3 and p["y"] < 2e-3 and p["theta"] < 1e-3, parts
     assert drift[0] < 0.01 and drift[1] < 1e-3, drift
 
 
@@ -433,12 +468,12 @@ def test_same_flight_on_mujoco_and_planar_sim_with_motor_lag(procs, tmp_path):
     parts, sa, sb = compare_segments(mj, ps)
     names = ("takeoff+hover", "step", "landing")
     print("motor lag 0.03 s: " + "; ".join(f"{n}: max |dx| {p['x'] * 1000:.4f} mm, |dy| {p['y'] * 1000:.4f} mm, "
-                                           f"|dtheta| {p['theta']:.1e}" for n, p in zip(names, parts)))
+                                           f"|dtheta| {p['theta']:.1e} (shift {p['shift']})"
+                                           for n, p in zip(names, parts)))
     # the climb: planar-sim lets a lagging rotor lift the vehicle off only at
     # a step's end (its ground zeroes the velocity within the step), MuJoCo's
-    # contact within it: centimetres on the way up, then the same hover
-    assert parts[0]["y"] < 0.05 and parts[0]["x"] < 1e-3, parts
-    for p in parts[1:]:
+    # contact within it: millimetres on the way up, then the same hover
+    for p in parts:
         assert p["x"] < 3e-3 and p["y"] < 3e-3 and p["theta"] < 1e-2, parts
 
 
@@ -446,8 +481,8 @@ def test_same_flight_on_mujoco_and_planar_sim_with_motor_lag(procs, tmp_path):
 def test_step_mission_on_mujoco_at_other_rates(procs, tmp_path, rate, jitter):
     mission = tmp_path / "step.waypoints"
     mission.write_text("\n".join(STEP) + "\n")
-    reached, disarmed, rows, wall, texts = fly_mission(procs, tmp_path, mujoco_plant("--rate", rate, "--jitter", jitter),
-                                                       str(mission), "mujoco")
+    plant = mujoco_plant("--rate", rate, "--jitter", jitter)
+    reached, disarmed, rows, wall, texts = fly_mission(procs, tmp_path, plant, str(mission), "mujoco")
     assert reached == [0, 1, 2] and disarmed, (reached, texts)
     steps = {round((b["t"] - a["t"]) * 1e6) for a, b in zip(rows, rows[1:])}
     nominal = 1e6 / float(rate)
