@@ -55,11 +55,14 @@ impl Rig {
 impl Rig {
     /// The emulator as a PX4 simulator (TCP server, PX4's messages,
     /// per-motor outputs) and the daemon connecting to it, as to Gazebo.
-    async fn start_px4(emu: EmulatorConfig, mut opts: DaemonOptions) -> Rig {
+    async fn start_px4(emu: EmulatorConfig, opts: DaemonOptions) -> Rig {
+        Self::start_px4_paced(emu, opts, Pacing::Lockstep { speed: 0.0 }).await
+    }
+
+    async fn start_px4_paced(emu: EmulatorConfig, mut opts: DaemonOptions, pacing: Pacing) -> Rig {
         let (stop, stop_rx) = watch::channel(false);
         let (rec_tx, records) = mpsc::unbounded_channel();
         let (etx, erx) = oneshot::channel();
-        let pacing = Pacing::Lockstep { speed: 0.0 };
         let e = tokio::spawn(serve(
             emu,
             Address::TcpIn("127.0.0.1:0".into()),
@@ -588,4 +591,30 @@ async fn px4_api_simulator_restart_is_reconnected_and_flown_on() {
     let _ = stop.send(true);
     sim2.await.unwrap().unwrap();
     tokio::time::timeout(Duration::from_secs(5), daemon).await.unwrap().unwrap().unwrap();
+}
+
+/// On the rotors' polygon with a little measurement noise the attitude law
+/// must plan with the torque the rotors give at hover (2.45 N·m here), not
+/// the model's 20 N·m box: with the box, seeds 2 and 3 of this noise rang
+/// between the polygon's corners (±5 N·m each step) and left the target.
+/// Paced at 20× real time: at full lockstep speed the ground station's
+/// wall-clock arm-then-OFFBOARD leaves the vehicle armed on the ground for
+/// hundreds of plant seconds, and on seed 3 the thrust adaptation drifts
+/// there under noise until the climb command falls below mg (noted, not
+/// fixed here; it is the estimator's, not the motors').
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn px4_api_with_noise_flies_within_the_rotor_polygon() {
+    for seed in [2, 3] {
+        let noise = planar_sim::disturbance::NoiseStd::parse("0.001").unwrap();
+        let emu = EmulatorConfig { px4: Some(Px4Sim::default()), noise, seed, ..Default::default() };
+        let mut rig = Rig::start_px4_paced(emu, DaemonOptions::default(), Pacing::Lockstep { speed: 20.0 }).await;
+        let mut gcs = GcsClient::connect(rig.gcs_addr).await.unwrap();
+        let (ok, seen) = fly_to_10_5(&mut gcs, &mut rig.records, Duration::from_secs(40)).await;
+        let last = seen.last().expect("plant ran");
+        assert!(ok, "seed {seed}: not within 5 cm for 1 s: last {:?} at t={}", last.x, last.t);
+        let peak = seen.iter().map(|r| r.input.torque.abs()).fold(0.0, f64::max);
+        assert!(peak <= 5.0 + 1e-6, "seed {seed}: torque {peak} beyond what the rotors give");
+        drop(gcs);
+        rig.stop().await;
+    }
 }

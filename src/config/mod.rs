@@ -324,11 +324,20 @@ pub struct Config {
 
 impl Config {
     /// The model the controller flies on PX4's simulator API: the
-    /// layout's arm and per-rotor limit, the rotor polygon in force.
+    /// layout's arm and per-rotor limit, the rotor polygon in force, and
+    /// as M_MAX the torque the rotors give at hover, `(L/2)·min(mg, 2T −
+    /// mg)` (2.45 N·m for the default layout): the attitude law's approach
+    /// profile and the floor recovery plan with the torque there is, not
+    /// with the model's box (with 20 N·m the attitude law asks for torque
+    /// the rotors cannot give at hover and rings between the polygon's
+    /// corners).
     pub fn with_motors(&self) -> Config {
         let mut c = *self;
         if let Ok(m) = self.motors.model(&self.model) {
+            let hover = m.hover_thrust();
+            let at_hover = 0.5 * m.arm_length * hover.min(2.0 * m.rotor_thrust_max - hover);
             c.model = m;
+            c.model.torque_max = at_hover.min(m.torque_max);
             c.controller.rotor_limits = true;
         }
         c
