@@ -1,9 +1,11 @@
 //! The paper's experiments and their analysis: closed-loop simulation
 //! ([`sim`]), scenarios and metrics ([`experiment`]), Lyapunov exponents
 //! ([`lyapunov`]), Monte Carlo over random starts and plants
-//! ([`montecarlo`]) and output files ([`report`]).
+//! ([`montecarlo`]) with exact binomial
+//! intervals ([`interval`]), and output files ([`report`]).
 
 pub mod experiment;
+pub mod interval;
 pub mod lyapunov;
 pub mod montecarlo;
 pub mod report;

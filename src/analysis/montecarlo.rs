@@ -8,6 +8,7 @@
 //! case and the config; [`run`] flies them on all cores (rayon) and the
 //! result does not depend on how many.
 
+use super::interval::Rate;
 use super::sim::{ClosedLoop, Disturbances};
 use crate::config::Config;
 use crate::control::barrier::SafeBox;
@@ -20,7 +21,8 @@ use planar_sim::{PlanarParams, State};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
+use std::ops::Range;
 
 /// The target every flight goes to (m): 20 m up, so that starts ±20 m
 /// around it are on or above the ground.
@@ -31,7 +33,7 @@ pub const DURATION: f64 = 15.0;
 pub const RADIUS: f64 = 0.1;
 
 /// The box the cases are drawn from (uniformly, each independently).
-#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct CaseBox {
     /// Start position within ± this of the target, cut at the ground (m).
     pub position: f64,
@@ -262,7 +264,19 @@ pub fn fly(case: &Case, config: &Config, seed: u64) -> Flight {
 /// Fly cases `0..n` of `seed` on all cores; `progress` is called after each
 /// flight (from any thread).
 pub fn run(n: usize, seed: u64, b: &CaseBox, config: &Config, progress: &(dyn Fn() + Sync)) -> Vec<Flight> {
-    (0..n)
+    run_range(0..n, seed, b, config, progress)
+}
+
+/// Fly cases `range` of `seed` on all cores (a shard: the same flights as
+/// those indices of [`run`], whatever the split or the thread count).
+pub fn run_range(
+    range: Range<usize>,
+    seed: u64,
+    b: &CaseBox,
+    config: &Config,
+    progress: &(dyn Fn() + Sync),
+) -> Vec<Flight> {
+    range
         .into_par_iter()
         .map(|i| {
             let f = fly(&Case::draw(seed, i, b), config, seed);
@@ -293,8 +307,38 @@ pub struct Summary {
     /// Peak tilt percentiles over all flights: 50, 90, 99, 100 (rad).
     pub peak_tilt_percentiles_rad: [f64; 4],
     pub fallbacks: usize,
+    /// Clopper–Pearson 95 % intervals of the rates.
+    pub ci95: Intervals,
     /// The failed flights (up to 20), worst first (largest final error).
     pub worst: Vec<Flight>,
+}
+
+/// The summary's rates with their exact 95 % intervals.
+#[derive(Debug, Clone, Copy, Serialize)]
+pub struct Intervals {
+    pub success: Rate,
+    /// Successes of the flights that could succeed at all.
+    pub success_possible: Rate,
+    pub ground: Rate,
+    /// Ground failures some vehicle could have avoided, of the possible.
+    pub ground_avoidable: Rate,
+    pub input_limit: Rate,
+    pub not_settled: Rate,
+}
+
+/// A flight as a row of the shard files: the flight and whether its case
+/// is one no vehicle could keep off the ground ([`Case::ground_unavoidable`]
+/// with the config's model, so the merge needs no config).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Row {
+    pub flight: Flight,
+    pub ground_unavoidable: bool,
+}
+
+impl Row {
+    pub fn of(flight: Flight, model: &PlanarParams) -> Self {
+        Self { ground_unavoidable: flight.case.ground_unavoidable(model), flight }
+    }
 }
 
 fn percentiles(mut v: Vec<f64>) -> [f64; 4] {
@@ -307,14 +351,30 @@ fn percentiles(mut v: Vec<f64>) -> [f64; 4] {
 }
 
 pub fn summarize(flights: &[Flight], seed: u64, b: &CaseBox, model: &PlanarParams) -> Summary {
+    let rows: Vec<Row> = flights.iter().map(|f| Row::of(*f, model)).collect();
+    summarize_rows(&rows, seed, b)
+}
+
+/// [`summarize`] of rows (each knows whether its case was hopeless).
+pub fn summarize_rows(rows: &[Row], seed: u64, b: &CaseBox) -> Summary {
+    let flights: Vec<Flight> = rows.iter().map(|r| r.flight).collect();
     let ok: Vec<&Flight> = flights.iter().filter(|f| f.failure.is_none()).collect();
     let count = |w: Failure| flights.iter().filter(|f| f.failure == Some(w)).count();
     let mut worst: Vec<Flight> = flights.iter().filter(|f| f.failure.is_some()).copied().collect();
     worst.sort_by(|a, b| b.final_error.total_cmp(&a.final_error));
     worst.truncate(20);
-    let unavoidable =
-        flights.iter().filter(|f| f.failure == Some(Failure::Ground) && f.case.ground_unavoidable(model)).count();
+    let unavoidable = rows.iter().filter(|r| r.flight.failure == Some(Failure::Ground) && r.ground_unavoidable).count();
     let possible = flights.len() - unavoidable;
+    let cp = |k: usize, n: usize| Rate::clopper_pearson(k as u64, n as u64, 0.95);
+    let ci95 = Intervals {
+        success: cp(ok.len(), flights.len()),
+        success_possible: cp(ok.len(), possible),
+        ground: cp(count(Failure::Ground), flights.len()),
+        ground_avoidable: cp(count(Failure::Ground) - unavoidable, possible),
+        input_limit: cp(count(Failure::InputLimit), flights.len()),
+        not_settled: cp(count(Failure::NotSettled), flights.len()),
+    };
+    let flights = &flights[..];
     Summary {
         n: flights.len(),
         seed,
@@ -329,6 +389,7 @@ pub fn summarize(flights: &[Flight], seed: u64, b: &CaseBox, model: &PlanarParam
         settle_time_percentiles_s: percentiles(ok.iter().map(|f| f.settle_time).collect()),
         peak_tilt_percentiles_rad: percentiles(flights.iter().map(|f| f.peak_tilt).collect()),
         fallbacks: flights.iter().map(|f| f.fallbacks).sum(),
+        ci95,
         worst,
     }
 }

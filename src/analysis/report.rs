@@ -551,13 +551,33 @@ pub fn write_montecarlo(flights: &[super::montecarlo::Flight], dir: &Path) -> Pl
         )?;
     }
     f.flush()?;
+    let mut files = vec![csv];
+    files.extend(montecarlo_plots(flights, dir)?);
+    Ok(files)
+}
+
+/// The Monte Carlo's histograms in `dir`: settle time (successes) and peak
+/// tilt (all flights); `montecarlo report` draws them from a merged file.
+pub fn montecarlo_plots(flights: &[super::montecarlo::Flight], dir: &Path) -> PlotResult<Vec<PathBuf>> {
+    std::fs::create_dir_all(dir)?;
     let settle = dir.join("settle_time.png");
     let ok: Vec<f64> = flights.iter().filter(|f| f.failure.is_none()).map(|f| f.settle_time).collect();
     histogram_png(&settle, "Settle time (within 0.1 m for good), successful flights", "s", &ok, 40)?;
     let tilt = dir.join("peak_tilt.png");
     let tilts: Vec<f64> = flights.iter().map(|f| f.peak_tilt.to_degrees()).collect();
     histogram_png(&tilt, "Peak tilt, all flights", "degrees", &tilts, 40)?;
-    Ok(vec![csv, settle, tilt])
+    Ok(vec![settle, tilt])
+}
+
+/// A rate as a person reads it: 0.99720, 2.800e-3, 1.230e-5.
+fn sci(v: f64) -> String {
+    if v == 0.0 || v == 1.0 || v.is_nan() {
+        format!("{v}")
+    } else if v >= 0.01 {
+        format!("{v:.5}")
+    } else {
+        format!("{v:.3e}")
+    }
 }
 
 /// The Monte Carlo summary as a table a person reads.
@@ -585,6 +605,17 @@ pub fn montecarlo_table(s: &super::montecarlo::Summary) -> String {
         p(s.peak_tilt_percentiles_rad, 180.0 / std::f64::consts::PI)
     );
     out += &format!("QP fallbacks       {}\n", s.fallbacks);
+    let ci = &s.ci95;
+    let r = |name: &str, r: &super::interval::Rate| {
+        format!("  {name:<24} {:>9} / {:<9} {:<10} [{}, {}]\n", r.k, r.n, sci(r.rate), sci(r.lower), sci(r.upper))
+    };
+    out += "95 % intervals (Clopper-Pearson)       k / n         rate       [lower, upper]\n";
+    out += &r("success", &ci.success);
+    out += &r("success of the possible", &ci.success_possible);
+    out += &r("ground", &ci.ground);
+    out += &r("ground, avoidable", &ci.ground_avoidable);
+    out += &r("inputs", &ci.input_limit);
+    out += &r("not there", &ci.not_settled);
     if !s.worst.is_empty() {
         out += "worst failures (index: why; start x y θ vx vy ω; mass, inertia, delay, lag, wind, noise; final error, lowest)\n";
         for f in s.worst.iter().take(10) {
