@@ -30,10 +30,39 @@ enum Cmd {
     Run(RunArgs),
     /// Emulator + daemon + a built-in ground station in one process: take off, fly the circle, land.
     Demo(DemoArgs),
+    /// Monte Carlo shards: `montecarlo merge DIR...` joins them, `montecarlo report DIR` plots one.
+    Montecarlo {
+        #[command(subcommand)]
+        cmd: MontecarloCmd,
+    },
     /// Mission files: `mission check FILE` validates a QGC WPL 110 or .plan file and prints it.
     Mission {
         #[command(subcommand)]
         cmd: MissionCmd,
+    },
+}
+
+#[derive(Subcommand)]
+enum MontecarloCmd {
+    /// Merge the shard directories of one run (`experiment montecarlo --shard K/N --out DIR`)
+    /// into DIR: all flights' rows and the summary, with 95 % Clopper-Pearson intervals.
+    Merge {
+        /// Shard directories (each with flights.parquet and summary.json).
+        #[arg(required = true, num_args = 1..)]
+        dirs: Vec<PathBuf>,
+        /// Where the merged flights.parquet and summary.json go.
+        #[arg(long)]
+        out: PathBuf,
+        /// Print the summary as one JSON object instead of a table.
+        #[arg(long)]
+        json: bool,
+    },
+    /// The histograms (settle_time.png, peak_tilt.png) and the table of a merged run (or any shard).
+    Report {
+        dir: PathBuf,
+        /// Where the PNGs go (default: DIR).
+        #[arg(long)]
+        out: Option<PathBuf>,
     },
 }
 
@@ -199,6 +228,10 @@ struct ExperimentArgs {
     /// Monte Carlo: the number of flights.
     #[arg(long, default_value_t = 10_000)]
     n: usize,
+    /// Monte Carlo: fly only part K of N of the flights (a contiguous index range) and write
+    /// its rows (flights.parquet) and summary.json to --out, for `montecarlo merge`.
+    #[arg(long, value_name = "K/N")]
+    shard: Option<planar_offboard::analysis::shard::Shard>,
     #[command(flatten)]
     common: CommonArgs,
     /// Output directory.
@@ -262,6 +295,7 @@ fn main() -> Result<()> {
                 ExperimentName::Fence => Scenario::Fence,
                 ExperimentName::Montecarlo => return montecarlo(&a),
             };
+            anyhow::ensure!(a.shard.is_none(), "--shard is for `experiment montecarlo` only");
             let opts = a.common.options()?;
             let bar = progress_bar(experiment::steps_for(scenario, &opts) as u64, a.json);
             let outcome = experiment::run(scenario, &opts, |done, total| {
@@ -384,6 +418,8 @@ fn main() -> Result<()> {
                 std::process::exit(1);
             }
         }
+        Cmd::Montecarlo { cmd: MontecarloCmd::Merge { dirs, out, json } } => montecarlo_merge(&dirs, &out, json)?,
+        Cmd::Montecarlo { cmd: MontecarloCmd::Report { dir, out } } => montecarlo_report(&dir, out.as_deref())?,
         Cmd::Mission { cmd: MissionCmd::Check { file } } => {
             let m = load_mission_file(&file)?;
             let geo = planar_offboard::vehicle::mission_file::check(&m, &Default::default())
@@ -443,10 +479,12 @@ fn main() -> Result<()> {
     Ok(())
 }
 
-/// `experiment montecarlo`: fly, summarise, write flights.csv and the
-/// histograms, print the table (or JSON) and the wall time.
+/// `experiment montecarlo`: fly (all flights, or the shard's), summarise,
+/// write the rows (flights.parquet) and summary.json (last, marked
+/// complete) and, for a whole run, flights.csv and the histograms; print
+/// the table (or JSON) and the wall time.
 fn montecarlo(a: &ExperimentArgs) -> Result<()> {
-    use planar_offboard::analysis::{montecarlo as mc, report};
+    use planar_offboard::analysis::{montecarlo as mc, report, shard};
     let c = &a.common;
     anyhow::ensure!(a.n > 0, "--n must be at least 1");
     anyhow::ensure!(
@@ -454,32 +492,102 @@ fn montecarlo(a: &ExperimentArgs) -> Result<()> {
         "montecarlo draws the plant, wind and noise itself: drop --mismatch, --delay, --motor-tau, --wind, --noise, --paper"
     );
     anyhow::ensure!(c.solver == SolverKind::Exact, "montecarlo flies the exact solver");
+    let part = a.shard.unwrap_or(shard::Shard::ALL);
+    part.check(a.n)?;
     let config = Config::load_or_default(c.config.as_deref()).context("loading the config")?;
+    // before any flight: an --out that cannot be written fails at once
+    shard::prepare_dir(&a.out).map_err(|e| anyhow::anyhow!("--out: {e}"))?;
     let b = mc::CaseBox::default();
-    let bar = progress_bar(a.n as u64, a.json);
+    let range = part.range(a.n);
+    let bar = progress_bar(range.len() as u64, a.json);
     bar.set_style(
         indicatif::ProgressStyle::with_template("{spinner} [{bar:40}] {pos}/{len} flights ({eta})")
             .expect("static template")
             .progress_chars("=> "),
     );
     let started = std::time::Instant::now();
-    let flights = mc::run(a.n, c.seed, &b, &config, &|| bar.inc(1));
+    let flights = mc::run_range(range.clone(), c.seed, &b, &config, &|| bar.inc(1));
     let wall = started.elapsed().as_secs_f64();
     bar.finish_and_clear();
-    let summary = mc::summarize(&flights, c.seed, &b, &config.model);
-    let files = report::write_montecarlo(&flights, &a.out)
-        .map_err(|e| anyhow::anyhow!("writing results to {}: {e}", a.out.display()))?;
+    let rows: Vec<mc::Row> = flights.iter().map(|f| mc::Row::of(*f, &config.model)).collect();
+    let summary = mc::summarize_rows(&rows, c.seed, &b);
+    let mut files = Vec::new();
+    if a.shard.is_none() {
+        files = report::write_montecarlo(&flights, &a.out)
+            .map_err(|e| anyhow::anyhow!("writing results to {}: {e}", a.out.display()))?;
+    }
+    let bytes = shard::encode(&rows);
+    let meta = shard::ShardMeta::new(c.seed, a.n, part, &config, &b, &bytes);
+    files.extend(shard::write_shard(&a.out, &meta, &bytes, &summary)?);
     if a.json {
         let mut v = serde_json::to_value(&summary)?;
         v["wall_time_s"] = serde_json::json!(wall);
         v["threads"] = serde_json::json!(rayon::current_num_threads());
+        v["shard"] = serde_json::to_value(&meta)?;
         println!("{v}");
     } else {
+        if a.shard.is_some() {
+            println!("shard {}/{}: flights {}..{} of {}", part.k, part.of, range.start, range.end, a.n);
+        }
         print!("{}", report::montecarlo_table(&summary));
         println!("wall time          {wall:.2} s on {} threads", rayon::current_num_threads());
         for f in files {
             println!("  wrote {}", f.display());
         }
+    }
+    Ok(())
+}
+
+/// `montecarlo merge DIR... --out DIR`: read the shards (each complete,
+/// its rows file whole), check they are one run and tile it, write the
+/// merged rows and the summary recomputed from them.
+fn montecarlo_merge(dirs: &[PathBuf], out: &std::path::Path, json: bool) -> Result<()> {
+    use planar_offboard::analysis::{montecarlo as mc, report, shard};
+    let same = |a: &std::path::Path, b: &std::path::Path| match (a.canonicalize(), b.canonicalize()) {
+        (Ok(a), Ok(b)) => a == b,
+        _ => false,
+    };
+    if let Some(d) = dirs.iter().find(|d| same(d, out)) {
+        anyhow::bail!("--out {} is one of the shards: merge into another directory", d.display());
+    }
+    let shards = dirs.iter().map(|d| shard::read_shard(d)).collect::<Result<Vec<_>, _>>()?;
+    let count = shards.len();
+    let (mut meta, rows) = shard::merge(shards)?;
+    let summary = mc::summarize_rows(&rows, meta.seed, &meta.case_box);
+    shard::prepare_dir(out).map_err(|e| anyhow::anyhow!("--out: {e}"))?;
+    let bytes = shard::encode(&rows);
+    meta.set_rows_file(&bytes);
+    let files = shard::write_shard(out, &meta, &bytes, &summary)?;
+    if json {
+        let mut v = serde_json::to_value(&summary)?;
+        v["shard"] = serde_json::to_value(&meta)?;
+        v["shards_merged"] = serde_json::json!(count);
+        println!("{v}");
+    } else {
+        println!("merged {count} shards: flights 0..{} (seed {}, config {})", meta.n, meta.seed, meta.config_hash);
+        print!("{}", report::montecarlo_table(&summary));
+        for f in files {
+            println!("  wrote {}", f.display());
+        }
+    }
+    Ok(())
+}
+
+/// `montecarlo report DIR`: the histograms and the table of a merged run.
+fn montecarlo_report(dir: &std::path::Path, out: Option<&std::path::Path>) -> Result<()> {
+    use planar_offboard::analysis::{montecarlo as mc, report, shard};
+    let s = shard::read_shard(dir)?;
+    let flights: Vec<mc::Flight> = s.rows.iter().map(|r| r.flight).collect();
+    let out = out.unwrap_or(dir);
+    let files = report::montecarlo_plots(&flights, out)
+        .map_err(|e| anyhow::anyhow!("writing plots to {}: {e}", out.display()))?;
+    let [start, end] = s.meta.range;
+    if (start, end) != (0, s.meta.n) {
+        println!("shard {}/{}: flights {start}..{end} of {}", s.meta.shard.k, s.meta.shard.of, s.meta.n);
+    }
+    print!("{}", report::montecarlo_table(&mc::summarize_rows(&s.rows, s.meta.seed, &s.meta.case_box)));
+    for f in files {
+        println!("  wrote {}", f.display());
     }
     Ok(())
 }
