@@ -54,10 +54,7 @@ fn shards_merge_to_one_run_row_for_row() {
     let tmp = tempfile::tempdir().unwrap();
     let (n, seed) = (42usize, 5u64);
     let one = tmp.path().join("one");
-    let o = run(
-        &["experiment", "montecarlo", "--n", "42", "--seed", "5", "--json", "--out", one.to_str().unwrap()],
-        1,
-    );
+    let o = run(&["experiment", "montecarlo", "--n", "42", "--seed", "5", "--json", "--out", one.to_str().unwrap()], 1);
     let one_json: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
     assert_eq!(one_json["n"], 42);
     // a whole run keeps its CSV and plots, and is itself a mergeable 1/1
@@ -95,13 +92,8 @@ fn shards_merge_to_one_run_row_for_row() {
     }
     // the plots of a merged run
     let plots = tmp.path().join("plots");
-    let out = bin()
-        .args(["montecarlo", "report"])
-        .arg(tmp.path().join("merged4"))
-        .arg("--out")
-        .arg(&plots)
-        .output()
-        .unwrap();
+    let out =
+        bin().args(["montecarlo", "report"]).arg(tmp.path().join("merged4")).arg("--out").arg(&plots).output().unwrap();
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let text = String::from_utf8_lossy(&out.stdout);
     assert!(text.contains("Clopper-Pearson") && text.contains("flights            42"), "{text}");
@@ -174,11 +166,8 @@ fn bad_shard_and_out_values_are_one_line_errors() {
     let tmp = tempfile::tempdir().unwrap();
     let out = tmp.path().join("o");
     for bad in ["0/0", "5/4", "x/4", "3", "1/0"] {
-        let o = bin()
-            .args(["experiment", "montecarlo", "--n", "4", "--shard", bad, "--out"])
-            .arg(&out)
-            .output()
-            .unwrap();
+        let o =
+            bin().args(["experiment", "montecarlo", "--n", "4", "--shard", bad, "--out"]).arg(&out).output().unwrap();
         assert_eq!(o.status.code(), Some(2), "{bad}");
         let err = String::from_utf8_lossy(&o.stderr);
         let first = err.lines().next().unwrap();

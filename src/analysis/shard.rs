@@ -473,7 +473,12 @@ fn write_atomic(dir: &Path, name: &str, bytes: &[u8]) -> Result<PathBuf, ShardEr
 
 /// Write a shard's rows file, then its summary.json (marked complete):
 /// returns both paths.
-pub fn write_shard(dir: &Path, meta: &ShardMeta, rows_bytes: &[u8], summary: &Summary) -> Result<[PathBuf; 2], ShardError> {
+pub fn write_shard(
+    dir: &Path,
+    meta: &ShardMeta,
+    rows_bytes: &[u8],
+    summary: &Summary,
+) -> Result<[PathBuf; 2], ShardError> {
     std::fs::create_dir_all(dir).map_err(io_err(dir))?;
     let rows = write_atomic(dir, ROWS_FILE, rows_bytes)?;
     let json = write_atomic(dir, SUMMARY_FILE, meta.to_json(summary).as_bytes())?;
@@ -485,19 +490,18 @@ pub fn write_shard(dir: &Path, meta: &ShardMeta, rows_bytes: &[u8], summary: &Su
 pub fn read_shard(dir: &Path) -> Result<ShardData, ShardError> {
     let label = dir.display().to_string();
     let sp = dir.join(SUMMARY_FILE);
-    let text = std::fs::read_to_string(&sp).map_err(|e| ShardError::Unfinished {
-        path: label.clone(),
-        what: format!("{SUMMARY_FILE}: {e}"),
-    })?;
-    let meta: ShardMeta = serde_json::from_str(&text).map_err(|e| ShardError::Unfinished {
-        path: label.clone(),
-        what: format!("{SUMMARY_FILE}: {e}"),
-    })?;
+    let text = std::fs::read_to_string(&sp)
+        .map_err(|e| ShardError::Unfinished { path: label.clone(), what: format!("{SUMMARY_FILE}: {e}") })?;
+    let meta: ShardMeta = serde_json::from_str(&text)
+        .map_err(|e| ShardError::Unfinished { path: label.clone(), what: format!("{SUMMARY_FILE}: {e}") })?;
     if !meta.complete {
         return Err(ShardError::Unfinished { path: label, what: "its summary is not marked complete".into() });
     }
     if meta.format != FORMAT {
-        return Err(ShardError::Unfinished { path: label, what: format!("format {:?}, expected {FORMAT:?}", meta.format) });
+        return Err(ShardError::Unfinished {
+            path: label,
+            what: format!("format {:?}, expected {FORMAT:?}", meta.format),
+        });
     }
     let rp = dir.join(&meta.rows_file);
     let bytes = std::fs::read(&rp).map_err(io_err(&rp))?;
@@ -547,7 +551,8 @@ mod tests {
                 let case = Case::draw(3, i, &b);
                 // flights with every kind of value, NaN and −0.0 among them,
                 // without flying (this test is of the file)
-                let failure = [None, Some(Failure::Ground), Some(Failure::InputLimit), Some(Failure::NotSettled)][i % 4];
+                let failure =
+                    [None, Some(Failure::Ground), Some(Failure::InputLimit), Some(Failure::NotSettled)][i % 4];
                 let flight = Flight {
                     case,
                     failure,
@@ -587,14 +592,30 @@ mod tests {
     #[test]
     fn merge_puts_shards_in_order_and_refuses_what_is_not_one_run() {
         let all = rows(0..30);
-        let parts = vec![data("c", 3, 30, Shard { k: 3, of: 3 }), data("a", 3, 30, Shard { k: 1, of: 3 }), data("b", 3, 30, Shard { k: 2, of: 3 })];
+        let parts = vec![
+            data("c", 3, 30, Shard { k: 3, of: 3 }),
+            data("a", 3, 30, Shard { k: 1, of: 3 }),
+            data("b", 3, 30, Shard { k: 2, of: 3 }),
+        ];
         let (meta, merged) = merge(parts.clone()).unwrap();
         assert_eq!(merged.iter().map(row_bits).collect::<Vec<_>>(), all.iter().map(row_bits).collect::<Vec<_>>());
         assert_eq!((meta.shard, meta.range), (Shard::ALL, [0, 30]));
         // shards of different splits tile too (0..15, 15..22, 22..30)
-        let mixed = vec![data("h", 3, 30, Shard { k: 1, of: 2 }), data("q4", 3, 30, Shard { k: 4, of: 4 }), data("q3", 3, 30, Shard { k: 3, of: 4 })];
-        assert_eq!(merge(mixed).unwrap().1.iter().map(row_bits).collect::<Vec<_>>(), all.iter().map(row_bits).collect::<Vec<_>>());
-        let e = merge(vec![data("h", 3, 30, Shard { k: 1, of: 2 }), data("b", 3, 30, Shard { k: 2, of: 3 }), data("c", 3, 30, Shard { k: 3, of: 3 })]).unwrap_err();
+        let mixed = vec![
+            data("h", 3, 30, Shard { k: 1, of: 2 }),
+            data("q4", 3, 30, Shard { k: 4, of: 4 }),
+            data("q3", 3, 30, Shard { k: 3, of: 4 }),
+        ];
+        assert_eq!(
+            merge(mixed).unwrap().1.iter().map(row_bits).collect::<Vec<_>>(),
+            all.iter().map(row_bits).collect::<Vec<_>>()
+        );
+        let e = merge(vec![
+            data("h", 3, 30, Shard { k: 1, of: 2 }),
+            data("b", 3, 30, Shard { k: 2, of: 3 }),
+            data("c", 3, 30, Shard { k: 3, of: 3 }),
+        ])
+        .unwrap_err();
         assert_eq!(e.to_string(), "h and b overlap: flights 10..15 are in both (a shard given twice?)");
         let half = vec![data("h1", 3, 30, Shard { k: 1, of: 2 }), data("t3", 3, 30, Shard { k: 3, of: 3 })];
         assert_eq!(merge(half).unwrap_err().to_string(), "gap: no shard has flights 15..20 of 30");
