@@ -128,8 +128,8 @@ def main(argv=None):
             cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None)
             client = Client(cluster)
         try:
-            cores = sum(w["nthreads"] for w in client.scheduler_info()["workers"].values())
-            print(f"dask: {len(client.scheduler_info()['workers'])} workers, {cores} threads ({client.scheduler.address})", flush=True)
+            threads = client.nthreads()  # every worker (scheduler_info() lists only a few)
+            print(f"dask: {len(threads)} workers, {sum(threads.values())} threads ({client.scheduler.address})", flush=True)
             run = uuid.uuid4().hex[:8]
             futures = {
                 client.submit(run_shard, binary, a.n, a.seed, k, a.shards, dirs[k], config,

@@ -76,6 +76,37 @@ def test_six_shards_on_two_workers_merge_to_one_run_and_resume(tmp_path):
     assert merged.read_bytes() == reference.read_bytes()
 
 
+def test_a_failed_shard_is_retried(tmp_path):
+    """A --bin that fails shard 2's first attempt: with retries the run
+    completes and merges to one run; with none it stops before the merge,
+    naming the shard, and the next run flies only that shard."""
+    real = bin_path("planar-offboard")
+    marker = tmp_path / "failed-once"
+    flaky = tmp_path / "flaky-planar-offboard"
+    flaky.write_text("#!/bin/sh\n"
+                     f'case "$*" in *"--shard 2/{SHARDS}"*) [ -e "{marker}" ] || {{ touch "{marker}"; exit 3; }} ;; esac\n'
+                     f'exec "{real}" "$@"\n')
+    flaky.chmod(0o755)
+    reference = one_run(tmp_path / "one")
+    out = tmp_path / "retried"
+    dask_script(out, "--bin", str(flaky))
+    assert marker.exists()
+    assert (out / "merged" / "flights.parquet").read_bytes() == reference.read_bytes()
+
+    marker.unlink()
+    out = tmp_path / "no-retries"
+    args = [sys.executable, os.path.join(SCRIPTS, "montecarlo_dask.py"), "--n", str(N), "--seed", str(SEED),
+            "--shards", str(SHARDS), "--workers", "2", "--out", str(out), "--bin", str(flaky), "--retries", "0"]
+    r = subprocess.run(args, capture_output=True, text=True, timeout=600)
+    assert r.returncode == 1, r.stdout + r.stderr
+    assert f"shard 2/{SHARDS} FAILED" in r.stdout and "exit 3" in r.stdout, r.stdout
+    assert "shards [2] failed" in r.stderr, r.stderr
+    assert not (out / "merged").exists()
+    text = dask_script(out, "--bin", str(flaky))
+    assert f"{SHARDS - 1} already done (skipped), 1 to fly" in text, text
+    assert (out / "merged" / "flights.parquet").read_bytes() == reference.read_bytes()
+
+
 def test_bad_arguments_are_one_line_errors(tmp_path):
     for extra, what in [(["--shards", "0"], "--shards 0"), (["--shards", "99"], "--shards 99"),
                         (["--workers", "0"], "--workers 0"), (["--bin", "/nonexistent"], "--bin /nonexistent")]:
