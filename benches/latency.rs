@@ -230,7 +230,15 @@ fn main() {
     let bin = env!("CARGO_BIN_EXE_planar-offboard");
     let _daemon = Daemon(
         Command::new(bin)
-            .args(["run", "--gcs", &format!("udpin:127.0.0.1:{gcs_port}"), "--api", "off", "--plant", &format!("udpout:{plant}")])
+            .args([
+                "run",
+                "--gcs",
+                &format!("udpin:127.0.0.1:{gcs_port}"),
+                "--api",
+                "off",
+                "--plant",
+                &format!("udpout:{plant}"),
+            ])
             .env("RUST_LOG", "warn")
             .stdout(Stdio::null())
             .spawn()

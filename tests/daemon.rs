@@ -17,21 +17,22 @@ struct Rig {
 }
 
 impl Rig {
-    async fn start(pacing: Pacing, emu: EmulatorConfig, mut opts: DaemonOptions) -> Rig {
+    async fn start(pacing: Pacing, emu: EmulatorConfig, opts: DaemonOptions) -> Rig {
+        Self::start_on(pacing, emu, opts, false).await
+    }
+
+    /// The emulator on UDP (the plant protocol), or with `px4` as a PX4
+    /// simulator (a TCP server, PX4's messages, per-motor outputs) that
+    /// the daemon connects to, as to Gazebo.
+    async fn start_on(pacing: Pacing, emu: EmulatorConfig, mut opts: DaemonOptions, px4: bool) -> Rig {
         let (stop, stop_rx) = watch::channel(false);
         let (rec_tx, records) = mpsc::unbounded_channel();
         let (etx, erx) = oneshot::channel();
-        let e = tokio::spawn(serve(
-            emu,
-            Address::UdpIn("127.0.0.1:0".into()),
-            pacing,
-            stop_rx.clone(),
-            Some(rec_tx),
-            Some(etx),
-        ));
-        let plant = erx.await.unwrap().unwrap();
+        let at = if px4 { Address::TcpIn("127.0.0.1:0".into()) } else { Address::UdpIn("127.0.0.1:0".into()) };
+        let e = tokio::spawn(serve(emu, at, pacing, stop_rx.clone(), Some(rec_tx), Some(etx)));
+        let plant = erx.await.unwrap().unwrap().to_string();
         opts.gcs = vec![Address::UdpIn("127.0.0.1:0".into()).into()];
-        opts.plant = Address::UdpOut(plant.to_string());
+        opts.plant = if px4 { Address::Tcp(plant) } else { Address::UdpOut(plant) };
         let (dtx, drx) = oneshot::channel::<Ready>();
         let d = tokio::spawn(run(opts, stop_rx, Some(dtx)));
         let ready = drx.await.unwrap();
@@ -52,41 +53,12 @@ impl Rig {
     }
 }
 
-impl Rig {
-    /// The emulator as a PX4 simulator (TCP server, PX4's messages,
-    /// per-motor outputs) and the daemon connecting to it, as to Gazebo.
-    async fn start_px4(emu: EmulatorConfig, opts: DaemonOptions) -> Rig {
-        Self::start_px4_paced(emu, opts, Pacing::Lockstep { speed: 0.0 }).await
-    }
-
-    async fn start_px4_paced(emu: EmulatorConfig, mut opts: DaemonOptions, pacing: Pacing) -> Rig {
-        let (stop, stop_rx) = watch::channel(false);
-        let (rec_tx, records) = mpsc::unbounded_channel();
-        let (etx, erx) = oneshot::channel();
-        let e = tokio::spawn(serve(
-            emu,
-            Address::TcpIn("127.0.0.1:0".into()),
-            pacing,
-            stop_rx.clone(),
-            Some(rec_tx),
-            Some(etx),
-        ));
-        let plant = erx.await.unwrap().unwrap();
-        opts.gcs = vec![Address::UdpIn("127.0.0.1:0".into()).into()];
-        opts.plant = Address::Tcp(plant.to_string());
-        let (dtx, drx) = oneshot::channel::<Ready>();
-        let d = tokio::spawn(run(opts, stop_rx, Some(dtx)));
-        let ready = drx.await.unwrap();
-        Rig { gcs_addr: ready.gcs[0].unwrap(), stop, records, tasks: vec![e, d] }
-    }
-}
-
 /// Lockstep through PX4's simulator API over TCP: the target is reached,
 /// plant time advances in exact steps, and every output is a motor's.
 async fn px4_api_reaches_the_target(px4: Px4Sim, config: planar_offboard::config::Config, tolerance: f64) {
     let emu = EmulatorConfig { params: px4.layout.model(&config.model).unwrap(), px4: Some(px4), ..Default::default() };
     let opts = DaemonOptions { config, ..Default::default() };
-    let mut rig = Rig::start_px4(emu, opts).await;
+    let mut rig = Rig::start_on(Pacing::Lockstep { speed: 0.0 }, emu, opts, true).await;
     let mut gcs = GcsClient::connect(rig.gcs_addr).await.unwrap();
     let (ok, seen) = fly_to_10_5(&mut gcs, &mut rig.records, Duration::from_secs(40)).await;
     let last = seen.last().expect("plant ran");
@@ -607,7 +579,7 @@ async fn px4_api_with_noise_flies_within_the_rotor_polygon() {
     for seed in [2, 3] {
         let noise = planar_sim::disturbance::NoiseStd::parse("0.001").unwrap();
         let emu = EmulatorConfig { px4: Some(Px4Sim::default()), noise, seed, ..Default::default() };
-        let mut rig = Rig::start_px4_paced(emu, DaemonOptions::default(), Pacing::Lockstep { speed: 20.0 }).await;
+        let mut rig = Rig::start_on(Pacing::Lockstep { speed: 20.0 }, emu, DaemonOptions::default(), true).await;
         let mut gcs = GcsClient::connect(rig.gcs_addr).await.unwrap();
         let (ok, seen) = fly_to_10_5(&mut gcs, &mut rig.records, Duration::from_secs(40)).await;
         let last = seen.last().expect("plant ran");

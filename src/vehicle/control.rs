@@ -239,8 +239,7 @@ impl Vehicle {
 
     /// The plane's origin as PX4's simulator messages are read against it.
     fn origin(&self) -> planar_sim::px4sim::Origin {
-        let g = self.geo();
-        planar_sim::px4sim::Origin { lat: g.lat, lon: g.lon, alt: g.alt, heading_deg: g.heading_deg }
+        self.geo().origin()
     }
 
     /// Land at `x` (descending from where a smooth stop ends).

@@ -29,8 +29,6 @@ impl Default for Geo {
     }
 }
 
-const EARTH_RADIUS: f64 = 6_371_000.0;
-
 impl Geo {
     /// The plane the vehicle's settings describe.
     pub fn of(v: &VehicleSettings) -> Self {
@@ -50,20 +48,21 @@ impl Geo {
         v.home_alt = self.alt;
     }
 
+    /// The same origin as PX4's simulator messages are read against
+    /// (one flat-earth conversion for both, [`planar_sim::px4sim::Origin`]).
+    pub fn origin(&self) -> planar_sim::px4sim::Origin {
+        planar_sim::px4sim::Origin { lat: self.lat, lon: self.lon, alt: self.alt, heading_deg: self.heading_deg }
+    }
+
     /// (north, east) of a lat/lon (degE7) relative to home, equirectangular
     /// (good to millimetres over the few kilometres a planar mission spans).
     pub fn north_east(&self, lat_e7: i32, lon_e7: i32) -> (f64, f64) {
-        let (lat, lon) = (lat_e7 as f64 * 1e-7, lon_e7 as f64 * 1e-7);
-        let n = (lat - self.lat).to_radians() * EARTH_RADIUS;
-        let e = (lon - self.lon).to_radians() * EARTH_RADIUS * self.lat.to_radians().cos();
-        (n, e)
+        self.origin().north_east(lat_e7, lon_e7)
     }
 
     /// degE7 of a (north, east) offset from home (inverse of `north_east`).
     pub fn lat_lon(&self, n: f64, e: f64) -> (i32, i32) {
-        let lat = self.lat + (n / EARTH_RADIUS).to_degrees();
-        let lon = self.lon + (e / (EARTH_RADIUS * self.lat.to_radians().cos())).to_degrees();
-        ((lat * 1e7).round() as i32, (lon * 1e7).round() as i32)
+        self.origin().lat_lon(n, e)
     }
 
     /// (along the plane, off the plane) of a (north, east) offset.
