@@ -78,6 +78,10 @@ pub struct FilterState {
     pub started: bool,
     /// The thrust each rotor gives now (the command's, without lag).
     pub rotors: RotorThrusts,
+    /// The last measurement's innovation `y − x̂⁻` (planar order `[x, y, θ,
+    /// ẋ, ẏ, θ̇]`, the angle wrapped; zeros at a start or a bad measurement),
+    /// for the flight log.
+    pub innovation: [f64; 6],
     /// The estimate at the last measurement's own time, and the rotors then.
     past: State,
     past_rotors: RotorThrusts,
@@ -181,6 +185,7 @@ pub fn estimate(
             torque_gain_error: 0.0,
             started: y_ok,
             rotors,
+            innovation: [0.0; 6],
             past: *y,
             past_rotors: rotors,
             sent: Sent::default(),
@@ -214,10 +219,14 @@ pub fn estimate(
         Some(u) => past_rotors.step(params, effective(u, gains_then), ext, &past, dt),
         None => past,
     };
+    let mut innovation = [0.0; 6];
     let (x, d, k, kt) = if !y_ok {
         // A bad measurement: coast on the model.
         (pred, mem.disturbance, mem.thrust_gain_error, mem.torque_gain_error)
     } else {
+        for (i, v) in innovation.iter_mut().enumerate() {
+            *v = if i == 2 { wrap_angle(y[2] - pred[2]) } else { y[i] - pred[i] };
+        }
         // The Kalman correction per channel (kalman.rs): [p, v, b] of each
         // axis from its [p, v] innovation, [θ, ω] from theirs.
         let kt_ = &gains.translation;
@@ -294,6 +303,7 @@ pub fn estimate(
         torque_gain_error: kt,
         started: true,
         rotors: now.actual,
+        innovation,
         past: x,
         past_rotors: past_rotors.actual,
         sent,

@@ -31,6 +31,7 @@ pub mod mission_item;
 pub mod modes;
 pub mod offboard;
 pub mod params;
+pub mod snapshot;
 pub mod telemetry;
 
 use crate::config::Config;
