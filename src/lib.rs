@@ -13,6 +13,8 @@ pub mod demo;
 pub mod gcs;
 pub mod links;
 pub mod reference;
+pub mod ulog;
+pub mod ulog_writer;
 // SET_MODE and GET_HOME_POSITION are deprecated but still sent by the tools we serve.
 #[allow(deprecated)]
 pub mod vehicle;
