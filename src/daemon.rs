@@ -4,6 +4,7 @@
 use crate::config::Config;
 use crate::control::SolverKind;
 use crate::links::LinkSpec;
+use crate::ulog_writer::{Event, FlightLog, Record};
 use crate::vehicle::{Dest, Out, PeerId, Vehicle, VehicleConfig};
 use mavlink::dialects::common::MavMessage;
 use mavlink::MavHeader;
@@ -44,6 +45,13 @@ pub struct DaemonOptions {
     pub signing: Option<PathBuf>,
     /// MAVLink 2 signing of the plant link: its own key file.
     pub plant_signing: Option<PathBuf>,
+    /// ULog flight logs (docs/ULOG.md): one file per flight under this
+    /// directory, `YYYY-MM-DD/HH_MM_SS.ulg` as PX4 names them.
+    pub log_dir: Option<PathBuf>,
+    /// Log from start to stop rather than from arm to disarm (PX4's SDLOG_MODE 1 … 0).
+    pub log_from_start: bool,
+    /// One fixed file instead of `log_dir`'s names (the demo's `flight.ulg`).
+    pub log_file: Option<PathBuf>,
 }
 
 impl Default for DaemonOptions {
@@ -61,6 +69,9 @@ impl Default for DaemonOptions {
             fence: Vec::new(),
             signing: None,
             plant_signing: None,
+            log_dir: None,
+            log_from_start: false,
+            log_file: None,
         }
     }
 }
@@ -324,6 +335,154 @@ fn spawn_saver(path: PathBuf, mode: u32) -> (mpsc::UnboundedSender<Vec<u8>>, tok
     (tx, task)
 }
 
+/// Where the ULog files go.
+enum LogPlace {
+    Dir(PathBuf),
+    File(PathBuf),
+}
+
+/// The daemon's flight logging (docs/ULOG.md): when a file starts and
+/// stops, what goes into it; the writing is [`FlightLog`]'s thread's.
+struct Logging {
+    log: FlightLog,
+    place: LogPlace,
+    from_start: bool,
+    active: bool,
+    /// Logging stopped for good (a file could not be written).
+    failed: bool,
+    last_t: Option<u64>,
+    texts: crate::ulog::Texts,
+    said: Vec<(u8, String)>,
+    /// The configuration the file's parameters were last written from.
+    config: Config,
+    sysid: u8,
+    instance: u16,
+}
+
+impl Logging {
+    fn new(opts: &DaemonOptions) -> anyhow::Result<Option<Logging>> {
+        let place = match (&opts.log_file, &opts.log_dir) {
+            (Some(f), _) => LogPlace::File(f.clone()),
+            (None, Some(d)) => LogPlace::Dir(d.clone()),
+            (None, None) => return Ok(None),
+        };
+        let log = FlightLog::spawn(crate::ulog_writer::QUEUE)
+            .map_err(|e| anyhow::anyhow!("cannot start the log writer thread: {e}"))?;
+        Ok(Some(Logging {
+            log,
+            place,
+            from_start: opts.log_from_start,
+            active: false,
+            failed: false,
+            last_t: None,
+            texts: crate::ulog::Texts::default(),
+            said: Vec::new(),
+            config: opts.config,
+            sysid: opts.vehicle.sysid,
+            instance: opts.instance,
+        }))
+    }
+
+    /// The STATUSTEXTs among outputs about to be sent.
+    fn saw(&mut self, outs: &[Out]) {
+        if !self.failed {
+            self.texts.take(outs.iter().map(|o| &o.msg), &mut self.said);
+        }
+    }
+
+    /// After each event: start a file (armed, or the first state with
+    /// `from_start`), the step's snapshot if it is new, the texts said,
+    /// changed parameters, stop at disarm; the writer's news as
+    /// STATUSTEXTs to send.
+    fn update(&mut self, v: &Vehicle) -> Vec<Out> {
+        let mut outs = Vec::new();
+        while let Some(e) = self.log.take_event() {
+            outs.extend(self.event(e));
+        }
+        if self.failed {
+            self.said.clear();
+            return outs;
+        }
+        let Some(snap) = v.log_snapshot() else {
+            self.said.clear();
+            return outs;
+        };
+        if !self.active && (self.from_start || v.armed()) {
+            let path = match &self.place {
+                LogPlace::File(f) => f.clone(),
+                LogPlace::Dir(d) => {
+                    let now = SystemTime::now().duration_since(UNIX_EPOCH).map(|d| d.as_secs()).unwrap_or(0);
+                    crate::ulog_writer::new_path(d, now)
+                }
+            };
+            tracing::info!("logging to {}", path.display());
+            let meta = Box::new(crate::ulog::Meta::of(&v.config, self.sysid, self.instance));
+            self.log.control(Record::Start { path, meta, t0: snap.time_usec });
+            self.config = v.config;
+            self.active = true;
+            self.last_t = None;
+        }
+        if !self.active {
+            self.said.clear();
+            return outs;
+        }
+        if self.last_t != Some(snap.time_usec) {
+            self.last_t = Some(snap.time_usec);
+            self.log.sample(&snap);
+        }
+        for (level, text) in self.said.drain(..) {
+            self.log.control(Record::Text { level, t: snap.time_usec, text });
+        }
+        if v.config != self.config {
+            for i in 0..crate::vehicle::params::count() {
+                let (was, now) = (crate::ulog::param_value(i, &self.config), crate::ulog::param_value(i, &v.config));
+                if was != now {
+                    self.log.control(Record::Param { name: crate::vehicle::params::name(i), value: now });
+                }
+            }
+            self.config = v.config;
+        }
+        if !self.from_start && !v.armed() {
+            self.log.control(Record::Stop);
+            self.active = false;
+        }
+        outs
+    }
+
+    fn event(&mut self, e: Event) -> Vec<Out> {
+        match e {
+            Event::Closed { path, bytes, dropouts } => {
+                tracing::info!(
+                    "log {} closed: {bytes} bytes, {dropouts} dropouts ({} samples dropped so far)",
+                    path.display(),
+                    self.log.dropped
+                );
+                Vec::new()
+            }
+            Event::Failed(why) => {
+                self.failed = true;
+                self.active = false;
+                tracing::error!("logging stopped: {why}");
+                crate::vehicle::telemetry::statustext(
+                    mavlink::dialects::common::MavSeverity::MAV_SEVERITY_ERROR,
+                    &format!("Logging stopped: {why}"),
+                    0xFFFF,
+                )
+                .into_iter()
+                .map(|msg| Out { dest: Dest::AllGcs, msg })
+                .collect()
+            }
+        }
+    }
+
+    /// The last file closed (fsync) and the thread joined.
+    fn finish(&mut self) {
+        for e in self.log.finish() {
+            let _ = self.event(e);
+        }
+    }
+}
+
 /// How often the signing timestamp is saved (the spec asks for at least once a minute).
 const KEY_SAVE_EVERY: Duration = Duration::from_secs(30);
 
@@ -408,6 +567,7 @@ pub async fn run(
         savers.push(task);
         tx
     });
+    let mut logging = Logging::new(&opts)?;
     let mut last_key_save = Instant::now();
     let start = Instant::now();
     // the core has no clock: SYSTEM_TIME's UNIX time is wall time 0's plus the tick's
@@ -434,10 +594,16 @@ pub async fn run(
                 let t0 = Instant::now();
                 let outs = vehicle.on_plant(&inc.msg, start.elapsed().as_secs_f64());
                 vehicle.set_step_time_us(t0.elapsed().as_secs_f64() * 1e6);
+                if let Some(l) = logging.as_mut() {
+                    l.saw(&outs);
+                }
                 router.send(outs).await;
             }
             _ = tick.tick() => {
                 let outs = vehicle.tick(start.elapsed().as_secs_f64());
+                if let Some(l) = logging.as_mut() {
+                    l.saw(&outs);
+                }
                 router.send(outs).await;
                 if last_key_save.elapsed() >= KEY_SAVE_EVERY {
                     last_key_save = Instant::now();
@@ -458,11 +624,20 @@ pub async fn run(
                     continue;
                 }
                 let outs = vehicle.on_gcs(id, &inc.header, &inc.msg, start.elapsed().as_secs_f64());
+                if let Some(l) = logging.as_mut() {
+                    l.saw(&outs);
+                }
                 router.send_answering(outs, inc.unknown_command).await;
                 if vehicle.shutdown_requested() {
                     tracing::info!("PREFLIGHT_REBOOT_SHUTDOWN: shutting down");
                     break;
                 }
+            }
+        }
+        if let Some(l) = logging.as_mut() {
+            let outs = l.update(&vehicle);
+            if !outs.is_empty() {
+                router.send(outs).await;
             }
         }
         let now = start.elapsed().as_secs_f64();
@@ -485,6 +660,9 @@ pub async fn run(
     }
     for t in savers {
         let _ = t.await;
+    }
+    if let Some(l) = logging.as_mut() {
+        l.finish();
     }
     router.flush()?;
     tracing::info!("daemon stopped: thrust zeroed, logs flushed");

@@ -100,6 +100,8 @@ pub async fn demo(opts: DemoOptions, mut progress: impl FnMut(f64, &str)) -> any
     dopts.plant = Address::UdpOut(plant.to_string());
     let tlog = opts.out.join("flight.tlog");
     dopts.tlog = Some(tlog.clone());
+    // the flight's ULog beside the .tlog (arm to disarm; docs/ULOG.md)
+    dopts.log_file = Some(opts.out.join("flight.ulg"));
     dopts.mission = opts.mission.clone();
     let (dtx, drx) = oneshot::channel::<Ready>();
     let daemon = tokio::spawn(run(dopts, stop_rx, Some(dtx)));
@@ -371,7 +373,10 @@ fn flight_report(
         mission_items_reached: None,
         passed: false,
         modes: modes.iter().map(|(t, m)| (*t, m.to_string())).collect(),
-        files: [tlog.to_path_buf(), csv, png].iter().map(|p| p.display().to_string()).collect(),
+        files: [tlog.to_path_buf(), tlog.with_extension("ulg"), csv, png]
+            .iter()
+            .map(|p| p.display().to_string())
+            .collect(),
     })
 }
 

@@ -102,11 +102,18 @@ struct RunArgs {
     /// MAVLink 2 signing on the plant link: its own key file (off by default).
     #[arg(long, value_name = "FILE")]
     plant_signing: Option<PathBuf>,
+    /// Write ULog flight logs (PX4's .ulg: pyulog, PlotJuggler, Flight Review; docs/ULOG.md)
+    /// under DIR, one per flight, DIR/YYYY-MM-DD/HH_MM_SS.ulg (UTC), from arm to disarm.
+    #[arg(long, value_name = "DIR")]
+    log_dir: Option<PathBuf>,
+    /// With --log-dir: one log from the first plant state to stop instead (PX4's SDLOG_MODE 1).
+    #[arg(long, requires = "log_dir")]
+    log_from_start: bool,
 }
 
 #[derive(Args)]
 struct DemoArgs {
-    /// Output directory (flight.tlog, flight.csv, flight.png).
+    /// Output directory (flight.tlog, flight.ulg, flight.csv, flight.png).
     #[arg(long, default_value = "out/demo")]
     out: PathBuf,
     /// Plant time per wall time in lockstep (0: as fast as lockstep allows).
@@ -334,6 +341,8 @@ fn real_main() -> Result<()> {
                 },
                 signing: a.signing,
                 plant_signing: a.plant_signing,
+                log_dir: a.log_dir,
+                log_from_start: a.log_from_start,
                 ..Default::default()
             };
             opts.vehicle.sysid = a.sysid.unwrap_or(i as u8 + 1);

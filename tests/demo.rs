@@ -17,7 +17,7 @@ async fn demo_flies_the_circle_and_lands() {
     let at: Vec<usize> = order.iter().map(|o| names.iter().position(|n| n == o).expect(o)).collect();
     assert!(at.windows(2).all(|w| w[0] < w[1]), "{:?}", report.modes);
     assert!(report.modes.windows(2).all(|w| w[0].0 <= w[1].0), "in plant-time order: {:?}", report.modes);
-    for f in ["flight.tlog", "flight.csv", "flight.png"] {
+    for f in ["flight.tlog", "flight.ulg", "flight.csv", "flight.png"] {
         let m = std::fs::metadata(dir.path().join(f)).unwrap();
         assert!(m.len() > 1000, "{f} is {} bytes", m.len());
     }
