@@ -15,7 +15,7 @@ cargo test --workspace --all-targets --locked --no-run
 phase "build"
 cargo test --workspace --all-targets --locked 2>&1 | tee "$log" || status=$?
 phase "cargo test"
-[ -x .venv/bin/python ] && .venv/bin/python -c "import pymavlink, pytest, matplotlib, mavsdk, xdist, MAVProxy, serial" 2>/dev/null || scripts/setup-python.sh
+[ -x .venv/bin/python ] && .venv/bin/python -c "import pymavlink, pytest, matplotlib, mavsdk, xdist, MAVProxy, serial, pyulog" 2>/dev/null || scripts/setup-python.sh
 phase "python set-up"
 # Two workers (the tests mostly wait on lockstep flights); a file's tests
 # stay on one worker.
