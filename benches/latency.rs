@@ -18,6 +18,10 @@
 //!    valid messages (HEARTBEAT and SET_POSITION_TARGET_LOCAL_NED, `--flood`
 //!    per second, default 10,000).
 //!
+//! 4. The daemon of 2. logging a ULog from its start (`--log-dir DIR
+//!    --log-from-start`, docs/ULOG.md): the log's writer thread is off the
+//!    control path, so this should match 2.
+//!
 //! Prints median, p90, p99 and max of each (µs), and the ratios the issue
 //! asks about. Timings belong here, never in tests.
 
@@ -228,7 +232,7 @@ fn main() {
         s.local_addr().unwrap().port()
     };
     let bin = env!("CARGO_BIN_EXE_planar-offboard");
-    let _daemon = Daemon(
+    let daemon = Daemon(
         Command::new(bin)
             .args(["run", "--gcs", &format!("udpin:127.0.0.1:{gcs_port}"), "--plant", &format!("udpout:{plant}")])
             .env("RUST_LOG", "warn")
@@ -252,14 +256,48 @@ fn main() {
     let mut flooded = measure(&client, daemon_addr, samples, 100_000_000);
     let rate = flood.stop();
 
+    // 4. a daemon logging a ULog from its start, quiet
+    drop(daemon);
+    let log_dir = std::env::temp_dir().join(format!("planar-latency-ulog-{}", std::process::id()));
+    let _logging = Daemon(
+        Command::new(bin)
+            .args(["run", "--gcs", &format!("udpin:127.0.0.1:{gcs_port}"), "--plant", &format!("udpout:{plant}")])
+            .args(["--log-dir".as_ref(), log_dir.as_os_str(), "--log-from-start".as_ref()])
+            .env("RUST_LOG", "warn")
+            .stdout(Stdio::null())
+            .spawn()
+            .expect("start planar-offboard"),
+    );
+    let logging_addr = loop {
+        if let Ok((_, from)) = client.recv_from(&mut buf) {
+            if from != daemon_addr {
+                break from;
+            }
+        }
+    };
+    let mut logging = measure(&client, logging_addr, samples, 200_000_000);
+    drop(_logging);
+    let log_bytes: u64 = std::fs::read_dir(&log_dir)
+        .into_iter()
+        .flatten()
+        .flatten()
+        .flat_map(|d| std::fs::read_dir(d.path()).into_iter().flatten().flatten())
+        .filter_map(|f| f.metadata().ok().map(|m| m.len()))
+        .sum();
+    let _ = std::fs::remove_dir_all(&log_dir);
+
     println!("latency over loopback UDP (µs), state in → setpoint out, {samples} samples each");
     println!("{:<42} {:>9} {:>9} {:>9} {:>9} {:>8}", "", "median", "p90", "p99", "max", "n");
     let (b50, b99) = stats("bare rust-mavlink echo (baseline)", &mut base);
     let (q50, q99) = stats("planar-offboard run", &mut quiet);
     let (_, bf99) = stats(&format!("bare echo, flood {base_rate:.0}/s on a 2nd socket"), &mut base_flooded);
     let (f50, f99) = stats(&format!("planar-offboard run, GCS flood {rate:.0}/s"), &mut flooded);
+    let (l50, l99) = stats("planar-offboard run, logging a ULog", &mut logging);
     println!("median vs baseline: {:.2}x quiet, {:.2}x flooded (target ≤ 2x)", q50 / b50, f50 / b50);
     println!(
         "p99: {q99:.1} µs quiet, {f99:.1} µs flooded (target ≤ 100 µs); baseline p99 {b99:.1} µs quiet, {bf99:.1} µs flooded"
+    );
+    println!(
+        "logging a ULog: median {l50:.1} µs, p99 {l99:.1} µs (quiet: {q50:.1}, {q99:.1}); {log_bytes} bytes written"
     );
 }
