@@ -145,7 +145,11 @@ fn run(rx: Receiver<Record>, events: mpsc::Sender<Event>) {
 
 /// Flush, fsync and close a file; say how it ended.
 fn close(mut o: Open, events: &mpsc::Sender<Event>) {
-    let r = o.flush().and_then(|_| o.file.sync_all());
+    // a pipe or a device cannot be synced (EINVAL): nothing is lost by that
+    let r = o.flush().and_then(|_| match o.file.sync_all() {
+        Err(e) if e.kind() == std::io::ErrorKind::InvalidInput => Ok(()),
+        r => r,
+    });
     let _ = events.send(match r {
         Ok(()) => Event::Closed { path: o.path.clone(), bytes: o.bytes, dropouts: o.dropouts },
         Err(e) => Event::Failed(format!("cannot write log {}: {e}", o.path.display())),
@@ -162,8 +166,9 @@ pub struct FlightLog {
     /// Samples dropped since the last that got through: the plant time of
     /// the first, and how many.
     dropping: Option<(u64, u64)>,
-    /// Samples dropped in all.
+    /// Samples dropped in all, and the plant time of the last.
     pub dropped: u64,
+    last_dropped: u64,
     /// Dropout messages sent.
     pub dropouts: u64,
 }
@@ -181,6 +186,7 @@ impl FlightLog {
             pending: VecDeque::new(),
             dropping: None,
             dropped: 0,
+            last_dropped: 0,
             dropouts: 0,
         })
     }
@@ -238,6 +244,7 @@ impl FlightLog {
 
     fn drop_one(&mut self, t: u64) {
         self.dropped += 1;
+        self.last_dropped = t;
         let d = self.dropping.get_or_insert((t, 0));
         d.1 += 1;
     }
@@ -253,6 +260,12 @@ impl FlightLog {
         if let Some(tx) = self.tx.take() {
             for r in self.pending.drain(..) {
                 let _ = tx.send(r);
+            }
+            // samples lost at the end: said before the file closes
+            if let Some((t0, _)) = self.dropping.take() {
+                let ms = self.last_dropped.saturating_sub(t0).div_ceil(1000).max(1);
+                let _ = tx.send(Record::Dropout { ms });
+                self.dropouts += 1;
             }
             let _ = tx.send(Record::Stop);
         }
