@@ -443,6 +443,8 @@ impl Logging {
             self.config = v.config;
         }
         if !self.from_start && !v.armed() {
+            // the disarmed state, when a command (not a step) disarmed
+            self.log.sample(&snap);
             self.log.control(Record::Stop);
             self.active = false;
         }

@@ -101,7 +101,9 @@ impl Encoder {
                 // plant time went back: a restarted plant
                 (Some((lt, _)), _) if t < *lt => true,
                 (Some((lt, _)), ON_CHANGE) => t - lt >= REFRESH_US,
-                (Some((lt, _)), iv) => t - lt >= iv,
+                // a step again at the same time (a disarm's last word) writes
+                // only what changed
+                (Some((lt, _)), iv) => t - lt >= iv.max(1),
             };
             if !due && topic.interval_us != ON_CHANGE {
                 continue;
@@ -223,10 +225,25 @@ mod tests {
         assert_eq!(c("vehicle_attitude"), 20);
         assert_eq!(c("vehicle_angular_velocity"), 50);
         assert_eq!(c("vehicle_status"), 1, "unchanged within the second");
+        // the same step again in another mode: only the topics that changed
         s.mode = crate::vehicle::Mode::Land;
         let mut o = Vec::new();
         e.sample(&s, &mut o);
-        assert!(o.windows(2).any(|w| w == (topics::index_of("vehicle_status").unwrap() as u16).to_le_bytes()));
+        let ids: Vec<u16> = messages(&o).iter().map(|p| u16::from_le_bytes([p[0], p[1]])).collect();
+        let id = |n: &str| topics::index_of(n).unwrap() as u16;
+        assert_eq!(ids, vec![id("vehicle_status")], "{ids:?}");
+    }
+
+    /// The payloads of the data messages in `o`.
+    fn messages(o: &[u8]) -> Vec<&[u8]> {
+        let mut out = Vec::new();
+        let mut at = 0;
+        while at < o.len() {
+            let n = u16::from_le_bytes([o[at], o[at + 1]]) as usize;
+            out.push(&o[at + 3..at + 3 + n]);
+            at += 3 + n;
+        }
+        out
     }
 
     #[test]

@@ -322,11 +322,11 @@ pub static TOPICS: &[Topic] = &[
         ],
         interval_us: 0,
         encode: |s, p| {
-            // the plant state is PX4's external vision (ODOMETRY); NED;
-            // measurement − prediction
+            // the plant state is PX4's external vision (ODOMETRY); NED; as
+            // EKF2's, prediction − measurement (the estimator's y − x̂⁻ negated)
             let i = &s.innovation;
-            p.u64(s.time_usec).u64(s.time_usec).f32s(&[i[3] as f32, 0.0]).f32(-i[4] as f32);
-            p.f32s(&[i[0] as f32, 0.0]).f32(-i[1] as f32).f32(0.0);
+            p.u64(s.time_usec).u64(s.time_usec).f32s(&[-i[3] as f32, 0.0]).f32(i[4] as f32);
+            p.f32s(&[-i[0] as f32, 0.0]).f32(i[1] as f32).f32(0.0);
         },
     },
     Topic {
