@@ -7,11 +7,13 @@
 //!   gets through is preceded by a dropout message with the plant time
 //!   lost. Starts, stops and texts that find it full wait in order in a
 //!   small queue of its own (samples are dropped meanwhile).
-//! - The thread writes what it gets to the file every [`FLUSH_EVERY`] with
-//!   a sync message (a daemon killed mid-flight leaves a file readable up
-//!   to the last flush), and fsyncs at a stop (disarm, shutdown).
+//! - The thread polls the queue (it sleeps [`POLL`] when it is empty, so
+//!   the loop's `try_send` never wakes it) and writes what it gets to the
+//!   file every [`FLUSH_EVERY`] with a sync message (a daemon killed
+//!   mid-flight leaves a file readable up to the last flush), and fsyncs
+//!   at a stop (disarm, shutdown).
 //! - A file that cannot be created or written stops the logging: the error
-//!   comes back as one line ([`FlightLog::take_error`]), the daemon says
+//!   comes back as one line ([`FlightLog::take_event`]), the daemon says
 //!   it in a STATUSTEXT and on stderr, and flies on.
 
 use crate::ulog::{format::ParamValue, Encoder, Meta};
@@ -26,6 +28,9 @@ use std::time::{Duration, Instant};
 pub const QUEUE: usize = 256;
 /// How often the thread writes what it has to the file.
 pub const FLUSH_EVERY: Duration = Duration::from_millis(500);
+/// How long the thread sleeps when the queue is empty ([`QUEUE`] records
+/// hold 5 ms of a lockstep flight at up to 51,200 steps a second).
+pub const POLL: Duration = Duration::from_millis(5);
 
 /// What the daemon hands the writer thread.
 #[derive(Debug)]
@@ -90,10 +95,15 @@ fn run(rx: Receiver<Record>, events: mpsc::Sender<Event>) {
     let mut cur: Option<Open> = None;
     let mut last_flush = Instant::now();
     loop {
-        let rec = match rx.recv_timeout(FLUSH_EVERY / 5) {
+        // polled, not waited on: a sender never has a sleeping thread to
+        // wake (a system call on the control loop's side per sample)
+        let rec = match rx.try_recv() {
             Ok(r) => Some(r),
-            Err(mpsc::RecvTimeoutError::Timeout) => None,
-            Err(mpsc::RecvTimeoutError::Disconnected) => {
+            Err(mpsc::TryRecvError::Empty) => {
+                std::thread::sleep(POLL);
+                None
+            }
+            Err(mpsc::TryRecvError::Disconnected) => {
                 if let Some(o) = cur.take() {
                     close(o, &events);
                 }
