@@ -36,12 +36,25 @@ pub const POLL: Duration = Duration::from_millis(5);
 #[derive(Debug)]
 pub enum Record {
     /// Open `path` (its directory made) and write the definitions.
-    Start { path: PathBuf, meta: Box<Meta>, t0: u64 },
+    Start {
+        path: PathBuf,
+        meta: Box<Meta>,
+        t0: u64,
+    },
     Sample(LogSnapshot),
-    Text { level: u8, t: u64, text: String },
-    Param { name: &'static str, value: ParamValue },
+    Text {
+        level: u8,
+        t: u64,
+        text: String,
+    },
+    Param {
+        name: &'static str,
+        value: ParamValue,
+    },
     /// Samples lost over `ms` of plant time.
-    Dropout { ms: u64 },
+    Dropout {
+        ms: u64,
+    },
     /// Write everything, fsync, close.
     Stop,
 }
@@ -306,8 +319,12 @@ pub fn px4_name(unix_s: u64) -> PathBuf {
     let d = doy - (153 * mp + 2) / 5 + 1;
     let m = if mp < 10 { mp + 3 } else { mp - 9 };
     let y = yoe + era * 400 + i64::from(m <= 2);
-    PathBuf::from(format!("{y:04}-{m:02}-{d:02}"))
-        .join(format!("{:02}_{:02}_{:02}.ulg", secs / 3600, secs / 60 % 60, secs % 60))
+    PathBuf::from(format!("{y:04}-{m:02}-{d:02}")).join(format!(
+        "{:02}_{:02}_{:02}.ulg",
+        secs / 3600,
+        secs / 60 % 60,
+        secs % 60
+    ))
 }
 
 /// A new file's path under `dir` for a flight started at `unix_s`: PX4's

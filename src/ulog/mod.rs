@@ -47,7 +47,9 @@ impl Meta {
             ver_hw: "PLANAR_SITL".into(),
             sys_uuid: format!("planar-offboard-{instance}-{sysid}"),
             time_ref_utc: 0,
-            params: (0..params::count()).map(|i| (params::name(i), param_value(i, config), param_value(i, &d))).collect(),
+            params: (0..params::count())
+                .map(|i| (params::name(i), param_value(i, config), param_value(i, &d)))
+                .collect(),
         }
     }
 }
