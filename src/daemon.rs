@@ -501,7 +501,7 @@ pub async fn run(
     let (ptx, mut prx) = mpsc::channel::<Incoming>(64);
     let mut links = Vec::new();
     for (i, spec) in opts.gcs.iter().enumerate() {
-        let what = format!("{} link {}", spec.role.name(), spec.address);
+        let what = format!("{} link", spec.role.name());
         links.push(
             Link::open(i, &spec.address, tx.clone())
                 .await
@@ -509,11 +509,10 @@ pub async fn run(
         );
     }
     let plant_index = links.len();
-    let what = format!("plant link {}", opts.plant);
     links.push(
         Link::open_polling(plant_index, &opts.plant, ptx, planar_sim::link::plant_link_poll())
             .await
-            .map_err(|e| open_error(e, &what, &opts.plant, opts.instance))?,
+            .map_err(|e| open_error(e, "plant link", &opts.plant, opts.instance))?,
     );
     drop(tx);
     if let Some(r) = ready {
@@ -674,11 +673,9 @@ pub async fn run(
 /// A link that would not open, as one line: a taken port says who
 /// usually holds it and the flag to use ([`crate::links::port_taken`]).
 fn open_error(e: anyhow::Error, what: &str, address: &Address, instance: u16) -> anyhow::Error {
-    match address.bound_port() {
-        Some(port) if planar_sim::link::is_addr_in_use(&e) => {
-            anyhow::anyhow!(crate::links::port_taken(what, port, instance))
-        }
-        _ => anyhow::anyhow!("{what}: {e:#}"),
+    match crate::links::port_taken(what, address, instance) {
+        Some(line) if planar_sim::link::is_addr_in_use(&e) => anyhow::anyhow!(line),
+        _ => anyhow::anyhow!("{what} {address}: {e:#}"),
     }
 }
 

@@ -7,9 +7,9 @@
 //! sockets are [`planar_sim::link`]'s.
 
 use crate::vehicle::links::{serial_datarate, LinkMode, LinkTelemetry, UDP_DATARATE};
-use planar_sim::wire::{Address, ADDRESS_FORMS};
+use planar_sim::wire::Address;
 
-pub use planar_sim::cli::{parse_instance, sim_link, MAX_INSTANCE};
+pub use planar_sim::cli::{parse_instance, port_taken, sim_link, MAX_INSTANCE};
 
 /// What a ground-station link is for.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -147,31 +147,6 @@ pub fn plant_link(i: u16) -> Address {
     Address::UdpOut(format!("127.0.0.1:{}", 4560 + i))
 }
 
-/// The one line a taken port gets at start: which port, which link, what
-/// usually holds it, and the flag to use.
-pub fn port_taken(spec_what: &str, port: u16, instance: u16) -> String {
-    let holder = match port {
-        14550 => "QGroundControl listens there: a vehicle sends to 14550, it does not bind it".to_string(),
-        14540..=14549 => "MAVSDK or MAVROS listens there: the API link sends to it, it does not bind it".to_string(),
-        p @ 18570..=18819 => {
-            format!("the GCS link of instance {}: another planar-offboard or a PX4 SITL holds it", p - 18570)
-        }
-        p @ 14580..=14829 => {
-            format!("the API link of instance {}: another planar-offboard or a PX4 SITL holds it", p - 14580)
-        }
-        p @ 4560..=4809 => format!("a simulator of instance {} holds it", p - 4560),
-        _ => "another program holds it".to_string(),
-    };
-    format!(
-        "{spec_what}: udp port {port} is taken ({holder}); start this one with --instance N (this is instance {instance}), or name the link yourself"
-    )
-}
-
-/// [`ADDRESS_FORMS`] and the link options, for `--help`.
-pub fn forms() -> String {
-    format!("{ADDRESS_FORMS}; options after commas: {LINK_OPTIONS}")
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -220,9 +195,13 @@ mod tests {
 
     #[test]
     fn a_taken_port_says_who_usually_holds_it() {
-        let e = port_taken("GCS link udp:0.0.0.0:18571:127.0.0.1:14550", 18571, 1);
-        assert!(e.contains("18571") && e.contains("instance 1") && e.contains("--instance N"), "{e}");
-        assert!(port_taken("GCS link", 14550, 0).contains("QGroundControl"));
+        let e = port_taken("GCS link", &gcs_link(1).address, 1).unwrap();
+        assert!(e.contains("udp port 18571") && e.contains("instance 1") && e.contains("--instance N"), "{e}");
+        let qgc = Address::UdpIn("0.0.0.0:14550".into());
+        assert!(port_taken("GCS link", &qgc, 0).unwrap().contains("QGroundControl"));
+        let sim = Address::TcpIn("127.0.0.1:4562".into());
+        assert!(port_taken("plant link", &sim, 0).unwrap().contains("tcp port 4562"), "a TCP listener says tcp");
+        assert_eq!(port_taken("plant link", &plant_link(0), 0), None, "udpout binds no known port");
         assert!(!e.contains('\n'));
     }
 }

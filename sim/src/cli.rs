@@ -56,6 +56,29 @@ fn one_line(text: &str) -> String {
         .join("; ")
 }
 
+/// The one line a taken port gets at start: which port of which link,
+/// what usually holds it, and the flag to use; `None` for a link that
+/// binds no port of its own (udpout, tcp, serial).
+pub fn port_taken(what: &str, address: &crate::wire::Address, instance: u16) -> Option<String> {
+    let port = address.bound_port()?;
+    let proto = if matches!(address, crate::wire::Address::TcpIn(_)) { "tcp" } else { "udp" };
+    let holder = match port {
+        14550 => "QGroundControl listens there: a vehicle sends to 14550, it does not bind it".to_string(),
+        14540..=14549 => "MAVSDK or MAVROS listens there: the API link sends to it, it does not bind it".to_string(),
+        p @ 18570..=18819 => {
+            format!("the GCS link of instance {}: another planar-offboard or a PX4 SITL holds it", p - 18570)
+        }
+        p @ 14580..=14829 => {
+            format!("the API link of instance {}: another planar-offboard or a PX4 SITL holds it", p - 14580)
+        }
+        p @ 4560..=4809 => format!("the simulator of instance {}: another planar-sim or simulator holds it", p - 4560),
+        _ => "another program holds it".to_string(),
+    };
+    Some(format!(
+        "{what} {address}: {proto} port {port} is taken ({holder}); start this one with --instance N (this is instance {instance}), or name the link yourself"
+    ))
+}
+
 /// Log to stderr at `RUST_LOG` (default `info`), in colour only when stderr
 /// is a terminal (no ANSI codes in files and pipes).
 pub fn init_logging() {

@@ -218,11 +218,8 @@ async fn real_main() -> Result<()> {
     let server = tokio::spawn(serve(cfg, link.clone(), pacing, stop_rx, cli.log_csv.as_ref().map(|_| rec_tx), None));
     tokio::select! {
         r = server => {
-            r?.map_err(|e| match link.bound_port() {
-                Some(port) if planar_sim::link::is_addr_in_use(&e) => anyhow::anyhow!(
-                    "link {link}: udp port {port} is taken (another planar-sim or simulator of instance {} holds it); start this one with --instance N, the daemon's instance",
-                    port.saturating_sub(4560)
-                ),
+            r?.map_err(|e| match planar_sim::cli::port_taken("link", &link, cli.instance) {
+                Some(line) if planar_sim::link::is_addr_in_use(&e) => anyhow::anyhow!(line),
                 _ => e,
             })?;
         }
