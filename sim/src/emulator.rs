@@ -371,6 +371,8 @@ pub async fn serve(
     let resend_every = Duration::from_millis(100);
     let resend = tokio::time::sleep(resend_every);
     tokio::pin!(resend);
+    let mut step_msgs = Vec::with_capacity(4);
+    let mut state: Vec<u8> = Vec::with_capacity(1024);
     loop {
         if *shutdown.borrow() {
             return Ok(());
@@ -380,14 +382,18 @@ pub async fn serve(
             link.send(None, &wire.frame(&emu.landed_message())).await;
             next_heartbeat += Duration::from_secs(1);
         }
-        // the step's messages: the state, or PX4's sensors, GPS and truth
-        let mut step_msgs = Vec::with_capacity(4);
+        // the step's messages (the state, or PX4's sensors, GPS and truth)
+        // in one write; both buffers are reused from step to step
+        step_msgs.clear();
         if emu.cfg.px4.is_some() {
             emu.px4_messages(&mut step_msgs);
         } else {
             step_msgs.push(emu.state_message());
         }
-        let state: Vec<u8> = step_msgs.iter().flat_map(|m| wire.frame(m)).collect();
+        state.clear();
+        for m in &step_msgs {
+            state.extend_from_slice(&wire.frame(m));
+        }
         link.send(None, &state).await;
         match pacing {
             Pacing::Lockstep { speed } => {

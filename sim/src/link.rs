@@ -152,12 +152,12 @@ async fn recv_polling(
     poll: std::time::Duration,
     st: &mut PollState,
 ) -> std::io::Result<(usize, SocketAddr)> {
-    if poll.is_zero() {
-        // A link that does not poll (a ground station's) lets the others
-        // run between its datagrams: a burst from it never holds a plant
-        // state back for more than one datagram.
-        tokio::task::yield_now().await;
-    }
+    // Let the others run before reading again: the consumer of the last
+    // datagram runs at once (a polling plant link would otherwise try the
+    // socket and yield its core first, two system calls on the step's
+    // critical path), and a burst on a link that does not poll (a ground
+    // station's) never holds a plant state back for more than one datagram.
+    tokio::task::yield_now().await;
     let polling = st.gap < poll;
     loop {
         match sock.try_recv_from(buf) {
@@ -226,9 +226,8 @@ async fn read_tcp(
     let mut frames = Vec::new();
     let mut st = PollState::new();
     loop {
-        if poll.is_zero() {
-            tokio::task::yield_now().await;
-        }
+        // the frames just forwarded are handled before the next read (see recv_polling)
+        tokio::task::yield_now().await;
         let polling = st.gap < poll;
         let n = loop {
             match stream.try_read(&mut buf) {
