@@ -5,30 +5,23 @@
 //! estimate, reference) apart from solver caches: all memory lives in the
 //! estimator ([`super::estimator`]). Allocation-free with the exact solvers.
 //!
-//! About 400 lines of code and 130 of unit tests: the cascade is one
-//! computation (its levels share the thrust vector, the pieces and the
-//! fallbacks), so it stays in one file.
+//! About 530 lines of code (720 with their comments) and 190 of unit
+//! tests: the cascade is one computation (its levels share the thrust
+//! vector, the pieces and the fallbacks), so it stays in one file; the
+//! floor recovery it hands the rotors to is its own ([`super::recovery`]).
 
 use super::barrier::{stop_at, Barrier, SafeBox, REFERENCE_INSET_MARGINS};
-use super::clf::{wrap_angle, AttitudeCommand, OrientationClf, PositionClf};
+use super::clf::{AttitudeCommand, OrientationClf, PositionClf};
 use super::qp::clarabel::{ClarabelAttitude, ClarabelPosition};
 use super::qp::exact::{ExactAttitude, ExactPosition};
 use super::qp::{AttitudeQp, AttitudeSolution, AttitudeSolver, Polygon, PositionQp, PositionSolver, QpError};
+use super::recovery;
+pub use super::recovery::{FLOOR_RECOVERY_ACCEL, FLOOR_RECOVERY_BAND, FLOOR_RECOVERY_NEED};
 use crate::config::ControllerConfig;
 use crate::reference::RefPoint;
 use nalgebra::Vector2;
 use planar_sim::model::idx;
 use planar_sim::{Input, PlanarParams, RotorThrusts, State};
-
-/// The fraction of M_max/J the floor recovery counts on to level the body
-/// (a plant up to 1/this heavier in pitch is still levelled without overshoot).
-pub const FLOOR_RECOVERY_ACCEL: f64 = 0.75;
-/// The share of the best braking (level, full thrust) a fall onto a floor
-/// may need before the floor recovery takes over.
-pub const FLOOR_RECOVERY_NEED: f64 = 0.1;
-/// The angle band (rad) within which the recovery's torque is linear in
-/// the switching function.
-pub const FLOOR_RECOVERY_BAND: f64 = 0.05;
 
 /// Which solver backs both QPs.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
@@ -384,15 +377,9 @@ impl Cascade {
             |f: Vector2<f64>, r: &super::qp::Row| r.a.dot(&f) - r.b <= 1e-9 * (1.0 + r.b.abs() + r.a.norm() * f.norm());
         // The filter QP is built only when a barrier row refuses the CLF-QP's force.
         let barrier_active = barriers[..n_barriers].iter().any(|br| !holds(nominal, &br.row));
-        // Falling onto a floor fast enough to need more than
-        // FLOOR_RECOVERY_NEED of the best braking there is (level, full
-        // thrust): the recovery, not the cascade.
-        let brake = (self.params.thrust_max - mg) / m;
-        let floor_recovery = barriers[..n_barriers].iter().any(|br| {
-            let floor = br.row.a.y < -0.9 * br.row.a.norm();
-            let d = (br.h + self.barrier.margin).max(1e-3);
-            floor && br.h_dot < 0.0 && br.h_dot * br.h_dot / (2.0 * d) > FLOOR_RECOVERY_NEED * brake
-        });
+        // Falling onto a floor faster than its barrier can brake: the
+        // recovery ([`recovery`]), not the cascade.
+        let floor_recovery = recovery::needed(&barriers[..n_barriers], self.barrier.margin, &self.params);
         let force = if !barrier_active {
             nominal
         } else {
@@ -637,20 +624,11 @@ impl Cascade {
         }
     }
 
-    /// Falling onto a floor faster than its barrier can brake within the
-    /// thrust polygon (tilt limit, thrust_fraction): the recovery that
-    /// loses least height, full thrust with the body levelled as fast as
-    /// the torque allows (time-optimal switching curve
-    /// `θ + ω|ω|/(2α)` = 0, α a fraction of M_max/J for an inertia error,
-    /// linear within a band to end without chatter). The barrier row is
-    /// met again once level and braking; the cascade then takes over.
+    /// The floor recovery's input ([`recovery::input`]), reached from half
+    /// thrust as far as the thrust polygon allows.
     fn floor_recovery(&self, theta: f64, omega: f64) -> Input {
         let p = &self.params;
-        let alpha = FLOOR_RECOVERY_ACCEL * p.torque_max / p.inertia;
-        let sigma = wrap_angle(theta) + omega * omega.abs() / (2.0 * alpha);
-        let torque = -p.torque_max * (sigma / FLOOR_RECOVERY_BAND).clamp(-1.0, 1.0);
-        let torque = if torque.is_finite() { torque } else { 0.0 };
-        self.toward(Input::new(0.5 * p.thrust_max, 0.0), Input::new(p.thrust_max, torque))
+        self.toward(Input::new(0.5 * p.thrust_max, 0.0), recovery::input(p, theta, omega))
     }
 
     /// Fallback when the position QP result is refused: the fixed-gain law

@@ -12,6 +12,7 @@ pub mod clf;
 pub mod estimator;
 pub mod kalman;
 pub mod qp;
+pub mod recovery;
 pub mod step;
 
 pub use cascade::{Cascade, Command, Pieces, SolverKind, SwitchRule};
