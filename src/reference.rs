@@ -440,7 +440,10 @@ impl Leg {
         let mut dur = t_min;
         while dur <= 60.0 * t_min {
             let leg = make(dur);
-            if (0..=SAMPLES).all(|k| ok(&leg.poly(leg.duration * k as f64 / SAMPLES as f64))) {
+            let at = |k: usize| ok(&leg.poly(leg.duration * k as f64 / SAMPLES as f64));
+            // the same samples, every 8th first: a leg too quick for its
+            // limits usually fails at a peak the coarse pass already hits
+            if (0..=SAMPLES).step_by(8).all(at) && (0..=SAMPLES).filter(|k| k % 8 != 0).all(at) {
                 return Some(leg);
             }
             dur *= 1.05;
