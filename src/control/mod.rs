@@ -11,6 +11,7 @@ pub mod cascade;
 pub mod clf;
 pub mod estimator;
 pub mod kalman;
+pub mod nav;
 pub mod qp;
 pub mod step;
 

@@ -1,0 +1,449 @@
+//! The physical limit of position estimation at hover: the steady-state
+//! error of the optimal linear estimator with the given sensors (pure;
+//! fixed-size matrices). docs/NAVIGATION.md has the derivation.
+//!
+//! Linearised at hover (θ = 0, F = m g) the navigation error splits into
+//! two independent channels of four states each:
+//!
+//! - horizontal `[δx, δẋ, e, δb_q]` with `e = g δθ − δb_ax`, the only
+//!   combination of tilt and accelerometer bias the position sees
+//!   (separately they are unobservable at constant attitude):
+//!   `δẍ = e + n_a`, `ė = −g δb_q − g n_g − w_ba`, `δḃ_q = w_bq`;
+//!   GNSS x and ẋ measured;
+//! - vertical `[δy, δẏ, δb_az, δb_baro]`: `δÿ = δb_az + n_a`, biases random
+//!   walks; GNSS height and ẏ, and the baro `y + b_baro`, measured.
+//!
+//! Each is sampled at the IMU rate (Van Loan's exact discretisation) with
+//! GNSS every `imu/gnss` steps and the baro every `imu/baro`: a periodic
+//! Riccati equation, solved by iterating its period map to the fixed point.
+//! The horizontal channel has one measurement rate, so it is also the DARE
+//! of the system lifted to the GNSS period, which [`dare`] (a structured
+//! doubling algorithm) solves: the two must agree, and do (tests).
+
+use nalgebra::{SMatrix, SVector};
+
+type M4 = SMatrix<f64, 4, 4>;
+type M8 = SMatrix<f64, 8, 8>;
+
+/// Sensor noise of the plant (white noise densities per √Hz; per-sample σ
+/// for GNSS and baro).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SensorNoise {
+    /// Accelerometer noise density (m/s²/√Hz).
+    pub accel: f64,
+    /// Gyro noise density (rad/s/√Hz).
+    pub gyro: f64,
+    /// Accelerometer and gyro bias random walks (m/s³/√Hz, rad/s²/√Hz).
+    pub accel_bias: f64,
+    pub gyro_bias: f64,
+    /// GNSS position σ per fix, horizontal and vertical (m).
+    pub gnss_pos_h: f64,
+    pub gnss_pos_v: f64,
+    /// GNSS velocity σ per fix (m/s).
+    pub gnss_vel_h: f64,
+    pub gnss_vel_v: f64,
+    /// Baro σ per sample (m) and its drift's random walk (m/s/√Hz).
+    pub baro: f64,
+    pub baro_drift: f64,
+}
+
+impl SensorNoise {
+    /// PX4-SITL_gazebo-classic's default sensors (docs/NAVIGATION.md cites
+    /// the plugins): the ADIS16448 IMU model, the GPS plugin's bias
+    /// (a Gauss–Markov process, here as white noise of its stationary σ)
+    /// and velocity noise at the 4 ms world step, the barometer's 1 Pa.
+    pub fn gazebo_classic() -> Self {
+        let dt: f64 = 0.004;
+        // gps_bias += rw √dt n dt − gps_bias / 60 per world step
+        let gm = |rw: f64| (rw * rw * dt.powi(3) / (1.0 - (1.0 - 1.0 / 60.0f64).powi(2))).sqrt();
+        // 1 Pa at the home altitude of 488 m (ISA density 1.169 kg/m³)
+        let rho = 1.225 * (1.0 - 488.0 / 44_330.0f64).powf(4.256);
+        Self {
+            accel: 2.0 * 2.0e-3,
+            gyro: 2.0 * 35.0 / 3600.0 / 180.0 * std::f64::consts::PI,
+            accel_bias: 2.0 * 3.0e-3,
+            gyro_bias: 2.0 * 4.0 / 3600.0 / 180.0 * std::f64::consts::PI,
+            gnss_pos_h: gm(2.0),
+            gnss_pos_v: gm(4.0),
+            gnss_vel_h: 0.2 * dt.sqrt(),
+            gnss_vel_v: 0.4 * dt.sqrt(),
+            baro: 1.0 / (rho * 9.80665),
+            baro_drift: 0.0,
+        }
+    }
+}
+
+/// Sensor rates (Hz) and the GNSS delay (s) the output predictor covers.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Rates {
+    pub imu: f64,
+    pub gnss: f64,
+    pub baro: f64,
+    pub gnss_delay: f64,
+}
+
+impl Default for Rates {
+    /// The issue's: IMU 250 Hz, GNSS 10 Hz delayed 110 ms, baro 50 Hz.
+    fn default() -> Self {
+        Self { imu: 250.0, gnss: 10.0, baro: 50.0, gnss_delay: 0.11 }
+    }
+}
+
+/// Steady-state RMS estimation errors at hover (averaged over the IMU
+/// steps of a GNSS period).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Limit {
+    /// At the fused-time horizon, after each step's updates (m, m/s).
+    pub x_rms: f64,
+    pub y_rms: f64,
+    pub vx_rms: f64,
+    pub vy_rms: f64,
+    /// Predicted over the delay to now with the IMU alone: what a
+    /// controller can have at best (m).
+    pub x_rms_now: f64,
+    pub y_rms_now: f64,
+    /// Periods the periodic Riccati iteration took.
+    pub iterations: usize,
+}
+
+/// `exp(A)` by scaling and squaring with a Taylor series (fixed size).
+pub fn expm<const K: usize>(a: &SMatrix<f64, K, K>) -> SMatrix<f64, K, K> {
+    let norm = a.abs().row_sum().max();
+    let mut s = 0;
+    let mut scale = 1.0;
+    while norm * scale > 0.25 {
+        scale *= 0.5;
+        s += 1;
+    }
+    let x = a * scale;
+    let mut term = SMatrix::<f64, K, K>::identity();
+    let mut sum = term;
+    for k in 1..=14 {
+        term = term * x / k as f64;
+        sum += term;
+    }
+    for _ in 0..s {
+        sum = sum * sum;
+    }
+    sum
+}
+
+/// Van Loan: `Φ = e^{A h}` and `Q_d = ∫₀ʰ e^{A t} Q_c e^{Aᵀ t} dt`.
+pub fn van_loan(a: &M4, qc: &M4, h: f64) -> (M4, M4) {
+    let mut m = M8::zeros();
+    m.fixed_view_mut::<4, 4>(0, 0).copy_from(&(-a * h));
+    m.fixed_view_mut::<4, 4>(0, 4).copy_from(&(qc * h));
+    m.fixed_view_mut::<4, 4>(4, 4).copy_from(&(a.transpose() * h));
+    let e = expm(&m);
+    let phi_t = e.fixed_view::<4, 4>(4, 4).into_owned();
+    let phi = phi_t.transpose();
+    let qd = phi * e.fixed_view::<4, 4>(0, 4).into_owned();
+    (phi, 0.5 * (qd + qd.transpose()))
+}
+
+/// The stabilising solution (prior covariance) of the filtering DARE
+/// `P = A P Aᵀ − A P Hᵀ (H P Hᵀ + R)⁻¹ H P Aᵀ + Q` by the structured
+/// doubling algorithm (Chu, Fan, Lin 2005): with `G = Hᵀ R⁻¹ H`,
+/// `A_{k+1} = A_k (I + G_k H_k)⁻¹ A_k`, `G_{k+1} = G_k + A_k (I + G_k H_k)⁻¹ G_k A_kᵀ`,
+/// `H_{k+1} = H_k + A_kᵀ H_k (I + G_k H_k)⁻¹ A_k` from `(Aᵀ, G, Q)`;
+/// `H_k → P` quadratically. None if it does not converge.
+pub fn dare<const K: usize, const J: usize>(
+    a: &SMatrix<f64, K, K>,
+    q: &SMatrix<f64, K, K>,
+    h: &SMatrix<f64, J, K>,
+    r: &SMatrix<f64, J, J>,
+) -> Option<SMatrix<f64, K, K>> {
+    let ri = r.try_inverse()?;
+    let mut ak = a.transpose();
+    let mut gk = h.transpose() * ri * h;
+    let mut hk = *q;
+    let eye = SMatrix::<f64, K, K>::identity();
+    for _ in 0..64 {
+        let w = (eye + gk * hk).try_inverse()?;
+        let a1 = ak * w * ak;
+        let g1 = gk + ak * w * gk * ak.transpose();
+        let h1 = hk + ak.transpose() * hk * w * ak;
+        let change = (h1 - hk).norm() / h1.norm().max(f64::MIN_POSITIVE);
+        ak = a1;
+        gk = 0.5 * (g1 + g1.transpose());
+        hk = 0.5 * (h1 + h1.transpose());
+        if change < 1e-15 {
+            return Some(hk);
+        }
+    }
+    (hk.iter().all(|v| v.is_finite())).then_some(hk)
+}
+
+/// The periodic Riccati iteration's cap (periods).
+pub const MAX_PERIODS: usize = 200_000;
+
+/// One channel's linear model at the IMU rate and its measurements.
+struct Channel {
+    phi: M4,
+    qd: M4,
+    /// (row, σ², every how many IMU steps)
+    meas: [(SVector<f64, 4>, f64, usize); 3],
+    n_meas: usize,
+}
+
+impl Channel {
+    fn update(p: &mut M4, h: &SVector<f64, 4>, r: f64) {
+        let ph = *p * h;
+        let s = h.dot(&ph) + r;
+        let k = ph / s;
+        let ikh = M4::identity() - k * h.transpose();
+        *p = ikh * *p * ikh.transpose() + k * k.transpose() * r;
+        *p = 0.5 * (*p + p.transpose());
+    }
+
+    /// One IMU step `k` (1-based in the period): predict, then the
+    /// measurements due at it.
+    fn step(&self, p: &M4, k: usize) -> M4 {
+        let mut p = self.phi * p * self.phi.transpose() + self.qd;
+        for (h, r, every) in &self.meas[..self.n_meas] {
+            if k % every == 0 {
+                Self::update(&mut p, h, *r);
+            }
+        }
+        p
+    }
+
+    /// The covariance after a whole period of `n` steps.
+    fn period(&self, p: &M4, n: usize) -> M4 {
+        (1..=n).fold(*p, |p, k| self.step(&p, k))
+    }
+
+    /// The periodic steady state at the end of a period (after its
+    /// updates), and the periods it took.
+    fn solve(&self, n: usize) -> (M4, usize) {
+        let mut p = M4::identity() * 1e2;
+        for it in 1..=MAX_PERIODS {
+            let p1 = self.period(&p, n);
+            let change = (p1 - p).norm() / p1.norm();
+            p = p1;
+            // rounding keeps the change near 1e-16 × the condition number
+            if change < 1e-12 {
+                return (p, it);
+            }
+        }
+        (p, MAX_PERIODS)
+    }
+
+    /// Mean over the period's steps of the (p, v) variances, at the
+    /// horizon and predicted `d` steps ahead without measurements.
+    fn averages(&self, p_end: &M4, n: usize, d: usize) -> (f64, f64, f64) {
+        let (mut pp, mut vv, mut now) = (0.0, 0.0, 0.0);
+        let mut p = *p_end;
+        for k in 1..=n {
+            p = self.step(&p, k);
+            pp += p[(0, 0)];
+            vv += p[(1, 1)];
+            let ahead = (0..d).fold(p, |q, _| self.phi * q * self.phi.transpose() + self.qd);
+            now += ahead[(0, 0)];
+        }
+        (pp / n as f64, vv / n as f64, now / n as f64)
+    }
+}
+
+fn unit(i: usize, j: Option<usize>) -> SVector<f64, 4> {
+    let mut h = SVector::<f64, 4>::zeros();
+    h[i] = 1.0;
+    if let Some(j) = j {
+        h[j] = 1.0;
+    }
+    h
+}
+
+fn channels(n: &SensorNoise, r: &Rates, g: f64) -> (Channel, Channel, usize) {
+    let dt = 1.0 / r.imu;
+    let every_g = (r.imu / r.gnss).round().max(1.0) as usize;
+    let every_b = (r.imu / r.baro).round().max(1.0) as usize;
+    let period = lcm(every_g, every_b);
+    let sq = |v: f64| v * v;
+    // horizontal [p, v, e, b_q]
+    let mut a = M4::zeros();
+    a[(0, 1)] = 1.0;
+    a[(1, 2)] = 1.0;
+    a[(2, 3)] = -g;
+    let qc = M4::from_diagonal(&SVector::<f64, 4>::new(
+        0.0,
+        sq(n.accel),
+        sq(g * n.gyro) + sq(n.accel_bias),
+        sq(n.gyro_bias),
+    ));
+    let (phi, qd) = van_loan(&a, &qc, dt);
+    let hor = Channel {
+        phi,
+        qd,
+        meas: [
+            (unit(0, None), sq(n.gnss_pos_h), every_g),
+            (unit(1, None), sq(n.gnss_vel_h), every_g),
+            (unit(0, None), 0.0, 1),
+        ],
+        n_meas: 2,
+    };
+    // vertical [p, v, b_az, b_baro]
+    let mut a = M4::zeros();
+    a[(0, 1)] = 1.0;
+    a[(1, 2)] = 1.0;
+    let qc = M4::from_diagonal(&SVector::<f64, 4>::new(0.0, sq(n.accel), sq(n.accel_bias), sq(n.baro_drift)));
+    let (phi, qd) = van_loan(&a, &qc, dt);
+    let ver = Channel {
+        phi,
+        qd,
+        meas: [
+            (unit(0, None), sq(n.gnss_pos_v), every_g),
+            (unit(1, None), sq(n.gnss_vel_v), every_g),
+            // a baro offset without drift is, in the steady state, known
+            // exactly (its variance decays as 1/t): the baro then measures y
+            (unit(0, (n.baro_drift > 0.0).then_some(3)), sq(n.baro), every_b),
+        ],
+        n_meas: 3,
+    };
+    (hor, ver, period)
+}
+
+fn lcm(a: usize, b: usize) -> usize {
+    let gcd = |mut a: usize, mut b: usize| {
+        while b != 0 {
+            (a, b) = (b, a % b);
+        }
+        a
+    };
+    a / gcd(a, b) * b
+}
+
+/// The steady-state RMS estimation error at hover with sensors `n` at
+/// rates `r` (gravity `g`): the floor under any estimator of these
+/// sensors, and so under the position RMS of any closed loop flying on them
+/// (docs/NAVIGATION.md).
+pub fn hover_position_limit(n: &SensorNoise, r: &Rates, g: f64) -> Limit {
+    let (hor, ver, period) = channels(n, r, g);
+    let d = (r.gnss_delay * r.imu).round() as usize;
+    let (ph, ih) = hor.solve(period);
+    let (pv, iv) = ver.solve(period);
+    let (xx, vxx, xnow) = hor.averages(&ph, period, d);
+    let (yy, vyy, ynow) = ver.averages(&pv, period, d);
+    Limit {
+        x_rms: xx.sqrt(),
+        y_rms: yy.sqrt(),
+        vx_rms: vxx.sqrt(),
+        vy_rms: vyy.sqrt(),
+        x_rms_now: xnow.sqrt(),
+        y_rms_now: ynow.sqrt(),
+        iterations: ih.max(iv),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use nalgebra::{Matrix1, Matrix2};
+
+    fn residual<const K: usize, const J: usize>(
+        p: &SMatrix<f64, K, K>,
+        a: &SMatrix<f64, K, K>,
+        q: &SMatrix<f64, K, K>,
+        h: &SMatrix<f64, J, K>,
+        r: &SMatrix<f64, J, J>,
+    ) -> f64 {
+        let s = h * p * h.transpose() + r;
+        let rhs = a * p * a.transpose() - a * p * h.transpose() * s.try_inverse().unwrap() * h * p * a.transpose() + q;
+        (rhs - p).norm() / p.norm()
+    }
+
+    /// A random walk measured each step: `P² − qP − qr = 0`.
+    #[test]
+    fn scalar_dare_matches_its_closed_form() {
+        for (q, r) in [(1.0, 1.0), (1e-4, 2.0), (3.0, 1e-3)] {
+            let p = dare(&Matrix1::new(1.0), &Matrix1::new(q), &Matrix1::new(1.0), &Matrix1::new(r)).unwrap()[(0, 0)];
+            let exact = 0.5 * (q + (q * q + 4.0 * q * r).sqrt());
+            assert!((p - exact).abs() <= 1e-12 * exact, "q {q} r {r}: {p} vs {exact}");
+        }
+        // and a stable scalar a: P = a²P r/(P + r) + q
+        let (a, q, r) = (0.9f64, 0.5, 2.0);
+        let p = dare(&Matrix1::new(a), &Matrix1::new(q), &Matrix1::new(1.0), &Matrix1::new(r)).unwrap()[(0, 0)];
+        // P² + P(r − a² r − q) − q r = 0
+        let b = r - a * a * r - q;
+        let exact = 0.5 * (-b + (b * b + 4.0 * q * r).sqrt());
+        assert!((p - exact).abs() <= 1e-12 * exact);
+    }
+
+    #[test]
+    fn the_dare_solution_satisfies_the_dare() {
+        let g = 9.81;
+        let n = SensorNoise::gazebo_classic();
+        let (hor, _, _) = channels(&n, &Rates::default(), g);
+        // the horizontal channel lifted to the GNSS period
+        let steps = 25;
+        let (mut phi, mut q) = (M4::identity(), M4::zeros());
+        for _ in 0..steps {
+            phi = hor.phi * phi;
+            q = hor.phi * q * hor.phi.transpose() + hor.qd;
+        }
+        let h = SMatrix::<f64, 2, 4>::new(1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0);
+        let r = Matrix2::new(n.gnss_pos_h.powi(2), 0.0, 0.0, n.gnss_vel_h.powi(2));
+        let p = dare(&phi, &q, &h, &r).unwrap();
+        assert!(residual(&p, &phi, &q, &h, &r) < 1e-9, "{}", residual(&p, &phi, &q, &h, &r));
+        // the periodic iteration's fixed point is the same covariance: its
+        // prior (one period after the update) is the DARE's
+        let (post, _) = hor.solve(steps);
+        let prior = (0..steps).fold(post, |p, _| hor.phi * p * hor.phi.transpose() + hor.qd);
+        assert!((prior - p).norm() / p.norm() < 1e-8, "{prior} vs {p}");
+    }
+
+    #[test]
+    fn the_periodic_fixed_point_is_one() {
+        let n = SensorNoise::gazebo_classic();
+        let (hor, ver, period) = channels(&n, &Rates::default(), 9.81);
+        for c in [&hor, &ver] {
+            let (p, _) = c.solve(period);
+            let p1 = c.period(&p, period);
+            assert!((p1 - p).norm() / p.norm() < 1e-9);
+        }
+    }
+
+    #[test]
+    fn expm_and_van_loan_of_a_double_integrator() {
+        // A = [[0,1],[0,0]] embedded: e^{Ah} = I + A h; Q_d of white
+        // acceleration q: [[q h³/3, q h²/2], [q h²/2, q h]]
+        let mut a = M4::zeros();
+        a[(0, 1)] = 1.0;
+        let mut qc = M4::zeros();
+        qc[(1, 1)] = 2.0;
+        let h = 0.1;
+        let (phi, qd) = van_loan(&a, &qc, h);
+        assert!((phi[(0, 1)] - h).abs() < 1e-14 && (phi[(0, 0)] - 1.0).abs() < 1e-14);
+        assert!((qd[(0, 0)] - 2.0 * h.powi(3) / 3.0).abs() < 1e-15);
+        assert!((qd[(0, 1)] - 2.0 * h * h / 2.0).abs() < 1e-15);
+        assert!((qd[(1, 1)] - 2.0 * h).abs() < 1e-14);
+        let r = expm(&(Matrix2::new(0.0, -1.0, 1.0, 0.0) * 1.3));
+        assert!((r[(0, 0)] - 1.3f64.cos()).abs() < 1e-13 && (r[(1, 0)] - 1.3f64.sin()).abs() < 1e-13);
+    }
+
+    /// The limit for PX4-SITL_gazebo-classic's sensors at the rates
+    /// (the numbers docs/NAVIGATION.md gives), and how it moves.
+    #[test]
+    fn hover_limit_for_the_default_sensors() {
+        let n = SensorNoise::gazebo_classic();
+        let l = hover_position_limit(&n, &Rates::default(), 9.81);
+        // below the GNSS noise (filtered over fixes), above nothing
+        assert!(l.x_rms < n.gnss_pos_h && l.x_rms > 0.2 * n.gnss_pos_h, "{l:?}");
+        assert!(l.y_rms < n.gnss_pos_v && l.y_rms > 0.2 * n.gnss_pos_v, "{l:?}");
+        assert!(l.x_rms_now >= l.x_rms && l.y_rms_now >= l.y_rms);
+        assert!(l.iterations < MAX_PERIODS, "converged");
+        // pinned (docs/NAVIGATION.md), to 1 %
+        let pin = |v: f64, want: f64| assert!((v / want - 1.0).abs() < 0.01, "{v} vs {want}");
+        pin(l.x_rms, X_RMS_PINNED);
+        pin(l.y_rms, Y_RMS_PINNED);
+        // worse sensors, larger limit; faster GNSS, smaller
+        let worse = SensorNoise { gnss_pos_h: 2.0 * n.gnss_pos_h, ..n };
+        assert!(hover_position_limit(&worse, &Rates::default(), 9.81).x_rms > l.x_rms);
+        let fast = Rates { gnss: 50.0, ..Rates::default() };
+        assert!(hover_position_limit(&n, &fast, 9.81).x_rms < l.x_rms);
+    }
+
+    /// 1.617 mm and 2.902 mm (at now: 2.03 mm, 3.45 mm).
+    const X_RMS_PINNED: f64 = 1.6167e-3;
+    const Y_RMS_PINNED: f64 = 2.9020e-3;
+}
