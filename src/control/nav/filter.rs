@@ -801,7 +801,8 @@ impl NavFilter {
     fn condition(&mut self) {
         self.cov = 0.5 * (self.cov + self.cov.transpose());
         for i in 0..N {
-            if !(self.cov[(i, i)] > 0.0) {
+            let v = self.cov[(i, i)];
+            if v.is_nan() || v <= 0.0 {
                 self.cov[(i, i)] = 1e-12;
             }
         }
@@ -818,7 +819,7 @@ impl NavFilter {
     fn update(&mut self, h: &Col, innov: f64, r: f64, mask: Option<&[usize]>) {
         let ph = self.cov * h;
         let s = h.dot(&ph) + r;
-        if !(s > 0.0) {
+        if s.is_nan() || s <= 0.0 {
             return;
         }
         let mut k = ph / s;

@@ -282,12 +282,12 @@ fn converges_from_a_wrong_start_and_learns_the_biases() {
         wrong_init(&mut f, traj);
         let (_, now) = run(&mut sim, &mut f, 120.0, 30.0);
         eprintln!("{name}: now RMS x {:.3} y {:.3} θ {:.4}", now.get(0), now.get(1), now.get(2));
-        assert!(now.get(0) < 0.15 && now.get(1) < 0.15, "{name}: x {} y {}", now.get(0), now.get(1));
-        assert!(now.get(2) < 0.01, "{name}: θ {}", now.get(2));
+        assert!(now.get(0) < 0.03 && now.get(1) < 0.03, "{name}: x {} y {}", now.get(0), now.get(1));
+        assert!(now.get(2) < 0.005, "{name}: θ {}", now.get(2));
         let e = f.estimate().unwrap();
         eprintln!("{name}: biases {:?} {} vs {:?} {}", e.accel_bias, e.gyro_bias, sim.ba, sim.bq);
-        assert!((e.gyro_bias - sim.bq).abs() < 2e-3, "{name}: gyro bias {} vs {}", e.gyro_bias, sim.bq);
-        assert!((e.accel_bias.y - sim.ba[1]).abs() < 0.03, "{name}: z bias {} vs {}", e.accel_bias.y, sim.ba[1]);
+        assert!((e.gyro_bias - sim.bq).abs() < 5e-4, "{name}: gyro bias {} vs {}", e.gyro_bias, sim.bq);
+        assert!((e.accel_bias.y - sim.ba[1]).abs() < 0.005, "{name}: z bias {} vs {}", e.accel_bias.y, sim.ba[1]);
         if name == "circle" {
             // the tilt changes: the x bias separates from the pitch
             assert!((e.accel_bias.x - sim.ba[0]).abs() < 0.03, "x bias {} vs {}", e.accel_bias.x, sim.ba[0]);
