@@ -1016,6 +1016,7 @@ impl NavFilter {
         self.t_hvel = Some(self.t_h);
         self.status.gnss_x.rejecting_since_usec = None;
         self.status.gnss_vx.rejecting_since_usec = None;
+        self.glitch = false;
         self.status.resets_horizontal += 1;
         self.event(NavEvent::Reset { what: why });
     }

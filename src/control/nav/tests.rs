@@ -273,11 +273,12 @@ fn hover_rms_is_near_the_riccati_limit() {
 /// biases it can see converge.
 #[test]
 fn converges_from_a_wrong_start_and_learns_the_biases() {
-    // constant biases (the gazebo model's wander faster than EKF2's
-    // bias noise follows)
-    let n = SensorNoise { accel_bias: 0.0, gyro_bias: 0.0, ..SensorNoise::gazebo_classic() };
+    // constant IMU biases (the gazebo model's wander faster than EKF2's
+    // bias noise follows); a baro 2 m off that drifts
+    let n = SensorNoise { accel_bias: 0.0, gyro_bias: 0.0, baro_drift: 0.05, ..SensorNoise::gazebo_classic() };
     for (name, traj) in [("step", step as Traj), ("circle", circle as Traj)] {
         let mut sim = Sim::new(2, n, traj);
+        sim.drift = 2.0;
         let mut f = NavFilter::new(NavParams { gps_delay_us: sim.gnss_delay_us, gravity: G, ..NavParams::default() });
         wrong_init(&mut f, traj);
         let (_, now) = run(&mut sim, &mut f, 120.0, 30.0);
@@ -288,6 +289,8 @@ fn converges_from_a_wrong_start_and_learns_the_biases() {
         eprintln!("{name}: biases {:?} {} vs {:?} {}", e.accel_bias, e.gyro_bias, sim.ba, sim.bq);
         assert!((e.gyro_bias - sim.bq).abs() < 5e-4, "{name}: gyro bias {} vs {}", e.gyro_bias, sim.bq);
         assert!((e.accel_bias.y - sim.ba[1]).abs() < 0.005, "{name}: z bias {} vs {}", e.accel_bias.y, sim.ba[1]);
+        eprintln!("{name}: baro offset {} vs {}", e.baro_bias, sim.drift);
+        assert!((e.baro_bias - sim.drift).abs() < 0.3, "{name}: baro offset {} vs {}", e.baro_bias, sim.drift);
         if name == "circle" {
             // the tilt changes: the x bias separates from the pitch
             assert!((e.accel_bias.x - sim.ba[0]).abs() < 0.03, "x bias {} vs {}", e.accel_bias.x, sim.ba[0]);
