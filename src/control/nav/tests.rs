@@ -298,6 +298,30 @@ fn converges_from_a_wrong_start_and_learns_the_biases() {
     }
 }
 
+/// Three minutes of hover with gazebo's wandering IMU biases: with the
+/// accelerometer bias noise set to the sensor's (6e-3 m/s³/√Hz, EKF2's
+/// parameter 0.06) the unobservable tilt/x-bias pair stays put. (With
+/// EKF2's default, 20 times less, it runs off after ~90 s: the EKF's
+/// spurious information along an unobservable direction; docs/NAVIGATION.md.)
+#[test]
+fn wandering_biases_with_matched_bias_noise_stay_bounded() {
+    let n = SensorNoise::gazebo_classic();
+    let mut sim = Sim::new(2, n, hover);
+    let p =
+        NavParams { acc_b_noise: n.accel_bias, gps_delay_us: sim.gnss_delay_us, gravity: G, ..NavParams::default() };
+    let mut f = NavFilter::new(p);
+    wrong_init(&mut f, hover);
+    // (the first 10 s converge from the 0.1 rad start)
+    run(&mut sim, &mut f, 10.0, 0.0);
+    let mut worst: f64 = 0.0;
+    for _ in 0..17 {
+        let (d, _) = run(&mut sim, &mut f, 10.0, 0.0);
+        worst = worst.max(d.get(2));
+    }
+    assert!(worst < 0.02, "pitch RMS over 10 s reached {worst}");
+    assert!(f.estimate().unwrap().accel_bias.x.abs() < 0.3);
+}
+
 /// GNSS 200 ms late on a circle: with the delay the filter knows, the
 /// estimate now is right; taking the fixes as current lags by the delay.
 #[test]
