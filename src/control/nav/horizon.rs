@@ -1,10 +1,11 @@
 //! Fixed-capacity ring buffers for the fused-time horizon (allocation-free).
 //!
-//! The navigation filter keeps three of these: the IMU samples between the
-//! delayed horizon and now, the measurements waiting for the horizon to
-//! reach their time, and the output predictor's states over the same span
-//! (EKF2's `RingBuffer<imuSample>`, `_gps_buffer`, `_output_buffer`). A full
-//! ring drops its oldest element on a push, and says so.
+//! The navigation filter keeps its buffers in these: the IMU samples
+//! between the delayed horizon and now, the GNSS fixes and baro samples
+//! waiting for the horizon to reach their time, the output predictor's
+//! states over the same span (EKF2's `RingBuffer<imuSample>`,
+//! `_gps_buffer`, `_baro_buffer`, `_output_buffer`), and the events for the
+//! caller. A full ring drops its oldest element on a push, and says so.
 
 /// A FIFO of at most `N` copies of `T` in an array.
 #[derive(Debug, Clone, Copy)]
