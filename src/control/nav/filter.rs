@@ -443,6 +443,18 @@ pub enum PrearmError {
     AccelError,
 }
 
+/// EKF2's innovation test ratio `ν² / (gate² S)`, the gate at least 1σ
+/// (`math::max(gate, 1.f)` in EKF2); NaN counts as a failure.
+fn test_ratio(innov: f64, var: f64, gate: f64) -> f64 {
+    let g = gate.max(1.0);
+    let r = innov * innov / (g * g * var);
+    if r.is_nan() {
+        f64::INFINITY
+    } else {
+        r
+    }
+}
+
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 struct Buffered {
     s: ImuSample,
@@ -856,7 +868,7 @@ impl NavFilter {
         h[TH] = (-sn * dx - cs * dy) / m;
         let innov = s.fx - ((cs * dx - sn * dy) / m + self.x[BAX]);
         let var = self.innov_var(&h, r);
-        let ratio = innov * innov / (p.dist_gate * p.dist_gate * var);
+        let ratio = test_ratio(innov, var, p.dist_gate);
         if self.status.applied_fx.record(innov, var, ratio, t) {
             self.update(&h, innov, r, Some(&[DX, DY]));
         }
@@ -870,7 +882,7 @@ impl NavFilter {
         h[TH] = (-cs * dx + sn * dy) / m;
         let innov = s.fz - ((-thrust - (sn * dx + cs * dy)) / m + self.x[BAZ]);
         let var = self.innov_var(&h, r);
-        let ratio = innov * innov / (p.dist_gate * p.dist_gate * var);
+        let ratio = test_ratio(innov, var, p.dist_gate);
         if self.status.applied_fz.record(innov, var, ratio, t) {
             self.update(&h, innov, r, Some(&[DX, DY]));
         }
@@ -1070,7 +1082,7 @@ impl NavFilter {
         for (k, &(i, z, sd, gate)) in tests.iter().enumerate() {
             let innov = z - self.x[i];
             let var = self.cov[(i, i)] + sd * sd;
-            let ratio = innov * innov / (gate * gate * var);
+            let ratio = test_ratio(innov, var, gate);
             let st = match i {
                 X => &mut self.status.gnss_x,
                 Y => &mut self.status.gnss_alt,
@@ -1145,7 +1157,7 @@ impl NavFilter {
         h[BB] = 1.0;
         let innov = alt - (self.x[Y] + self.x[BB]);
         let var = self.innov_var(&h, r);
-        let ratio = innov * innov / (p.baro_gate * p.baro_gate * var);
+        let ratio = test_ratio(innov, var, p.baro_gate);
         if self.status.baro.record(innov, var, ratio, t) {
             self.update(&h, innov, r, None);
             self.t_vert = Some(t);
