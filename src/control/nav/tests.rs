@@ -572,3 +572,84 @@ fn the_disturbance_is_learned_from_the_applied_thrust() {
         }
     }
 }
+
+/// GNSS noise is the receiver's accuracy, floored at EKF2_GPS_P_NOISE,
+/// EKF2_GPS_V_NOISE (height: 1.5 × the position floor; vertical velocity
+/// 1.5 × the horizontal).
+#[test]
+fn gnss_noise_follows_the_receiver_floored_at_the_parameters() {
+    let n = SensorNoise::gazebo_classic();
+    let mut sim = Sim::new(9, n, hover);
+    let mut f = NavFilter::new(NavParams { gps_delay_us: sim.gnss_delay_us, gravity: G, ..NavParams::default() });
+    run(&mut sim, &mut f, 20.0, 0.0);
+    let p = *f.params();
+    let var = |f: &NavFilter, i: usize| f.covariance()[(i, i)];
+    // one fix at a time, fused at once (valid at the horizon: the delay is
+    // a whole number of IMU periods)
+    for (eph, epv, sacc) in [(3.0, 4.0, 0.8), (0.01, 0.01, 0.01), (f64::NAN, 0.0, -1.0)] {
+        // a tick that sent no fix, so this one's time is new
+        sim.tick(&mut f);
+        while (sim.k - 1) % sim.gnss_every == 0 {
+            sim.tick(&mut f);
+        }
+        let t = f.status().now_usec;
+        let (px, py, pvx, pvy) = (var(&f, 0), var(&f, 1), var(&f, 3), var(&f, 4));
+        let truth = sim.truth_at(t - p.gps_delay_us);
+        let fix = GnssFix { t_usec: t, x: truth[0], alt: truth[1], vx: truth[3], vy: truth[4], eph, epv, sacc };
+        assert!(f.gnss(&fix).unwrap().fused_now);
+        let ok = |v: f64| v.is_finite() && v > 0.0;
+        let sp = if ok(eph) { eph.max(p.gps_p_noise) } else { p.gps_p_noise };
+        let sh = if ok(epv) { epv.max(1.5 * p.gps_p_noise) } else { 1.5 * p.gps_p_noise };
+        let sv = if ok(sacc) { sacc.max(p.gps_v_noise) } else { p.gps_v_noise };
+        let st = f.status();
+        let close = |a: f64, b: f64| (a - b).abs() <= 1e-9 * b;
+        assert!(close(st.gnss_x.innovation_var, px + sp * sp), "eph {eph}");
+        assert!(close(st.gnss_alt.innovation_var, py + sh * sh), "epv {epv}");
+        assert!(close(st.gnss_vx.innovation_var, pvx + sv * sv), "sacc {sacc}");
+        assert!(close(st.gnss_vy.innovation_var, pvy + 2.25 * sv * sv), "sacc {sacc}");
+    }
+}
+
+/// A height jump in GNSS is gated, then taken after `hgt_fusion_timeout_max`
+/// (5 s); a baro that jumps is gated, then its offset is learned again.
+#[test]
+fn height_and_baro_jumps_are_gated_then_reset() {
+    let n = SensorNoise::gazebo_classic();
+    let mut sim = Sim::new(10, n, hover);
+    let mut f = NavFilter::new(NavParams { gps_delay_us: sim.gnss_delay_us, gravity: G, ..NavParams::default() });
+    run(&mut sim, &mut f, 20.0, 0.0);
+    // the baro jumps 40 m (beyond 5 × 3.5 m)
+    sim.drift = 40.0;
+    let resets = f.status().resets_baro;
+    let rejected = f.status().baro.rejected;
+    let (_, now) = run(&mut sim, &mut f, 8.0, 0.0);
+    assert!(f.status().baro.rejected > rejected + 100);
+    assert_eq!(f.status().resets_baro, resets + 1, "offset learned again");
+    assert!(now.get(1) < 0.1, "height held by GNSS: {}", now.get(1));
+    assert!((f.estimate().unwrap().baro_bias - 40.0).abs() < 1.0);
+    let fused = f.status().baro.fused;
+    run(&mut sim, &mut f, 2.0, 0.0);
+    assert!(f.status().baro.fused > fused + 50);
+    let resets = f.status().resets_vertical;
+    assert_eq!(f.status().flags & flags::ACCEL_ERROR, 0);
+    // GNSS height jumps 20 m for good: the jump is in the truth seen by
+    // GNSS only; emulate by moving the whole hover (GNSS and baro) up
+    fn high(t: f64) -> [[f64; 2]; 4] {
+        let [mut p, v, a, j] = hover(t);
+        p[1] += 20.0;
+        [p, v, a, j]
+    }
+    sim.traj = high;
+    sim.drift -= 20.0; // the baro reads as before: only GNSS moved
+    let mut reset_after = None;
+    let start = sim.t_usec();
+    while sim.t_usec() < start + 8_000_000 {
+        sim.tick(&mut f);
+        if f.status().resets_vertical > resets {
+            reset_after.get_or_insert((sim.t_usec() - start) as f64 * 1e-6);
+        }
+    }
+    let after = reset_after.expect("height reset to GNSS");
+    assert!((5.0..5.5).contains(&after), "reset {after} s after the jump");
+    assert!((f.estimate().unwrap().state[1] - 30.0).abs() < 0.5);
+}
