@@ -16,6 +16,9 @@
 //! Each is sampled at the IMU rate (Van Loan's exact discretisation) with
 //! GNSS every `imu/gnss` steps and the baro every `imu/baro`: a periodic
 //! Riccati equation, solved by iterating its period map to the fixed point.
+//! [`hover_filter_rms`] runs the same recursion for a filter tuned to
+//! other noises (its gains from its own covariance, the true error
+//! covariance from them with the true noises): the price of a tuning.
 //! The horizontal channel has one measurement rate, so it is also the DARE
 //! of the system lifted to the GNSS period, which [`dare`] (a structured
 //! doubling algorithm) solves: the two must agree, and do (tests).
@@ -219,7 +222,7 @@ impl Channel {
         let mut p = M4::identity() * 1e2;
         for it in 1..=MAX_PERIODS {
             let p1 = self.period(&p, n);
-            let change = (p1 - p).norm() / p1.norm();
+            let change = change(&p, &p1);
             p = p1;
             // rounding keeps the change near 1e-16 × the condition number
             if change < 1e-12 {
@@ -245,6 +248,79 @@ impl Channel {
     }
 }
 
+/// The largest change of a covariance entry, each scaled by its own
+/// standard deviations (`|ΔP_ij| / √(P_ii P_jj)`): a norm would be led by
+/// the largest variance and miss a slow small one.
+fn change(p: &M4, p1: &M4) -> f64 {
+    let mut worst: f64 = 0.0;
+    for i in 0..4 {
+        for j in 0..4 {
+            let scale = (p1[(i, i)] * p1[(j, j)]).sqrt();
+            if scale > 0.0 {
+                worst = worst.max((p1[(i, j)] - p[(i, j)]).abs() / scale);
+            }
+        }
+    }
+    worst
+}
+
+/// A filter designed for one channel's noise, run on another's: the
+/// filter's own covariance (which makes its gains) and the true error
+/// covariance that its gains give (Joseph form with the true noise).
+struct Pair<'a> {
+    filter: &'a Channel,
+    truth: &'a Channel,
+}
+
+impl Pair<'_> {
+    fn step(&self, (pf, pt): (M4, M4), k: usize) -> (M4, M4) {
+        let (f, t) = (self.filter, self.truth);
+        let mut pf = f.phi * pf * f.phi.transpose() + f.qd;
+        let mut pt = t.phi * pt * t.phi.transpose() + t.qd;
+        for j in 0..f.n_meas {
+            let (h, rf, every) = f.meas[j];
+            let (ht, rt, _) = t.meas[j];
+            if k % every == 0 {
+                let ph = pf * h;
+                let gain = ph / (h.dot(&ph) + rf);
+                Channel::update(&mut pf, &h, rf);
+                let ikh = M4::identity() - gain * ht.transpose();
+                pt = ikh * pt * ikh.transpose() + gain * gain.transpose() * rt;
+                pt = 0.5 * (pt + pt.transpose());
+            }
+        }
+        (pf, pt)
+    }
+
+    fn solve(&self, n: usize, pt0: M4) -> ((M4, M4), usize) {
+        let mut p = (M4::identity() * 1e2, pt0);
+        for it in 1..=MAX_PERIODS {
+            let p1 = (1..=n).fold(p, |p, k| self.step(p, k));
+            let change = change(&p.0, &p1.0).max(change(&p.1, &p1.1));
+            p = p1;
+            if change < 1e-12 {
+                return (p, it);
+            }
+        }
+        (p, MAX_PERIODS)
+    }
+
+    /// As [`Channel::averages`], of the true error.
+    fn averages(&self, end: (M4, M4), n: usize, d: usize) -> (f64, f64, f64) {
+        let t = self.truth;
+        let (mut pp, mut vv, mut now) = (0.0, 0.0, 0.0);
+        let mut p = end;
+        for k in 1..=n {
+            p = self.step(p, k);
+            pp += p.1[(0, 0)];
+            vv += p.1[(1, 1)];
+            let ahead = (0..d).fold(p.1, |q, _| t.phi * q * t.phi.transpose() + t.qd);
+            now += ahead[(0, 0)];
+        }
+        (pp / n as f64, vv / n as f64, now / n as f64)
+    }
+}
+
 fn unit(i: usize, j: Option<usize>) -> SVector<f64, 4> {
     let mut h = SVector::<f64, 4>::zeros();
     h[i] = 1.0;
@@ -255,6 +331,11 @@ fn unit(i: usize, j: Option<usize>) -> SVector<f64, 4> {
 }
 
 fn channels(n: &SensorNoise, r: &Rates, g: f64) -> (Channel, Channel, usize) {
+    channels_with(n, r, g, n.baro_drift > 0.0)
+}
+
+/// The channels; `baro_offset`: the baro measures `y + b_baro` (else `y`).
+fn channels_with(n: &SensorNoise, r: &Rates, g: f64, baro_offset: bool) -> (Channel, Channel, usize) {
     let dt = 1.0 / r.imu;
     let every_g = (r.imu / r.gnss).round().max(1.0) as usize;
     let every_b = (r.imu / r.baro).round().max(1.0) as usize;
@@ -296,7 +377,7 @@ fn channels(n: &SensorNoise, r: &Rates, g: f64) -> (Channel, Channel, usize) {
             (unit(1, None), sq(n.gnss_vel_v), every_g),
             // a baro offset without drift is, in the steady state, known
             // exactly (its variance decays as 1/t): the baro then measures y
-            (unit(0, (n.baro_drift > 0.0).then_some(3)), sq(n.baro), every_b),
+            (unit(0, baro_offset.then_some(3)), sq(n.baro), every_b),
         ],
         n_meas: 3,
     };
@@ -324,6 +405,57 @@ pub fn hover_position_limit(n: &SensorNoise, r: &Rates, g: f64) -> Limit {
     let (pv, iv) = ver.solve(period);
     let (xx, vxx, xnow) = hor.averages(&ph, period, d);
     let (yy, vyy, ynow) = ver.averages(&pv, period, d);
+    Limit {
+        x_rms: xx.sqrt(),
+        y_rms: yy.sqrt(),
+        vx_rms: vxx.sqrt(),
+        vy_rms: vyy.sqrt(),
+        x_rms_now: xnow.sqrt(),
+        y_rms_now: ynow.sqrt(),
+        iterations: ih.max(iv),
+    }
+}
+
+impl SensorNoise {
+    /// The noise a [`NavFilter`](super::NavFilter) with `p` is designed
+    /// for, when the receiver reports accuracies `eph`, `epv` (m) and
+    /// `sacc` (m/s): its densities, and its GNSS and baro σ after the
+    /// floors (docs/NAVIGATION.md).
+    pub fn as_tuned(p: &super::NavParams, eph: f64, epv: f64, sacc: f64) -> Self {
+        let v = |a: f64, floor: f64| if a.is_finite() && a > 0.0 { a.max(floor) } else { floor };
+        let sv = v(sacc, p.gps_v_noise);
+        Self {
+            accel: p.acc_noise,
+            gyro: p.gyr_noise,
+            accel_bias: p.acc_b_noise,
+            gyro_bias: p.gyr_b_noise,
+            gnss_pos_h: v(eph, p.gps_p_noise),
+            gnss_pos_v: v(epv, 1.5 * p.gps_p_noise),
+            gnss_vel_h: sv,
+            gnss_vel_v: 1.5 * sv,
+            baro: p.baro_noise,
+            baro_drift: p.baro_b_noise,
+        }
+    }
+}
+
+/// The steady-state RMS error at hover of the linear filter designed for
+/// `tuned` (e.g. [`SensorNoise::as_tuned`]) flying on sensors `truth`: the
+/// price of a tuning. With `tuned == truth` it is [`hover_position_limit`].
+/// The true baro reads `y + b_baro`, its offset zero at the start.
+pub fn hover_filter_rms(tuned: &SensorNoise, truth: &SensorNoise, r: &Rates, g: f64) -> Limit {
+    let (fh, fv, period) = channels(tuned, r, g);
+    let (th, tv, _) = channels_with(truth, r, g, true);
+    let d = (r.gnss_delay * r.imu).round() as usize;
+    let mut pt0 = M4::identity() * 1e2;
+    // the offset is known to start at zero (a constant offset is the filter's to learn)
+    pt0[(3, 3)] = 0.0;
+    let hor = Pair { filter: &fh, truth: &th };
+    let ver = Pair { filter: &fv, truth: &tv };
+    let (ph, ih) = hor.solve(period, M4::identity() * 1e2);
+    let (pv, iv) = ver.solve(period, pt0);
+    let (xx, vxx, xnow) = hor.averages(ph, period, d);
+    let (yy, vyy, ynow) = ver.averages(pv, period, d);
     Limit {
         x_rms: xx.sqrt(),
         y_rms: yy.sqrt(),
@@ -443,7 +575,35 @@ mod tests {
         assert!(hover_position_limit(&n, &fast, 9.81).x_rms < l.x_rms);
     }
 
-    /// 1.617 mm and 2.902 mm (at now: 2.03 mm, 3.45 mm).
+    /// A filter tuned to the sensors is the optimal one; PX4's tuning on
+    /// gazebo's sensors costs (numbers in docs/NAVIGATION.md).
+    #[test]
+    fn a_tuning_costs_against_the_limit() {
+        let n = SensorNoise::gazebo_classic();
+        let r = Rates::default();
+        let l = hover_position_limit(&n, &r, 9.81);
+        let same = hover_filter_rms(&n, &n, &r, 9.81);
+        for (a, b) in
+            [(same.x_rms, l.x_rms), (same.y_rms, l.y_rms), (same.x_rms_now, l.x_rms_now), (same.vy_rms, l.vy_rms)]
+        {
+            assert!((a / b - 1.0).abs() < 1e-6, "{a} vs {b}");
+        }
+        // PX4's defaults, with gazebo's reported eph = epv = 1 m (the plugin's
+        // fixed std_xy, std_z) and no speed accuracy
+        let px4 = SensorNoise::as_tuned(&crate::control::nav::NavParams::default(), 1.0, 1.0, 0.0);
+        let c = hover_filter_rms(&px4, &n, &r, 9.81);
+        eprintln!("PX4 tuning on gazebo: {c:?}");
+        assert!(c.x_rms > 1.5 * l.x_rms && c.y_rms > 1.5 * l.y_rms, "{c:?} vs {l:?}");
+        assert!(c.iterations < MAX_PERIODS);
+        // any other tuning is worse than the optimal one
+        for k in [0.5, 2.0] {
+            let off = SensorNoise { gnss_pos_h: k * n.gnss_pos_h, gnss_pos_v: k * n.gnss_pos_v, ..n };
+            let o = hover_filter_rms(&off, &n, &r, 9.81);
+            assert!(o.x_rms >= l.x_rms * (1.0 - 1e-9) && o.y_rms >= l.y_rms * (1.0 - 1e-9));
+        }
+    }
+
+    /// 1.6167 mm and 2.9020 mm (at now: 2.032 mm, 3.452 mm).
     const X_RMS_PINNED: f64 = 1.6167e-3;
     const Y_RMS_PINNED: f64 = 2.9020e-3;
 }

@@ -28,7 +28,7 @@ pub use filter::{
     Fusion, MeasurementStatus, NavEstimate, NavEvent, NavFilter, NavInit, NavParams, NavReject, NavStatus, PrearmError,
     Source,
 };
-pub use limit::{hover_position_limit, Limit, Rates, SensorNoise};
+pub use limit::{hover_filter_rms, hover_position_limit, Limit, Rates, SensorNoise};
 
 /// One IMU sample in the body FRD frame, as HIL_SENSOR carries it: the
 /// specific force (what the accelerometer reads: `a − g`, m/s²) along body
