@@ -84,6 +84,7 @@ struct Sim {
     /// GNSS off between these times (µs), and a jump in x (m) from a time.
     outage: (u64, u64),
     jump: (u64, f64),
+    jitter_us: u64,
 }
 
 impl Sim {
@@ -103,6 +104,7 @@ impl Sim {
             applied: false,
             outage: (u64::MAX, u64::MAX),
             jump: (u64::MAX, 0.0),
+            jitter_us: 0,
         }
     }
 
@@ -110,8 +112,12 @@ impl Sim {
         StandardNormal.sample(&mut self.rng)
     }
 
+    /// The k-th IMU time: regular, or off by up to ± `jitter_us` (a fixed
+    /// scramble of k, so the test stays deterministic).
     fn t_usec(&self) -> u64 {
-        1_000_000 + self.k * IMU_US
+        let j = self.jitter_us;
+        let off = if j == 0 { 0 } else { (self.k.wrapping_mul(2_654_435_761) % (2 * j + 1)) as i64 - j as i64 };
+        ((1_000_000 + self.k * IMU_US) as i64 + off) as u64
     }
 
     /// One IMU period: advances the biases, feeds the filter its IMU sample
@@ -266,6 +272,24 @@ fn hover_rms_is_near_the_riccati_limit() {
     assert!(rx > 0.7 && ry > 0.7, "horizon RMS / limit: x {rx:.2}, y {ry:.2}");
     let (nx, ny) = (now.get(0) / limit.x_rms_now, now.get(1) / limit.y_rms_now);
     assert!(nx < 1.5 && ny < 1.5, "now RMS / limit: x {nx:.2}, y {ny:.2}");
+}
+
+/// IMU samples 4 ms ± 1 ms apart (a HIL link's jitter): the horizon and
+/// the prediction take each interval as it comes; the hover RMS stays
+/// within 1.5× the (regular-rate) limit.
+#[test]
+fn jittered_imu_times_are_handled() {
+    let n = SensorNoise::gazebo_classic();
+    let limit = hover_position_limit(&n, &Rates { gnss_delay: 0.12, ..Rates::default() }, G);
+    let mut sim = Sim::new(11, n, hover);
+    sim.jitter_us = 1_000;
+    let mut f = NavFilter::new(NavParams { gravity: G, tau_pos: 0.1, tau_vel: 0.1, ..matched(&n, 120_000) });
+    wrong_init(&mut f, hover);
+    let (d, now) = run(&mut sim, &mut f, 60.0, 30.0);
+    assert_eq!(f.status().imu_rejected + f.status().imu_gaps, 0);
+    let (rx, ry) = (d.get(0) / limit.x_rms, d.get(1) / limit.y_rms);
+    assert!(rx < 1.5 && ry < 1.5, "horizon RMS / limit: x {rx:.2}, y {ry:.2}");
+    assert!(now.get(0) < 1.5 * limit.x_rms_now && now.get(1) < 1.5 * limit.y_rms_now);
 }
 
 /// PX4's default settings (inflated noises), gazebo-classic's sensors: from
