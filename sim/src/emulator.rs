@@ -7,6 +7,7 @@ use crate::link::{Incoming, Link};
 use crate::model::{External, Input, PlanarParams, State};
 use crate::ned;
 use crate::realism::{DelayLine, Rotors};
+use crate::sensors::{SensorConfig, Sensors};
 use crate::wire::{encode, Address};
 use mavlink::dialects::common::{
     MavAutopilot, MavLandedState, MavMessage, MavModeFlag, MavState, MavType, MavVtolState, EXTENDED_SYS_STATE_DATA,
@@ -52,15 +53,27 @@ pub struct Px4Sim {
     /// Send ODOMETRY every step too (as a simulator that has mocap or
     /// vision); without it the autopilot flies from HIL_STATE_QUATERNION.
     pub odometry: bool,
+    /// HIL_SENSOR's and HIL_GPS's models (PX4's gazebo-classic ones by
+    /// default; [`SensorConfig::ideal`] for the exact values).
+    pub sensors: SensorConfig,
+    /// The seed of the sensors' noise.
+    pub sensor_seed: u64,
 }
 
 impl Default for Px4Sim {
     fn default() -> Self {
-        Self { layout: Default::default(), origin: Default::default(), odometry: true }
+        Self {
+            layout: Default::default(),
+            origin: Default::default(),
+            odometry: true,
+            sensors: SensorConfig::default(),
+            sensor_seed: 1,
+        }
     }
 }
 
-/// HIL_GPS's rate (Hz), a GNSS receiver's.
+/// HIL_GPS's rate with the ideal sensors (Hz; [`SensorConfig::ideal`]);
+/// PX4's model sends 5 Hz ([`crate::sensors::GpsModel`]).
 pub const GPS_RATE: f64 = 10.0;
 
 impl Default for EmulatorConfig {
@@ -93,8 +106,8 @@ pub struct Emulator {
     delay: DelayLine,
     /// What the plant reports for the current step (noisy, delayed).
     measured: State,
-    /// PX4's API: when the next HIL_GPS is due (µs of plant time).
-    next_gps_usec: u64,
+    /// PX4's API: the sensor models (HIL_SENSOR, HIL_GPS).
+    sensors: Option<Sensors>,
     /// Said that outputs came for motors this plant does not have.
     warned_motors: bool,
 }
@@ -105,6 +118,7 @@ impl Emulator {
         let x = cfg.x0;
         let rotors = Rotors::new(cfg.motor_tau);
         let delay = DelayLine::new(cfg.delay, cfg.dt);
+        let sensors = cfg.px4.map(|p| Sensors::new(p.sensors, cfg.dt, p.sensor_seed));
         let mut e = Self {
             cfg,
             x,
@@ -115,7 +129,7 @@ impl Emulator {
             rotors,
             delay,
             measured: x,
-            next_gps_usec: 0,
+            sensors,
             warned_motors: false,
         };
         e.ground_contact();
@@ -141,16 +155,17 @@ impl Emulator {
     }
 
     /// A step's messages on PX4's simulator API: HIL_SENSOR (its time
-    /// is the lockstep clock), HIL_GPS at [`GPS_RATE`], HIL_STATE_QUATERNION
-    /// (ground truth), and ODOMETRY (the measured state) when the config
-    /// says so. The sensors and the truth are noise-free.
+    /// is the lockstep clock) and HIL_GPS when one is due, through the
+    /// sensor models ([`crate::sensors`]), HIL_STATE_QUATERNION (ground
+    /// truth, exact), and ODOMETRY (the measured state) when the config
+    /// says so.
     pub fn px4_messages(&mut self, out: &mut Vec<MavMessage>) {
         let Some(px4) = self.cfg.px4 else { return };
         let (acc, g, t) = (self.acceleration(), self.cfg.params.gravity, self.time_usec);
-        out.push(MavMessage::HIL_SENSOR(crate::px4sim::hil_sensor(&self.x, acc, g, &px4.origin, t)));
-        if t >= self.next_gps_usec {
-            out.push(MavMessage::HIL_GPS(crate::px4sim::hil_gps(&self.x, &px4.origin, t)));
-            self.next_gps_usec = t + (1e6 / GPS_RATE) as u64;
+        let sensors = self.sensors.get_or_insert_with(|| Sensors::new(px4.sensors, self.cfg.dt, px4.sensor_seed));
+        out.push(MavMessage::HIL_SENSOR(sensors.hil_sensor(&self.x, acc, g, &px4.origin, t)));
+        if let Some(fix) = sensors.hil_gps(&self.x, &px4.origin, t) {
+            out.push(MavMessage::HIL_GPS(fix));
         }
         out.push(MavMessage::HIL_STATE_QUATERNION(crate::px4sim::hil_state_quaternion(
             &self.x,
@@ -501,5 +516,43 @@ mod tests {
         }
         assert!((e.x[1] - 5.0).abs() < 1e-6, "hover holds altitude: {}", e.x[1]);
         assert_eq!(e.time_usec, 1_000_000);
+    }
+
+    #[test]
+    fn px4_api_sensors_go_through_the_models_and_the_truth_stays_exact() {
+        let count = |px4: Px4Sim| {
+            let x0 = State::new(1.0, 5.0, 0.1, 0.5, 0.2, 0.3);
+            let mut e = Emulator::new(EmulatorConfig { x0, px4: Some(px4), ..Default::default() });
+            let (mut sensor, mut gps, mut exact_imu) = (0, 0, 0);
+            for _ in 0..100 {
+                let mut out = Vec::new();
+                e.px4_messages(&mut out);
+                let (acc, g) = (e.acceleration(), e.cfg.params.gravity);
+                for m in &out {
+                    match m {
+                        MavMessage::HIL_SENSOR(s) => {
+                            sensor += 1;
+                            let want = crate::px4sim::hil_sensor(&e.x, acc, g, &px4.origin, e.time_usec);
+                            exact_imu += (s.ygyro == want.ygyro && s.zacc == want.zacc) as usize;
+                        }
+                        MavMessage::HIL_GPS(_) => gps += 1,
+                        MavMessage::HIL_STATE_QUATERNION(h) => {
+                            let want = crate::px4sim::hil_state_quaternion(&e.x, acc, g, &px4.origin, e.time_usec);
+                            assert_eq!(*h, want, "ground truth is exact");
+                        }
+                        _ => {}
+                    }
+                }
+                e.step();
+            }
+            (sensor, gps, exact_imu)
+        };
+        // PX4's models: GPS at 5 Hz, the IMU noisy
+        let (sensor, gps, exact) = count(Px4Sim::default());
+        assert_eq!((sensor, gps), (100, 5));
+        assert_eq!(exact, 0, "every IMU reading has noise");
+        // the ideal sensors: as before issue 23
+        let (sensor, gps, exact) = count(Px4Sim { sensors: SensorConfig::ideal(), ..Default::default() });
+        assert_eq!((sensor, gps, exact), (100, 10, 100));
     }
 }

@@ -10,6 +10,9 @@
 //! * [`wire`]: the MAVLink codec and the link address syntax.
 //! * [`realism`]: the plant off the controller's model (mass, inertia),
 //!   the measurement delay and rotor lag (issue 12); ideal by default.
+//! * [`sensors`]: the IMU, GPS and barometer models of PX4's gazebo-classic
+//!   simulators (noise, bias, drift, delay, rates, faults), seeded.
+//! * [`px4sim`]: PX4's simulator API messages and their decoders.
 //! * [`signing`]: MAVLink 2 message signing (key file, incoming check,
 //!   outgoing signature, SETUP_SIGNING rules), with the time passed in.
 //!
@@ -28,6 +31,7 @@ pub mod motors;
 pub mod ned;
 pub mod px4sim;
 pub mod realism;
+pub mod sensors;
 pub mod signing;
 pub mod wire;
 

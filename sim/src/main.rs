@@ -79,14 +79,80 @@ struct Cli {
     #[arg(long, value_name = "S", default_value_t = 0.0, allow_hyphen_values = true)]
     motor_tau: f64,
     /// Speak PX4's simulator API, as Gazebo and jMAVSim do: listen on TCP 4560+instance (unless
-    /// --link says otherwise), send HIL_SENSOR every step, HIL_GPS at 10 Hz, HIL_STATE_QUATERNION
-    /// and ODOMETRY every step, and take per-motor HIL_ACTUATOR_CONTROLS through the config's
-    /// [motors] (PX4's CA_ROTOR* layout; default two rotors).
+    /// --link says otherwise), send HIL_SENSOR every step and HIL_GPS at 5 Hz through the sensor
+    /// models of PX4's gazebo-classic (--sensor-noise), HIL_STATE_QUATERNION and ODOMETRY every
+    /// step, and take per-motor HIL_ACTUATOR_CONTROLS through the config's [motors] (PX4's
+    /// CA_ROTOR* layout; default two rotors).
     #[arg(long)]
     px4_api: bool,
     /// With --px4-api: send no ODOMETRY (the autopilot flies from HIL_STATE_QUATERNION).
     #[arg(long, requires = "px4_api")]
     no_odometry: bool,
+    /// With --px4-api: the sensor models' noise, biases and drift times SCALE (default 1: PX4
+    /// gazebo-classic's IMU, GPS at 5 Hz 0.12 s late, baro; docs/SIMULATORS.md). 0: the exact
+    /// values, HIL_GPS at 10 Hz undelayed and the baro every step, as before issue 23.
+    #[arg(long, value_name = "SCALE", value_parser = parse_scale, requires = "px4_api")]
+    sensor_noise: Option<f64>,
+    /// With --px4-api: the IMU without noise or bias (the exact specific force and rate).
+    #[arg(long, requires = "px4_api")]
+    no_imu_noise: bool,
+    /// With --px4-api: send no HIL_GPS.
+    #[arg(long, requires = "px4_api")]
+    no_gps: bool,
+    /// With --px4-api: no barometer in HIL_SENSOR (its fields_updated bits clear).
+    #[arg(long, requires = "px4_api")]
+    no_baro: bool,
+    /// With --px4-api: the seed of the sensors' noise (default: --seed).
+    #[arg(long, value_name = "N", requires = "px4_api")]
+    sensor_seed: Option<u64>,
+    /// With --px4-api: the GNSS loses its fix from T0 for DUR s of plant time (HIL_GPS fix_type 1).
+    #[arg(long, value_name = "T0:DUR", value_parser = parse_gps_loss, requires = "px4_api")]
+    gps_loss: Option<(f64, f64)>,
+    /// With --px4-api: the GNSS position jumps by METRES along the plane's x from T0 on, held.
+    #[arg(long, value_name = "T0:METRES", value_parser = parse_gps_jump, requires = "px4_api", allow_hyphen_values = true)]
+    gps_jump: Option<(f64, f64)>,
+    /// With --px4-api: the gyro sticks at T0 (s of plant time): it reads its last value from then on.
+    #[arg(long, value_name = "T0", value_parser = parse_t0, requires = "px4_api")]
+    gyro_stuck: Option<f64>,
+}
+
+/// `--sensor-noise`: a finite scale >= 0.
+fn parse_scale(s: &str) -> Result<f64, String> {
+    match s.trim().parse::<f64>() {
+        Ok(v) if v.is_finite() && v >= 0.0 => Ok(v),
+        _ => Err(format!("`{s}`: expected a finite scale >= 0 (1: PX4's sensor noise, 0: none)")),
+    }
+}
+
+/// `--gyro-stuck T0`: a finite time >= 0 (s).
+fn parse_t0(s: &str) -> Result<f64, String> {
+    match s.trim().parse::<f64>() {
+        Ok(v) if v.is_finite() && v >= 0.0 => Ok(v),
+        _ => Err(format!("`{s}`: expected T0, a time >= 0 s of plant time")),
+    }
+}
+
+/// `A:B` as two finite numbers.
+fn parse_colon_pair(s: &str) -> Option<(f64, f64)> {
+    let (a, b) = s.split_once(':')?;
+    let (a, b) = (a.trim().parse::<f64>().ok()?, b.trim().parse::<f64>().ok()?);
+    (a.is_finite() && b.is_finite()).then_some((a, b))
+}
+
+/// `--gps-loss T0:DUR`: T0 >= 0, DUR > 0 (s).
+fn parse_gps_loss(s: &str) -> Result<(f64, f64), String> {
+    match parse_colon_pair(s) {
+        Some((t0, d)) if t0 >= 0.0 && d > 0.0 => Ok((t0, d)),
+        _ => Err(format!("`{s}`: expected T0:DUR, seconds of plant time with T0 >= 0 and DUR > 0 (e.g. 10:5)")),
+    }
+}
+
+/// `--gps-jump T0:METRES`: T0 >= 0 (s), any finite offset (m).
+fn parse_gps_jump(s: &str) -> Result<(f64, f64), String> {
+    match parse_colon_pair(s) {
+        Some((t0, d)) if t0 >= 0.0 => Ok((t0, d)),
+        _ => Err(format!("`{s}`: expected T0:METRES, T0 >= 0 s of plant time and a finite offset in m (e.g. 10:-20)")),
+    }
 }
 
 #[derive(serde::Deserialize, Default)]
@@ -175,7 +241,27 @@ async fn real_main() -> Result<()> {
         let layout = motors.unwrap_or_else(|| planar_sim::motors::MotorLayout::two_rotor(&cfg.params));
         // the plant is the layout's: its arm and per-rotor limit
         cfg.params = layout.model(&cfg.params).map_err(|e| anyhow::anyhow!("[motors]: {e}"))?;
-        cfg.px4 = Some(planar_sim::emulator::Px4Sim { layout, odometry: !cli.no_odometry, ..Default::default() });
+        let mut sensors = planar_sim::sensors::SensorConfig::with_scale(cli.sensor_noise.unwrap_or(1.0));
+        sensors.imu_noise = !cli.no_imu_noise;
+        sensors.gps_enabled = !cli.no_gps;
+        sensors.baro_enabled = !cli.no_baro;
+        sensors.faults =
+            planar_sim::sensors::Faults { gps_loss: cli.gps_loss, gps_jump: cli.gps_jump, gyro_stuck: cli.gyro_stuck };
+        sensors.validate()?;
+        tracing::info!(
+            "sensors: noise x{}{}{}{}",
+            sensors.scale,
+            if cli.no_imu_noise { ", IMU exact" } else { "" },
+            if cli.no_gps { ", no GPS" } else { "" },
+            if cli.no_baro { ", no baro" } else { "" }
+        );
+        cfg.px4 = Some(planar_sim::emulator::Px4Sim {
+            layout,
+            odometry: !cli.no_odometry,
+            sensors,
+            sensor_seed: cli.sensor_seed.unwrap_or(cli.seed),
+            ..Default::default()
+        });
     }
     let pacing = if cli.realtime { Pacing::RealTime } else { Pacing::Lockstep { speed: cli.speed } };
     let (stop_tx, stop_rx) = tokio::sync::watch::channel(false);
@@ -230,4 +316,27 @@ async fn real_main() -> Result<()> {
         let _ = tokio::time::timeout(std::time::Duration::from_secs(2), w).await;
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn sensor_flags_parse_and_say_what_is_accepted() {
+        assert_eq!(parse_scale("0"), Ok(0.0));
+        assert_eq!(parse_scale("2.5"), Ok(2.5));
+        for bad in ["-1", "nan", "inf", "x"] {
+            assert!(parse_scale(bad).unwrap_err().contains("scale >= 0"), "{bad}");
+        }
+        assert_eq!(parse_gps_loss("10:5"), Ok((10.0, 5.0)));
+        for bad in ["10", "10:0", "-1:5", "a:b", "1:2:3", "10,5"] {
+            assert!(parse_gps_loss(bad).unwrap_err().contains("T0:DUR"), "{bad}");
+        }
+        assert_eq!(parse_gps_jump("3:-20"), Ok((3.0, -20.0)));
+        assert!(parse_gps_jump("-3:20").unwrap_err().contains("T0:METRES"));
+        assert!(parse_gps_jump("3:inf").is_err());
+        assert_eq!(parse_t0("4"), Ok(4.0));
+        assert!(parse_t0("-4").unwrap_err().contains("T0"));
+    }
 }
