@@ -91,7 +91,7 @@ struct Cli {
     /// With --px4-api: the sensor models' noise, biases and drift times SCALE (default 1: PX4
     /// gazebo-classic's IMU, GPS at 5 Hz 0.12 s late, baro; docs/SIMULATORS.md). 0: the exact
     /// values, HIL_GPS at 10 Hz undelayed and the baro every step, as before issue 23.
-    #[arg(long, value_name = "SCALE", value_parser = parse_scale, requires = "px4_api")]
+    #[arg(long, value_name = "SCALE", value_parser = parse_scale, requires = "px4_api", allow_hyphen_values = true)]
     sensor_noise: Option<f64>,
     /// With --px4-api: the IMU without noise or bias (the exact specific force and rate).
     #[arg(long, requires = "px4_api")]
@@ -106,13 +106,13 @@ struct Cli {
     #[arg(long, value_name = "N", requires = "px4_api")]
     sensor_seed: Option<u64>,
     /// With --px4-api: the GNSS loses its fix from T0 for DUR s of plant time (HIL_GPS fix_type 1).
-    #[arg(long, value_name = "T0:DUR", value_parser = parse_gps_loss, requires = "px4_api")]
+    #[arg(long, value_name = "T0:DUR", value_parser = parse_gps_loss, requires = "px4_api", allow_hyphen_values = true)]
     gps_loss: Option<(f64, f64)>,
     /// With --px4-api: the GNSS position jumps by METRES along the plane's x from T0 on, held.
     #[arg(long, value_name = "T0:METRES", value_parser = parse_gps_jump, requires = "px4_api", allow_hyphen_values = true)]
     gps_jump: Option<(f64, f64)>,
     /// With --px4-api: the gyro sticks at T0 (s of plant time): it reads its last value from then on.
-    #[arg(long, value_name = "T0", value_parser = parse_t0, requires = "px4_api")]
+    #[arg(long, value_name = "T0", value_parser = parse_t0, requires = "px4_api", allow_hyphen_values = true)]
     gyro_stuck: Option<f64>,
 }
 

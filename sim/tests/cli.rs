@@ -104,3 +104,25 @@ fn a_taken_port_and_a_bad_instance_are_one_line_each() {
     let o = sim(&["--config", "/nonexistent/planar.toml", "--link", "udpin:127.0.0.1:0"]);
     one_line(&o);
 }
+
+#[test]
+fn bad_sensor_flags_are_one_line_naming_the_value_and_what_is_accepted() {
+    for (args, says) in [
+        (&["--px4-api", "--sensor-noise", "-1"][..], "`-1`: expected a finite scale >= 0"),
+        (&["--px4-api", "--sensor-noise", "nan"][..], "`nan`: expected a finite scale >= 0"),
+        (&["--px4-api", "--gps-loss", "5"][..], "`5`: expected T0:DUR"),
+        (&["--px4-api", "--gps-loss", "5:0"][..], "`5:0`: expected T0:DUR"),
+        (&["--px4-api", "--gps-jump", "-2:10"][..], "`-2:10`: expected T0:METRES"),
+        (&["--px4-api", "--gyro-stuck", "soon"][..], "`soon`: expected T0"),
+        (&["--sensor-noise", "2"][..], "--px4-api"),
+        (&["--no-gps"][..], "--px4-api"),
+    ] {
+        let mut a = args.to_vec();
+        a.extend(["--link", "udpin:127.0.0.1:0"]);
+        let o = sim(&a);
+        let e = stderr(&o);
+        assert_eq!(o.status.code(), Some(2), "{args:?}: {e}");
+        assert_eq!(e.trim_end().lines().count(), 1, "{args:?}: {e}");
+        assert!(e.contains(says) && !e.contains("panicked"), "{args:?}: {e}");
+    }
+}
