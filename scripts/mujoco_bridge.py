@@ -7,7 +7,10 @@ autopilot connects (TCP_NODELAY). Every step it sends HIL_SENSOR (FRD IMU from
 MuJoCo's accelerometer and gyro, baro from the standard atmosphere, a constant
 magnetic field), HIL_STATE_QUATERNION (ground truth) and ODOMETRY (as
 sim/src/ned.rs odometry() fills it; --no-odometry drops it), HIL_GPS at 10 Hz
-of plant time and HEARTBEAT at 1 Hz of wall time. It answers to
+of plant time and HEARTBEAT at 1 Hz of wall time. --sensor-noise SCALE > 0
+puts PX4 gazebo-classic's sensor models on HIL_SENSOR and HIL_GPS, as
+planar-sim's (sim/src/sensors.rs): IMU noise, baro noise at its 50 Hz, HIL_GPS
+at 5 Hz with its noise, drift and 0.12 s delay (docs/SIMULATORS.md). It answers to
 HIL_ACTUATOR_CONTROLS: controls[i] = motor i's output u in [0, 1] (i < the
 model's rotor count), motors off unless mode has 128 (armed), thrust_i =
 CT (f u^2 + (1 - f) u), each following its command with a first-order lag.
@@ -20,6 +23,7 @@ HIL_SENSOR time_usec or newer, applies it and steps MuJoCo by dt. --realtime:
 wall-clock steps throughout, the last outputs held. A disconnecting autopilot
 freezes the physics until the next one connects. See docs/MUJOCO.md."""
 import argparse
+import collections
 import math
 import os
 import random
@@ -220,11 +224,13 @@ def clamp16(v):
 class Messages:
     """The simulator's messages of one step, from a Quad's state."""
 
-    def __init__(self, home=HOME, odometry=True):
+    def __init__(self, home=HOME, odometry=True, sensors=None):
         self.home = home
         self.odometry = odometry
+        self.sensors = sensors  # a SensorModel, or None: the exact values (HIL_GPS at 10 Hz as the caller says)
+        self.measured = None  # (t_usec, imu, baro, fix) of the last step measured: a resend says it again
 
-    def step(self, mav, quad, t_usec, gps):
+    def step(self, mav, quad, t_usec, gps, dt=0.01):
         x, y, th, vx, vy, w = quad.state()
         pitch = -th
         c, s = math.cos(pitch), math.sin(pitch)
@@ -234,7 +240,45 @@ class Messages:
         mag = (c * mn - s * md, me, s * mn + c * md)
         alt_amsl = self.home[2] + y
         p_hpa, temp = atmosphere(alt_amsl)
-        mav.hil_sensor_send(t_usec, *acc, *gyro, *mag, p_hpa, 0.0, alt_amsl, temp, FIELDS, 0)
+        if self.sensors is not None:
+            self.sensor_step(mav, quad, t_usec, gps, dt, acc, gyro, mag, alt_amsl, p_hpa, temp)
+        else:
+            mav.hil_sensor_send(t_usec, *acc, *gyro, *mag, p_hpa, 0.0, alt_amsl, temp, FIELDS, 0)
+        self.truth(mav, quad, t_usec, acc, gps and self.sensors is None)
+
+    def sensor_step(self, mav, quad, t_usec, fresh, dt, acc, gyro, mag, alt_amsl, p_hpa, temp):
+        """HIL_SENSOR (and HIL_GPS when due) through the sensor model; a
+        resend (fresh False) of the same step says the same values."""
+        x, y, th, vx, vy, w = quad.state()
+        m = self.sensors
+        if fresh or self.measured is None or self.measured[0] != t_usec:
+            imu = m.imu(acc, gyro, dt)
+            baro = m.baro(t_usec, alt_amsl, p_hpa, quad.g)
+            if baro is not None:
+                m.held_baro = baro
+            fix = m.gps(t_usec, (x, 0.0, y), (vx, 0.0, vy), dt)
+            self.measured = (t_usec, imu, baro, fix)
+            send_fix = fix is not None
+        else:
+            _, imu, baro, fix = self.measured
+            send_fix = False
+        fields = ACCEL | GYRO | MAG | (BARO if baro is not None else 0)
+        pb, ab = m.held_baro if m.held_baro is not None else (p_hpa, alt_amsl)
+        mav.hil_sensor_send(t_usec, *imu[0], *imu[1], *mag, pb, 0.0, ab, temp, fields, 0)
+        if send_fix:
+            t_fix, (n, e, u), (vn, ve, vu) = fix
+            lat, lon, alt = geo(self.home, n, e, u)
+            eph, epv = m.eph_epv(dt)
+            speed = math.hypot(vn, ve)
+            cog = int(round(math.degrees(math.atan2(ve, vn)) * 100)) % 36000 if speed > 0.05 else 65535
+            mav.hil_gps_send(t_fix, 3, lat, lon, alt, int(round(eph * 100)), int(round(epv * 100)),
+                             int(min(round(speed * 100), 65534)), clamp16(vn * 100), clamp16(ve * 100),
+                             clamp16(-vu * 100), cog, 10, 0, 0)
+
+    def truth(self, mav, quad, t_usec, acc, gps):
+        x, y, th, vx, vy, w = quad.state()
+        pitch = -th
+        c, s = math.cos(pitch), math.sin(pitch)
         q = [math.cos(pitch / 2), 0.0, math.sin(pitch / 2), 0.0]
         lat, lon, alt = geo(self.home, x, 0.0, y)
         vn, vd = vx, -vy
@@ -253,6 +297,100 @@ class Messages:
             cog = int(round(math.degrees(math.atan2(0.0, vn)) * 100)) % 36000 if speed > 0.05 else 65535
             mav.hil_gps_send(t_usec, 3, lat, lon, alt, 30, 40, int(min(speed * 100, 65534)),
                              clamp16(vn * 100), 0, clamp16(vd * 100), cog, 10, 0, 0)
+
+
+class SensorModel:
+    """The sensor models of PX4's gazebo-classic simulators as
+    sim/src/sensors.rs has them (the same parameters, discretisation and
+    timing; its own generator, so not the same draws): the IMU of
+    gazebo_imu_plugin.cpp, the GPS of gazebo_gps_plugin.cpp, the barometer of
+    gazebo_barometer_plugin.cpp, every amplitude times `scale`."""
+
+    # include/gazebo_imu_plugin.h:38-54 (iris runs these since #1065)
+    GYRO = dict(density=0.0008726646, walk=0.0, tau=1000.0, turn_on=0.0)
+    ACCEL = dict(density=0.00637, walk=0.0, tau=300.0, turn_on=0.0)
+    # include/gazebo_gps_plugin.h:54-60, 113, 129; src/gazebo_gps_plugin.cpp:309-312
+    GPS_RATE, GPS_DELAY, GPS_TAU, GPS_EPH, GPS_EPV = 5.0, 0.12, 60.0, 1.0, 1.0
+    GPS_NOISE = (2.0e-4, 2.0e-4, 4.0e-4)  # position noise density (m/sqrt(Hz)), north east up
+    GPS_VNOISE = (0.2, 0.2, 0.4)  # velocity noise density ((m/s)/sqrt(Hz))
+    GPS_WALK = (2.0, 2.0, 4.0)  # bias random walk ((m/s)/sqrt(Hz))
+    # iris.sdf.jinja:441-446 (pubRate 50, drift 0); gazebo_barometer_plugin.cpp:182 (1 Pa RMS)
+    BARO_RATE, BARO_NOISE_PA, BARO_DRIFT_PA_S = 50.0, 1.0, 0.0
+
+    def __init__(self, scale, seed):
+        self.k = scale
+        self.rng = random.Random(seed * 1000003 + 23)
+        self.gyro_bias = [self.k * self.GYRO["turn_on"] * self.n() for _ in range(3)]
+        self.accel_bias = [self.k * self.ACCEL["turn_on"] * self.n() for _ in range(3)]
+        self.gps_bias = [0.0, 0.0, 0.0]
+        self.gps_buffer = collections.deque()
+        self.next_gps = 0
+        self.last_baro = 0
+        self.baro_drift = 0.0
+        self.held_baro = None
+
+    def n(self):
+        return self.rng.gauss(0.0, 1.0)
+
+    def imu(self, acc, gyro, dt):
+        """gazebo_imu_plugin.cpp addNoise: b <- phi b + sigma_bd n, y = x + b + sigma_d n, gyro first."""
+        out = []
+        for x, b, p in ((gyro, self.gyro_bias, self.GYRO), (acc, self.accel_bias, self.ACCEL)):
+            sd = self.k * p["density"] / math.sqrt(dt)
+            sb = self.k * p["walk"]
+            sbd = math.sqrt(-sb * sb * p["tau"] / 2.0 * (math.exp(-2.0 * dt / p["tau"]) - 1.0))
+            phi = math.exp(-dt / p["tau"])
+            y = []
+            for i in range(3):
+                b[i] = phi * b[i] + sbd * self.n()
+                y.append(x[i] + b[i] + sd * self.n())
+            out.append(tuple(y))
+        gyro_m, acc_m = out
+        return acc_m, gyro_m
+
+    def gps(self, t_usec, pos, vel, dt):
+        """Measure (north, east, up) every step; the fix to send when one is
+        due: the oldest measured less than GPS_DELAY ago (gazebo_gps_plugin.cpp
+        OnWorldUpdate / OnSensorUpdate). (t_measured_usec, pos, vel) or None."""
+        sq = math.sqrt(dt)
+        nu = [self.n() for _ in range(9)]
+        for i in range(3):
+            b = self.gps_bias[i]
+            self.gps_bias[i] = b + self.k * self.GPS_WALK[i] * sq * nu[6 + i] * dt - b / self.GPS_TAU
+        p = [pos[i] + self.k * self.GPS_NOISE[i] * sq * nu[i] * (-1 if i == 2 else 1) + self.gps_bias[i]
+             for i in range(3)]
+        v = [vel[i] + self.k * self.GPS_VNOISE[i] * sq * nu[3 + i] * (-1 if i == 2 else 1) for i in range(3)]
+        self.gps_buffer.append((t_usec, p, v))
+        if t_usec < self.next_gps:
+            while len(self.gps_buffer) > 1000:
+                self.gps_buffer.popleft()
+            return None
+        self.next_gps = t_usec + int(round(1e6 / self.GPS_RATE))
+        delay = int(round(self.GPS_DELAY * 1e6))
+        while self.gps_buffer and (t_usec - self.gps_buffer[0][0] >= delay or len(self.gps_buffer) > 1000):
+            self.gps_buffer.popleft()
+        return self.gps_buffer[0] if self.gps_buffer else None
+
+    def eph_epv(self, dt):
+        """The accuracy claimed (m): the plugin's 1 m, or the model's own 1-sigma error when larger."""
+        phi = 1.0 - 1.0 / self.GPS_TAU
+        sig = [self.k * math.sqrt(self.GPS_NOISE[i] ** 2 * dt + self.GPS_WALK[i] ** 2 * dt ** 3 / (1 - phi * phi))
+               for i in (0, 2)]
+        return max(self.GPS_EPH, sig[0]), max(self.GPS_EPV, sig[1])
+
+    def baro(self, t_usec, alt_amsl, p_hpa, g):
+        """(abs_pressure hPa, pressure_alt m) when the barometer publishes
+        (more than 1/50 s since the last, strictly), else None."""
+        since = t_usec - self.last_baro
+        if since <= 1e6 / self.BARO_RATE:
+            return None
+        self.last_baro = t_usec
+        noise = self.k * self.BARO_NOISE_PA * self.n()
+        self.baro_drift += self.k * self.BARO_DRIFT_PA_S * since * 1e-6
+        err = noise + self.baro_drift
+        t_local = 288.15 - 0.0065 * alt_amsl
+        rho = 1.225 / (288.15 / t_local) ** 4.256
+        return p_hpa + err * 0.01, alt_amsl - err / (g * rho)
 
 
 class Writer:
@@ -280,7 +418,9 @@ class Bridge:
         self.out = Writer()
         self.mav = mavlink.MAVLink(self.out, srcSystem=SYSID, srcComponent=COMPID)
         self.parser = None
-        self.msgs = Messages(args.home, not args.no_odometry)
+        sensors = SensorModel(args.sensor_noise, args.seed) if args.sensor_noise > 0 else None
+        self.msgs = Messages(args.home, not args.no_odometry, sensors)
+        self.h = self.dt  # the last step's length (the IMU model's dt)
         self.t_usec = 0
         self.next_gps = 0
         self.last_hb = 0.0
@@ -365,7 +505,7 @@ class Bridge:
         gps = self.t_usec >= self.next_gps
         if gps:
             self.next_gps += 100000
-        self.msgs.step(self.mav, self.quad, self.t_usec, gps)
+        self.msgs.step(self.mav, self.quad, self.t_usec, gps, self.h)
 
     def step_length(self):
         j = self.args.jitter
@@ -420,6 +560,7 @@ class Bridge:
                     next_wall = time.time()  # fell behind (a stall): don't race to catch up
             self.record()
             self.quad.step(h)
+            self.h = h
             self.t_usec += int(round(h * 1e6))
             self.steps += 1
         return False
@@ -515,7 +656,11 @@ def main(argv=None):
     ap.add_argument("--model", default=MODEL, help="MJCF file")
     ap.add_argument("--rate", type=float, default=100.0, help="steps per second (dt = 1/rate)")
     ap.add_argument("--jitter", type=float, default=0.0, help="each step's length off dt by up to +-F of it (uniform)")
-    ap.add_argument("--seed", type=int, default=1, help="seed of the jitter")
+    ap.add_argument("--seed", type=int, default=1, help="seed of the jitter and of the sensor noise")
+    ap.add_argument("--sensor-noise", type=float, default=0.0, metavar="SCALE",
+                    help="PX4 gazebo-classic's sensor models on HIL_SENSOR and HIL_GPS, their noise, biases and "
+                         "drift times SCALE (1: PX4's; HIL_GPS then at 5 Hz, 0.12 s late, the baro at 50 Hz); "
+                         "0 (default): the exact values, HIL_GPS at 10 Hz")
     ap.add_argument("--realtime", action="store_true", help="step on the wall clock instead of lockstep")
     ap.add_argument("--no-freerun", action="store_true",
                     help="lockstep from the first step (as planar-sim: its messages resent every 0.1 s until "
@@ -552,6 +697,8 @@ def main(argv=None):
         ap.error("--lag-pieces must be in 0..100")
     if not (args.drag >= 0.0):
         ap.error("--drag must be >= 0")
+    if not (math.isfinite(args.sensor_noise) and args.sensor_noise >= 0.0):
+        ap.error(f"--sensor-noise {args.sensor_noise}: expected a finite scale >= 0")
     try:
         import mujoco  # noqa: F401
     except ImportError:
