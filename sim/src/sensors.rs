@@ -503,9 +503,8 @@ impl Sensors {
             p[2] += -np[2] * nu[2] + self.gps_bias[2];
             v[2] -= nv[2] * nu[5];
         }
-        let t = t_usec as f64 * 1e-6;
         if let Some((t0, d)) = self.cfg.faults.gps_jump {
-            if t >= t0 {
+            if t_usec >= usec(t0) {
                 p[0] += d;
             }
         }
