@@ -9,7 +9,8 @@ magnetic field), HIL_STATE_QUATERNION (ground truth) and ODOMETRY (as
 sim/src/ned.rs odometry() fills it; --no-odometry drops it), HIL_GPS at 10 Hz
 of plant time and HEARTBEAT at 1 Hz of wall time. --sensor-noise SCALE > 0
 puts PX4 gazebo-classic's sensor models on HIL_SENSOR and HIL_GPS, as
-planar-sim's (sim/src/sensors.rs): IMU noise, baro noise at its 50 Hz, HIL_GPS
+planar-sim's (sim/src/sensors.rs): IMU noise, magnetometer and baro noise at
+their rates, HIL_GPS
 at 5 Hz with its noise, drift and 0.12 s delay (docs/SIMULATORS.md). It answers to
 HIL_ACTUATOR_CONTROLS: controls[i] = motor i's output u in [0, 1] (i < the
 model's rotor count), motors off unless mode has 128 (armed), thrust_i =
@@ -241,30 +242,35 @@ class Messages:
         alt_amsl = self.home[2] + y
         p_hpa, temp = atmosphere(alt_amsl)
         if self.sensors is not None:
-            self.sensor_step(mav, quad, t_usec, gps, dt, acc, gyro, mag, alt_amsl, p_hpa, temp)
+            self.sensor_step(mav, quad, t_usec, dt, acc, gyro, mag, alt_amsl, p_hpa, temp)
         else:
             mav.hil_sensor_send(t_usec, *acc, *gyro, *mag, p_hpa, 0.0, alt_amsl, temp, FIELDS, 0)
         self.truth(mav, quad, t_usec, acc, gps and self.sensors is None)
 
-    def sensor_step(self, mav, quad, t_usec, fresh, dt, acc, gyro, mag, alt_amsl, p_hpa, temp):
-        """HIL_SENSOR (and HIL_GPS when due) through the sensor model; a
-        resend (fresh False) of the same step says the same values."""
+    def sensor_step(self, mav, quad, t_usec, dt, acc, gyro, mag, alt_amsl, p_hpa, temp):
+        """HIL_SENSOR (and HIL_GPS when due) through the sensor model,
+        measured once per step: a resend of the same step (the same t_usec)
+        says the same values, without the fix."""
         x, y, th, vx, vy, w = quad.state()
         m = self.sensors
-        if fresh or self.measured is None or self.measured[0] != t_usec:
+        if self.measured is None or self.measured[0] != t_usec:
             imu = m.imu(acc, gyro, dt)
             baro = m.baro(t_usec, alt_amsl, p_hpa, quad.g)
             if baro is not None:
                 m.held_baro = baro
+            mag_m = m.mag(t_usec, mag)
+            if mag_m is not None:
+                m.held_mag = mag_m
             fix = m.gps(t_usec, (x, 0.0, y), (vx, 0.0, vy), dt)
-            self.measured = (t_usec, imu, baro, fix)
+            self.measured = (t_usec, imu, baro, mag_m, fix)
             send_fix = fix is not None
         else:
-            _, imu, baro, fix = self.measured
+            _, imu, baro, mag_m, fix = self.measured
             send_fix = False
-        fields = ACCEL | GYRO | MAG | (BARO if baro is not None else 0)
+        fields = ACCEL | GYRO | (MAG if mag_m is not None else 0) | (BARO if baro is not None else 0)
         pb, ab = m.held_baro if m.held_baro is not None else (p_hpa, alt_amsl)
-        mav.hil_sensor_send(t_usec, *imu[0], *imu[1], *mag, pb, 0.0, ab, temp, fields, 0)
+        mg = m.held_mag if m.held_mag is not None else mag
+        mav.hil_sensor_send(t_usec, *imu[0], *imu[1], *mg, pb, 0.0, ab, temp, fields, 0)
         if send_fix:
             t_fix, (n, e, u), (vn, ve, vu) = fix
             lat, lon, alt = geo(self.home, n, e, u)
@@ -316,6 +322,8 @@ class SensorModel:
     GPS_WALK = (2.0, 2.0, 4.0)  # bias random walk ((m/s)/sqrt(Hz))
     # iris.sdf.jinja:441-446 (pubRate 50, drift 0); gazebo_barometer_plugin.cpp:182 (1 Pa RMS)
     BARO_RATE, BARO_NOISE_PA, BARO_DRIFT_PA_S = 50.0, 1.0, 0.0
+    # iris.sdf.jinja:433-440 (= include/gazebo_magnetometer_plugin.h:68-73)
+    MAG = dict(rate=100.0, density=0.0004, walk=6.4e-6, tau=600.0)
 
     def __init__(self, scale, seed):
         self.k = scale
@@ -328,6 +336,9 @@ class SensorModel:
         self.last_baro = 0
         self.baro_drift = 0.0
         self.held_baro = None
+        self.mag_bias = [0.0, 0.0, 0.0]
+        self.last_mag = 0
+        self.held_mag = None
 
     def n(self):
         return self.rng.gauss(0.0, 1.0)
@@ -377,6 +388,26 @@ class SensorModel:
         sig = [self.k * math.sqrt(self.GPS_NOISE[i] ** 2 * dt + self.GPS_WALK[i] ** 2 * dt ** 3 / (1 - phi * phi))
                for i in (0, 2)]
         return max(self.GPS_EPH, sig[0]), max(self.GPS_EPV, sig[1])
+
+    def mag(self, t_usec, field):
+        """The field (gauss, body) when the magnetometer publishes (more than
+        1/100 s since the last, strictly), through the IMU's Gauss-Markov
+        model with that interval as dt (gazebo_magnetometer_plugin.cpp); else None."""
+        p = self.MAG
+        since = t_usec - self.last_mag
+        if since <= 1e6 / p["rate"]:
+            return None
+        self.last_mag = t_usec
+        dt = since * 1e-6
+        sd = self.k * p["density"] / math.sqrt(dt)
+        sb = self.k * p["walk"]
+        sbd = math.sqrt(-sb * sb * p["tau"] / 2.0 * (math.exp(-2.0 * dt / p["tau"]) - 1.0))
+        phi = math.exp(-dt / p["tau"])
+        y = []
+        for i in range(3):
+            self.mag_bias[i] = phi * self.mag_bias[i] + sbd * self.n()
+            y.append(field[i] + self.mag_bias[i] + sd * self.n())
+        return tuple(y)
 
     def baro(self, t_usec, alt_amsl, p_hpa, g):
         """(abs_pressure hPa, pressure_alt m) when the barometer publishes

@@ -108,6 +108,8 @@ pub const SENSOR_FIELDS: u32 = 0b1_1011_1111_1111;
 /// The barometer's bits of `fields_updated`: abs_pressure, pressure_alt,
 /// temperature (PX4's SensorSource::BARO).
 pub const BARO_FIELDS: u32 = 0x1A00;
+/// The magnetometer's bits.
+pub const MAG_FIELDS: u32 = 0x1C0;
 /// The accelerometer's and the gyro's bits.
 pub const IMU_FIELDS: u32 = 0x3F;
 /// pressure_alt's bit.

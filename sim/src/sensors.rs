@@ -1,8 +1,9 @@
 //! The sensor models of PX4's gazebo-classic simulators
 //! (github.com/PX4/PX4-SITL_gazebo-classic at 807b67bb, what PX4's
-//! `make px4_sitl gazebo-classic` runs), pure: the IMU
-//! of `src/gazebo_imu_plugin.cpp`, the GPS of `src/gazebo_gps_plugin.cpp`
-//! and the barometer of `src/gazebo_barometer_plugin.cpp`, with the
+//! `make px4_sitl gazebo-classic` runs), pure: the IMU of
+//! `src/gazebo_imu_plugin.cpp`, the GPS of `src/gazebo_gps_plugin.cpp`, the
+//! barometer of `src/gazebo_barometer_plugin.cpp` and the magnetometer of
+//! `src/gazebo_magnetometer_plugin.cpp`, with the
 //! parameters PX4's default `iris` model runs (`models/iris/iris.sdf.jinja`,
 //! `models/gps/gps.sdf`), a global noise scale, per-sensor off switches and
 //! faults (GNSS lost, GNSS jump, a stuck gyro).
@@ -11,7 +12,7 @@
 //! from seeded ChaCha8 generators (one stream per sensor, as
 //! [`crate::disturbance`] seeds its noise), so a seed gives the same
 //! readings bit for bit. With [`SensorConfig::ideal`] (scale 0, GPS at 10 Hz
-//! undelayed, baro every step) the readings are the model's exact values,
+//! undelayed, baro and magnetometer every step) the readings are the model's exact values,
 //! the messages the emulator sent before issue 23.
 //!
 //! Frames: the IMU in the body's FRD axes (specific force m/s², rates
@@ -161,6 +162,32 @@ impl Default for BaroModel {
     }
 }
 
+/// The magnetometer of `src/gazebo_magnetometer_plugin.cpp`: the IMU's
+/// Gauss–Markov model (addNoise, lines 152–169) with the time since its
+/// last publication as dt, published when more than 1/rate has passed
+/// (line 180). Values: iris's (`iris.sdf.jinja` lines 433–440), the same
+/// as the plugin's defaults (`include/gazebo_magnetometer_plugin.h` lines
+/// 68–73). At 100 Hz steps the strict comparison publishes every other
+/// step (50 Hz). The field itself is [`px4sim::MAG_NED`], not the plugin's
+/// WMM table.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct MagModel {
+    /// None: every step (the ideal sensors); default 100 Hz (iris `pubRate`, line 435).
+    pub rate_hz: Option<f64>,
+    /// gauss/√Hz; default 0.0004 (line 436).
+    pub noise_density: f64,
+    /// gauss·√Hz as the plugin says (a bias random walk); default 6.4e-6 (line 437).
+    pub random_walk: f64,
+    /// s; default 600 (line 438).
+    pub bias_correlation_time: f64,
+}
+
+impl Default for MagModel {
+    fn default() -> Self {
+        Self { rate_hz: Some(100.0), noise_density: 0.0004, random_walk: 6.4e-6, bias_correlation_time: 600.0 }
+    }
+}
+
 /// Sensor faults, all in plant time (s).
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct Faults {
@@ -190,6 +217,7 @@ pub struct SensorConfig {
     pub imu: ImuModel,
     pub gps: GpsModel,
     pub baro: BaroModel,
+    pub mag: MagModel,
     pub faults: Faults,
 }
 
@@ -203,6 +231,7 @@ impl Default for SensorConfig {
             imu: ImuModel::default(),
             gps: GpsModel::default(),
             baro: BaroModel::default(),
+            mag: MagModel::default(),
             faults: Faults::default(),
         }
     }
@@ -226,6 +255,7 @@ impl SensorConfig {
             scale: 0.0,
             gps: GpsModel { rate_hz: 10.0, delay: 0.0, eph: 0.5, epv: 0.8, ..Default::default() },
             baro: BaroModel { rate_hz: None, ..Default::default() },
+            mag: MagModel { rate_hz: None, ..Default::default() },
             ..Default::default()
         }
     }
@@ -264,6 +294,8 @@ impl SensorConfig {
             ("gps epv", g.epv),
             ("baro noise_pa", b.noise_pa),
             ("baro drift_pa_per_sec", b.drift_pa_per_sec.abs()),
+            ("mag noise_density", self.mag.noise_density),
+            ("mag random_walk", self.mag.random_walk),
         ];
         if let Some((t0, _)) = f.gps_loss {
             nonneg.push(("gps loss start", t0));
@@ -286,9 +318,13 @@ impl SensorConfig {
             ("gyro_bias_correlation_time", i.gyro_bias_correlation_time),
             ("accel_bias_correlation_time", i.accel_bias_correlation_time),
             ("gps rate_hz", g.rate_hz),
+            ("mag bias_correlation_time", self.mag.bias_correlation_time),
         ];
         if let Some(r) = b.rate_hz {
             pos.push(("baro rate_hz", r));
+        }
+        if let Some(r) = self.mag.rate_hz {
+            pos.push(("mag rate_hz", r));
         }
         if let Some((_, d)) = f.gps_loss {
             pos.push(("gps loss duration", d));
@@ -345,6 +381,10 @@ pub struct Sensors {
     rng_imu: ChaCha8Rng,
     rng_gps: ChaCha8Rng,
     rng_baro: ChaCha8Rng,
+    rng_mag: ChaCha8Rng,
+    mag_bias: [f64; 3],
+    last_mag_usec: u64,
+    held_mag: Option<[f64; 3]>,
     gyro_bias: [f64; 3],
     accel_bias: [f64; 3],
     last_gyro: Option<[f64; 3]>,
@@ -378,6 +418,10 @@ impl Sensors {
             rng_imu: stream(1),
             rng_gps: stream(2),
             rng_baro: stream(3),
+            rng_mag: stream(4),
+            mag_bias: [0.0; 3],
+            last_mag_usec: 0,
+            held_mag: None,
             gyro_bias: [0.0; 3],
             accel_bias: [0.0; 3],
             last_gyro: None,
@@ -589,11 +633,45 @@ impl Sensors {
         Some(BaroReading { pressure_hpa: truth + err * 0.01, pressure_alt: alt_amsl - err / (gravity * density) })
     }
 
+    /// The magnetometer at `t_usec` for the true field in the body (gauss),
+    /// when it publishes (see [`MagModel`]).
+    pub fn mag(&mut self, t_usec: u64, field: [f64; 3]) -> Option<[f64; 3]> {
+        let m = self.cfg.mag;
+        let dt = match m.rate_hz {
+            None => self.dt,
+            Some(rate) => {
+                let since = t_usec.saturating_sub(self.last_mag_usec) as f64;
+                if since <= 1e6 / rate {
+                    return None;
+                }
+                since * 1e-6
+            }
+        };
+        self.last_mag_usec = t_usec;
+        let k = self.cfg.scale;
+        if k == 0.0 {
+            return Some(field);
+        }
+        let tau = m.bias_correlation_time;
+        let sd = k * m.noise_density / dt.sqrt();
+        let sb = k * m.random_walk;
+        let sbd = (-sb * sb * tau / 2.0 * ((-2.0 * dt / tau).exp() - 1.0)).sqrt();
+        let phi = (-dt / tau).exp();
+        let mut y = field;
+        for (i, yi) in y.iter_mut().enumerate() {
+            let (n1, n2): (f64, f64) =
+                (StandardNormal.sample(&mut self.rng_mag), StandardNormal.sample(&mut self.rng_mag));
+            self.mag_bias[i] = phi * self.mag_bias[i] + sbd * n1;
+            *yi += self.mag_bias[i] + sd * n2;
+        }
+        Some(y)
+    }
+
     /// HIL_SENSOR of state `x` under planar acceleration `acc` at
-    /// `time_usec`: [`px4sim::hil_sensor`]'s with the IMU and barometer
-    /// measured. The magnetometer stays exact and is sent every step; the
-    /// baro's fields are flagged in `fields_updated` only when it published
-    /// (its values are held between).
+    /// `time_usec`: [`px4sim::hil_sensor`]'s with the IMU, magnetometer and
+    /// barometer measured. The magnetometer's and the baro's fields are
+    /// flagged in `fields_updated` only when they published (their values
+    /// are held between).
     pub fn hil_sensor(
         &mut self,
         x: &State,
@@ -612,6 +690,17 @@ impl Sensors {
         let mut fields = px4sim::SENSOR_FIELDS;
         if fresh.is_none() {
             fields &= !px4sim::BARO_FIELDS;
+        }
+        let field = [m.xmag, m.ymag, m.zmag].map(f64::from);
+        let mag = self.mag(time_usec, field);
+        if mag.is_none() {
+            fields &= !px4sim::MAG_FIELDS;
+        }
+        if let Some(b) = mag.or(self.held_mag) {
+            [m.xmag, m.ymag, m.zmag] = b.map(|v| v as f32);
+        }
+        if mag.is_some() {
+            self.held_mag = mag;
         }
         if let Some(b) = fresh.or(self.held_baro) {
             m.abs_pressure = b.pressure_hpa as f32;
@@ -897,6 +986,31 @@ mod tests {
         let quiet = SensorConfig { imu_noise: false, ..Default::default() };
         let mut s = Sensors::new(quiet, DT, 1);
         assert_eq!(s.imu(0, [0.0, 0.0, -9.81], [0.0; 3]), ImuReading { accel: [0.0, 0.0, -9.81], gyro: [0.0; 3] });
+    }
+
+    #[test]
+    fn the_magnetometer_is_the_plugins() {
+        let mut s = Sensors::new(SensorConfig::default(), DT, 8);
+        let mut at = Vec::new();
+        let mut x = Vec::new();
+        for k in 0..40_000 {
+            if let Some(m) = s.mag(t(k), [0.2, 0.0, 0.4]) {
+                at.push(k);
+                x.push(m[0] - 0.2);
+            }
+        }
+        assert_eq!(&at[..3], &[2, 4, 6], "more than 0.01 s since the last: every other step at 100 Hz");
+        // σ_d = density/√(0.02 s); the bias (6.4e-6 over 400 s) adds ~1e-4 G at most
+        let (_, sd) = std_of(&x);
+        let want = 0.0004 / 0.02f64.sqrt();
+        assert!((sd / want - 1.0).abs() < 0.04, "{sd} vs {want}");
+        // in HIL_SENSOR: its bits only when it published
+        let mut s = Sensors::new(SensorConfig::default(), DT, 8);
+        let o = Origin::default();
+        let bits: Vec<u32> = (0..4)
+            .map(|k| s.hil_sensor(&State::zeros(), [0.0; 2], 9.81, &o, t(k)).fields_updated.bits() & px4sim::MAG_FIELDS)
+            .collect();
+        assert_eq!(bits, [0, 0, px4sim::MAG_FIELDS, 0]);
     }
 
     #[test]

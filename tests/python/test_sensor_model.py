@@ -88,7 +88,7 @@ def test_the_bridge_with_sensor_noise_sends_the_model(procs):
     procs.start([sys.executable, BRIDGE, "--port", str(port), "--no-freerun", "--sensor-noise", "1", "--y0", "2"],
                 "bridge")
     ap = Recorder(port)
-    gyros, baro = [], 0
+    gyros, baro, mags = [], 0, 0
     s = ap.recv("HIL_SENSOR")
     t = s.time_usec
     for k in range(200):
@@ -98,12 +98,14 @@ def test_the_bridge_with_sensor_noise_sends_the_model(procs):
         t = s.time_usec
         gyros.append(s.ygyro)
         baro += bool(s.fields_updated & mb.BARO)
-        assert s.fields_updated & 0x1FF == 0x1FF
+        assert s.fields_updated & 0x3F == 0x3F
+        mags += bool(s.fields_updated & mb.MAG)
     fixes = ap.gps
     ap.close()
     sd = statistics.stdev(gyros)
     assert 0.5 < sd / (0.0008726646 / math.sqrt(DT)) < 1.5, sd
     assert 60 <= baro <= 70, baro  # every third step of 200
+    assert 95 <= mags <= 105, mags  # every other step
     # t = 0 to 1.8 s (the fix of 2.0 s comes after the last HIL_SENSOR read)
     assert len(fixes) == 10 and all(f.eph == 100 and f.epv == 100 and f.fix_type == 3 for f in fixes), fixes
     # stamped with the time they were measured: 0.11 s before a multiple of 0.2 s
