@@ -788,11 +788,13 @@ mod tests {
     #[test]
     fn the_bias_random_walk_grows_as_specified() {
         // a random walk without white noise, many independent runs: the
-        // variance of the bias after n steps is σ_b² τ/2 (1 − e^(−2 n dt/τ))
+        // variance of the bias after n steps is σ_b² τ/2 (1 − e^(−2 n dt/τ)),
+        // σ_b² n dt while n dt ≪ τ
+        let tau = 1000.0;
         let imu = ImuModel {
             gyro_noise_density: 0.0,
             gyro_random_walk: 0.01,
-            gyro_bias_correlation_time: 20.0,
+            gyro_bias_correlation_time: tau,
             accel_noise_density: 0.0,
             ..Default::default()
         };
@@ -809,15 +811,16 @@ mod tests {
             }
             b2.extend(s.imu_bias().0);
         }
-        let var = |n: usize| 0.01f64.powi(2) * 20.0 / 2.0 * (1.0 - (-2.0 * n as f64 * DT / 20.0).exp());
+        let var = |n: usize| 0.01f64.powi(2) * tau / 2.0 * (1.0 - (-2.0 * n as f64 * DT / tau).exp());
         let (_, s1) = std_of(&b1);
         let (_, s2) = std_of(&b2);
-        // 1200 samples: the variance is within 10 % (4σ of its estimate)
+        // 1200 samples: a variance estimate's spread is 4 %; 4σ
         assert!((s1 * s1 / var(n1) - 1.0).abs() < 0.17, "{} vs {}", s1 * s1, var(n1));
         assert!((s2 * s2 / var(n2) - 1.0).abs() < 0.17, "{} vs {}", s2 * s2, var(n2));
-        // ∝ t while t ≪ τ: five times the steps, about five times the variance
+        assert!((var(n2) / (0.01f64.powi(2) * n2 as f64 * DT) - 1.0).abs() < 0.01, "t ≪ τ here");
+        // ∝ t: five times the steps, five times the variance
         let ratio = s2 * s2 / (s1 * s1);
-        assert!((ratio / (var(n2) / var(n1)) - 1.0).abs() < 0.25 && ratio > 3.5, "{ratio}");
+        assert!((ratio / 5.0 - 1.0).abs() < 0.2, "{ratio}");
     }
 
     #[test]
