@@ -636,4 +636,59 @@ mod tests {
         assert!(matches!(gnss_of(&HIL_GPS_DATA { lat: 0, ..m.clone() }, &o), Err(SensorError::Far(_))));
         assert!(matches!(gnss_of(&HIL_GPS_DATA { alt: 200_000_000, ..m.clone() }, &o), Err(SensorError::Far(_))));
     }
+
+    #[test]
+    fn what_the_decoders_accept_is_always_in_range() {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(23);
+        let o = Origin::default();
+        let good_s = hil_sensor(&State::new(0.0, 3.0, 0.1, 0.0, 0.0, 0.2), [0.0; 2], 9.81, &o, 1);
+        let good_g = hil_gps(&State::new(5.0, 3.0, 0.0, 1.0, 0.5, 0.0), &o, 1);
+        let f = |rng: &mut rand_chacha::ChaCha8Rng, v: f32| -> f32 {
+            match rng.gen_range(0..4) {
+                0 => f32::from_bits(rng.gen()),
+                1 => v * rng.gen_range(-100.0..100.0f32),
+                _ => v,
+            }
+        };
+        let (mut ok_s, mut ok_g) = (0, 0);
+        for _ in 0..20_000 {
+            let mut m = good_s.clone();
+            m.fields_updated =
+                HilSensorUpdatedFlags::from_bits_truncate(rng.gen::<u32>() | (IMU_FIELDS * rng.gen_range(0..2)));
+            for x in [
+                &mut m.xacc,
+                &mut m.yacc,
+                &mut m.zacc,
+                &mut m.xgyro,
+                &mut m.ygyro,
+                &mut m.zgyro,
+                &mut m.abs_pressure,
+                &mut m.pressure_alt,
+            ] {
+                *x = f(&mut rng, *x);
+            }
+            if let Ok(s) = imu_of(&m) {
+                ok_s += 1;
+                assert!(s.specific_force.iter().all(|v| v.is_finite() && v.abs() <= MAX_SPECIFIC_FORCE), "{m:?}");
+                assert!(s.pitch_rate.is_finite() && s.pitch_rate.abs() <= MAX_RATE, "{m:?}");
+                assert!(s.baro_alt.is_none_or(|h| h.is_finite() && (-2000.0..10_000.0).contains(&h)), "{m:?}");
+            }
+            let mut g = good_g.clone();
+            g.fix_type = rng.gen_range(0..8);
+            g.eph = if rng.gen() { rng.gen() } else { g.eph };
+            g.epv = if rng.gen() { rng.gen() } else { g.epv };
+            g.lat = if rng.gen_range(0..4) == 0 { rng.gen() } else { g.lat + rng.gen_range(-20_000_000..20_000_000) };
+            g.lon = if rng.gen_range(0..4) == 0 { rng.gen() } else { g.lon };
+            g.alt = if rng.gen_range(0..4) == 0 { rng.gen() } else { g.alt };
+            g.vn = if rng.gen() { rng.gen() } else { g.vn };
+            if let Ok(x) = gnss_of(&g, &o) {
+                ok_g += 1;
+                assert!(x.fix_type >= 2 && x.eph < 99.99 && x.epv < 99.99, "{g:?}");
+                assert!(x.x.abs() <= MAX_RANGE && x.altitude.abs() <= MAX_RANGE, "{g:?}");
+                assert!(x.velocity.is_none_or(|v| v.iter().all(|c| c.is_finite() && c.abs() < 330.0)));
+            }
+        }
+        assert!(ok_s > 500 && ok_g > 500, "both accept a fair share: {ok_s} {ok_g}");
+    }
 }
