@@ -353,8 +353,10 @@ struct Logging {
     last_t: Option<u64>,
     texts: crate::ulog::Texts,
     said: Vec<(u8, String)>,
-    /// The configuration the file's parameters were last written from.
+    /// The configuration the file's parameters were last written from, and
+    /// its [`Vehicle::config_generation`] (compared each step, not the whole).
     config: Config,
+    config_generation: u64,
     sysid: u8,
     instance: u16,
 }
@@ -378,6 +380,7 @@ impl Logging {
             texts: crate::ulog::Texts::default(),
             said: Vec::new(),
             config: opts.config,
+            config_generation: u64::MAX,
             sysid: opts.vehicle.sysid,
             instance: opts.instance,
         }))
@@ -418,7 +421,7 @@ impl Logging {
             tracing::info!("logging to {}", path.display());
             let meta = Box::new(crate::ulog::Meta::of(&v.config, self.sysid, self.instance));
             self.log.control(Record::Start { path, meta, t0: snap.time_usec });
-            self.config = v.config;
+            (self.config, self.config_generation) = (v.config, v.config_generation());
             self.active = true;
             self.last_t = None;
         }
@@ -433,14 +436,14 @@ impl Logging {
         for (level, text) in self.said.drain(..) {
             self.log.control(Record::Text { level, t: snap.time_usec, text });
         }
-        if v.config != self.config {
+        if v.config_generation() != self.config_generation {
             for i in 0..crate::vehicle::params::count() {
                 let (was, now) = (crate::ulog::param_value(i, &self.config), crate::ulog::param_value(i, &v.config));
                 if was != now {
                     self.log.control(Record::Param { name: crate::vehicle::params::name(i), value: now });
                 }
             }
-            self.config = v.config;
+            (self.config, self.config_generation) = (v.config, v.config_generation());
         }
         if !self.from_start && !v.armed() {
             // the disarmed state, when a command (not a step) disarmed

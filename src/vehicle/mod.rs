@@ -148,6 +148,8 @@ pub struct Vehicle {
     last_attitude: Option<ATTITUDE_DATA>,
     /// Parameters changed since the shell last saved them.
     params_dirty: bool,
+    /// Bumped by each change of `config` ([`Vehicle::config_generation`]).
+    config_generation: u64,
     /// The plant's states stopped (see [`Vehicle::tick`]).
     plant_lost: bool,
     /// Consecutive plant states refused as jumps.
@@ -232,6 +234,7 @@ impl Vehicle {
             statustext_id: 0,
             last_attitude: None,
             params_dirty: false,
+            config_generation: 0,
             plant_lost: false,
             jumps: 0,
             rtl: Vec::with_capacity(2),
@@ -415,12 +418,19 @@ impl Vehicle {
     }
 
     /// Replace the whole configuration (validated by the caller).
+    /// How many times [`Vehicle::apply_config`] changed the configuration:
+    /// a reader that keeps a copy compares this, not the whole of it, each step.
+    pub fn config_generation(&self) -> u64 {
+        self.config_generation
+    }
+
     pub fn apply_config(&mut self, c: Config, v: VehicleConfig) {
         if c == self.config && v == self.cfg {
             return;
         }
         self.config = c;
         self.cfg = v;
+        self.config_generation += 1;
         self.controller.set_config(&if self.px4_api { c.with_motors() } else { c });
         self.guidance.limits = PathLimits::from_config(&c);
         self.guidance.axes = guidance::AxisLimits::of(&c.vehicle);
