@@ -138,6 +138,11 @@ struct RunArgs {
     /// With --log-dir: one log from the first plant state to stop instead (PX4's SDLOG_MODE 1).
     #[arg(long, requires = "log_dir")]
     log_from_start: bool,
+    /// On PX4's simulator API, what is flown: auto (ODOMETRY when the simulator sends it, else the
+    /// navigation filter on HIL_SENSOR and HIL_GPS), odometry, truth (HIL_STATE_QUATERNION), or
+    /// sensors (the filter only; ground truth is logged, never flown).
+    #[arg(long, default_value = "auto", value_name = "auto|odometry|truth|sensors")]
+    nav: planar_offboard::vehicle::NavSource,
 }
 
 #[derive(Args)]
@@ -380,6 +385,7 @@ fn real_main() -> Result<()> {
                 ..Default::default()
             };
             opts.vehicle.sysid = a.sysid.unwrap_or(i as u8 + 1);
+            opts.vehicle.nav = a.nav;
             if let Some(t) = a.offboard_loss_timeout {
                 opts.config.vehicle.offboard_loss_timeout = t;
                 opts.config.validate().context("--offboard-loss-timeout")?;

@@ -3,6 +3,7 @@
 
 use planar_offboard::daemon::{run, DaemonOptions, Ready};
 use planar_offboard::gcs::{arm_and_offboard, GcsClient};
+use planar_offboard::vehicle::NavSource;
 use planar_sim::emulator::{serve, EmulatorConfig, Pacing, Px4Sim, Record};
 use planar_sim::wire::Address;
 use std::net::SocketAddr;
@@ -56,10 +57,27 @@ impl Rig {
 /// Lockstep through PX4's simulator API over TCP: the target is reached,
 /// plant time advances in exact steps, and every output is a motor's.
 async fn px4_api_reaches_the_target(px4: Px4Sim, config: planar_offboard::config::Config, tolerance: f64) {
+    px4_api_flies(px4, config, NavSource::Auto, tolerance).await
+}
+
+async fn px4_api_flies(px4: Px4Sim, config: planar_offboard::config::Config, nav: NavSource, tolerance: f64) {
     let emu = EmulatorConfig { params: px4.layout.model(&config.model).unwrap(), px4: Some(px4), ..Default::default() };
-    let opts = DaemonOptions { config, ..Default::default() };
+    let vehicle = planar_offboard::vehicle::VehicleConfig { nav, ..Default::default() };
+    let opts = DaemonOptions { config, vehicle, ..Default::default() };
     let mut rig = Rig::start_on(Pacing::Lockstep { speed: 0.0 }, emu, opts, true).await;
     let mut gcs = GcsClient::connect(rig.gcs_addr).await.unwrap();
+    if nav != NavSource::Truth && !px4.odometry {
+        // flown from the navigation filter: arming is refused until it has
+        // converged (PX4's pre-arm check; the vehicle's unit tests pin the
+        // refusal), then accepted
+        assert!(gcs.wait_for(Duration::from_secs(10), |h| h.heartbeat.is_some()).await);
+        let arm = [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0];
+        let deadline = tokio::time::Instant::now() + Duration::from_secs(30);
+        while gcs.command(MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, arm).await != Some(MavResult::MAV_RESULT_ACCEPTED) {
+            assert!(tokio::time::Instant::now() < deadline, "arming never accepted");
+            tokio::time::sleep(Duration::from_millis(100)).await;
+        }
+    }
     let (ok, seen) = fly_to_10_5(&mut gcs, &mut rig.records, Duration::from_secs(40)).await;
     let last = seen.last().expect("plant ran");
     assert!(ok, "not within 5 cm for 1 s: last {:?} at t={}", last.x, last.t);
@@ -77,11 +95,21 @@ async fn px4_api_lockstep_over_tcp_from_odometry_reaches_the_target() {
     px4_api_reaches_the_target(Px4Sim::default(), Default::default(), 1e-3).await;
 }
 
-/// Without ODOMETRY the daemon flies from HIL_STATE_QUATERNION: degE7
+/// `--nav truth`: the daemon flies from HIL_STATE_QUATERNION: degE7
 /// positions and cm/s velocities, so it settles to about a centimetre.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn px4_api_from_ground_truth_alone_reaches_the_target() {
-    px4_api_reaches_the_target(Px4Sim { odometry: false, ..Default::default() }, Default::default(), 0.02).await;
+    let px4 = Px4Sim { odometry: false, ..Default::default() };
+    px4_api_flies(px4, Default::default(), NavSource::Truth, 0.02).await;
+}
+
+/// Without ODOMETRY the daemon flies from HIL_SENSOR and HIL_GPS alone
+/// (PX4 gazebo-classic's sensor models): arming waits for the filter, and
+/// the true position settles within 10 cm of the target.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn px4_api_from_sensors_alone_reaches_the_target() {
+    let px4 = Px4Sim { odometry: false, ..Default::default() };
+    px4_api_flies(px4, Default::default(), NavSource::Auto, 0.10).await;
 }
 
 /// Four rotors (a front pair and a back pair) on both sides, with a

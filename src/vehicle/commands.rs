@@ -517,6 +517,10 @@ impl Vehicle {
                 self.say(MavSeverity::MAV_SEVERITY_CRITICAL, "Arming denied: no fresh plant state");
                 return MavResult::MAV_RESULT_DENIED;
             }
+            if let Err(why) = self.nav_prearm() {
+                self.say(MavSeverity::MAV_SEVERITY_CRITICAL, why);
+                return MavResult::MAV_RESULT_DENIED;
+            }
             let p = self.position();
             self.home = Vector2::new(p.x, p.y);
             self.guidance.hold_at(p);

@@ -2,7 +2,7 @@
 //! out; then what depends on where the vehicle is (takeoff complete,
 //! mission progress, landing detection), all on plant time.
 
-use super::{mission_exec, Dest, Mode, Out, PlantSample, StateSource, Vehicle};
+use super::{mission_exec, Dest, Mode, NavSource, Out, PlantSample, StateSource, Vehicle};
 use crate::control::estimator::FilterState;
 use mavlink::dialects::common::*;
 use nalgebra::Vector2;
@@ -26,6 +26,9 @@ impl Vehicle {
             // PX4's simulator API: the first of its messages says so
             MavMessage::HIL_SENSOR(s) => {
                 self.px4_api_heard();
+                if self.flies_from_sensors() {
+                    return self.on_hil_sensor(s, now);
+                }
                 // no state from the simulator yet: answer so that it steps
                 // on (motors off), as PX4 answers every sensor step
                 return match self.state_source {
@@ -33,13 +36,25 @@ impl Vehicle {
                     _ => Vec::new(),
                 };
             }
-            MavMessage::HIL_GPS(_) => {
+            MavMessage::HIL_GPS(g) => {
                 self.px4_api_heard();
+                if self.flies_from_sensors() {
+                    return self.on_hil_gps(g);
+                }
                 return Vec::new();
             }
             MavMessage::HIL_STATE_QUATERNION(h) => {
                 self.px4_api_heard();
-                if self.state_source == StateSource::Odometry {
+                if self.state_source == StateSource::Sensors {
+                    // ground truth beside the filter's estimate: kept, never flown
+                    if let Ok(x) = planar_sim::px4sim::from_hil_state_quaternion(h, &self.origin()) {
+                        self.nav_state.truth = Some((h.time_usec, x));
+                    }
+                    return Vec::new();
+                }
+                if self.state_source == StateSource::Odometry
+                    || matches!(self.cfg.nav, NavSource::Odometry | NavSource::Sensors)
+                {
                     // ground truth only, when the simulator sends ODOMETRY
                     return Vec::new();
                 }
@@ -55,13 +70,18 @@ impl Vehicle {
                     }
                 }
             }
+            MavMessage::ODOMETRY(_) if matches!(self.cfg.nav, NavSource::Truth | NavSource::Sensors) => {
+                return Vec::new();
+            }
             MavMessage::ODOMETRY(o) if self.state_source != StateSource::Odometry => {
                 // from now on the state comes from ODOMETRY; a first one for
                 // the time already answered (after the same step's ground
-                // truth) gets no second answer
+                // truth or sensors) gets no second answer
                 let before = self.state_source;
                 self.state_source = StateSource::Odometry;
-                if before == StateSource::GroundTruth && self.plant.is_some_and(|p| p.time_usec == o.time_usec) {
+                let answered = self.plant.map(|p| p.time_usec) == Some(o.time_usec)
+                    || (before == StateSource::Sensors && self.nav_state_last_imu() == Some(o.time_usec));
+                if matches!(before, StateSource::GroundTruth | StateSource::Sensors) && answered {
                     return Vec::new();
                 }
                 return self.on_plant(msg, now);
@@ -200,7 +220,7 @@ impl Vehicle {
     /// On PX4's simulator API the controls are one normalised output per
     /// motor through the mixer ([`planar_sim::motors`]), 0 when disarmed,
     /// never NaN; on the plant protocol, group 0's pitch and thrust.
-    fn setpoint(&self, input: planar_sim::Input, time_usec: u64) -> Out {
+    pub(super) fn setpoint(&self, input: planar_sim::Input, time_usec: u64) -> Out {
         let input = if self.armed { input } else { planar_sim::Input::ZERO };
         let mut c = ned::actuator_controls(input, &self.config.model, time_usec, self.armed, self.cfg.lockstep);
         if self.px4_api {
@@ -223,7 +243,7 @@ impl Vehicle {
 
     /// Take the simulator's first fix as the global origin, as PX4's
     /// estimator does (home and the plane's origin move there).
-    fn origin_from_fix(&mut self, lat: i32, lon: i32, alt_mm: i32) {
+    pub(super) fn origin_from_fix(&mut self, lat: i32, lon: i32, alt_mm: i32) {
         let (lat, lon, alt) = (lat as f64 * 1e-7, lon as f64 * 1e-7, alt_mm as f64 * 1e-3);
         if !(lat.abs() <= 90.0 && lon.abs() <= 180.0 && alt.is_finite()) {
             return;
@@ -238,7 +258,7 @@ impl Vehicle {
     }
 
     /// The plane's origin as PX4's simulator messages are read against it.
-    fn origin(&self) -> planar_sim::px4sim::Origin {
+    pub(super) fn origin(&self) -> planar_sim::px4sim::Origin {
         self.geo().origin()
     }
 

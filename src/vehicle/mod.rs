@@ -29,6 +29,7 @@ pub mod mission_exec;
 pub mod mission_file;
 pub mod mission_item;
 pub mod modes;
+mod nav;
 pub mod offboard;
 pub mod params;
 pub mod snapshot;
@@ -73,11 +74,43 @@ pub struct VehicleConfig {
     pub compid: u8,
     /// Set HIL_ACTUATOR_CONTROLS' LOCKSTEP flag.
     pub lockstep: bool,
+    /// What a PX4 simulator's state comes from (`run --nav`).
+    pub nav: NavSource,
 }
 
 impl Default for VehicleConfig {
     fn default() -> Self {
-        Self { sysid: 1, compid: 1, lockstep: true }
+        Self { sysid: 1, compid: 1, lockstep: true, nav: NavSource::Auto }
+    }
+}
+
+/// What the vehicle flies from on PX4's simulator API (`run --nav`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum NavSource {
+    /// ODOMETRY when the simulator sends it (motion capture / vision, as
+    /// PX4 takes it), else the navigation filter on HIL_SENSOR and HIL_GPS;
+    /// HIL_STATE_QUATERNION alone (no sensors) is flown as ground truth.
+    #[default]
+    Auto,
+    /// ODOMETRY only.
+    Odometry,
+    /// HIL_STATE_QUATERNION (ground truth) only, as before issue 23.
+    Truth,
+    /// The navigation filter on HIL_SENSOR and HIL_GPS only; ODOMETRY and
+    /// ground truth are logged, never flown.
+    Sensors,
+}
+
+impl std::str::FromStr for NavSource {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s {
+            "auto" => Ok(Self::Auto),
+            "odometry" => Ok(Self::Odometry),
+            "truth" => Ok(Self::Truth),
+            "sensors" => Ok(Self::Sensors),
+            _ => Err(format!("--nav `{s}`: expected auto, odometry, truth or sensors")),
+        }
     }
 }
 
@@ -91,6 +124,8 @@ pub enum StateSource {
     Odometry,
     /// PX4's simulator API without ODOMETRY: HIL_STATE_QUATERNION.
     GroundTruth,
+    /// PX4's simulator API: the navigation filter on HIL_SENSOR and HIL_GPS.
+    Sensors,
 }
 
 /// The last plant state.
@@ -150,6 +185,9 @@ pub struct Vehicle {
     params_dirty: bool,
     /// Bumped by each change of `config` ([`Vehicle::config_generation`]).
     config_generation: u64,
+    /// The navigation filter on a PX4 simulator's sensors ([`nav`]).
+    nav: crate::control::nav::NavFilter,
+    nav_state: nav::NavState,
     /// The plant's states stopped (see [`Vehicle::tick`]).
     plant_lost: bool,
     /// Consecutive plant states refused as jumps.
@@ -235,6 +273,8 @@ impl Vehicle {
             last_attitude: None,
             params_dirty: false,
             config_generation: 0,
+            nav: crate::control::nav::NavFilter::new(crate::control::nav::NavParams::for_vehicle(&config.model)),
+            nav_state: nav::NavState::default(),
             plant_lost: false,
             jumps: 0,
             rtl: Vec::with_capacity(2),

@@ -209,6 +209,7 @@ impl Vehicle {
                 vtol_state: MavVtolState::MAV_VTOL_STATE_UNDEFINED,
                 landed_state: self.landed_state(),
             }),
+            ESTIMATOR_STATUS_DATA::ID => self.estimator_status(),
             SYS_STATUS_DATA::ID => {
                 let (present, enabled, health) = self.sensor_bits();
                 MavMessage::SYS_STATUS(SYS_STATUS_DATA {
@@ -429,6 +430,13 @@ impl Vehicle {
         let mut health = S::empty();
         if plant_ok {
             health |= sensors | S::MAV_SYS_STATUS_PREARM_CHECK;
+            // flown from the navigation filter: its position validity and pre-arm check
+            if !self.position_ok() {
+                health.remove(S::MAV_SYS_STATUS_SENSOR_GPS);
+            }
+            if self.nav_prearm().is_err() {
+                health.remove(S::MAV_SYS_STATUS_PREARM_CHECK);
+            }
         }
         if !self.last_cmd.faults.any() {
             health |= control;

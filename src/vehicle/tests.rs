@@ -1632,3 +1632,85 @@ fn bad_ground_truth_is_refused_and_said() {
     assert!(!out.iter().any(|o| o.dest == Dest::Plant));
     assert_eq!(v.plant_state(), Some(State::zeros()));
 }
+
+/// Flown from a PX4 simulator's sensors (PX4 gazebo-classic's models on
+/// HIL_SENSOR and HIL_GPS, at rest on the ground): arming is refused
+/// with PX4's reason until the filter has converged, and accepted after;
+/// ESTIMATOR_STATUS and SYS_STATUS's GPS bit follow the filter; ground
+/// truth is kept, not flown; a NaN sample is refused and said, and the
+/// step still answered.
+#[test]
+fn flown_from_sensors_arming_waits_for_the_filter() {
+    use planar_sim::px4sim::{hil_state_quaternion, Origin};
+    use planar_sim::sensors::{SensorConfig, Sensors};
+    let mut v = vehicle();
+    let o = Origin::default();
+    let x = State::zeros();
+    let mut sensors = Sensors::new(SensorConfig::default(), 0.01, 7);
+    let g = Config::default().model.gravity;
+    let mut texts = Vec::new();
+    let mut step = |v: &mut Vehicle, k: u64, texts: &mut Vec<String>| -> Vec<Out> {
+        let t = 10_000 * k;
+        let mut out =
+            v.on_plant(&MavMessage::HIL_SENSOR(sensors.hil_sensor(&x, [0.0, 0.0], g, &o, t)), k as f64 * 0.01);
+        if let Some(gps) = sensors.hil_gps(&x, &o, t) {
+            out.extend(v.on_plant(&MavMessage::HIL_GPS(gps), k as f64 * 0.01));
+        }
+        let hsq = hil_state_quaternion(&x, [0.0, 0.0], g, &o, t);
+        assert!(v.on_plant(&MavMessage::HIL_STATE_QUATERNION(hsq), k as f64 * 0.01).is_empty(), "truth not flown");
+        texts.extend(out.iter().filter_map(|o| match &o.msg {
+            MavMessage::STATUSTEXT(s) => Some(String::from_utf8_lossy(&s.text[..]).trim_end_matches('\0').to_string()),
+            _ => None,
+        }));
+        out
+    };
+    let arm =
+        |v: &mut Vehicle, now: f64| cmd(v, MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, [1.0, 0., 0., 0., 0., 0., 0.], now);
+    // 2 s of sensors: every step answered, the filter not yet settled
+    for k in 1..=200 {
+        let out = step(&mut v, k, &mut texts);
+        assert_eq!(out.iter().filter(|o| o.dest == Dest::Plant).count(), 1, "step {k} answered once");
+    }
+    assert_eq!(v.plant_api(), (true, StateSource::Sensors));
+    let (r, out) = arm(&mut v, 2.0);
+    assert_eq!(r, MavResult::MAV_RESULT_DENIED);
+    assert!(
+        out.iter().any(|o| matches!(&o.msg, MavMessage::STATUSTEXT(s)
+            if String::from_utf8_lossy(&s.text[..]).starts_with("Preflight Fail"))),
+        "said why"
+    );
+    let health = |v: &Vehicle| v.sensor_bits().2;
+    assert!(!health(&v).contains(MavSysStatusSensor::MAV_SYS_STATUS_PREARM_CHECK));
+    // 15 s more: converged, the position valid, armed
+    for k in 201..=1700 {
+        step(&mut v, k, &mut texts);
+    }
+    let Some(MavMessage::ESTIMATOR_STATUS(es)) = v.message(ESTIMATOR_STATUS_DATA::ID) else { panic!() };
+    let need = EstimatorStatusFlags::ESTIMATOR_ATTITUDE
+        | EstimatorStatusFlags::ESTIMATOR_VELOCITY_HORIZ
+        | EstimatorStatusFlags::ESTIMATOR_POS_HORIZ_ABS
+        | EstimatorStatusFlags::ESTIMATOR_POS_VERT_ABS;
+    assert!(es.flags.contains(need), "{:?}", es.flags);
+    assert!(es.pos_horiz_accuracy > 0.0 && es.pos_horiz_accuracy < 1.0, "{}", es.pos_horiz_accuracy);
+    assert!(health(&v)
+        .contains(MavSysStatusSensor::MAV_SYS_STATUS_SENSOR_GPS | MavSysStatusSensor::MAV_SYS_STATUS_PREARM_CHECK));
+    let est = v.position();
+    assert!(est.norm() < 0.5, "the estimate at rest near the origin: {est:?}");
+    assert_eq!(arm(&mut v, 17.0).0, MavResult::MAV_RESULT_ACCEPTED, "{texts:?}");
+    // a NaN accelerometer sample: refused and said, the step answered with the last input
+    let mut bad = sensors.hil_sensor(&x, [0.0, 0.0], g, &o, 10_000 * 1701);
+    bad.xacc = f32::NAN;
+    let out = v.on_plant(&MavMessage::HIL_SENSOR(bad), 17.01);
+    assert_eq!(out.iter().filter(|o| o.dest == Dest::Plant).count(), 1);
+    assert!(out.iter().any(|o| matches!(&o.msg, MavMessage::STATUSTEXT(s)
+        if String::from_utf8_lossy(&s.text[..]).starts_with("IMU refused"))));
+    // a fix of type 1 (no fix): refused and said, never fused
+    let before = v.nav.status().gnss_received;
+    let mut nofix = sensors.hil_gps(&x, &o, 10_000 * 1702).unwrap_or_else(|| planar_sim::px4sim::hil_gps_no_fix(0));
+    nofix.fix_type = 1;
+    nofix.time_usec = 10_000 * 1702;
+    let out = v.on_plant(&MavMessage::HIL_GPS(nofix), 17.02);
+    assert_eq!(v.nav.status().gnss_received, before);
+    assert!(out.iter().any(|o| matches!(&o.msg, MavMessage::STATUSTEXT(s)
+        if String::from_utf8_lossy(&s.text[..]).starts_with("GNSS refused"))));
+}

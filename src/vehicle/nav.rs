@@ -1,0 +1,239 @@
+//! The vehicle on a PX4 simulator's sensors (issue 23): HIL_SENSOR and
+//! HIL_GPS decoded ([`planar_sim::px4sim::imu_of`], [`gnss_of`]), checked,
+//! and fused by the navigation filter ([`crate::control::nav`]); its
+//! estimate is the state the controller flies and the telemetry reports.
+//! Also the filter's health as PX4 reports it: ESTIMATOR_STATUS, the GPS
+//! bit of SYS_STATUS (MAVSDK's `is_global_position_ok`, and through it
+//! `is_local_position_ok`), and the pre-arm check.
+//!
+//! [`gnss_of`]: planar_sim::px4sim::gnss_of
+
+use super::{NavSource, Out, StateSource, Vehicle};
+use crate::control::nav::{flags, GnssFix, ImuSample, NavEvent, NavFilter};
+use mavlink::dialects::common::*;
+use planar_sim::{px4sim, Input, State};
+
+/// HIL_SENSOR `fields_updated` bits of the barometer (abs_pressure, pressure_alt).
+const BARO_BITS: u32 = (1 << 9) | (1 << 11);
+
+/// A sensor refusal or a filter event of one kind is said at most once
+/// in this much plant time (s); the counts are in ESTIMATOR_STATUS and the log.
+const NOTE_EVERY: f64 = 1.0;
+
+/// The vehicle's side of the sensor path.
+#[derive(Debug, Clone, Default)]
+pub(super) struct NavState {
+    /// The global origin was taken from the simulator's first GNSS fix.
+    origin_set: bool,
+    /// Plant time (s) a note of each kind was last said: IMU refused,
+    /// GNSS refused, filter event.
+    last_note: [Option<f64>; 3],
+    /// The simulator's ground truth (HIL_STATE_QUATERNION) at its time,
+    /// when the filter is flown: logged and scored, never flown.
+    pub truth: Option<(u64, State)>,
+    /// The last IMU sample's time (µs): a GNSS fix is stamped with it
+    /// when received (its own time is when it was measured).
+    last_imu_usec: Option<u64>,
+}
+
+impl Vehicle {
+    /// The last IMU sample's time (µs), once one was taken.
+    pub(super) fn nav_state_last_imu(&self) -> Option<u64> {
+        self.nav_state.last_imu_usec
+    }
+
+    /// Whether HIL_SENSOR and HIL_GPS are flown (else, on PX4's simulator
+    /// API, they are only heard).
+    pub(super) fn flies_from_sensors(&self) -> bool {
+        match self.cfg.nav {
+            NavSource::Sensors => true,
+            NavSource::Auto => matches!(self.state_source, StateSource::None | StateSource::Sensors),
+            NavSource::Odometry | NavSource::Truth => false,
+        }
+    }
+
+    fn note(&mut self, kind: usize, sev: MavSeverity, text: String) {
+        let t = self.plant_time();
+        if self.nav_state.last_note[kind].is_none_or(|last| t - last >= NOTE_EVERY || t < last) {
+            self.nav_state.last_note[kind] = Some(t);
+            self.say(sev, text);
+        }
+    }
+
+    /// What the filter said since the last call, as STATUSTEXTs (rate-limited).
+    fn nav_events(&mut self) {
+        while let Some(e) = self.nav.take_event() {
+            let sev = match e {
+                NavEvent::Reset { .. } => MavSeverity::MAV_SEVERITY_WARNING,
+                NavEvent::Rejected { .. } => MavSeverity::MAV_SEVERITY_WARNING,
+                NavEvent::Input(_) => MavSeverity::MAV_SEVERITY_ERROR,
+                NavEvent::Dropped(_) => MavSeverity::MAV_SEVERITY_WARNING,
+            };
+            // a reset is always said: it moves the estimate
+            if matches!(e, NavEvent::Reset { .. }) {
+                self.say(sev, e.to_string());
+            } else {
+                self.note(2, sev, e.to_string());
+            }
+        }
+    }
+
+    /// HIL_SENSOR when the filter is flown: the IMU sample (and the
+    /// barometer when its bits are set) into the filter, then one control
+    /// step on its estimate, answered at the sample's time. A refused
+    /// sample is said and answered with the last input (a lockstep
+    /// simulator waits for every answer); before the filter has an
+    /// estimate the answer is zero.
+    pub(super) fn on_hil_sensor(&mut self, s: &HIL_SENSOR_DATA, now: f64) -> Vec<Out> {
+        let imu = match px4sim::imu_of(s) {
+            Ok(i) => i,
+            // `auto` and no state yet: a HIL_SENSOR without an IMU is not flown
+            Err(_) if self.cfg.nav == NavSource::Auto && self.state_source == StateSource::None => {
+                return vec![self.setpoint(Input::ZERO, s.time_usec)];
+            }
+            Err(e) => {
+                self.note(0, MavSeverity::MAV_SEVERITY_ERROR, format!("IMU refused: {e}"));
+                let mut out = vec![self.setpoint(self.last_input, s.time_usec)];
+                out.extend(self.drain_status());
+                return out;
+            }
+        };
+        self.state_source = StateSource::Sensors;
+        // a simulator restarted (its time far back): a new filter, the origin kept
+        if self.nav_state.last_imu_usec.is_some_and(|prev| imu.time_usec + super::control::RESTART_BACK_USEC < prev) {
+            self.nav = NavFilter::new(*self.nav.params());
+            self.nav_state.last_imu_usec = None;
+            self.say(MavSeverity::MAV_SEVERITY_WARNING, "Simulator restarted: navigation filter reset");
+        }
+        // the thrust and torque applied are the filter's disturbance
+        // observation; on the ground (disarmed) the ground carries the weight
+        let applied = self.armed.then_some((self.last_input.thrust, self.last_input.torque));
+        let sample = ImuSample {
+            t_usec: imu.time_usec,
+            fx: imu.specific_force[0],
+            fz: imu.specific_force[1],
+            q: imu.pitch_rate,
+        };
+        let accepted = self.nav.imu(&sample, applied).is_ok();
+        if accepted {
+            self.nav_state.last_imu_usec = Some(imu.time_usec);
+        }
+        if let (true, true, Some(alt)) = (accepted, self.nav_state.origin_set, imu.baro_alt) {
+            if imu.fields_updated & BARO_BITS != 0 {
+                let _ = self.nav.baro(imu.time_usec, alt - self.origin().alt);
+            }
+        }
+        self.nav_events();
+        match self.nav.estimate().filter(|_| accepted) {
+            Some(est) => self.control(est.state, s.time_usec, now),
+            None if accepted => {
+                let mut out = vec![self.setpoint(Input::ZERO, s.time_usec)];
+                out.extend(self.drain_status());
+                out
+            }
+            None => {
+                let mut out = vec![self.setpoint(self.last_input, s.time_usec)];
+                out.extend(self.drain_status());
+                out
+            }
+        }
+    }
+
+    /// HIL_GPS when the filter is flown: the first good fix (disarmed) is
+    /// the global origin, as PX4's estimator takes it; each fix is stamped
+    /// with the time it was received (the last IMU sample's) and fused at
+    /// the filter's horizon. A fix without a position (fix type 0 or 1,
+    /// unknown or useless accuracy, NaN) is refused and said.
+    pub(super) fn on_hil_gps(&mut self, g: &HIL_GPS_DATA) -> Vec<Out> {
+        if !self.nav_state.origin_set && !self.armed && g.fix_type >= 3 {
+            self.origin_from_fix(g.lat, g.lon, g.alt);
+            self.nav_state.origin_set = true;
+        }
+        let fix = match px4sim::gnss_of(g, &self.origin()) {
+            Ok(f) => f,
+            Err(e) => {
+                self.note(1, MavSeverity::MAV_SEVERITY_WARNING, format!("GNSS refused: {e}"));
+                return self.drain_status();
+            }
+        };
+        let Some([vx, vy]) = fix.velocity else {
+            self.note(1, MavSeverity::MAV_SEVERITY_WARNING, "GNSS refused: no velocity".into());
+            return self.drain_status();
+        };
+        let t_usec = self.nav_state.last_imu_usec.unwrap_or(fix.time_usec).max(fix.time_usec);
+        let _ = self.nav.gnss(&GnssFix {
+            t_usec,
+            x: fix.x,
+            alt: fix.altitude,
+            vx,
+            vy,
+            eph: fix.eph,
+            epv: fix.epv,
+            sacc: f64::NAN,
+        });
+        self.nav_events();
+        self.drain_status()
+    }
+
+    /// The pre-arm check of the estimate flown: the filter's when it is
+    /// flown (PX4's "Preflight Fail: …"), else none.
+    pub(super) fn nav_prearm(&self) -> Result<(), String> {
+        if self.state_source == StateSource::Sensors {
+            self.nav.prearm_check().map_err(|e| e.to_string())
+        } else {
+            Ok(())
+        }
+    }
+
+    /// Whether the global (and so the local) position is valid: the
+    /// filter's rule when it is flown, else the plant state coming in.
+    pub(super) fn position_ok(&self) -> bool {
+        if self.state_source == StateSource::Sensors {
+            self.nav.position_valid()
+        } else {
+            self.plant.is_some() && !self.plant_lost
+        }
+    }
+
+    /// ESTIMATOR_STATUS: the filter's flags, test ratios and accuracies
+    /// when it is flown; with a handed-in state (ODOMETRY, ground truth)
+    /// every solution flag while it comes in, ratios 0, accuracies the
+    /// estimator's design noise.
+    pub(super) fn estimator_status(&self) -> MavMessage {
+        let time_usec = self.plant.map_or(0, |p| p.time_usec);
+        let m = if self.state_source == StateSource::Sensors {
+            let st = self.nav.status();
+            ESTIMATOR_STATUS_DATA {
+                time_usec,
+                vel_ratio: st.vel_ratio as f32,
+                pos_horiz_ratio: st.pos_horiz_ratio as f32,
+                pos_vert_ratio: st.pos_vert_ratio as f32,
+                mag_ratio: 0.0,
+                hagl_ratio: 0.0,
+                tas_ratio: 0.0,
+                pos_horiz_accuracy: st.pos_horiz_accuracy as f32,
+                pos_vert_accuracy: st.pos_vert_accuracy as f32,
+                flags: EstimatorStatusFlags::from_bits_truncate(st.flags),
+            }
+        } else {
+            let ok = self.plant.is_some() && !self.plant_lost;
+            let all = flags::ATTITUDE
+                | flags::VELOCITY_HORIZ
+                | flags::VELOCITY_VERT
+                | flags::POS_HORIZ_REL
+                | flags::POS_HORIZ_ABS
+                | flags::POS_VERT_ABS
+                | flags::PRED_POS_HORIZ_REL
+                | flags::PRED_POS_HORIZ_ABS;
+            let e = &self.config.estimator;
+            ESTIMATOR_STATUS_DATA {
+                time_usec,
+                pos_horiz_accuracy: e.position_noise as f32,
+                pos_vert_accuracy: e.position_noise as f32,
+                flags: EstimatorStatusFlags::from_bits_truncate(if ok { all } else { 0 }),
+                ..Default::default()
+            }
+        };
+        MavMessage::ESTIMATOR_STATUS(m)
+    }
+}
