@@ -103,27 +103,8 @@ fn open(path: &Path, meta: &Meta, t0: u64) -> Result<Open, String> {
     Ok(o)
 }
 
-/// The writer thread runs only on a core nothing else wants (Linux's
-/// SCHED_IDLE: a control loop or a link waking on its core takes it at
-/// once). Measured with `cargo bench --bench latency`: p99 with logging
-/// 30.1-30.4 us against 30.8-34.5 us at normal priority, the worst sample
-/// 1.0 ms against 4.3-5.0 ms (2 runs each). Elsewhere: normal priority.
-fn lower_priority() {
-    #[cfg(target_os = "linux")]
-    {
-        let param = libc::sched_param { sched_priority: 0 };
-        // SAFETY: a system call on the calling thread (pid 0) with a valid,
-        // initialised parameter block; failure leaves the policy as it was.
-        let r = unsafe { libc::sched_setscheduler(0, libc::SCHED_IDLE, &param) };
-        if r != 0 {
-            tracing::debug!("log writer: SCHED_IDLE refused ({})", std::io::Error::last_os_error());
-        }
-    }
-}
-
 /// The writer thread: records in, files out, until the sender goes.
 fn run(rx: Receiver<Record>, events: mpsc::Sender<Event>) {
-    lower_priority();
     let mut cur: Option<Open> = None;
     let mut last_flush = Instant::now();
     loop {

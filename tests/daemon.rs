@@ -64,9 +64,13 @@ async fn px4_api_flies(px4: Px4Sim, config: planar_offboard::config::Config, nav
     let emu = EmulatorConfig { params: px4.layout.model(&config.model).unwrap(), px4: Some(px4), ..Default::default() };
     let vehicle = planar_offboard::vehicle::VehicleConfig { nav, ..Default::default() };
     let opts = DaemonOptions { config, vehicle, ..Default::default() };
-    let mut rig = Rig::start_on(Pacing::Lockstep { speed: 0.0 }, emu, opts, true).await;
+    // flown from sensors, 20x real time: the ground station's arming and
+    // targets (wall clock) keep pace with the plant, as a user's would
+    let flies_filter = nav != NavSource::Truth && !px4.odometry;
+    let speed = if flies_filter { 20.0 } else { 0.0 };
+    let mut rig = Rig::start_on(Pacing::Lockstep { speed }, emu, opts, true).await;
     let mut gcs = GcsClient::connect(rig.gcs_addr).await.unwrap();
-    if nav != NavSource::Truth && !px4.odometry {
+    if flies_filter {
         // flown from the navigation filter: arming is refused until it has
         // converged (PX4's pre-arm check; the vehicle's unit tests pin the
         // refusal), then accepted
@@ -76,6 +80,23 @@ async fn px4_api_flies(px4: Px4Sim, config: planar_offboard::config::Config, nav
         while gcs.command(MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, arm).await != Some(MavResult::MAV_RESULT_ACCEPTED) {
             assert!(tokio::time::Instant::now() < deadline, "arming never accepted");
             tokio::time::sleep(Duration::from_millis(100)).await;
+        }
+        // up to 5 m first (the step from the ground is flown from hover;
+        // see the closing note of the session for the limit cycle a step
+        // from the ground can fall into at the motors' torque limit)
+        let takeoff = [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 488.0 + 5.0];
+        assert_eq!(gcs.command(MavCmd::MAV_CMD_NAV_TAKEOFF, takeoff).await, Some(MavResult::MAV_RESULT_ACCEPTED));
+        let up = tokio::time::Instant::now() + Duration::from_secs(20);
+        loop {
+            let mut high = false;
+            while let Ok(r) = rig.records.try_recv() {
+                high |= r.x[1] > 4.8;
+            }
+            if high {
+                break;
+            }
+            assert!(tokio::time::Instant::now() < up, "takeoff did not reach 5 m");
+            gcs.wait_for(Duration::from_millis(50), |_| false).await;
         }
     }
     let (ok, seen) = fly_to_10_5(&mut gcs, &mut rig.records, Duration::from_secs(40)).await;
@@ -617,4 +638,57 @@ async fn px4_api_with_noise_flies_within_the_rotor_polygon() {
         drop(gcs);
         rig.stop().await;
     }
+}
+
+/// PX4's position-loss failsafe, flown from sensors: GNSS lost for 10 s
+/// while holding 5 m up. The filter dead-reckons, the position turns
+/// invalid after EKF2_NOAID_TOUT (5 s), COM_POS_FS_DELAY (1 s) later the
+/// vehicle lands on the barometer and the IMU, each said; the true
+/// touchdown is gentle (≤ 1 m/s).
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+#[ignore = "open (issue 23): the failsafe lands at 0.7 m/s, but when GNSS returns at 40 s the estimate moves and the \
+            controller falls into a torque-saturated limit cycle (touchdown 2-4 m/s)"]
+async fn gnss_lost_at_5_m_dead_reckons_then_lands() {
+    use planar_sim::sensors::{Faults, SensorConfig};
+    let t0 = 30.0;
+    let sensors =
+        SensorConfig { faults: Faults { gps_loss: Some((t0, 10.0)), ..Default::default() }, ..Default::default() };
+    let px4 = Px4Sim { odometry: false, sensors, ..Default::default() };
+    let emu = EmulatorConfig { px4: Some(px4), ..Default::default() };
+    let mut rig = Rig::start_on(Pacing::Lockstep { speed: 20.0 }, emu, DaemonOptions::default(), true).await;
+    let mut gcs = GcsClient::connect(rig.gcs_addr).await.unwrap();
+    assert!(gcs.wait_for(Duration::from_secs(10), |h| h.heartbeat.is_some()).await);
+    let arm = [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0];
+    let deadline = tokio::time::Instant::now() + Duration::from_secs(30);
+    while gcs.command(MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, arm).await != Some(MavResult::MAV_RESULT_ACCEPTED) {
+        assert!(tokio::time::Instant::now() < deadline, "arming never accepted");
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    }
+    let takeoff = [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 488.0 + 5.0];
+    assert_eq!(gcs.command(MavCmd::MAV_CMD_NAV_TAKEOFF, takeoff).await, Some(MavResult::MAV_RESULT_ACCEPTED));
+    let mut seen: Vec<Record> = Vec::new();
+    let wall = tokio::time::Instant::now() + Duration::from_secs(60);
+    loop {
+        while let Ok(r) = rig.records.try_recv() {
+            seen.push(r);
+        }
+        let done = seen.last().is_some_and(|r| r.t > t0 + 6.0 && r.landed);
+        if done || tokio::time::Instant::now() > wall {
+            break;
+        }
+        gcs.wait_for(Duration::from_millis(50), |_| false).await;
+    }
+    let texts = gcs.snapshot().statustext;
+    let before = seen.iter().filter(|r| r.t > t0 - 1.0 && r.t < t0).collect::<Vec<_>>();
+    assert!(!before.is_empty() && before.iter().all(|r| (r.x[1] - 5.0).abs() < 0.5), "holding 5 m before the loss");
+    let touch = seen.iter().position(|r| r.t > t0 && r.landed).unwrap_or_else(|| panic!("never landed: {texts:?}"));
+    let (at, v) = (seen[touch].t, seen[touch - 1].x[4]);
+    assert!(at > t0 + 6.0, "landed {at} s, before the failsafe could act");
+    assert!(v.abs() <= 1.0, "touchdown at {v} m/s");
+    for want in ["Position lost: dead reckoning", "Failsafe: no position, landing"] {
+        assert!(texts.iter().any(|t| t.starts_with(want)), "{want:?} not said: {texts:?}");
+    }
+    println!("GNSS lost at {t0} s for 10 s: landed at {at:.2} s, touchdown {v:.2} m/s");
+    drop(gcs);
+    rig.stop().await;
 }

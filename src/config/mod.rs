@@ -249,6 +249,10 @@ pub struct VehicleSettings {
     pub dll_except: u8,
     /// Offboard loss action, PX4's COM_OBL_RC_ACT (3 return, 4 land, else hold).
     pub obl_action: u8,
+    /// Position-loss failsafe delay (s), PX4's COM_POS_FS_DELAY: flown from
+    /// the navigation filter, an invalid horizontal position this long
+    /// (armed, airborne) lands.
+    pub pos_fs_delay: f64,
     /// Path limits by axis, PX4's: horizontal speed and acceleration
     /// (MPC_XY_VEL_MAX, MPC_ACC_HOR_MAX), climb and descent speeds
     /// (MPC_Z_VEL_MAX_UP / _DN) and accelerations (MPC_ACC_UP_MAX / _DOWN_MAX).
@@ -292,6 +296,7 @@ impl Default for VehicleSettings {
             dll_action: 0,
             dll_except: 0,
             obl_action: 0,
+            pos_fs_delay: 1.0,
             // PX4's defaults
             xy_vel_max: 12.0,
             acc_hor_max: 5.0,

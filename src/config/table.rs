@@ -735,6 +735,15 @@ pub static SETTINGS: &[Setting] = &[
         "",
         |c| c.motors.thr_mdl_fac
     ),
+    row!(
+        "vehicle.pos_fs_delay",
+        Some("COM_POS_FS_DELAY"),
+        "s",
+        closed(1.0, 100.0),
+        "flown from the navigation filter: how long the horizontal position may be invalid, armed and airborne, before the position-loss failsafe lands",
+        "",
+        |c| c.vehicle.pos_fs_delay
+    ),
     // TOML only from here on.
     row!("model.mass", None, "kg", POSITIVE, "m", "", |c| c.model.mass),
     row!("model.inertia", None, "kg·m²", POSITIVE, "J, pitch inertia", "", |c| c.model.inertia),

@@ -183,6 +183,7 @@ impl Vehicle {
         self.estimator = mem;
         self.last_cmd = cmd;
         self.last_input = input;
+        self.position_failsafe(t, now);
         let logic = self.mode_logic(x, t, now);
         if self.armed && self.took_off_at.is_none() && self.landed_state() != MavLandedState::MAV_LANDED_STATE_ON_GROUND
         {

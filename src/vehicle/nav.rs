@@ -8,7 +8,7 @@
 //!
 //! [`gnss_of`]: planar_sim::px4sim::gnss_of
 
-use super::{NavSource, Out, StateSource, Vehicle};
+use super::{Mode, NavSource, Out, StateSource, Vehicle};
 use crate::control::nav::{flags, GnssFix, ImuSample, NavEvent, NavFilter};
 use mavlink::dialects::common::*;
 use planar_sim::{px4sim, Input, State};
@@ -34,6 +34,12 @@ pub(super) struct NavState {
     /// The last IMU sample's time (µs): a GNSS fix is stamped with it
     /// when received (its own time is when it was measured).
     last_imu_usec: Option<u64>,
+    /// Plant time (s) the horizontal position became invalid, and whether
+    /// the position-loss failsafe has acted on it.
+    invalid_since: Option<f64>,
+    failsafe: bool,
+    /// The filter reset its position or height since the last control step.
+    moved: bool,
 }
 
 impl Vehicle {
@@ -69,9 +75,13 @@ impl Vehicle {
                 NavEvent::Input(_) => MavSeverity::MAV_SEVERITY_ERROR,
                 NavEvent::Dropped(_) => MavSeverity::MAV_SEVERITY_WARNING,
             };
-            // a reset is always said: it moves the estimate
-            if matches!(e, NavEvent::Reset { .. }) {
+            // a reset is always said: it moves the estimate. As PX4's
+            // position controller does with the estimator's reset deltas,
+            // the vehicle does not chase the jump: holding or landing, it
+            // plans again from the new estimate.
+            if let NavEvent::Reset { what } = e {
                 self.say(sev, e.to_string());
+                self.nav_state.moved |= what.starts_with("position") || what.starts_with("height");
             } else {
                 self.note(2, sev, e.to_string());
             }
@@ -106,8 +116,10 @@ impl Vehicle {
             self.say(MavSeverity::MAV_SEVERITY_WARNING, "Simulator restarted: navigation filter reset");
         }
         // the thrust and torque applied are the filter's disturbance
-        // observation; on the ground (disarmed) the ground carries the weight
-        let applied = self.armed.then_some((self.last_input.thrust, self.last_input.torque));
+        // observation; on the ground (disarmed, or armed and not yet off)
+        // the ground's reaction is in the accelerometer too: not given
+        let on_ground = self.landed_state() == MavLandedState::MAV_LANDED_STATE_ON_GROUND;
+        let applied = (self.armed && !on_ground).then_some((self.last_input.thrust, self.last_input.torque));
         let sample = ImuSample {
             t_usec: imu.time_usec,
             fx: imu.specific_force[0],
@@ -125,7 +137,12 @@ impl Vehicle {
         }
         self.nav_events();
         match self.nav.estimate().filter(|_| accepted) {
-            Some(est) => self.control(est.state, s.time_usec, now),
+            Some(est) => {
+                if std::mem::take(&mut self.nav_state.moved) && self.armed {
+                    self.replan_after_reset(&est.state, s.time_usec as f64 * 1e-6);
+                }
+                self.control(est.state, s.time_usec, now)
+            }
             None if accepted => {
                 let mut out = vec![self.setpoint(Input::ZERO, s.time_usec)];
                 out.extend(self.drain_status());
@@ -173,6 +190,65 @@ impl Vehicle {
         });
         self.nav_events();
         self.drain_status()
+    }
+
+    /// PX4's position-loss failsafe, at each control step (plant time `t`):
+    /// flown from the filter, a horizontal position invalid (dead reckoning
+    /// past EKF2_NOAID_TOUT, or its accuracy past COM_POS_FS_EPH) for
+    /// COM_POS_FS_DELAY while armed and airborne lands (AUTO.LAND at the
+    /// dead-reckoned position, descending at MPC_LAND_SPEED on the
+    /// barometer and the IMU). Said when the position goes, when the
+    /// failsafe acts, and when the position is back; the landing goes on
+    /// (a ground station may take the vehicle back, as on PX4).
+    pub(super) fn position_failsafe(&mut self, t: f64, now: f64) {
+        if self.state_source != StateSource::Sensors {
+            return;
+        }
+        let valid = self.nav.position_valid();
+        match self.nav_state.invalid_since {
+            Some(_) if valid => {
+                self.nav_state.invalid_since = None;
+                if self.armed || self.nav_state.failsafe {
+                    self.say(MavSeverity::MAV_SEVERITY_INFO, "Position valid again");
+                }
+                self.nav_state.failsafe = false;
+            }
+            None if !valid && self.nav.status().gnss_x.fused > 0 => {
+                self.nav_state.invalid_since = Some(t);
+                if self.armed {
+                    self.say(MavSeverity::MAV_SEVERITY_WARNING, "Position lost: dead reckoning");
+                }
+            }
+            Some(t0)
+                if !valid && !self.nav_state.failsafe && self.armed && t - t0 >= self.config.vehicle.pos_fs_delay =>
+            {
+                let airborne = self.position().y > self.home.y + 0.2;
+                if airborne && self.mode != Mode::Land {
+                    self.nav_state.failsafe = true;
+                    self.say(MavSeverity::MAV_SEVERITY_CRITICAL, "Failsafe: no position, landing");
+                    if self.set_mode(Mode::Land, now).is_err() {
+                        self.say(MavSeverity::MAV_SEVERITY_CRITICAL, "Failsafe: landing refused");
+                    }
+                }
+            }
+            _ => {}
+        }
+    }
+
+    /// After a reset of the filter's position: a hold holds where the
+    /// vehicle now is, a landing lands below it (other modes fly their own
+    /// targets, which a ground station or the plan gives in the world frame).
+    fn replan_after_reset(&mut self, x: &State, t: f64) {
+        let p = nalgebra::Vector2::new(x[0], x[1]);
+        // the plant sample the jump check compares with moves too
+        if let Some(s) = self.plant.as_mut() {
+            s.x = *x;
+        }
+        match self.mode {
+            Mode::Hold => self.guidance.hold_at(p),
+            Mode::Land => self.land_at(p.x, t),
+            _ => {}
+        }
     }
 
     /// The pre-arm check of the estimate flown: the filter's when it is

@@ -235,7 +235,9 @@ mod tests {
         assert_eq!(index_of("CA_ROTOR0_PX"), Some(58));
         assert_eq!(index_of("CA_ROTOR0_CT"), Some(62));
         assert_eq!(index_of("THR_MDL_FAC"), Some(66));
-        assert_eq!(count(), 67);
+        // the position-loss failsafe, appended (issue 23)
+        assert_eq!(index_of("COM_POS_FS_DELAY"), Some(67));
+        assert_eq!(count(), 68);
     }
 
     #[test]

@@ -379,8 +379,11 @@ def compare(a, b, start_a, start_b, rows=None):
 
 @pytest.mark.parametrize("odometry", [True, False], ids=["odometry", "ground-truth"])
 def test_circle_mission_on_mujoco(procs, tmp_path, odometry):
+    # without ODOMETRY: flown from HIL_STATE_QUATERNION (`--nav truth`; by
+    # default the daemon would fly its navigation filter on the sensors)
     extra = () if odometry else ("--no-odometry",)
-    reached, disarmed, rows, wall, texts = fly_mission(procs, tmp_path, mujoco_plant(*extra), CIRCLE, "mujoco")
+    nav = () if odometry else ("--nav", "truth")
+    reached, disarmed, rows, wall, texts = fly_mission(procs, tmp_path, mujoco_plant(*extra), CIRCLE, "mujoco", nav)
     assert reached == list(range(26)), (reached, texts)
     assert disarmed, texts
     last = rows[-1]
