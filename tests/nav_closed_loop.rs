@@ -6,6 +6,18 @@
 //! saturates the motors' torque (M_MAX 2.45 N·m) and, flown from the
 //! sensors, never recovers (from ODOMETRY, `odometry: true`, it does).
 //! `cargo test --test nav_closed_loop -- --ignored --nocapture`.
+//!
+//! Tried in this loop without removing the cycle (session 11): tilt limit
+//! 25-60 deg, jerk limit 5, MPC_ACC_HOR_MAX 3, orientation gains k2/eta2
+//! 25/20 and 50/30, position gains k1/eta1 4/5, thrust adaptation off,
+//! disturbance observer off, no midpoint rule, targets at 100/20/2 Hz,
+//! sensor noise scale 0/0.3/1. With `odometry: true` (ODOMETRY flown) the
+//! same flight settles. Once in the cycle the estimate follows the truth
+//! closely (pitch within 0.02 rad, rate within 0.02 rad/s): the cycle is
+//! the controller's at the motors' torque limit, entered from the state
+//! the ground phase leaves (the vehicle slides and hops on the ground
+//! armed in Hold, and the emulator's IMU does not feel the ground's
+//! impulses).
 
 use mavlink::dialects::common::*;
 use mavlink::MavHeader;
@@ -23,7 +35,8 @@ fn cmd(v: &mut Vehicle, c: MavCmd, p: [f32; 7], now: f64) -> Vec<planar_offboard
 fn a_step_from_the_ground_flown_from_sensors_settles() {
     let emu_cfg = EmulatorConfig { px4: Some(Px4Sim { odometry: false, ..Default::default() }), ..Default::default() };
     let mut emu = Emulator::new(emu_cfg);
-    let mut v = Vehicle::new(Default::default(), VehicleConfig::default(), SolverKind::Exact);
+    let mut config = planar_offboard::config::Config::default();
+    let mut v = Vehicle::new(config, VehicleConfig::default(), SolverKind::Exact);
     let mut msgs = Vec::new();
     let mut armed_at = None;
     let mut stats = Vec::new();
@@ -72,7 +85,7 @@ fn a_step_from_the_ground_flown_from_sensors_settles() {
             });
             let h = MavHeader { system_id: 255, component_id: 190, sequence: 0 };
             v.on_gcs(0, &h, &t, now);
-            if (emu.time() - 20.5).abs() < 0.005 {
+            if k == 2050 {
                 cmd(&mut v, MavCmd::MAV_CMD_DO_SET_MODE, [1.0, 6.0, 0., 0., 0., 0., 0.], now);
             }
         }

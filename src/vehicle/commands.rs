@@ -525,6 +525,9 @@ impl Vehicle {
             self.home = Vector2::new(p.x, p.y);
             self.guidance.hold_at(p);
             self.estimator = FilterState::default();
+            let t = self.plant_time();
+            self.idle_on_ground = self.at_rest_since.is_some_and(|t0| t - t0 >= super::GROUND_REST_S);
+            self.ground_idle = false;
             self.armed = true;
             self.mode = Mode::Hold;
             self.landed_since = None;

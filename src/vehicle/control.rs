@@ -162,6 +162,10 @@ impl Vehicle {
         }
         self.jumps = 0;
         self.plant = Some(PlantSample { x, time_usec, wall: now });
+        // at rest (the land detector's test): still, level rate, for how long
+        let still = x[3].hypot(x[4]) < 0.1 && x[5].abs() < 0.1;
+        let t_now = time_usec as f64 * 1e-6;
+        self.at_rest_since = if still { self.at_rest_since.or(Some(t_now)) } else { None };
         let t = time_usec as f64 * 1e-6;
         let pos = Vector2::new(x[0], x[1]);
         self.fence_before_step(pos);
@@ -176,7 +180,23 @@ impl Vehicle {
             }
             _ => {
                 let r = self.guidance.at(t);
-                self.controller.run(&self.estimator, &x, dt, &r, None, self.armed)
+                // PX4's ground idle: armed on the ground, holding, before a
+                // takeoff, with the reference not above the ground, the
+                // rotors idle (zero thrust) instead of hovering in place on
+                // the ground (which slides and hops the body about, and on
+                // sensors corrupts the estimate before the flight)
+                let ground_idle = self.mode == Mode::Hold
+                    && self.idle_on_ground
+                    && self.took_off_at.is_none()
+                    && self.landed_state() == MavLandedState::MAV_LANDED_STATE_ON_GROUND
+                    && r.p.y <= self.home.y + 0.05
+                    && r.v.y <= 0.0;
+                // leaving the ground idle the estimator starts afresh, as at
+                // arming (its model flew zero thrust against the ground)
+                if std::mem::replace(&mut self.ground_idle, ground_idle) && !ground_idle {
+                    self.estimator = FilterState::default();
+                }
+                self.controller.run(&self.estimator, &x, dt, &r, None, self.armed && !ground_idle)
             }
         };
         let input = mem.applied;

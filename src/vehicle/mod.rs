@@ -84,6 +84,10 @@ impl Default for VehicleConfig {
     }
 }
 
+/// How long the vehicle must have been still before arming to be taken
+/// as standing on the ground (and idle there until a takeoff).
+pub const GROUND_REST_S: f64 = 0.5;
+
 /// What the vehicle flies from on PX4's simulator API (`run --nav`).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub enum NavSource {
@@ -185,6 +189,14 @@ pub struct Vehicle {
     params_dirty: bool,
     /// Bumped by each change of `config` ([`Vehicle::config_generation`]).
     config_generation: u64,
+    /// Armed on the ground before a takeoff, the rotors idling (PX4's ground idle).
+    ground_idle: bool,
+    /// Plant time (s) since which the vehicle has been still, and whether it
+    /// was still for [`GROUND_REST_S`] when armed: only then is it taken to
+    /// be on the ground and idles there (a body armed as it falls, or in
+    /// the air, is flown).
+    at_rest_since: Option<f64>,
+    idle_on_ground: bool,
     /// The navigation filter on a PX4 simulator's sensors ([`nav`]).
     nav: crate::control::nav::NavFilter,
     nav_state: nav::NavState,
@@ -273,6 +285,9 @@ impl Vehicle {
             last_attitude: None,
             params_dirty: false,
             config_generation: 0,
+            ground_idle: false,
+            at_rest_since: None,
+            idle_on_ground: false,
             nav: crate::control::nav::NavFilter::new(crate::control::nav::NavParams::for_vehicle(&config.model)),
             nav_state: nav::NavState::default(),
             plant_lost: false,
