@@ -41,27 +41,8 @@ fn cmd(v: &mut Vehicle, c: MavCmd, p: [f32; 7], now: f64) {
 }
 
 fn target(v: &mut Vehicle, x: f32, up: f32, now: f64) {
-    use PositionTargetTypemask as M;
-    let mask = M::POSITION_TARGET_TYPEMASK_Y_IGNORE
-        | M::POSITION_TARGET_TYPEMASK_VX_IGNORE
-        | M::POSITION_TARGET_TYPEMASK_VY_IGNORE
-        | M::POSITION_TARGET_TYPEMASK_VZ_IGNORE
-        | M::POSITION_TARGET_TYPEMASK_AX_IGNORE
-        | M::POSITION_TARGET_TYPEMASK_AY_IGNORE
-        | M::POSITION_TARGET_TYPEMASK_AZ_IGNORE
-        | M::POSITION_TARGET_TYPEMASK_YAW_IGNORE
-        | M::POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE;
-    let t = MavMessage::SET_POSITION_TARGET_LOCAL_NED(SET_POSITION_TARGET_LOCAL_NED_DATA {
-        x,
-        z: -up,
-        type_mask: mask,
-        coordinate_frame: MavFrame::MAV_FRAME_LOCAL_NED,
-        target_system: 1,
-        target_component: 1,
-        ..Default::default()
-    });
     let h = MavHeader { system_id: 255, component_id: 190, sequence: 0 };
-    v.on_gcs(0, &h, &t, now);
+    v.on_gcs(0, &h, &planar_offboard::gcs::position_target(0, [x, up], None, None), now);
 }
 
 fn fly(odometry: bool, flight: Flight, seed: u64) -> Option<Score> {
@@ -172,7 +153,10 @@ fn main() {
     let limit = lim.x_rms_now.hypot(lim.y_rms_now);
     println!("the optimal linear estimator at hover, these sensors: x {:.2} mm, y {:.2} mm at now (|p| {:.2} mm); at the fused horizon x {:.2} mm, y {:.2} mm",
         lim.x_rms_now * 1e3, lim.y_rms_now * 1e3, limit * 1e3, lim.x_rms * 1e3, lim.y_rms * 1e3);
-    println!("{:<7} {:<8} {:>4} {:>14} {:>14} {:>11} {:>10} {:>10}", "flight", "from", "seed", "pos RMS (mm)", "est RMS (mm)", "× limit", "M std", "M p-p");
+    println!(
+        "{:<7} {:<8} {:>4} {:>14} {:>14} {:>11} {:>10} {:>10}",
+        "flight", "from", "seed", "pos RMS (mm)", "est RMS (mm)", "× limit", "M std", "M p-p"
+    );
     for flight in [Flight::Hover, Flight::Step] {
         for odometry in [true, false] {
             for seed in [1u64, 2, 3] {

@@ -47,6 +47,40 @@ pub struct GcsClient {
 }
 
 /// COMMAND_LONG to the vehicle (system 1, component 1) with params 1–7.
+/// SET_POSITION_TARGET_LOCAL_NED for planar `p` = (x, altitude), with
+/// velocity and acceleration when given (y, vy, ay, yaw, yaw rate always
+/// ignored), to system 1, component 1, stamped `time_boot_ms`.
+pub fn position_target(time_boot_ms: u32, p: [f32; 2], v: Option<[f32; 2]>, a: Option<[f32; 2]>) -> MavMessage {
+    use PositionTargetTypemask as M;
+    let mut mask = M::POSITION_TARGET_TYPEMASK_Y_IGNORE
+        | M::POSITION_TARGET_TYPEMASK_VY_IGNORE
+        | M::POSITION_TARGET_TYPEMASK_AY_IGNORE
+        | M::POSITION_TARGET_TYPEMASK_YAW_IGNORE
+        | M::POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE;
+    if v.is_none() {
+        mask |= M::POSITION_TARGET_TYPEMASK_VX_IGNORE | M::POSITION_TARGET_TYPEMASK_VZ_IGNORE;
+    }
+    if a.is_none() {
+        mask |= M::POSITION_TARGET_TYPEMASK_AX_IGNORE | M::POSITION_TARGET_TYPEMASK_AZ_IGNORE;
+    }
+    let v = v.unwrap_or([0.0; 2]);
+    let a = a.unwrap_or([0.0; 2]);
+    MavMessage::SET_POSITION_TARGET_LOCAL_NED(SET_POSITION_TARGET_LOCAL_NED_DATA {
+        time_boot_ms,
+        x: p[0],
+        z: -p[1],
+        vx: v[0],
+        vz: -v[1],
+        afx: a[0],
+        afz: -a[1],
+        type_mask: mask,
+        coordinate_frame: MavFrame::MAV_FRAME_LOCAL_NED,
+        target_system: 1,
+        target_component: 1,
+        ..Default::default()
+    })
+}
+
 pub fn command_long(command: MavCmd, p: [f32; 7], confirmation: u8) -> MavMessage {
     MavMessage::COMMAND_LONG(COMMAND_LONG_DATA {
         param1: p[0],
@@ -207,36 +241,7 @@ impl GcsClient {
     /// The same, stamped with `time_boot_ms` (the vehicle's clock, as a
     /// ground station that knows it in lockstep sends it).
     pub async fn target_at(&mut self, time_boot_ms: u32, p: [f32; 2], v: Option<[f32; 2]>, a: Option<[f32; 2]>) {
-        use PositionTargetTypemask as M;
-        // y, vy, ay, yaw, yaw rate always ignored; v and a unless given
-        let mut mask = M::POSITION_TARGET_TYPEMASK_Y_IGNORE
-            | M::POSITION_TARGET_TYPEMASK_VY_IGNORE
-            | M::POSITION_TARGET_TYPEMASK_AY_IGNORE
-            | M::POSITION_TARGET_TYPEMASK_YAW_IGNORE
-            | M::POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE;
-        if v.is_none() {
-            mask |= M::POSITION_TARGET_TYPEMASK_VX_IGNORE | M::POSITION_TARGET_TYPEMASK_VZ_IGNORE;
-        }
-        if a.is_none() {
-            mask |= M::POSITION_TARGET_TYPEMASK_AX_IGNORE | M::POSITION_TARGET_TYPEMASK_AZ_IGNORE;
-        }
-        let v = v.unwrap_or([0.0; 2]);
-        let a = a.unwrap_or([0.0; 2]);
-        self.send(&MavMessage::SET_POSITION_TARGET_LOCAL_NED(SET_POSITION_TARGET_LOCAL_NED_DATA {
-            time_boot_ms,
-            x: p[0],
-            z: -p[1],
-            vx: v[0],
-            vz: -v[1],
-            afx: a[0],
-            afz: -a[1],
-            type_mask: mask,
-            coordinate_frame: MavFrame::MAV_FRAME_LOCAL_NED,
-            target_system: 1,
-            target_component: 1,
-            ..Default::default()
-        }))
-        .await;
+        self.send(&position_target(time_boot_ms, p, v, a)).await;
     }
 
     /// Planar position (x, altitude) from the last LOCAL_POSITION_NED.

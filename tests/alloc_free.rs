@@ -10,28 +10,10 @@ use planar_offboard::control::estimator::FilterState;
 use planar_offboard::control::{ControlStep, SolverKind};
 use planar_offboard::reference::RefPoint;
 use planar_sim::State;
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::sync::atomic::{AtomicUsize, Ordering};
 
-struct Counting;
-static ALLOCATIONS: AtomicUsize = AtomicUsize::new(0);
-
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        ALLOCATIONS.fetch_add(1, Ordering::SeqCst);
-        unsafe { System.alloc(layout) }
-    }
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        unsafe { System.dealloc(ptr, layout) }
-    }
-    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        ALLOCATIONS.fetch_add(1, Ordering::SeqCst);
-        unsafe { System.realloc(ptr, layout, new_size) }
-    }
-}
-
-#[global_allocator]
-static GLOBAL: Counting = Counting;
+#[path = "common/counting.rs"]
+mod counting;
+use counting::allocations;
 
 #[test]
 fn the_exact_control_step_does_not_allocate() {
@@ -63,7 +45,7 @@ fn steps_without_allocating(cfg: &Config) {
     ];
     let mut mem = FilterState::default();
     let mut outputs = 0.0;
-    let before = ALLOCATIONS.load(Ordering::SeqCst);
+    let before = allocations();
     for _ in 0..10 {
         for y in &states {
             let (cmd, next) = step.run(&mem, y, 0.01, &r, None, true);
@@ -71,7 +53,7 @@ fn steps_without_allocating(cfg: &Config) {
             outputs += cmd.input.thrust + cmd.input.torque.abs();
         }
     }
-    let after = ALLOCATIONS.load(Ordering::SeqCst);
+    let after = allocations();
     assert!(outputs.is_finite());
     assert_eq!(after - before, 0, "the control step allocated {} times", after - before);
 }

@@ -5,34 +5,16 @@
 //! so no other thread allocates meanwhile.
 
 use planar_offboard::control::nav::{GnssFix, ImuSample, NavFilter, NavParams};
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::sync::atomic::{AtomicUsize, Ordering};
 
-struct Counting;
-static ALLOCATIONS: AtomicUsize = AtomicUsize::new(0);
-
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        ALLOCATIONS.fetch_add(1, Ordering::SeqCst);
-        unsafe { System.alloc(layout) }
-    }
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        unsafe { System.dealloc(ptr, layout) }
-    }
-    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        ALLOCATIONS.fetch_add(1, Ordering::SeqCst);
-        unsafe { System.realloc(ptr, layout, new_size) }
-    }
-}
-
-#[global_allocator]
-static GLOBAL: Counting = Counting;
+#[path = "common/counting.rs"]
+mod counting;
+use counting::allocations;
 
 #[test]
 fn the_navigation_filter_does_not_allocate() {
     let g = 9.81;
     let mut f = NavFilter::new(NavParams::default());
-    let before = ALLOCATIONS.load(Ordering::SeqCst);
+    let before = allocations();
     let mut sum = 0.0;
     let mut events = 0;
     for k in 0..5_000u64 {
@@ -68,7 +50,7 @@ fn the_navigation_filter_does_not_allocate() {
             events += 1;
         }
     }
-    let after = ALLOCATIONS.load(Ordering::SeqCst);
+    let after = allocations();
     assert!(sum.is_finite());
     assert!(events > 10 && f.status().resets_horizontal >= 2 && f.status().gnss_x.rejected > 0);
     assert_eq!(after - before, 0, "the navigation filter allocated {} times", after - before);

@@ -35,7 +35,7 @@ fn cmd(v: &mut Vehicle, c: MavCmd, p: [f32; 7], now: f64) -> Vec<planar_offboard
 fn a_step_from_the_ground_flown_from_sensors_settles() {
     let emu_cfg = EmulatorConfig { px4: Some(Px4Sim { odometry: false, ..Default::default() }), ..Default::default() };
     let mut emu = Emulator::new(emu_cfg);
-    let mut config = planar_offboard::config::Config::default();
+    let config = planar_offboard::config::Config::default();
     let mut v = Vehicle::new(config, VehicleConfig::default(), SolverKind::Exact);
     let mut msgs = Vec::new();
     let mut armed_at = None;
@@ -64,25 +64,7 @@ fn a_step_from_the_ground_flown_from_sensors_settles() {
             }
         }
         if emu.time() > 20.0 {
-            use PositionTargetTypemask as M;
-            let mask = M::POSITION_TARGET_TYPEMASK_Y_IGNORE
-                | M::POSITION_TARGET_TYPEMASK_VX_IGNORE
-                | M::POSITION_TARGET_TYPEMASK_VY_IGNORE
-                | M::POSITION_TARGET_TYPEMASK_VZ_IGNORE
-                | M::POSITION_TARGET_TYPEMASK_AX_IGNORE
-                | M::POSITION_TARGET_TYPEMASK_AY_IGNORE
-                | M::POSITION_TARGET_TYPEMASK_AZ_IGNORE
-                | M::POSITION_TARGET_TYPEMASK_YAW_IGNORE
-                | M::POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE;
-            let t = MavMessage::SET_POSITION_TARGET_LOCAL_NED(SET_POSITION_TARGET_LOCAL_NED_DATA {
-                x: 10.0,
-                z: -5.0,
-                type_mask: mask,
-                coordinate_frame: MavFrame::MAV_FRAME_LOCAL_NED,
-                target_system: 1,
-                target_component: 1,
-                ..Default::default()
-            });
+            let t = planar_offboard::gcs::position_target(0, [10.0, 5.0], None, None);
             let h = MavHeader { system_id: 255, component_id: 190, sequence: 0 };
             v.on_gcs(0, &h, &t, now);
             if k == 2050 {
