@@ -60,6 +60,16 @@ def position_target(m, x, alt, vx=None, valt=None):
         x, 0, -alt, vx, 0, -(valt or 0.0), 0, 0, 0, 0, 0)
 
 
+def free_tcp_port():
+    """A TCP port on 127.0.0.1 that nobody listens on right now."""
+    import socket
+    s = socket.socket()
+    s.bind(("127.0.0.1", 0))
+    port = s.getsockname()[1]
+    s.close()
+    return port
+
+
 def free_udp_port():
     """A UDP port on 127.0.0.1 that nobody uses right now."""
     import socket

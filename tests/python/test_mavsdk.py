@@ -11,6 +11,7 @@ import warnings
 import pytest
 
 from conftest import bin_path, free_udp_port
+from mavcommon import free_tcp_port
 
 with warnings.catch_warnings():
     warnings.simplefilter("ignore")  # the 'mavsdk' name's rename notice
@@ -149,3 +150,40 @@ def test_mavsdk_health_telemetry_mission_offboard_and_terminate(procs):
         await drone.action.disarm()
 
     asyncio.run(asyncio.wait_for(fly(), 200))
+
+
+def test_mavsdk_health_follows_the_navigation_filter(procs):
+    """Flown from a PX4 simulator's sensors (planar-sim --px4-api without
+    ODOMETRY, GNSS lost for the first 8 s of plant time): MAVSDK's
+    is_global_position_ok and is_armable are false while the filter has no
+    position, then true (with is_local_position_ok) once it has converged;
+    the vehicle then takes off from it and lands."""
+    mavsdk_port, plant = free_udp_port(), free_tcp_port()
+    procs.start([bin_path("planar-sim"), "--lockstep", "--speed", "2", "--px4-api", "--no-odometry",
+                 "--gps-loss", "0:8", "--link", f"tcpin:127.0.0.1:{plant}"], "sim")
+    procs.start([bin_path("planar-offboard"), "run", "--api", f"udpout:127.0.0.1:{mavsdk_port}", "--gcs", "udpin:127.0.0.1:0",
+                 "--plant", f"tcp:127.0.0.1:{plant}"], "daemon")
+
+    async def fly():
+        drone = System(port=free_udp_port())
+        await drone.connect(system_address=f"udpin://0.0.0.0:{mavsdk_port}")
+        await until(drone.core.connection_state(), lambda s: s.is_connected, 30)
+        # (is_local_position_ok is not asserted here: this MAVSDK sets it from
+        # SYS_STATUS and again on each LOCAL_POSITION_NED, which PX4 streams
+        # whether or not its local position is valid, as this vehicle does)
+        h = await first(drone.telemetry.health(), 10)
+        assert not h.is_global_position_ok and not h.is_armable, h
+        t0 = time.monotonic()
+        h = await until(drone.telemetry.health(), lambda h: h.is_global_position_ok and h.is_armable, 40)
+        waited = time.monotonic() - t0
+        assert h.is_local_position_ok, h
+        # 8 s of no fix then EKF2_REQ_GPS_H's 10 s of GNSS, at 2x real time: about 9 s of wall
+        assert waited > 3.0, f"position ok after only {waited:.1f} s"
+        await drone.action.set_takeoff_altitude(3.0)
+        await drone.action.arm()
+        await drone.action.takeoff()
+        await until(drone.telemetry.position(), lambda p: abs(p.relative_altitude_m - 3.0) < 0.2, 30)
+        await drone.action.land()
+        await until(drone.telemetry.armed(), lambda a: not a, 60)
+
+    asyncio.run(asyncio.wait_for(fly(), 120))

@@ -125,14 +125,6 @@ def test_selftest_flag():
 
 # --- the bridge's PX4 simulator API, against a scripted autopilot -------------
 
-def free_tcp_port():
-    s = socket.socket()
-    s.bind(("127.0.0.1", 0))
-    p = s.getsockname()[1]
-    s.close()
-    return p
-
-
 class Autopilot:
     """PX4's side of the simulator link, scripted: connects, reads, answers."""
 
@@ -279,6 +271,7 @@ from pymavlink import mavutil as _mavutil  # noqa: E402
 
 import mavcommon  # noqa: E402
 from conftest import bin_path, free_udp_port, gcs  # noqa: E402
+from mavcommon import free_tcp_port  # noqa: E402
 
 STEP = [  # takeoff to 3 m, hover 2 s, a 2 m step north held 3 s, land
     "QGC WPL 110",
