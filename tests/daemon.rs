@@ -692,3 +692,51 @@ async fn gnss_lost_at_5_m_dead_reckons_then_lands() {
     drop(gcs);
     rig.stop().await;
 }
+
+/// A GNSS jump of 10 m while holding 5 m up, flown from sensors: the gate
+/// rejects the fixes (said), the vehicle holds where it truly is; when
+/// EKF2's timeout resets the position to GNSS, the hold moves with the
+/// estimate, so the vehicle still does not move.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_gnss_jump_is_rejected_and_the_hold_does_not_move() {
+    use planar_sim::sensors::{Faults, SensorConfig};
+    let t0 = 30.0;
+    let sensors =
+        SensorConfig { faults: Faults { gps_jump: Some((t0, 10.0)), ..Default::default() }, ..Default::default() };
+    let px4 = Px4Sim { odometry: false, sensors, ..Default::default() };
+    let emu = EmulatorConfig { px4: Some(px4), ..Default::default() };
+    let mut rig = Rig::start_on(Pacing::Lockstep { speed: 20.0 }, emu, DaemonOptions::default(), true).await;
+    let mut gcs = GcsClient::connect(rig.gcs_addr).await.unwrap();
+    assert!(gcs.wait_for(Duration::from_secs(10), |h| h.heartbeat.is_some()).await);
+    let arm = [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0];
+    let deadline = tokio::time::Instant::now() + Duration::from_secs(30);
+    while gcs.command(MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, arm).await != Some(MavResult::MAV_RESULT_ACCEPTED) {
+        assert!(tokio::time::Instant::now() < deadline, "arming never accepted");
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    }
+    let takeoff = [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 488.0 + 5.0];
+    assert_eq!(gcs.command(MavCmd::MAV_CMD_NAV_TAKEOFF, takeoff).await, Some(MavResult::MAV_RESULT_ACCEPTED));
+    let mut seen: Vec<Record> = Vec::new();
+    let wall = tokio::time::Instant::now() + Duration::from_secs(60);
+    while seen.last().is_none_or(|r| r.t < t0 + 25.0) && tokio::time::Instant::now() < wall {
+        while let Ok(r) = rig.records.try_recv() {
+            seen.push(r);
+        }
+        gcs.wait_for(Duration::from_millis(50), |_| false).await;
+    }
+    let texts = gcs.snapshot().statustext;
+    let at = |t: f64| seen.iter().find(|r| r.t >= t).map(|r| r.x).unwrap_or_else(|| panic!("no record at {t}"));
+    let before = at(t0);
+    let worst = seen
+        .iter()
+        .filter(|r| r.t >= t0 && r.t <= t0 + 25.0)
+        .map(|r| (r.x[0] - before[0]).hypot(r.x[1] - before[1]))
+        .fold(0.0, f64::max);
+    assert!((before[1] - 5.0).abs() < 0.5, "holding 5 m up before the jump: {before:?}");
+    assert!(worst < 0.5, "the vehicle moved {worst:.2} m after the GNSS jump: {texts:?}");
+    assert!(texts.iter().any(|t| t.contains("rejected")), "the gate said nothing: {texts:?}");
+    assert!(texts.iter().any(|t| t.contains("reset position")), "no reset to GNSS: {texts:?}");
+    println!("GNSS jump of 10 m at {t0} s: moved at most {worst:.3} m over 25 s");
+    drop(gcs);
+    rig.stop().await;
+}

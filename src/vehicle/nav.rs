@@ -240,10 +240,13 @@ impl Vehicle {
     /// targets, which a ground station or the plan gives in the world frame).
     fn replan_after_reset(&mut self, x: &State, t: f64) {
         let p = nalgebra::Vector2::new(x[0], x[1]);
-        // the plant sample the jump check compares with moves too
+        // the plant sample the jump check compares with moves too, and the
+        // controller's estimator starts again from the new estimate (its
+        // innovation would otherwise be the whole jump)
         if let Some(s) = self.plant.as_mut() {
             s.x = *x;
         }
+        self.estimator = crate::control::estimator::FilterState::default();
         match self.mode {
             Mode::Hold => self.guidance.hold_at(p),
             Mode::Land => self.land_at(p.x, t),

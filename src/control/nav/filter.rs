@@ -502,6 +502,8 @@ pub struct NavFilter {
     gnss_started_at: Option<u64>,
     baro_initialised: bool,
     t_hpos: Option<u64>,
+    /// The horizon time of the last GNSS fix processed (fused or refused).
+    last_fix_h: Option<u64>,
     t_hvel: Option<u64>,
     t_vert: Option<u64>,
     t_gnss_hgt: Option<u64>,
@@ -540,6 +542,7 @@ impl NavFilter {
             gnss_started_at: None,
             baro_initialised: false,
             t_hpos: None,
+            last_fix_h: None,
             t_hvel: None,
             t_vert: None,
             t_gnss_hgt: None,
@@ -1064,6 +1067,17 @@ impl NavFilter {
             self.reset_horizontal(f, sp, sv, "position and velocity to GNSS (GNSS start)");
             self.reset_vertical(f, sh, svz, "height and vertical velocity to GNSS (GNSS start)");
             self.gnss_started_at = Some(t);
+            self.last_fix_h = Some(t);
+            return;
+        }
+        // GNSS back after an outage longer than EKF2_NOAID_TOUT (no fix at
+        // all, not fixes refused by the gate): EKF2 starts GNSS fusion again
+        // with a reset to it, rather than fusing a dead-reckoned error away
+        // at a large gain
+        let resumed = self.last_fix_h.is_some_and(|t0| t.saturating_sub(t0) > p.noaid_timeout_us);
+        self.last_fix_h = Some(t);
+        if resumed {
+            self.reset_horizontal(f, sp, sv, "position and velocity to GNSS (GNSS resumed)");
             return;
         }
         // gate every component against the prior, then fuse those that pass
