@@ -1,24 +1,20 @@
 //! Closed loop on a PX4 simulator's sensors, in process (no sockets): the
 //! emulator with PX4 gazebo-classic's sensor models, the vehicle flying
-//! its navigation filter. A reproducer (ignored: it fails today) of the
-//! limit cycle found in issue 23: armed in Hold on the ground, then an
-//! OFFBOARD step to (10, 5) from the ground; the braking at the end
-//! saturates the motors' torque (M_MAX 2.45 N·m) and, flown from the
-//! sensors, never recovers (from ODOMETRY, `odometry: true`, it does).
-//! `cargo test --test nav_closed_loop -- --ignored --nocapture`.
+//! its navigation filter: armed in Hold on the ground, then an OFFBOARD
+//! step to (10, 5) from the ground, which must settle there.
+//! `cargo test --test nav_closed_loop -- --nocapture`.
 //!
-//! Tried in this loop without removing the cycle (session 11): tilt limit
-//! 25-60 deg, jerk limit 5, MPC_ACC_HOR_MAX 3, orientation gains k2/eta2
-//! 25/20 and 50/30, position gains k1/eta1 4/5, thrust adaptation off,
-//! disturbance observer off, no midpoint rule, targets at 100/20/2 Hz,
-//! sensor noise scale 0/0.3/1. With `odometry: true` (ODOMETRY flown) the
-//! same flight settles. Once in the cycle the estimate follows the truth
-//! closely (pitch within 0.02 rad, rate within 0.02 rad/s): the cycle is
-//! the controller's at the motors' torque limit, entered from the state
-//! the ground phase leaves (the vehicle slides and hops on the ground
-//! armed in Hold, and the emulator's IMU does not feel the ground's
-//! impulses).
-
+//! The regression of issue 23's limit cycle (θ swinging ±1 rad, M at the
+//! motors' M_MAX 2.45 N·m, F 2-35 N, never settling). It was the
+//! cascade's, not the estimate's: flown on the exact ground truth from
+//! 23.0 s on (once entered) it went on, and from ODOMETRY a ground start
+//! held level entered it too. The position loop, tuned for the model's
+//! 20 N·m, was faster (√k₁ = 4 /s, η₁ = 10 /s) than the torque-limited
+//! pitch can turn the thrust; from sensors the lift-off came ~0.3 s later
+//! (the ground idle ended on a 5 cm drift of the height estimate, the body
+//! pinned on the ground at F < mg), the small tracking error at the braking
+//! grew through the torque limit. `Config::with_motors` now scales the
+//! position loop to the torque there is.
 use mavlink::dialects::common::*;
 use mavlink::MavHeader;
 use planar_offboard::control::SolverKind;
@@ -31,15 +27,15 @@ fn cmd(v: &mut Vehicle, c: MavCmd, p: [f32; 7], now: f64) -> Vec<planar_offboard
 }
 
 #[test]
-#[ignore = "open (issue 23): the torque-saturated limit cycle"]
 fn a_step_from_the_ground_flown_from_sensors_settles() {
     let emu_cfg = EmulatorConfig { px4: Some(Px4Sim { odometry: false, ..Default::default() }), ..Default::default() };
     let mut emu = Emulator::new(emu_cfg);
-    let mut config = planar_offboard::config::Config::default();
+    let config = planar_offboard::config::Config::default();
     let mut v = Vehicle::new(config, VehicleConfig::default(), SolverKind::Exact);
     let mut msgs = Vec::new();
     let mut armed_at = None;
     let mut stats = Vec::new();
+    let mut settled = Vec::new();
     for k in 0..20000u64 {
         let now = k as f64 * 0.01;
         msgs.clear();
@@ -97,6 +93,9 @@ fn a_step_from_the_ground_flown_from_sensors_settles() {
                 emu.time(), x[0], x[1], x[2], est[0], est[1], est[2], est[3], est[4], v.mode(), emu.input.thrust, emu.input.torque, x[5], est[5]
             );
         }
+        if emu.time() > 195.0 {
+            settled.push(((emu.x[0] - 10.0).hypot(emu.x[1] - 5.0), emu.input.torque));
+        }
         if emu.time() > 30.0 {
             stats.push((emu.x[0] - est[0], emu.x[1] - est[1], emu.x[2] - est[2]));
         }
@@ -105,6 +104,12 @@ fn a_step_from_the_ground_flown_from_sensors_settles() {
     let n = stats.len() as f64;
     let rms = |f: fn(&(f64, f64, f64)) -> f64| (stats.iter().map(|s| f(s).powi(2)).sum::<f64>() / n).sqrt();
     println!("est err rms x {:.4} y {:.4} th {:.4}", rms(|s| s.0), rms(|s| s.1), rms(|s| s.2));
+    // settled: the last 5 s within 10 cm of (10, 5), at rest, and the
+    // torque off its limit (in the cycle it sat at ±M_MAX)
     let end = emu.x;
     assert!((end[0] - 10.0).hypot(end[1] - 5.0) < 0.1, "not settled at (10, 5): {end:?}");
+    let (worst, torque) = settled.iter().fold((0.0f64, 0.0f64), |(w, m), s| (w.max(s.0), m.max(s.1.abs())));
+    assert!(worst < 0.1, "off (10, 5) by up to {worst:.3} m in the last 5 s");
+    assert!(end[3].hypot(end[4]) < 0.1 && end[5].abs() < 0.1, "not at rest: {end:?}");
+    assert!(torque < 0.5 * 2.45, "torque up to {torque:.2} N·m in the last 5 s");
 }

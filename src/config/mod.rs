@@ -336,6 +336,18 @@ impl Config {
     /// with the model's box (with 20 N·m the attitude law asks for torque
     /// the rotors cannot give at hover and rings between the polygon's
     /// corners).
+    ///
+    /// The position loop is slowed to match (time-scale separation of the
+    /// cascade): the thrust vector turns with the pitch, whose angular
+    /// acceleration is now `r = M_MAX / torque_max` times the one the gains
+    /// were set for, so the time it takes to turn it grows as `1/√r`; the
+    /// position loop's rates `c` and `η₁` are scaled by `√r` and its
+    /// stiffness `k₁` by `r` (the same law on a time scale `1/√r` longer).
+    /// Left as set, the position loop (√k₁ = 4 /s, η₁ = 10 /s) is faster than
+    /// the torque-limited attitude can turn the thrust (about 1 s for a
+    /// reversal at 2.45 N·m): a small tracking error at a braking grows
+    /// through the torque limit into a sustained limit cycle, θ swinging
+    /// ±1 rad between the tilt limits (tests/nav_closed_loop.rs).
     pub fn with_motors(&self) -> Config {
         let mut c = *self;
         if let Ok(m) = self.motors.model(&self.model) {
@@ -344,6 +356,12 @@ impl Config {
             c.model = m;
             c.model.torque_max = at_hover.min(m.torque_max);
             c.controller.rotor_limits = true;
+            let r = c.model.torque_max / self.model.torque_max;
+            if r > 0.0 && r < 1.0 {
+                c.controller.k1 *= r;
+                c.controller.c *= r.sqrt();
+                c.controller.eta1 *= r.sqrt();
+            }
         }
         c
     }
@@ -531,5 +549,25 @@ mod tests {
         assert_eq!(c.vehicle.home_lat, -33.9);
         let e = Config::from_toml_str("[vehicle]\noffboard_loss_timeout = 0.01\n", "t").unwrap_err();
         assert!(e.to_string().contains("vehicle.offboard_loss_timeout"), "{e}");
+    }
+
+    #[test]
+    fn on_the_motors_the_position_loop_is_slowed_to_the_torque_there_is() {
+        let c = Config::default();
+        let m = c.with_motors();
+        let r = m.model.torque_max / c.model.torque_max;
+        // the default layout: 2.45 N·m at hover against the model's 20
+        assert!((m.model.torque_max - 2.4525).abs() < 1e-3, "{}", m.model.torque_max);
+        assert!((m.controller.k1 - c.controller.k1 * r).abs() < 1e-12);
+        assert!((m.controller.c - c.controller.c * r.sqrt()).abs() < 1e-12);
+        assert!((m.controller.eta1 - c.controller.eta1 * r.sqrt()).abs() < 1e-12);
+        // the attitude level keeps its gains; the result is a valid config
+        assert_eq!((m.controller.k2, m.controller.eta2), (c.controller.k2, c.controller.eta2));
+        m.validate().unwrap();
+        // a model whose torque box the rotors exceed is not sped up
+        let mut small = c;
+        small.model.torque_max = 1.0;
+        let s = small.with_motors();
+        assert_eq!((s.controller.k1, s.controller.eta1), (c.controller.k1, c.controller.eta1));
     }
 }

@@ -346,6 +346,10 @@ impl Vehicle {
     pub fn last_command(&self) -> &Command {
         &self.last_cmd
     }
+    /// The controller's estimator memory after the last control step.
+    pub fn filter_state(&self) -> &FilterState {
+        &self.estimator
+    }
     /// The reference the controller followed at the last plant state.
     pub fn reference(&self) -> crate::reference::RefPoint {
         self.guidance.last()
