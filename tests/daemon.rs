@@ -646,8 +646,6 @@ async fn px4_api_with_noise_flies_within_the_rotor_polygon() {
 /// vehicle lands on the barometer and the IMU, each said; the true
 /// touchdown is gentle (≤ 1 m/s).
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-#[ignore = "open (issue 23): the failsafe lands at 0.7 m/s, but when GNSS returns at 40 s the estimate moves and the \
-            controller falls into a torque-saturated limit cycle (touchdown 2-4 m/s)"]
 async fn gnss_lost_at_5_m_dead_reckons_then_lands() {
     use planar_sim::sensors::{Faults, SensorConfig};
     let t0 = 30.0;
