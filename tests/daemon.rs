@@ -640,20 +640,13 @@ async fn px4_api_with_noise_flies_within_the_rotor_polygon() {
     }
 }
 
-/// PX4's position-loss failsafe, flown from sensors: GNSS lost for 10 s
-/// while holding 5 m up. The filter dead-reckons, the position turns
-/// invalid after EKF2_NOAID_TOUT (5 s), COM_POS_FS_DELAY (1 s) later the
-/// vehicle lands on the barometer and the IMU, each said; the true
-/// touchdown is gentle (≤ 1 m/s).
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn gnss_lost_at_5_m_dead_reckons_then_lands() {
-    use planar_sim::sensors::{Faults, SensorConfig};
-    let t0 = 30.0;
-    let sensors =
-        SensorConfig { faults: Faults { gps_loss: Some((t0, 10.0)), ..Default::default() }, ..Default::default() };
+/// Flown from sensors with `faults` (lockstep at 20x): armed once the
+/// filter allows it (retried every 100 ms), taking off to 5 m.
+async fn from_sensors_taking_off(faults: planar_sim::sensors::Faults) -> (Rig, GcsClient) {
+    let sensors = planar_sim::sensors::SensorConfig { faults, ..Default::default() };
     let px4 = Px4Sim { odometry: false, sensors, ..Default::default() };
     let emu = EmulatorConfig { px4: Some(px4), ..Default::default() };
-    let mut rig = Rig::start_on(Pacing::Lockstep { speed: 20.0 }, emu, DaemonOptions::default(), true).await;
+    let rig = Rig::start_on(Pacing::Lockstep { speed: 20.0 }, emu, DaemonOptions::default(), true).await;
     let mut gcs = GcsClient::connect(rig.gcs_addr).await.unwrap();
     assert!(gcs.wait_for(Duration::from_secs(10), |h| h.heartbeat.is_some()).await);
     let arm = [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0];
@@ -664,6 +657,19 @@ async fn gnss_lost_at_5_m_dead_reckons_then_lands() {
     }
     let takeoff = [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 488.0 + 5.0];
     assert_eq!(gcs.command(MavCmd::MAV_CMD_NAV_TAKEOFF, takeoff).await, Some(MavResult::MAV_RESULT_ACCEPTED));
+    (rig, gcs)
+}
+
+/// PX4's position-loss failsafe, flown from sensors: GNSS lost for 10 s
+/// while holding 5 m up. The filter dead-reckons, the position turns
+/// invalid after EKF2_NOAID_TOUT (5 s), COM_POS_FS_DELAY (1 s) later the
+/// vehicle lands on the barometer and the IMU, each said; the true
+/// touchdown is gentle (≤ 1 m/s).
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn gnss_lost_at_5_m_dead_reckons_then_lands() {
+    let t0 = 30.0;
+    let faults = planar_sim::sensors::Faults { gps_loss: Some((t0, 10.0)), ..Default::default() };
+    let (mut rig, mut gcs) = from_sensors_taking_off(faults).await;
     let mut seen: Vec<Record> = Vec::new();
     let wall = tokio::time::Instant::now() + Duration::from_secs(60);
     loop {
@@ -697,23 +703,9 @@ async fn gnss_lost_at_5_m_dead_reckons_then_lands() {
 /// estimate, so the vehicle still does not move.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_gnss_jump_is_rejected_and_the_hold_does_not_move() {
-    use planar_sim::sensors::{Faults, SensorConfig};
     let t0 = 30.0;
-    let sensors =
-        SensorConfig { faults: Faults { gps_jump: Some((t0, 10.0)), ..Default::default() }, ..Default::default() };
-    let px4 = Px4Sim { odometry: false, sensors, ..Default::default() };
-    let emu = EmulatorConfig { px4: Some(px4), ..Default::default() };
-    let mut rig = Rig::start_on(Pacing::Lockstep { speed: 20.0 }, emu, DaemonOptions::default(), true).await;
-    let mut gcs = GcsClient::connect(rig.gcs_addr).await.unwrap();
-    assert!(gcs.wait_for(Duration::from_secs(10), |h| h.heartbeat.is_some()).await);
-    let arm = [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0];
-    let deadline = tokio::time::Instant::now() + Duration::from_secs(30);
-    while gcs.command(MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, arm).await != Some(MavResult::MAV_RESULT_ACCEPTED) {
-        assert!(tokio::time::Instant::now() < deadline, "arming never accepted");
-        tokio::time::sleep(Duration::from_millis(100)).await;
-    }
-    let takeoff = [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 488.0 + 5.0];
-    assert_eq!(gcs.command(MavCmd::MAV_CMD_NAV_TAKEOFF, takeoff).await, Some(MavResult::MAV_RESULT_ACCEPTED));
+    let faults = planar_sim::sensors::Faults { gps_jump: Some((t0, 10.0)), ..Default::default() };
+    let (mut rig, mut gcs) = from_sensors_taking_off(faults).await;
     let mut seen: Vec<Record> = Vec::new();
     let wall = tokio::time::Instant::now() + Duration::from_secs(60);
     while seen.last().is_none_or(|r| r.t < t0 + 25.0) && tokio::time::Instant::now() < wall {
