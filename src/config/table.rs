@@ -204,10 +204,10 @@ macro_rules! row {
 /// The table. Rows with a MAVLink name come first, in `param_index` order
 /// (append new ones at the end of that block); the TOML-only rows follow.
 pub static SETTINGS: &[Setting] = &[
-    row!("controller.k1", Some("CLF_K1"), "N/m", pos_to(1e4), "position CLF weight k₁ on e_x", PD, |c| c
+    row!("controller.k1", Some("CLF_K1"), "N/m", pos_to(1e4), "position CLF weight k₁ on e_x (on PX4's simulator API times M_MAX at hover / torque_max, docs/SIMULATORS.md)", PD, |c| c
         .controller
         .k1),
-    row!("controller.c", Some("CLF_C"), "1/s", pos_to(100.0), "v_d = v_ref − c (p − p_ref)", PD, |c| c
+    row!("controller.c", Some("CLF_C"), "1/s", pos_to(100.0), "v_d = v_ref − c (p − p_ref) (on PX4's simulator API times √(M_MAX at hover / torque_max))", PD, |c| c
         .controller
         .c),
     row!(
@@ -215,7 +215,7 @@ pub static SETTINGS: &[Setting] = &[
         Some("CLF_ETA1"),
         "1/s",
         pos_to(1000.0),
-        "position CLF rate: V̂̇ ≤ −η₁ V̂",
+        "position CLF rate: V̂̇ ≤ −η₁ V̂ (on PX4's simulator API times √(M_MAX at hover / torque_max))",
         "",
         |c| c.controller.eta1
     ),
