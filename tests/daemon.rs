@@ -75,12 +75,7 @@ async fn px4_api_flies(px4: Px4Sim, config: planar_offboard::config::Config, nav
         // converged (PX4's pre-arm check; the vehicle's unit tests pin the
         // refusal), then accepted
         assert!(gcs.wait_for(Duration::from_secs(10), |h| h.heartbeat.is_some()).await);
-        let arm = [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0];
-        let deadline = tokio::time::Instant::now() + Duration::from_secs(30);
-        while gcs.command(MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, arm).await != Some(MavResult::MAV_RESULT_ACCEPTED) {
-            assert!(tokio::time::Instant::now() < deadline, "arming never accepted");
-            tokio::time::sleep(Duration::from_millis(100)).await;
-        }
+        arm_when_allowed(&mut gcs).await;
         // up to 5 m first (the step from the ground is flown from hover;
         // see the closing note of the session for the limit cycle a step
         // from the ground can fall into at the motors' torque limit)
@@ -640,6 +635,17 @@ async fn px4_api_with_noise_flies_within_the_rotor_polygon() {
     }
 }
 
+/// ARM, retried every 100 ms until accepted (flown from sensors, arming
+/// waits for the navigation filter's pre-arm check); within 30 s.
+async fn arm_when_allowed(gcs: &mut GcsClient) {
+    let arm = [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0];
+    let deadline = tokio::time::Instant::now() + Duration::from_secs(30);
+    while gcs.command(MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, arm).await != Some(MavResult::MAV_RESULT_ACCEPTED) {
+        assert!(tokio::time::Instant::now() < deadline, "arming never accepted");
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    }
+}
+
 /// Flown from sensors with `faults` (lockstep at 20x): armed once the
 /// filter allows it (retried every 100 ms), taking off to 5 m.
 async fn from_sensors_taking_off(faults: planar_sim::sensors::Faults) -> (Rig, GcsClient) {
@@ -649,12 +655,7 @@ async fn from_sensors_taking_off(faults: planar_sim::sensors::Faults) -> (Rig, G
     let rig = Rig::start_on(Pacing::Lockstep { speed: 20.0 }, emu, DaemonOptions::default(), true).await;
     let mut gcs = GcsClient::connect(rig.gcs_addr).await.unwrap();
     assert!(gcs.wait_for(Duration::from_secs(10), |h| h.heartbeat.is_some()).await);
-    let arm = [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0];
-    let deadline = tokio::time::Instant::now() + Duration::from_secs(30);
-    while gcs.command(MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, arm).await != Some(MavResult::MAV_RESULT_ACCEPTED) {
-        assert!(tokio::time::Instant::now() < deadline, "arming never accepted");
-        tokio::time::sleep(Duration::from_millis(100)).await;
-    }
+    arm_when_allowed(&mut gcs).await;
     let takeoff = [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 488.0 + 5.0];
     assert_eq!(gcs.command(MavCmd::MAV_CMD_NAV_TAKEOFF, takeoff).await, Some(MavResult::MAV_RESULT_ACCEPTED));
     (rig, gcs)

@@ -296,14 +296,7 @@ impl Vehicle {
             }
         } else {
             let ok = self.plant.is_some() && !self.plant_lost;
-            let all = flags::ATTITUDE
-                | flags::VELOCITY_HORIZ
-                | flags::VELOCITY_VERT
-                | flags::POS_HORIZ_REL
-                | flags::POS_HORIZ_ABS
-                | flags::POS_VERT_ABS
-                | flags::PRED_POS_HORIZ_REL
-                | flags::PRED_POS_HORIZ_ABS;
+            let all = flags::SOLUTION;
             let e = &self.config.estimator;
             ESTIMATOR_STATUS_DATA {
                 time_usec,

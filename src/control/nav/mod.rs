@@ -77,4 +77,15 @@ pub mod flags {
     pub const PRED_POS_HORIZ_ABS: u16 = 512;
     pub const GPS_GLITCH: u16 = 1024;
     pub const ACCEL_ERROR: u16 = 2048;
+    /// A full solution: attitude, velocity, relative and absolute
+    /// position, and both predicted positions (what a healthy filter with
+    /// GNSS sets, and what a handed-in state is reported as).
+    pub const SOLUTION: u16 = ATTITUDE
+        | VELOCITY_HORIZ
+        | VELOCITY_VERT
+        | POS_HORIZ_REL
+        | POS_HORIZ_ABS
+        | POS_VERT_ABS
+        | PRED_POS_HORIZ_REL
+        | PRED_POS_HORIZ_ABS;
 }

@@ -515,14 +515,7 @@ fn estimator_status_flags_follow_their_rules() {
     let none = flags::POS_HORIZ_ABS | flags::POS_HORIZ_REL | flags::VELOCITY_HORIZ | flags::PRED_POS_HORIZ_ABS;
     assert_eq!(fl & none, 0, "{fl:b}");
     run(&mut sim, &mut f, 5.0, 0.0);
-    let all = flags::ATTITUDE
-        | flags::VELOCITY_HORIZ
-        | flags::VELOCITY_VERT
-        | flags::POS_HORIZ_REL
-        | flags::POS_HORIZ_ABS
-        | flags::POS_VERT_ABS
-        | flags::PRED_POS_HORIZ_REL
-        | flags::PRED_POS_HORIZ_ABS;
+    let all = flags::SOLUTION;
     assert_eq!(f.status().flags, all, "{:b}", f.status().flags);
     let st = f.status();
     assert!(st.pos_horiz_accuracy < 0.5 && st.pos_vert_accuracy < 0.5);
