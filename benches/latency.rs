@@ -18,9 +18,13 @@
 //!    valid messages (HEARTBEAT and SET_POSITION_TARGET_LOCAL_NED, `--flood`
 //!    per second, default 10,000).
 //!
-//! 4. The daemon of 2. logging a ULog from its start (`--log-dir DIR
-//!    --log-from-start`, docs/ULOG.md): the log's writer thread is off the
-//!    control path, so this should match 2.
+//! 4. A second daemon, as 2. but logging a ULog from its start
+//!    (`--log-dir DIR --log-from-start`, docs/ULOG.md), timed in blocks
+//!    that alternate with 2.'s so that the machine's drift falls on both
+//!    alike: the log's writer thread is off the control path, so this
+//!    should match 2. A third daemon, as 2., alternates with both: the
+//!    two equal daemons' difference is the comparison's resolution. Also
+//!    prints the CPU each thread of the logging daemon used.
 //!
 //! Prints median, p90, p99 and max of each (µs), and the ratios the issue
 //! asks about. Timings belong here, never in tests.
@@ -116,6 +120,24 @@ fn echo_server(stop: std::sync::Arc<std::sync::atomic::AtomicBool>, drain: Optio
         }
     });
     addr
+}
+
+/// CPU time (ms, user + system) of each thread of a process, by name
+/// (Linux's /proc; empty elsewhere).
+fn thread_cpu_ms(pid: u32) -> Vec<(String, f64)> {
+    let tick_ms = 10.0; // USER_HZ is 100 on every Linux this runs on
+    let mut out = Vec::new();
+    for t in std::fs::read_dir(format!("/proc/{pid}/task")).into_iter().flatten().flatten() {
+        let Ok(stat) = std::fs::read_to_string(t.path().join("stat")) else { continue };
+        // "tid (comm) state ..." with utime, stime the 14th and 15th fields
+        let (Some(open), Some(close)) = (stat.find('('), stat.rfind(')')) else { continue };
+        let name = stat[open + 1..close].to_string();
+        let f: Vec<&str> = stat[close + 2..].split_whitespace().collect();
+        let ticks: f64 = f.get(11).and_then(|u| u.parse().ok()).unwrap_or(0.0)
+            + f.get(12).and_then(|s| s.parse().ok()).unwrap_or(0.0);
+        out.push((name, ticks * tick_ms));
+    }
+    out
 }
 
 struct Daemon(Child);
@@ -255,21 +277,21 @@ fn main() {
             break from;
         }
     };
-    let mut quiet = measure(&client, daemon_addr, samples, 1_000_000);
 
-    // 3. the same under a ground-station flood
-    let gcs_to: std::net::SocketAddr = format!("127.0.0.1:{gcs_port}").parse().unwrap();
-    let flood = Flood::start(gcs_to, flood_rate);
-    std::thread::sleep(Duration::from_millis(300));
-    let mut flooded = measure(&client, daemon_addr, samples, 100_000_000);
-    let rate = flood.stop();
-
-    // 4. a daemon logging a ULog from its start, quiet
-    drop(daemon);
+    // 4. a second daemon logging a ULog from its start. Measured in blocks
+    // alternating with the daemon of 2. (each idle, its link asleep, while
+    // the other is timed; a pause between blocks lets the writer finish
+    // its share), so that the machine's drift from minute to minute falls
+    // on both alike.
     let log_dir = std::env::temp_dir().join(format!("planar-latency-ulog-{}", std::process::id()));
-    let _logging = Daemon(
+    let gcs_port2 = {
+        let s = UdpSocket::bind("127.0.0.1:0").unwrap();
+        s.local_addr().unwrap().port()
+    };
+    let logging_daemon = Daemon(
         Command::new(bin)
-            .args(["run", "--gcs", &format!("udpin:127.0.0.1:{gcs_port}"), "--plant", &format!("udpout:{plant}")])
+            .args(["run", "--gcs", &format!("udpin:127.0.0.1:{gcs_port2}"), "--api", "off"])
+            .args(["--plant", &format!("udpout:{plant}")])
             .args(["--log-dir".as_ref(), log_dir.as_os_str(), "--log-from-start".as_ref()])
             .env("RUST_LOG", "warn")
             .stdout(Stdio::null())
@@ -283,8 +305,53 @@ fn main() {
             }
         }
     };
-    let mut logging = measure(&client, logging_addr, samples, 200_000_000);
-    drop(_logging);
+    // and a third daemon as 2. (no log): the spread between two equal
+    // daemons is the comparison's resolution
+    let gcs_port3 = {
+        let s = UdpSocket::bind("127.0.0.1:0").unwrap();
+        s.local_addr().unwrap().port()
+    };
+    let twin = Daemon(
+        Command::new(bin)
+            .args(["run", "--gcs", &format!("udpin:127.0.0.1:{gcs_port3}"), "--api", "off"])
+            .args(["--plant", &format!("udpout:{plant}")])
+            .env("RUST_LOG", "warn")
+            .stdout(Stdio::null())
+            .spawn()
+            .expect("start planar-offboard"),
+    );
+    let twin_addr = loop {
+        if let Ok((_, from)) = client.recv_from(&mut buf) {
+            if from != daemon_addr && from != logging_addr {
+                break from;
+            }
+        }
+    };
+    let blocks = 20;
+    let per_block = (samples / blocks).max(10);
+    let span = (per_block + per_block / 10) as u64 * 10_000;
+    let (mut quiet, mut logging, mut quiet2) = (Vec::new(), Vec::new(), Vec::new());
+    let cpu_before = thread_cpu_ms(logging_daemon.0.id());
+    for k in 0..blocks as u64 {
+        std::thread::sleep(Duration::from_millis(20));
+        quiet.extend(measure(&client, daemon_addr, per_block, 1_000_000 + k * span));
+        std::thread::sleep(Duration::from_millis(20));
+        logging.extend(measure(&client, logging_addr, per_block, 200_000_000 + k * span));
+        std::thread::sleep(Duration::from_millis(20));
+        quiet2.extend(measure(&client, twin_addr, per_block, 300_000_000 + k * span));
+    }
+    drop(twin);
+    std::thread::sleep(Duration::from_millis(20));
+    let cpu = thread_cpu_ms(logging_daemon.0.id());
+
+    // 3. the daemon of 2. under a ground-station flood
+    let gcs_to: std::net::SocketAddr = format!("127.0.0.1:{gcs_port}").parse().unwrap();
+    let flood = Flood::start(gcs_to, flood_rate);
+    std::thread::sleep(Duration::from_millis(300));
+    let mut flooded = measure(&client, daemon_addr, samples, 100_000_000);
+    let rate = flood.stop();
+    drop(daemon);
+    drop(logging_daemon);
     let log_bytes: u64 = std::fs::read_dir(&log_dir)
         .into_iter()
         .flatten()
@@ -295,17 +362,34 @@ fn main() {
     let _ = std::fs::remove_dir_all(&log_dir);
 
     println!("latency over loopback UDP (µs), state in → setpoint out, {samples} samples each");
+    println!("(2. and 4. in {blocks} alternating blocks of {per_block})");
     println!("{:<42} {:>9} {:>9} {:>9} {:>9} {:>8}", "", "median", "p90", "p99", "max", "n");
     let (b50, b99) = stats("bare rust-mavlink echo (baseline)", &mut base);
     let (q50, q99) = stats("planar-offboard run", &mut quiet);
     let (_, bf99) = stats(&format!("bare echo, flood {base_rate:.0}/s on a 2nd socket"), &mut base_flooded);
     let (f50, f99) = stats(&format!("planar-offboard run, GCS flood {rate:.0}/s"), &mut flooded);
     let (l50, l99) = stats("planar-offboard run, logging a ULog", &mut logging);
+    let (t50, t99) = stats("planar-offboard run, its twin (no log)", &mut quiet2);
     println!("median vs baseline: {:.2}x quiet, {:.2}x flooded (target ≤ 2x)", q50 / b50, f50 / b50);
     println!(
         "p99: {q99:.1} µs quiet, {f99:.1} µs flooded (target ≤ 100 µs); baseline p99 {b99:.1} µs quiet, {bf99:.1} µs flooded"
     );
     println!(
-        "logging a ULog: median {l50:.1} µs, p99 {l99:.1} µs (quiet: {q50:.1}, {q99:.1}); {log_bytes} bytes written"
+        "logging a ULog: median {l50:.1} µs, p99 {l99:.1} µs against {q50:.1}, {q99:.1} and the twin's {t50:.1}, {t99:.1}; {log_bytes} bytes written"
     );
+    println!(
+        "  change with logging: median {:+.1} µs, p99 {:+.1} µs; two equal daemons differ by {:+.1}, {:+.1}",
+        l50 - (q50 + t50) / 2.0,
+        l99 - (q99 + t99) / 2.0,
+        t50 - q50,
+        t99 - q99
+    );
+    let threads: Vec<String> = cpu
+        .iter()
+        .map(|(name, ms)| {
+            let before = cpu_before.iter().find(|(n, _)| n == name).map_or(0.0, |(_, b)| *b);
+            format!("{name} {:.0} ms", ms - before)
+        })
+        .collect();
+    println!("the logging daemon's CPU while measured, by thread: {}", threads.join(", "));
 }

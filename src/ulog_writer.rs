@@ -24,13 +24,17 @@ use std::path::{Path, PathBuf};
 use std::sync::mpsc::{self, Receiver, SyncSender, TrySendError};
 use std::time::{Duration, Instant};
 
-/// Records the queue holds (at 100 Hz, 2.5 s of samples).
-pub const QUEUE: usize = 256;
+/// Records the queue holds: [`POLL`] twice over at 51,200 steps a second
+/// (a lockstep flight at 512× real time), 20 s at 100 Hz.
+pub const QUEUE: usize = 2048;
 /// How often the thread writes what it has to the file.
 pub const FLUSH_EVERY: Duration = Duration::from_millis(500);
-/// How long the thread sleeps when the queue is empty ([`QUEUE`] records
-/// hold 5 ms of a lockstep flight at up to 51,200 steps a second).
-pub const POLL: Duration = Duration::from_millis(5);
+/// How long the thread sleeps when the queue is empty. Each wake-up takes
+/// a core from the control loop or its peer on a machine where both
+/// poll (the latency bench's p99: +5 µs at 5 ms, +35 µs at 1 ms, +1 µs
+/// at 20 ms; docs/ULOG.md), so the thread wakes rarely and drains the
+/// queue in one go.
+pub const POLL: Duration = Duration::from_millis(20);
 
 /// What the daemon hands the writer thread.
 #[derive(Debug)]
