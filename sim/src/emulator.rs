@@ -8,7 +8,7 @@ use crate::model::{External, Input, PlanarParams, State};
 use crate::ned;
 use crate::realism::{DelayLine, Rotors};
 use crate::sensors::{SensorConfig, Sensors};
-use crate::wire::{encode, Address};
+use crate::wire::Address;
 use mavlink::dialects::common::{
     MavAutopilot, MavLandedState, MavMessage, MavModeFlag, MavState, MavType, MavVtolState, EXTENDED_SYS_STATE_DATA,
     HEARTBEAT_DATA,
@@ -326,12 +326,19 @@ struct Wire {
 
 impl Wire {
     fn frame(&mut self, msg: &MavMessage) -> Vec<u8> {
+        let mut out = Vec::with_capacity(64);
+        self.frame_into(msg, &mut out);
+        out
+    }
+
+    /// Append the frame of `msg` to `out`.
+    fn frame_into(&mut self, msg: &MavMessage, out: &mut Vec<u8>) {
         self.seq = self.seq.wrapping_add(1);
         let header = MavHeader { system_id: SYSID as u32, component_id: COMPID, sequence: self.seq };
         if self.signing.enabled() {
-            self.signing.encode(header, msg, 0, crate::link::signing_now())
+            out.extend_from_slice(&self.signing.encode(header, msg, 0, crate::link::signing_now()));
         } else {
-            encode(header, msg)
+            crate::wire::encode_into(out, header, msg);
         }
     }
 
@@ -407,7 +414,7 @@ pub async fn serve(
         }
         state.clear();
         for m in &step_msgs {
-            state.extend_from_slice(&wire.frame(m));
+            wire.frame_into(m, &mut state);
         }
         link.send(None, &state).await;
         match pacing {

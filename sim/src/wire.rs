@@ -4,12 +4,65 @@
 use mavlink::dialects::common::MavMessage;
 use mavlink::{MavHeader, MavlinkVersion};
 
+/// MAVLink's checksum (CRC-16/MCRF4XX, the X.25 CRC) over `data` and then
+/// the message's CRC_EXTRA byte: what `mavlink::calculate_crc` computes,
+/// with the `crc` crate's slice-by-16 tables (the crate's own takes a byte
+/// at a time, several times slower, and a lockstep step pays it for every
+/// frame on both ends: `cargo bench --bench wire`). Pinned against the
+/// crate's in the tests below.
+pub fn checksum(data: &[u8], extra_crc: u8) -> u16 {
+    let mut d = MAVLINK_CRC.digest();
+    d.update(data);
+    d.update(&[extra_crc]);
+    d.finalize()
+}
+
+static MAVLINK_CRC: crc::Crc<u16, crc::Table<16>> = crc::Crc::<u16, crc::Table<16>>::new(&crc::CRC_16_MCRF4XX);
+
+/// MAVLink 2 header bytes after the magic byte (no 32-bit system id).
+const V2_HEADER: usize = 9;
+/// Incompatibility flags: the frame is signed (13 bytes after the
+/// checksum); its system id has 32 bits (3 more header bytes).
+const IFLAG_SIGNED: u8 = 0x01;
+const IFLAG_SYSID32: u8 = 0x02;
+
 /// Encode one MAVLink 2 frame.
 pub fn encode(header: MavHeader, msg: &MavMessage) -> Vec<u8> {
     let mut out = Vec::with_capacity(64);
-    // Writing into a Vec cannot fail.
-    let _ = mavlink::write_versioned_msg(&mut out, MavlinkVersion::V2, header, msg);
+    encode_into(&mut out, header, msg);
     out
+}
+
+/// Append one MAVLink 2 frame of `msg` to `out`: the bytes
+/// `mavlink::write_versioned_msg` writes (the tests compare them), with
+/// [`checksum`] (a system id above 255 takes the crate's own path).
+pub fn encode_into(out: &mut Vec<u8>, header: MavHeader, msg: &MavMessage) {
+    use mavlink::Message;
+    if header.system_id > u8::MAX as u32 {
+        // Writing into a Vec cannot fail.
+        let _ = mavlink::write_versioned_msg(out, MavlinkVersion::V2, header, msg);
+        return;
+    }
+    let start = out.len();
+    out.resize(start + 1 + V2_HEADER + 255, 0);
+    let n = msg.ser(MavlinkVersion::V2, &mut out[start + 1 + V2_HEADER..]);
+    let id = msg.message_id().to_le_bytes();
+    out[start..start + 1 + V2_HEADER].copy_from_slice(&[
+        mavlink::MAV_STX_V2,
+        n as u8,
+        0,
+        0,
+        header.sequence,
+        header.system_id as u8,
+        header.component_id,
+        id[0],
+        id[1],
+        id[2],
+    ]);
+    let end = start + 1 + V2_HEADER + n;
+    let crc = checksum(&out[start + 1..end], MavMessage::extra_crc(msg.message_id()));
+    out.truncate(end);
+    out.extend_from_slice(&crc.to_le_bytes());
 }
 
 /// The bytes of one received frame, as the `mavlink` crate parsed them
@@ -108,9 +161,96 @@ pub fn set_command_id(raw: &mut mavlink::MAVLinkV2MessageRaw, id: u16) {
     buf[1 + header_len + len..1 + header_len + len + 2].copy_from_slice(&crc.to_le_bytes());
 }
 
-/// Decode every CRC-valid frame (MAVLink 1 or 2) in `buf`, with its bytes;
-/// garbage between or after frames is skipped.
+/// The length of the frame `rest` starts with, from its header (`None`:
+/// not a magic byte; `Some(None)`: the length is still to come).
+/// As the crate's frame decoder: a MAVLink 2 header with an
+/// incompatibility flag it does not know is not a frame.
+fn frame_len(rest: &[u8]) -> Option<Option<usize>> {
+    match rest.first()? {
+        &mavlink::MAV_STX_V2 if rest.len() >= 3 => {
+            let flags = rest[2];
+            if flags & !(IFLAG_SIGNED | IFLAG_SYSID32) != 0 {
+                return None;
+            }
+            let header = V2_HEADER + if flags & IFLAG_SYSID32 != 0 { 3 } else { 0 };
+            Some(Some(1 + header + rest[1] as usize + 2 + if flags & IFLAG_SIGNED != 0 { 13 } else { 0 }))
+        }
+        &mavlink::MAV_STX if rest.len() >= 2 => Some(Some(6 + rest[1] as usize + 2)),
+        &mavlink::MAV_STX_V2 | &mavlink::MAV_STX => Some(None),
+        _ => None,
+    }
+}
+
+/// One whole frame (`bytes` is exactly its length by its header), its
+/// checksum checked against its message's CRC_EXTRA as the crate's reader
+/// checks it, and parsed; `None` when either fails. A MAVLink 2 frame with
+/// an incompatibility flag other than signing (a 32-bit system id) takes
+/// the crate's reader.
+fn frame_of(bytes: &[u8]) -> Option<Frame> {
+    use mavlink::Message;
+    let (end, id, v1) = match bytes[0] {
+        mavlink::MAV_STX_V2 if bytes[2] & !IFLAG_SIGNED == 0 => {
+            (1 + V2_HEADER + bytes[1] as usize, u32::from_le_bytes([bytes[7], bytes[8], bytes[9], 0]), false)
+        }
+        mavlink::MAV_STX => (6 + bytes[1] as usize, bytes[5] as u32, true),
+        _ => return decode_frames_with_reader(bytes).into_iter().next().filter(|f| f.raw.bytes().len() == bytes.len()),
+    };
+    if checksum(&bytes[1..end], MavMessage::extra_crc(id)) != u16::from_le_bytes([bytes[end], bytes[end + 1]]) {
+        return None;
+    }
+    let raw = if v1 {
+        let mut a = mavlink::MAVLinkV1MessageRaw::new().into_inner();
+        a.get_mut(..bytes.len())?.copy_from_slice(bytes);
+        mavlink::MAVLinkMessageRaw::V1(mavlink::MAVLinkV1MessageRaw::from_bytes_unparsed(a))
+    } else {
+        let mut a = mavlink::MAVLinkV2MessageRaw::new().into_inner();
+        a.get_mut(..bytes.len())?.copy_from_slice(bytes);
+        mavlink::MAVLinkMessageRaw::V2(mavlink::MAVLinkV2MessageRaw::from_bytes_unparsed(a))
+    };
+    Frame::from_raw(raw)
+}
+
+/// Decode the frames in `buf` from `at` on into `out`: a whole frame with
+/// a good checksum is taken, anything else skipped a byte at a time to the
+/// next magic byte. Returns where an incomplete frame starts (or the end).
+fn scan(buf: &[u8], mut at: usize, out: &mut Vec<Frame>) -> usize {
+    while at < buf.len() {
+        let rest = &buf[at..];
+        let len = match frame_len(rest) {
+            Some(Some(len)) => len,
+            Some(None) => break, // the length is still to come
+            None => {
+                at += 1;
+                continue;
+            }
+        };
+        if rest.len() < len {
+            break;
+        }
+        match frame_of(&rest[..len]) {
+            Some(f) => {
+                out.push(f);
+                at += len;
+            }
+            // not a frame after all (a magic byte inside garbage, a bad
+            // checksum): resynchronise
+            None => at += 1,
+        }
+    }
+    at
+}
+
+/// Decode every CRC-valid frame (MAVLink 1 or 2) in `buf` (a datagram),
+/// with its bytes; garbage between or after frames is skipped.
 pub fn decode_frames(buf: &[u8]) -> Vec<Frame> {
+    let mut out = Vec::new();
+    scan(buf, 0, &mut out);
+    out
+}
+
+/// [`decode_frames`] with the crate's own reader (the rare frames the
+/// fast path leaves to it, and the reference the tests compare with).
+pub fn decode_frames_with_reader(buf: &[u8]) -> Vec<Frame> {
     let mut out = Vec::new();
     let mut reader = mavlink::MavlinkReader::new(buf);
     // The reader resynchronises on the next magic byte after a bad frame and
@@ -148,39 +288,25 @@ pub const MAX_FRAME_LEN: usize = 10 + 255 + 2 + 13;
 impl StreamDecoder {
     /// Add `bytes` and decode every frame they complete into `out`.
     pub fn push(&mut self, bytes: &[u8], out: &mut Vec<Frame>) {
+        if self.buf.is_empty() {
+            // the usual case (a read of whole frames): decoded in place
+            let at = scan(bytes, 0, out);
+            self.keep(&bytes[at..]);
+            return;
+        }
         self.buf.extend_from_slice(bytes);
-        let mut at = 0;
-        while at < self.buf.len() {
-            let rest = &self.buf[at..];
-            let len = match rest[0] {
-                0xFD if rest.len() >= 3 => 10 + rest[1] as usize + 2 + if rest[2] & 1 != 0 { 13 } else { 0 },
-                0xFE if rest.len() >= 2 => 6 + rest[1] as usize + 2,
-                0xFD | 0xFE => break, // the length is still to come
-                _ => {
-                    at += 1;
-                    continue;
-                }
-            };
-            if rest.len() < len {
-                break;
-            }
-            let frames = decode_frames(&rest[..len]);
-            match frames.into_iter().next() {
-                // a whole frame, checksum good: taken
-                Some(f) if f.raw.bytes().len() == len => {
-                    out.push(f);
-                    at += len;
-                }
-                // not a frame after all (a magic byte inside garbage): resynchronise
-                _ => at += 1,
-            }
-        }
+        let at = scan(&self.buf, 0, out);
         self.buf.drain(..at);
-        // a partial frame is never longer than the longest frame
-        if self.buf.len() > MAX_FRAME_LEN {
-            let cut = self.buf.len() - MAX_FRAME_LEN;
-            self.buf.drain(..cut);
-        }
+        let cut = self.buf.len().saturating_sub(MAX_FRAME_LEN);
+        self.buf.drain(..cut);
+    }
+
+    /// Hold `rest` (the start of a frame) for the next push; a partial
+    /// frame is never longer than the longest frame.
+    fn keep(&mut self, rest: &[u8]) {
+        let cut = rest.len().saturating_sub(MAX_FRAME_LEN);
+        self.buf.clear();
+        self.buf.extend_from_slice(&rest[cut..]);
     }
 
     /// Bytes held for a frame still to complete.
@@ -316,6 +442,101 @@ impl std::str::FromStr for Address {
 mod tests {
     use super::*;
     use mavlink::dialects::common::{MavAutopilot, MavType, HEARTBEAT_DATA};
+
+    /// Every message of the dialect, with its default (all-zero) fields and
+    /// with fields parsed from pseudo-random bytes (where they parse).
+    fn every_message() -> Vec<MavMessage> {
+        use mavlink::Message;
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
+        let mut out = Vec::new();
+        for id in 0..=u16::MAX as u32 {
+            let Some(m) = MavMessage::default_message_from_id(id) else { continue };
+            out.push(m);
+            for _ in 0..4 {
+                let bytes: Vec<u8> = (0..255).map(|_| rng.gen()).collect();
+                if let Ok(m) = MavMessage::parse(MavlinkVersion::V2, id, &bytes) {
+                    out.push(m);
+                }
+            }
+        }
+        out
+    }
+
+    #[test]
+    fn the_checksum_is_the_crates() {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+        for n in 0..300 {
+            let data: Vec<u8> = (0..n).map(|_| rng.gen()).collect();
+            let extra: u8 = rng.gen();
+            assert_eq!(checksum(&data, extra), mavlink::calculate_crc(&data, extra), "{n} bytes");
+        }
+        // MAVLink's check value: "123456789" is 0x6F91 under CRC-16/MCRF4XX
+        // (the extra byte is one more byte of data)
+        assert_eq!(checksum(b"12345678", b'9'), 0x6F91);
+    }
+
+    #[test]
+    fn encoding_writes_the_crates_bytes_for_every_message() {
+        let msgs = every_message();
+        assert!(msgs.len() > 300, "{} messages", msgs.len());
+        for (i, m) in msgs.iter().enumerate() {
+            let h = MavHeader { system_id: (i % 256) as u32, component_id: (i % 7) as u8, sequence: i as u8 };
+            let mut want = Vec::new();
+            mavlink::write_versioned_msg(&mut want, MavlinkVersion::V2, h, m).unwrap();
+            assert_eq!(encode(h, m), want, "{m:?}");
+        }
+        // a 32-bit system id: the crate's own path
+        let h = MavHeader { system_id: 70_000, component_id: 1, sequence: 0 };
+        let mut want = Vec::new();
+        mavlink::write_versioned_msg(&mut want, MavlinkVersion::V2, h, &msgs[0]).unwrap();
+        assert_eq!(encode(h, &msgs[0]), want);
+    }
+
+    #[test]
+    fn decoding_finds_what_the_crates_reader_finds() {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
+        let msgs = every_message();
+        let key = crate::signing::Key { secret: [9; 32], timestamp: 0 };
+        let mut signer = crate::signing::Signing::new(Some(key));
+        for (i, chunk) in msgs.chunks(5).enumerate() {
+            let mut buf = Vec::new();
+            for (k, m) in chunk.iter().enumerate() {
+                let h = MavHeader { system_id: 1 + k as u32, component_id: 1, sequence: i as u8 };
+                match (i + k) % 4 {
+                    0 => buf.extend(encode(h, m)),
+                    1 => mavlink::write_versioned_msg(&mut buf, MavlinkVersion::V1, h, m).map(|_| ()).unwrap_or(()),
+                    2 => buf.extend(signer.encode(h, m, 1, 1000 + i as u64)),
+                    _ => buf.extend((0..rng.gen_range(0..20)).map(|_| rng.gen::<u8>())),
+                }
+            }
+            // now and then a flipped byte: that frame (and only it) is lost
+            if i % 3 == 0 && !buf.is_empty() {
+                let at = rng.gen_range(0..buf.len());
+                buf[at] ^= 1 << rng.gen_range(0..8);
+            }
+            let fast: Vec<_> =
+                decode_frames(&buf).into_iter().map(|f| (f.header, format!("{:?}", f.msg), f.raw)).collect();
+            let slow: Vec<_> = decode_frames_with_reader(&buf)
+                .into_iter()
+                .map(|f| (f.header, format!("{:?}", f.msg), f.raw))
+                .collect();
+            assert_eq!(fast, slow, "chunk {i}");
+            // the stream decoder, fed in pieces, finds the same
+            let mut dec = StreamDecoder::default();
+            let mut got = Vec::new();
+            let mut rest = &buf[..];
+            while !rest.is_empty() {
+                let n = rng.gen_range(1..=rest.len().min(100));
+                dec.push(&rest[..n], &mut got);
+                rest = &rest[n..];
+            }
+            let streamed: Vec<_> = got.into_iter().map(|f| (f.header, format!("{:?}", f.msg), f.raw)).collect();
+            assert_eq!(streamed, slow, "chunk {i}, streamed");
+        }
+    }
 
     #[test]
     fn round_trip_and_garbage() {
