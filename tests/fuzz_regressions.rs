@@ -144,6 +144,34 @@ fn wire_datagram_unknown_command_id_in_a_mavlink1_frame() {
     );
 }
 
+/// wire_datagram, when the datagram decoder stopped using the crate's
+/// reader (session 12): a frame with a good checksum whose payload does
+/// not parse (here a HEARTBEAT whose MAV_TYPE is 255) is a frame all the
+/// same. The crate's reader skips all of it; the decoder looked for frames
+/// inside it and found the whole HEARTBEAT carried in its payload.
+#[test]
+fn a_frame_that_does_not_parse_is_skipped_whole() {
+    use mavlink::{MavHeader, Message};
+    let header = MavHeader { system_id: 1, component_id: 1, sequence: 0 };
+    let inner = planar_sim::wire::encode(header, &MavMessage::HEARTBEAT(Default::default()));
+    let mut payload = vec![0, 0, 0, 0, 0xff, 0, 0, 0, 3];
+    payload.extend_from_slice(&inner);
+    let mut outer = vec![0xfd, payload.len() as u8, 0, 0, 7, 1, 1, 0, 0, 0];
+    outer.extend_from_slice(&payload);
+    let crc = planar_sim::wire::checksum(&outer[1..], MavMessage::extra_crc(0));
+    outer.extend_from_slice(&crc.to_le_bytes());
+    assert!(planar_sim::wire::decode_frames_with_reader(&outer).is_empty(), "the crate's reader skips it");
+    assert!(planar_sim::wire::decode_frames(&outer).is_empty(), "the decoder found a frame inside a frame");
+    let mut dec = planar_sim::wire::StreamDecoder::default();
+    let mut got = Vec::new();
+    dec.push(&outer, &mut got);
+    assert!(got.is_empty(), "the stream decoder found a frame inside a frame");
+    // the harness (bit 0 of the first byte clear: the checksums as they are)
+    let mut input = vec![0u8];
+    input.extend_from_slice(&outer);
+    harness::wire_datagram(&input);
+}
+
 /// The TCP stream reader on a stream of real frames with garbage between
 /// them (not a crash: the target's seed input, kept so the harness runs in CI).
 #[test]

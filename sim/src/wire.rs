@@ -183,31 +183,44 @@ fn frame_len(rest: &[u8]) -> Option<Option<usize>> {
 
 /// One whole frame (`bytes` is exactly its length by its header), its
 /// checksum checked against its message's CRC_EXTRA as the crate's reader
-/// checks it, and parsed; `None` when either fails. A MAVLink 2 frame with
-/// an incompatibility flag other than signing (a 32-bit system id) takes
-/// the crate's reader.
-fn frame_of(bytes: &[u8]) -> Option<Frame> {
+/// checks it: `Err` when it fails (not a frame), else the frame when its
+/// payload parses (a frame that does not parse is still a frame: the
+/// reader skips all of it). A MAVLink 2 frame with a 32-bit system id
+/// takes the crate's reader.
+fn frame_of(bytes: &[u8]) -> Result<Option<Frame>, ()> {
     use mavlink::Message;
     let (end, id, v1) = match bytes[0] {
         mavlink::MAV_STX_V2 if bytes[2] & !IFLAG_SIGNED == 0 => {
             (1 + V2_HEADER + bytes[1] as usize, u32::from_le_bytes([bytes[7], bytes[8], bytes[9], 0]), false)
         }
         mavlink::MAV_STX => (6 + bytes[1] as usize, bytes[5] as u32, true),
-        _ => return decode_frames_with_reader(bytes).into_iter().next().filter(|f| f.raw.bytes().len() == bytes.len()),
+        _ => {
+            return match mavlink::MavlinkReader::new(bytes).read_any_raw_message::<MavMessage>() {
+                Ok(raw) if raw_len(&raw) == bytes.len() => Ok(Frame::from_raw(raw)),
+                _ => Err(()),
+            }
+        }
     };
     if checksum(&bytes[1..end], MavMessage::extra_crc(id)) != u16::from_le_bytes([bytes[end], bytes[end + 1]]) {
-        return None;
+        return Err(());
     }
     let raw = if v1 {
         let mut a = mavlink::MAVLinkV1MessageRaw::new().into_inner();
-        a.get_mut(..bytes.len())?.copy_from_slice(bytes);
+        a.get_mut(..bytes.len()).ok_or(())?.copy_from_slice(bytes);
         mavlink::MAVLinkMessageRaw::V1(mavlink::MAVLinkV1MessageRaw::from_bytes_unparsed(a))
     } else {
         let mut a = mavlink::MAVLinkV2MessageRaw::new().into_inner();
-        a.get_mut(..bytes.len())?.copy_from_slice(bytes);
+        a.get_mut(..bytes.len()).ok_or(())?.copy_from_slice(bytes);
         mavlink::MAVLinkMessageRaw::V2(mavlink::MAVLinkV2MessageRaw::from_bytes_unparsed(a))
     };
-    Frame::from_raw(raw)
+    Ok(Frame::from_raw(raw))
+}
+
+fn raw_len(raw: &mavlink::MAVLinkMessageRaw) -> usize {
+    match raw {
+        mavlink::MAVLinkMessageRaw::V1(f) => f.raw_bytes().len(),
+        mavlink::MAVLinkMessageRaw::V2(f) => f.raw_bytes().len(),
+    }
 }
 
 /// Decode the frames in `buf` from `at` on into `out`: a whole frame with
@@ -228,13 +241,13 @@ fn scan(buf: &[u8], mut at: usize, out: &mut Vec<Frame>) -> usize {
             break;
         }
         match frame_of(&rest[..len]) {
-            Some(f) => {
-                out.push(f);
+            Ok(f) => {
+                out.extend(f);
                 at += len;
             }
             // not a frame after all (a magic byte inside garbage, a bad
             // checksum): resynchronise
-            None => at += 1,
+            Err(()) => at += 1,
         }
     }
     at
