@@ -698,6 +698,40 @@ async fn gnss_lost_at_5_m_dead_reckons_then_lands() {
     rig.stop().await;
 }
 
+/// The gyro sticks (it repeats its last reading) while holding 5 m up,
+/// flown from sensors: after PX4's 100 equal samples the IMU is STALE,
+/// said CRITICAL, and with no attitude left PX4's failsafe ends in flight
+/// termination: motors off at once, said, and arming refused afterwards.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_stuck_gyro_in_the_air_terminates_as_px4_does() {
+    let t0 = 30.0;
+    let faults = planar_sim::sensors::Faults { gyro_stuck: Some(t0), ..Default::default() };
+    let (mut rig, mut gcs) = from_sensors_taking_off(faults).await;
+    let mut seen: Vec<Record> = Vec::new();
+    let wall = tokio::time::Instant::now() + Duration::from_secs(60);
+    while seen.last().is_none_or(|r| r.t < t0 + 3.0) && tokio::time::Instant::now() < wall {
+        while let Ok(r) = rig.records.try_recv() {
+            seen.push(r);
+        }
+        gcs.wait_for(Duration::from_millis(50), |_| false).await;
+    }
+    let texts = gcs.snapshot().statustext;
+    let before = seen.iter().rev().find(|r| r.t < t0).map(|r| r.x).expect("records before the fault");
+    assert!((before[1] - 5.0).abs() < 0.5, "holding 5 m up before the fault: {before:?}");
+    for want in ["Gyro #0 fail: STALE!", "Failsafe: no attitude, flight termination", "Flight termination"] {
+        assert!(texts.iter().any(|t| t.starts_with(want)), "{want:?} not said: {texts:?}");
+    }
+    // the 100th equal sample at 100 Hz: one second after the fault, the motors are off
+    let cut = seen.iter().find(|r| r.t > t0 && r.input.thrust == 0.0).map(|r| r.t).expect("the motors never stopped");
+    assert!(cut > t0 + 0.9 && cut < t0 + 1.2, "motors off at {cut:.2} s");
+    assert!(seen.iter().filter(|r| r.t > cut).all(|r| r.input.thrust == 0.0), "the motors came back");
+    let refused = gcs.command(MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]).await;
+    assert_eq!(refused, Some(MavResult::MAV_RESULT_DENIED), "re-armed after termination");
+    println!("gyro stuck at {t0} s: terminated at {cut:.2} s");
+    drop(gcs);
+    rig.stop().await;
+}
+
 /// A GNSS jump of 10 m while holding 5 m up, flown from sensors: the gate
 /// rejects the fixes (said), the vehicle holds where it truly is; when
 /// EKF2's timeout resets the position to GNSS, the hold moves with the

@@ -291,13 +291,7 @@ impl Vehicle {
             C::KeepSpeed => MAV_RESULT_ACCEPTED,
             C::ChangeSpeed(v) => self.change_speed(v),
             C::Terminate => {
-                if !self.terminated {
-                    self.terminated = true;
-                    self.armed = false;
-                    self.exec = None;
-                    self.mode = Mode::Hold;
-                    self.say(MavSeverity::MAV_SEVERITY_EMERGENCY, "Flight termination: motors off until reboot");
-                }
+                self.terminate();
                 MAV_RESULT_ACCEPTED
             }
             C::TerminateOff if self.terminated => {
@@ -485,6 +479,18 @@ impl Vehicle {
     /// parameters, the plan, the fence and rally points); the rest (the
     /// termination lockdown, mode, home, stream rates, the estimator, the
     /// offboard stream, the cruise speed) is as at start.
+    /// Flight termination (MAV_CMD_DO_FLIGHTTERMINATION, or PX4's last
+    /// failsafe fallback): motors off and disarmed, latched until reboot.
+    pub(super) fn terminate(&mut self) {
+        if !self.terminated {
+            self.terminated = true;
+            self.armed = false;
+            self.exec = None;
+            self.mode = Mode::Hold;
+            self.say(MavSeverity::MAV_SEVERITY_EMERGENCY, "Flight termination: motors off until reboot");
+        }
+    }
+
     pub(super) fn reboot(&mut self, now: f64) {
         let keep = (
             self.mission.clone(),

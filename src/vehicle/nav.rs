@@ -40,6 +40,8 @@ pub(super) struct NavState {
     failsafe: bool,
     /// The filter reset its position or height since the last control step.
     moved: bool,
+    /// The IMU's health (stale, timed out), as PX4's sensor voting judges it.
+    imu: crate::control::nav::ImuCheck,
 }
 
 impl Vehicle {
@@ -95,7 +97,21 @@ impl Vehicle {
     /// simulator waits for every answer); before the filter has an
     /// estimate the answer is zero.
     pub(super) fn on_hil_sensor(&mut self, s: &HIL_SENSOR_DATA, now: f64) -> Vec<Out> {
-        let imu = match px4sim::imu_of(s) {
+        let decoded = px4sim::imu_of(s);
+        if self.state_source == StateSource::Sensors || decoded.is_ok() {
+            let reading = decoded.as_ref().ok().map(|_| ([s.xgyro, s.ygyro, s.zgyro], [s.xacc, s.yacc, s.zacc]));
+            let in_air = self.armed && self.landed_state() != MavLandedState::MAV_LANDED_STATE_ON_GROUND;
+            if let Some(change) = self.nav_state.imu.observe(s.time_usec, reading, in_air) {
+                self.imu_failsafe(change);
+            }
+        }
+        if self.terminated {
+            // motors off until reboot; the simulator still steps
+            let mut out = vec![self.setpoint(Input::ZERO, s.time_usec)];
+            out.extend(self.drain_status());
+            return out;
+        }
+        let imu = match decoded {
             Ok(i) => i,
             // `auto` and no state yet: a HIL_SENSOR without an IMU is not flown
             Err(_) if self.cfg.nav == NavSource::Auto && self.state_source == StateSource::None => {
@@ -235,6 +251,27 @@ impl Vehicle {
         }
     }
 
+    /// PX4's answer to a failed IMU, flown from the filter: said at once
+    /// (CRITICAL); in the air no attitude and no rates are left to fly on,
+    /// no mode can run, and PX4's failsafe falls through RTL, Land and
+    /// Descend (each needs the attitude) to flight termination: motors off
+    /// until reboot. On the ground the failure stops arming (the pre-arm
+    /// check says it) until the IMU is good again.
+    fn imu_failsafe(&mut self, change: crate::control::nav::ImuChange) {
+        use crate::control::nav::ImuChange;
+        match change {
+            ImuChange::Failed(f) => {
+                self.say(MavSeverity::MAV_SEVERITY_CRITICAL, f.text());
+                let airborne = self.armed && self.landed_state() != MavLandedState::MAV_LANDED_STATE_ON_GROUND;
+                if airborne && !self.terminated {
+                    self.say(MavSeverity::MAV_SEVERITY_CRITICAL, "Failsafe: no attitude, flight termination");
+                    self.terminate();
+                }
+            }
+            ImuChange::Recovered => self.say(MavSeverity::MAV_SEVERITY_INFO, "IMU data good again"),
+        }
+    }
+
     /// After a reset of the filter's position: a hold holds where the
     /// vehicle now is, a landing lands below it (other modes fly their own
     /// targets, which a ground station or the plan gives in the world frame).
@@ -257,6 +294,9 @@ impl Vehicle {
     /// The pre-arm check of the estimate flown: the filter's when it is
     /// flown (PX4's "Preflight Fail: …"), else none.
     pub(super) fn nav_prearm(&self) -> Result<(), String> {
+        if let Some(f) = self.nav_state.imu.fault() {
+            return Err(format!("Preflight Fail: {}", f.text().trim_end_matches('!')));
+        }
         if self.state_source == StateSource::Sensors {
             self.nav.prearm_check().map_err(|e| e.to_string())
         } else {

@@ -11,6 +11,8 @@
 //! - [`filter`]: [`NavFilter`], an extended Kalman filter on the total state
 //!   `[x, y, θ, ẋ, ẏ, b_ax, b_az, b_q, b_baro, d_x, d_y]` (docs/NAVIGATION.md).
 //! - [`horizon`]: the fixed-capacity rings of the fused-time horizon.
+//! - [`imu_check`]: the IMU's health as PX4's sensor voting judges it
+//!   (stale, timed out).
 //! - [`limit`]: the steady-state error of the optimal linear estimator at
 //!   hover (a Riccati equation), the floor the filter is measured against.
 //!
@@ -19,6 +21,7 @@
 
 pub mod filter;
 pub mod horizon;
+pub mod imu_check;
 pub mod limit;
 
 #[cfg(test)]
@@ -28,6 +31,7 @@ pub use filter::{
     Fusion, MeasurementStatus, NavEstimate, NavEvent, NavFilter, NavInit, NavParams, NavReject, NavStatus, PrearmError,
     Source,
 };
+pub use imu_check::{ImuChange, ImuCheck, ImuFault};
 pub use limit::{hover_filter_rms, hover_position_limit, Limit, Rates, SensorNoise};
 
 /// One IMU sample in the body FRD frame, as HIL_SENSOR carries it: the
