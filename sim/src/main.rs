@@ -102,6 +102,11 @@ struct Cli {
     /// With --px4-api: no barometer in HIL_SENSOR (its fields_updated bits clear).
     #[arg(long, requires = "px4_api")]
     no_baro: bool,
+    /// With --px4-api: the accuracy HIL_GPS claims, eph and epv (m): gazebo's std_xy, std_z
+    /// (1 m) by default, though its fixes are good to about 1 cm; 0: the fixes' own σ. An
+    /// autopilot (EKF2) fuses a fix as no better than it claims.
+    #[arg(long, value_name = "METRES", value_parser = parse_accuracy, requires = "px4_api", allow_hyphen_values = true)]
+    gps_accuracy: Option<f64>,
     /// With --px4-api: the seed of the sensors' noise (default: --seed).
     #[arg(long, value_name = "N", requires = "px4_api")]
     sensor_seed: Option<u64>,
@@ -121,6 +126,14 @@ fn parse_scale(s: &str) -> Result<f64, String> {
     match s.trim().parse::<f64>() {
         Ok(v) if v.is_finite() && v >= 0.0 => Ok(v),
         _ => Err(format!("`{s}`: expected a finite scale >= 0 (1: PX4's sensor noise, 0: none)")),
+    }
+}
+
+/// `--gps-accuracy METRES`: a finite length >= 0.
+fn parse_accuracy(s: &str) -> Result<f64, String> {
+    match s.trim().parse::<f64>() {
+        Ok(v) if v.is_finite() && v >= 0.0 => Ok(v),
+        _ => Err(format!("`{s}`: expected metres >= 0 (0: the fixes' own σ)")),
     }
 }
 
@@ -245,6 +258,9 @@ async fn real_main() -> Result<()> {
         sensors.imu_noise = !cli.no_imu_noise;
         sensors.gps_enabled = !cli.no_gps;
         sensors.baro_enabled = !cli.no_baro;
+        if let Some(a) = cli.gps_accuracy {
+            (sensors.gps.eph, sensors.gps.epv) = (a, a);
+        }
         sensors.faults =
             planar_sim::sensors::Faults { gps_loss: cli.gps_loss, gps_jump: cli.gps_jump, gyro_stuck: cli.gyro_stuck };
         sensors.validate()?;
@@ -328,6 +344,10 @@ mod tests {
         assert_eq!(parse_scale("2.5"), Ok(2.5));
         for bad in ["-1", "nan", "inf", "x"] {
             assert!(parse_scale(bad).unwrap_err().contains("scale >= 0"), "{bad}");
+        }
+        assert_eq!(parse_accuracy("0"), Ok(0.0));
+        for bad in ["-1", "nan", "x"] {
+            assert!(parse_accuracy(bad).unwrap_err().contains("metres >= 0"), "{bad}");
         }
         assert_eq!(parse_gps_loss("10:5"), Ok((10.0, 5.0)));
         for bad in ["10", "10:0", "-1:5", "a:b", "1:2:3", "10,5"] {

@@ -8,6 +8,7 @@ pub mod experiment;
 pub mod interval;
 pub mod lyapunov;
 pub mod montecarlo;
+pub mod nav_bench;
 pub mod report;
 pub mod shard;
 pub mod sim;

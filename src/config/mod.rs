@@ -312,6 +312,57 @@ impl Default for VehicleSettings {
     }
 }
 
+/// The navigation filter's noises and GNSS delay (flown from sensors,
+/// docs/NAVIGATION.md), as PX4's EKF2 parameters in EKF2's units and with
+/// its defaults. EKF2 takes a GNSS fix's own accuracy (eph, sacc) when it
+/// is larger than these floors, so a simulator that claims a 1 m eph is
+/// fused as a 1 m sensor whatever they say.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct NavSettings {
+    /// EKF2_ACC_NOISE (m/s²): accelerometer noise per 10 ms prediction.
+    pub acc_noise: f64,
+    /// EKF2_GYR_NOISE (rad/s).
+    pub gyr_noise: f64,
+    /// EKF2_ACC_B_NOISE (m/s³): accelerometer bias process noise.
+    pub acc_b_noise: f64,
+    /// EKF2_GYR_B_NOISE (rad/s²).
+    pub gyr_b_noise: f64,
+    /// EKF2_GPS_P_NOISE (m): GNSS position noise floor.
+    pub gps_p_noise: f64,
+    /// EKF2_GPS_V_NOISE (m/s): GNSS velocity noise floor.
+    pub gps_v_noise: f64,
+    /// EKF2_BARO_NOISE (m).
+    pub baro_noise: f64,
+    /// EKF2_GPS_DELAY (ms): how old a fix is when it arrives.
+    pub gps_delay: f64,
+    /// EKF2_TAU_VEL, EKF2_TAU_POS (s): the output predictor's time
+    /// constants (how fast the estimate flown follows the filter's).
+    pub tau_vel: f64,
+    pub tau_pos: f64,
+    /// The baro offset's random walk (m/s/√Hz); PX4's is a constant
+    /// (`baro_bias_nsd`, 0.13), this filter's default 0.05.
+    pub baro_b_noise: f64,
+}
+
+impl Default for NavSettings {
+    fn default() -> Self {
+        Self {
+            acc_noise: 0.35,
+            gyr_noise: 0.015,
+            acc_b_noise: 0.003,
+            gyr_b_noise: 0.001,
+            gps_p_noise: 0.5,
+            gps_v_noise: 0.3,
+            baro_noise: 3.5,
+            gps_delay: 110.0,
+            tau_vel: 0.25,
+            tau_pos: 0.25,
+            baro_b_noise: 0.05,
+        }
+    }
+}
+
 /// The whole configuration file.
 #[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -325,6 +376,8 @@ pub struct Config {
     /// THR_MDL_FAC): what the outputs drive on PX4's simulator API, and the
     /// controller's rotor polygon there ([`planar_sim::motors`]).
     pub motors: MotorLayout,
+    /// The navigation filter's EKF2 noises and delay (flown from sensors).
+    pub nav: NavSettings,
 }
 
 impl Config {

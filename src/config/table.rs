@@ -744,7 +744,106 @@ pub static SETTINGS: &[Setting] = &[
         "",
         |c| c.vehicle.pos_fs_delay
     ),
+    row!(
+        "nav.acc_noise",
+        Some("EKF2_ACC_NOISE"),
+        "m/s²",
+        closed(0.01, 1.0),
+        "flown from sensors: accelerometer noise per 10 ms prediction (the filter's density is this × √0.01 s)",
+        "",
+        |c| c.nav.acc_noise
+    ),
+    row!(
+        "nav.gyr_noise",
+        Some("EKF2_GYR_NOISE"),
+        "rad/s",
+        closed(0.0001, 0.1),
+        "flown from sensors: gyro noise per 10 ms prediction",
+        "",
+        |c| c.nav.gyr_noise
+    ),
+    row!(
+        "nav.acc_b_noise",
+        Some("EKF2_ACC_B_NOISE"),
+        "m/s³",
+        closed(0.0, 0.1),
+        "flown from sensors: accelerometer bias process noise (PX4's range ends at 0.01; gazebo's bias walk needs 0.06)",
+        "",
+        |c| c.nav.acc_b_noise
+    ),
+    row!(
+        "nav.gyr_b_noise",
+        Some("EKF2_GYR_B_NOISE"),
+        "rad/s²",
+        closed(0.0, 0.01),
+        "flown from sensors: gyro bias process noise",
+        "",
+        |c| c.nav.gyr_b_noise
+    ),
+    row!(
+        "nav.gps_p_noise",
+        Some("EKF2_GPS_P_NOISE"),
+        "m",
+        closed(0.01, 10.0),
+        "flown from sensors: GNSS position noise floor (a fix's own eph counts when larger)",
+        "",
+        |c| c.nav.gps_p_noise
+    ),
+    row!(
+        "nav.gps_v_noise",
+        Some("EKF2_GPS_V_NOISE"),
+        "m/s",
+        closed(0.01, 5.0),
+        "flown from sensors: GNSS velocity noise floor (a fix's own speed accuracy counts when larger)",
+        "",
+        |c| c.nav.gps_v_noise
+    ),
+    row!(
+        "nav.baro_noise",
+        Some("EKF2_BARO_NOISE"),
+        "m",
+        closed(0.01, 15.0),
+        "flown from sensors: barometric height noise",
+        "",
+        |c| c.nav.baro_noise
+    ),
+    row!(
+        "nav.gps_delay",
+        Some("EKF2_GPS_DELAY"),
+        "ms",
+        closed(0.0, 300.0),
+        "flown from sensors: how old a GNSS fix is when it arrives; not while armed (the filter starts again)",
+        "",
+        |c| c.nav.gps_delay
+    ),
+    row!(
+        "nav.tau_vel",
+        Some("EKF2_TAU_VEL"),
+        "s",
+        closed(0.1, 1.0),
+        "flown from sensors: the output predictor's velocity time constant",
+        "",
+        |c| c.nav.tau_vel
+    ),
+    row!(
+        "nav.tau_pos",
+        Some("EKF2_TAU_POS"),
+        "s",
+        closed(0.1, 1.0),
+        "flown from sensors: the output predictor's position time constant",
+        "",
+        |c| c.nav.tau_pos
+    ),
     // TOML only from here on.
+    row!(
+        "nav.baro_b_noise",
+        None,
+        "m/s/√Hz",
+        closed(0.0, 1.0),
+        "flown from sensors: the baro offset's random walk (PX4's is a constant, 0.13)",
+        "",
+        |c| c.nav.baro_b_noise
+    ),
     row!("model.mass", None, "kg", POSITIVE, "m", "", |c| c.model.mass),
     row!("model.inertia", None, "kg·m²", POSITIVE, "J, pitch inertia", "", |c| c.model.inertia),
     row!("model.gravity", None, "m/s²", POSITIVE, "g", "", |c| c.model.gravity),

@@ -288,7 +288,10 @@ impl Vehicle {
             ground_idle: false,
             at_rest_since: None,
             idle_on_ground: false,
-            nav: crate::control::nav::NavFilter::new(crate::control::nav::NavParams::for_vehicle(&config.model)),
+            nav: crate::control::nav::NavFilter::new(crate::control::nav::NavParams::for_config(
+                &config.model,
+                &config.nav,
+            )),
             nav_state: nav::NavState::default(),
             plant_lost: false,
             jumps: 0,
@@ -470,6 +473,14 @@ impl Vehicle {
                 reason: "cannot change while armed (the motors are in use)".into(),
             });
         }
+        if self.armed && row.key == "nav.gps_delay" && value != row.get(&self.config) {
+            return Err(params::ParamError::Refused {
+                name: row.param.unwrap_or(row.key),
+                value,
+                field: row.key,
+                reason: "cannot change while armed (the navigation filter would start again)".into(),
+            });
+        }
         let mut c = self.config;
         params::set(i, value, &mut c)?;
         self.apply_config(c, self.cfg);
@@ -486,6 +497,15 @@ impl Vehicle {
     pub fn apply_config(&mut self, c: Config, v: VehicleConfig) {
         if c == self.config && v == self.cfg {
             return;
+        }
+        if c.nav != self.config.nav || c.model != self.config.model {
+            let p = crate::control::nav::NavParams::for_config(&c.model, &c.nav);
+            if c.nav.gps_delay != self.config.nav.gps_delay {
+                // a new horizon: the filter starts again (only disarmed: set_param refuses it armed)
+                self.nav = crate::control::nav::NavFilter::new(p);
+            } else {
+                self.nav.set_params(p);
+            }
         }
         self.config = c;
         self.cfg = v;

@@ -237,7 +237,11 @@ mod tests {
         assert_eq!(index_of("THR_MDL_FAC"), Some(66));
         // the position-loss failsafe, appended (issue 23)
         assert_eq!(index_of("COM_POS_FS_DELAY"), Some(67));
-        assert_eq!(count(), 68);
+        // EKF2's noises, delay and output predictor, appended (issue 23)
+        assert_eq!(index_of("EKF2_ACC_NOISE"), Some(68));
+        assert_eq!(index_of("EKF2_GPS_DELAY"), Some(75));
+        assert_eq!(index_of("EKF2_TAU_POS"), Some(77));
+        assert_eq!(count(), 78);
     }
 
     #[test]

@@ -332,6 +332,30 @@ fn param_set(v: &mut Vehicle, name: &str, value: f32, now: f64) -> (f32, Vec<Out
     (val, out)
 }
 
+/// EKF2's parameters reach the navigation filter at once; EKF2_GPS_DELAY
+/// (a new horizon, the filter starts again) is refused while armed with
+/// the old value, and taken disarmed.
+#[test]
+fn ekf2_parameters_set_the_navigation_filter() {
+    let mut v = vehicle();
+    assert_eq!(param_set(&mut v, "EKF2_GPS_P_NOISE", 0.02, 0.0).0, 0.02);
+    assert!((v.nav.params().gps_p_noise - 0.02).abs() < 1e-7);
+    assert_eq!(param_set(&mut v, "EKF2_ACC_NOISE", 0.1, 0.0).0, 0.1);
+    assert!((v.nav.params().acc_noise - 0.01).abs() < 1e-7, "as a density: × √0.01 s");
+    assert_eq!(param_set(&mut v, "EKF2_GPS_P_NOISE", 0.001, 0.0).0, 0.02, "below PX4's 0.01: refused");
+    state(&mut v, State::zeros(), 10_000, 0.0);
+    state(&mut v, State::zeros(), 20_000, 0.01);
+    assert_eq!(cmd(&mut v, MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, ARM, 0.02).0, MavResult::MAV_RESULT_ACCEPTED);
+    assert_eq!(param_set(&mut v, "EKF2_GPS_DELAY", 200.0, 0.03).0, 110.0, "refused armed");
+    assert_eq!(v.nav.params().gps_delay_us, 110_000);
+    assert_eq!(param_set(&mut v, "EKF2_TAU_POS", 0.1, 0.03).0, 0.1, "a noise is taken armed");
+    cmd(&mut v, MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, [0.0; 7], 0.04);
+    assert!(!v.armed());
+    assert_eq!(param_set(&mut v, "EKF2_GPS_DELAY", 200.0, 0.05).0, 200.0);
+    assert_eq!(v.nav.params().gps_delay_us, 200_000);
+    assert!((v.nav.params().gps_p_noise - 0.02).abs() < 1e-7, "the rest kept");
+}
+
 #[test]
 fn parameters_list_read_set_and_refuse() {
     let mut v = vehicle();

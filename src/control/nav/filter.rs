@@ -155,6 +155,27 @@ pub struct NavParams {
     pub arm_gnss_time_us: u64,
 }
 
+impl NavParams {
+    /// [`NavParams::for_vehicle`] with the EKF2 noises and delay of `nav`.
+    pub fn for_config(model: &PlanarParams, nav: &crate::config::NavSettings) -> Self {
+        let k = EKF2_PREDICT_S.sqrt();
+        Self {
+            acc_noise: nav.acc_noise * k,
+            gyr_noise: nav.gyr_noise * k,
+            acc_b_noise: nav.acc_b_noise * k,
+            gyr_b_noise: nav.gyr_b_noise * k,
+            gps_p_noise: nav.gps_p_noise,
+            gps_v_noise: nav.gps_v_noise,
+            baro_noise: nav.baro_noise,
+            gps_delay_us: (nav.gps_delay * 1e3).round() as u64,
+            tau_vel: nav.tau_vel,
+            tau_pos: nav.tau_pos,
+            baro_b_noise: nav.baro_b_noise,
+            ..Self::for_vehicle(model)
+        }
+    }
+}
+
 impl Default for NavParams {
     fn default() -> Self {
         Self::for_vehicle(&PlanarParams::default())
@@ -557,6 +578,13 @@ impl NavFilter {
 
     pub fn params(&self) -> &NavParams {
         &self.p
+    }
+
+    /// New noises and gates from the next sample on (the state and its
+    /// covariance kept). The delays and the horizon are the filter's
+    /// from its start: a new delay needs a new filter.
+    pub fn set_params(&mut self, p: NavParams) {
+        self.p = NavParams { gps_delay_us: self.p.gps_delay_us, baro_delay_us: self.p.baro_delay_us, ..p };
     }
 
     /// Starts again from `init` at the next IMU sample (buffers emptied,

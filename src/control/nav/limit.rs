@@ -25,8 +25,9 @@
 
 use nalgebra::{SMatrix, SVector};
 
-type M4 = SMatrix<f64, 4, 4>;
-type M8 = SMatrix<f64, 8, 8>;
+type M5 = SMatrix<f64, 5, 5>;
+type M10 = SMatrix<f64, 10, 10>;
+type V5 = SVector<f64, 5>;
 
 /// Sensor noise of the plant (white noise densities per √Hz; per-sample σ
 /// for GNSS and baro).
@@ -48,13 +49,19 @@ pub struct SensorNoise {
     /// Baro σ per sample (m) and its drift's random walk (m/s/√Hz).
     pub baro: f64,
     pub baro_drift: f64,
+    /// The GNSS position error's Gauss–Markov part (gazebo's GPS bias):
+    /// stationary σ horizontal and vertical (m), correlation time (s);
+    /// 0: none (the error is white, `gnss_pos_*` per fix).
+    pub gnss_gm_h: f64,
+    pub gnss_gm_v: f64,
+    pub gnss_gm_tau: f64,
 }
 
 impl SensorNoise {
     /// PX4-SITL_gazebo-classic's default sensors (docs/NAVIGATION.md cites
-    /// the plugins): the ADIS16448 IMU model, the GPS plugin's bias
-    /// (a Gauss–Markov process, here as white noise of its stationary σ)
-    /// and velocity noise at the 4 ms world step, the barometer's 1 Pa.
+    /// the plugins): the ADIS16448 IMU model, the GPS plugin's white noise,
+    /// its bias (a Gauss–Markov process: the channels' fifth state) and
+    /// velocity noise at the 4 ms world step, the barometer's 1 Pa.
     pub fn gazebo_classic() -> Self {
         let dt: f64 = 0.004;
         // gps_bias += rw √dt n dt − gps_bias / 60 per world step
@@ -66,13 +73,41 @@ impl SensorNoise {
             gyro: 2.0 * 35.0 / 3600.0 / 180.0 * std::f64::consts::PI,
             accel_bias: 2.0 * 3.0e-3,
             gyro_bias: 2.0 * 4.0 / 3600.0 / 180.0 * std::f64::consts::PI,
-            gnss_pos_h: gm(2.0),
-            gnss_pos_v: gm(4.0),
+            // the white part: 2e-4 and 4e-4 m/√Hz at the world step
+            gnss_pos_h: 2.0e-4 * dt.sqrt(),
+            gnss_pos_v: 4.0e-4 * dt.sqrt(),
             gnss_vel_h: 0.2 * dt.sqrt(),
             gnss_vel_v: 0.4 * dt.sqrt(),
             baro: 1.0 / (rho * 9.80665),
             baro_drift: 0.0,
+            gnss_gm_h: gm(2.0),
+            gnss_gm_v: gm(4.0),
+            gnss_gm_tau: Self::gm_tau(dt, 60.0),
         }
+    }
+}
+
+impl SensorNoise {
+    /// The same sensors with the GNSS position error taken as white noise
+    /// of its whole stationary σ per fix (the Gauss–Markov part folded in):
+    /// what a filter that models it as white (EKF2, [`super::NavFilter`])
+    /// is matched to, and the limit before session 12.
+    pub fn white(self) -> Self {
+        Self {
+            gnss_pos_h: self.gnss_pos_h.hypot(self.gnss_gm_h),
+            gnss_pos_v: self.gnss_pos_v.hypot(self.gnss_gm_v),
+            gnss_gm_h: 0.0,
+            gnss_gm_v: 0.0,
+            gnss_gm_tau: 0.0,
+            ..self
+        }
+    }
+
+    /// The correlation time (s) of gazebo's GPS bias, `b ← b − b/n` each
+    /// world step of `dt` (s): `φ = 1 − 1/n` per step, `τ = −dt / ln φ`
+    /// (n = 60: 0.24 s at gazebo's 4 ms, 0.60 s at planar-sim's 10 ms).
+    pub fn gm_tau(dt: f64, n: f64) -> f64 {
+        -dt / (1.0 - 1.0 / n).ln()
     }
 }
 
@@ -132,15 +167,15 @@ pub fn expm<const K: usize>(a: &SMatrix<f64, K, K>) -> SMatrix<f64, K, K> {
 }
 
 /// Van Loan: `Φ = e^{A h}` and `Q_d = ∫₀ʰ e^{A t} Q_c e^{Aᵀ t} dt`.
-pub fn van_loan(a: &M4, qc: &M4, h: f64) -> (M4, M4) {
-    let mut m = M8::zeros();
-    m.fixed_view_mut::<4, 4>(0, 0).copy_from(&(-a * h));
-    m.fixed_view_mut::<4, 4>(0, 4).copy_from(&(qc * h));
-    m.fixed_view_mut::<4, 4>(4, 4).copy_from(&(a.transpose() * h));
+pub fn van_loan(a: &M5, qc: &M5, h: f64) -> (M5, M5) {
+    let mut m = M10::zeros();
+    m.fixed_view_mut::<5, 5>(0, 0).copy_from(&(-a * h));
+    m.fixed_view_mut::<5, 5>(0, 5).copy_from(&(qc * h));
+    m.fixed_view_mut::<5, 5>(5, 5).copy_from(&(a.transpose() * h));
     let e = expm(&m);
-    let phi_t = e.fixed_view::<4, 4>(4, 4).into_owned();
+    let phi_t = e.fixed_view::<5, 5>(5, 5).into_owned();
     let phi = phi_t.transpose();
-    let qd = phi * e.fixed_view::<4, 4>(0, 4).into_owned();
+    let qd = phi * e.fixed_view::<5, 5>(0, 5).into_owned();
     (phi, 0.5 * (qd + qd.transpose()))
 }
 
@@ -181,27 +216,31 @@ pub fn dare<const K: usize, const J: usize>(
 pub const MAX_PERIODS: usize = 200_000;
 
 /// One channel's linear model at the IMU rate and its measurements.
+/// State 4 is the GNSS position error's Gauss–Markov part.
 struct Channel {
-    phi: M4,
-    qd: M4,
+    phi: M5,
+    qd: M5,
+    /// The prior to start the iteration from (the GM state at its
+    /// stationary variance: zero when there is none).
+    p0: M5,
     /// (row, σ², every how many IMU steps)
-    meas: [(SVector<f64, 4>, f64, usize); 3],
+    meas: [(V5, f64, usize); 3],
     n_meas: usize,
 }
 
 impl Channel {
-    fn update(p: &mut M4, h: &SVector<f64, 4>, r: f64) {
+    fn update(p: &mut M5, h: &V5, r: f64) {
         let ph = *p * h;
         let s = h.dot(&ph) + r;
         let k = ph / s;
-        let ikh = M4::identity() - k * h.transpose();
+        let ikh = M5::identity() - k * h.transpose();
         *p = ikh * *p * ikh.transpose() + k * k.transpose() * r;
         *p = 0.5 * (*p + p.transpose());
     }
 
     /// One IMU step `k` (1-based in the period): predict, then the
     /// measurements due at it.
-    fn step(&self, p: &M4, k: usize) -> M4 {
+    fn step(&self, p: &M5, k: usize) -> M5 {
         let mut p = self.phi * p * self.phi.transpose() + self.qd;
         for (h, r, every) in &self.meas[..self.n_meas] {
             if k % every == 0 {
@@ -212,14 +251,14 @@ impl Channel {
     }
 
     /// The covariance after a whole period of `n` steps.
-    fn period(&self, p: &M4, n: usize) -> M4 {
+    fn period(&self, p: &M5, n: usize) -> M5 {
         (1..=n).fold(*p, |p, k| self.step(&p, k))
     }
 
     /// The periodic steady state at the end of a period (after its
     /// updates), and the periods it took.
-    fn solve(&self, n: usize) -> (M4, usize) {
-        let mut p = M4::identity() * 1e2;
+    fn solve(&self, n: usize) -> (M5, usize) {
+        let mut p = self.p0;
         for it in 1..=MAX_PERIODS {
             let p1 = self.period(&p, n);
             let change = change(&p, &p1);
@@ -234,7 +273,7 @@ impl Channel {
 
     /// Mean over the period's steps of the (p, v) variances, at the
     /// horizon and predicted `d` steps ahead without measurements.
-    fn averages(&self, p_end: &M4, n: usize, d: usize) -> (f64, f64, f64) {
+    fn averages(&self, p_end: &M5, n: usize, d: usize) -> (f64, f64, f64) {
         let (mut pp, mut vv, mut now) = (0.0, 0.0, 0.0);
         let mut p = *p_end;
         for k in 1..=n {
@@ -251,10 +290,10 @@ impl Channel {
 /// The largest change of a covariance entry, each scaled by its own
 /// standard deviations (`|ΔP_ij| / √(P_ii P_jj)`): a norm would be led by
 /// the largest variance and miss a slow small one.
-fn change(p: &M4, p1: &M4) -> f64 {
+fn change(p: &M5, p1: &M5) -> f64 {
     let mut worst: f64 = 0.0;
-    for i in 0..4 {
-        for j in 0..4 {
+    for i in 0..5 {
+        for j in 0..5 {
             let scale = (p1[(i, i)] * p1[(j, j)]).sqrt();
             if scale > 0.0 {
                 worst = worst.max((p1[(i, j)] - p[(i, j)]).abs() / scale);
@@ -273,7 +312,7 @@ struct Pair<'a> {
 }
 
 impl Pair<'_> {
-    fn step(&self, (pf, pt): (M4, M4), k: usize) -> (M4, M4) {
+    fn step(&self, (pf, pt): (M5, M5), k: usize) -> (M5, M5) {
         let (f, t) = (self.filter, self.truth);
         let mut pf = f.phi * pf * f.phi.transpose() + f.qd;
         let mut pt = t.phi * pt * t.phi.transpose() + t.qd;
@@ -284,7 +323,7 @@ impl Pair<'_> {
                 let ph = pf * h;
                 let gain = ph / (h.dot(&ph) + rf);
                 Channel::update(&mut pf, &h, rf);
-                let ikh = M4::identity() - gain * ht.transpose();
+                let ikh = M5::identity() - gain * ht.transpose();
                 pt = ikh * pt * ikh.transpose() + gain * gain.transpose() * rt;
                 pt = 0.5 * (pt + pt.transpose());
             }
@@ -292,8 +331,8 @@ impl Pair<'_> {
         (pf, pt)
     }
 
-    fn solve(&self, n: usize, pt0: M4) -> ((M4, M4), usize) {
-        let mut p = (M4::identity() * 1e2, pt0);
+    fn solve(&self, n: usize, pt0: M5) -> ((M5, M5), usize) {
+        let mut p = (M5::identity() * 1e2, pt0);
         for it in 1..=MAX_PERIODS {
             let p1 = (1..=n).fold(p, |p, k| self.step(p, k));
             let change = change(&p.0, &p1.0).max(change(&p.1, &p1.1));
@@ -306,7 +345,7 @@ impl Pair<'_> {
     }
 
     /// As [`Channel::averages`], of the true error.
-    fn averages(&self, end: (M4, M4), n: usize, d: usize) -> (f64, f64, f64) {
+    fn averages(&self, end: (M5, M5), n: usize, d: usize) -> (f64, f64, f64) {
         let t = self.truth;
         let (mut pp, mut vv, mut now) = (0.0, 0.0, 0.0);
         let mut p = end;
@@ -321,8 +360,8 @@ impl Pair<'_> {
     }
 }
 
-fn unit(i: usize, j: Option<usize>) -> SVector<f64, 4> {
-    let mut h = SVector::<f64, 4>::zeros();
+fn unit(i: usize, j: Option<usize>) -> V5 {
+    let mut h = V5::zeros();
     h[i] = 1.0;
     if let Some(j) = j {
         h[j] = 1.0;
@@ -341,39 +380,52 @@ fn channels_with(n: &SensorNoise, r: &Rates, g: f64, baro_offset: bool) -> (Chan
     let every_b = (r.imu / r.baro).round().max(1.0) as usize;
     let period = lcm(every_g, every_b);
     let sq = |v: f64| v * v;
-    // horizontal [p, v, e, b_q]
-    let mut a = M4::zeros();
+    // the GNSS error's Gauss–Markov state: ḃ = −b/τ + w, E[w²] = 2σ²/τ
+    let gm = |a: &mut M5, sigma: f64| {
+        if sigma > 0.0 && n.gnss_gm_tau > 0.0 {
+            a[(4, 4)] = -1.0 / n.gnss_gm_tau;
+            2.0 * sq(sigma) / n.gnss_gm_tau
+        } else {
+            0.0
+        }
+    };
+    let p0 = |sigma: f64| {
+        let mut p = M5::identity() * 1e2;
+        p[(4, 4)] = if n.gnss_gm_tau > 0.0 { sq(sigma) } else { 0.0 };
+        p
+    };
+    // horizontal [p, v, e, b_q, b_gnss]
+    let mut a = M5::zeros();
     a[(0, 1)] = 1.0;
     a[(1, 2)] = 1.0;
     a[(2, 3)] = -g;
-    let qc = M4::from_diagonal(&SVector::<f64, 4>::new(
-        0.0,
-        sq(n.accel),
-        sq(g * n.gyro) + sq(n.accel_bias),
-        sq(n.gyro_bias),
-    ));
+    let q_gm = gm(&mut a, n.gnss_gm_h);
+    let qc = M5::from_diagonal(&V5::new(0.0, sq(n.accel), sq(g * n.gyro) + sq(n.accel_bias), sq(n.gyro_bias), q_gm));
     let (phi, qd) = van_loan(&a, &qc, dt);
     let hor = Channel {
         phi,
         qd,
+        p0: p0(n.gnss_gm_h),
         meas: [
-            (unit(0, None), sq(n.gnss_pos_h), every_g),
+            (unit(0, Some(4)), sq(n.gnss_pos_h), every_g),
             (unit(1, None), sq(n.gnss_vel_h), every_g),
             (unit(0, None), 0.0, 1),
         ],
         n_meas: 2,
     };
-    // vertical [p, v, b_az, b_baro]
-    let mut a = M4::zeros();
+    // vertical [p, v, b_az, b_baro, b_gnss]
+    let mut a = M5::zeros();
     a[(0, 1)] = 1.0;
     a[(1, 2)] = 1.0;
-    let qc = M4::from_diagonal(&SVector::<f64, 4>::new(0.0, sq(n.accel), sq(n.accel_bias), sq(n.baro_drift)));
+    let q_gm = gm(&mut a, n.gnss_gm_v);
+    let qc = M5::from_diagonal(&V5::new(0.0, sq(n.accel), sq(n.accel_bias), sq(n.baro_drift), q_gm));
     let (phi, qd) = van_loan(&a, &qc, dt);
     let ver = Channel {
         phi,
         qd,
+        p0: p0(n.gnss_gm_v),
         meas: [
-            (unit(0, None), sq(n.gnss_pos_v), every_g),
+            (unit(0, Some(4)), sq(n.gnss_pos_v), every_g),
             (unit(1, None), sq(n.gnss_vel_v), every_g),
             // a baro offset without drift is, in the steady state, known
             // exactly (its variance decays as 1/t): the baro then measures y
@@ -435,6 +487,10 @@ impl SensorNoise {
             gnss_vel_v: 1.5 * sv,
             baro: p.baro_noise,
             baro_drift: p.baro_b_noise,
+            // the filter (as EKF2) takes the GNSS error for white
+            gnss_gm_h: 0.0,
+            gnss_gm_v: 0.0,
+            gnss_gm_tau: 0.0,
         }
     }
 }
@@ -447,12 +503,12 @@ pub fn hover_filter_rms(tuned: &SensorNoise, truth: &SensorNoise, r: &Rates, g: 
     let (fh, fv, period) = channels(tuned, r, g);
     let (th, tv, _) = channels_with(truth, r, g, true);
     let d = (r.gnss_delay * r.imu).round() as usize;
-    let mut pt0 = M4::identity() * 1e2;
+    let mut pt0 = M5::identity() * 1e2;
     // the offset is known to start at zero (a constant offset is the filter's to learn)
     pt0[(3, 3)] = 0.0;
     let hor = Pair { filter: &fh, truth: &th };
     let ver = Pair { filter: &fv, truth: &tv };
-    let (ph, ih) = hor.solve(period, M4::identity() * 1e2);
+    let (ph, ih) = hor.solve(period, M5::identity() * 1e2);
     let (pv, iv) = ver.solve(period, pt0);
     let (xx, vxx, xnow) = hor.averages(ph, period, d);
     let (yy, vyy, ynow) = ver.averages(pv, period, d);
@@ -508,12 +564,12 @@ mod tests {
         let (hor, _, _) = channels(&n, &Rates::default(), g);
         // the horizontal channel lifted to the GNSS period
         let steps = 25;
-        let (mut phi, mut q) = (M4::identity(), M4::zeros());
+        let (mut phi, mut q) = (M5::identity(), M5::zeros());
         for _ in 0..steps {
             phi = hor.phi * phi;
             q = hor.phi * q * hor.phi.transpose() + hor.qd;
         }
-        let h = SMatrix::<f64, 2, 4>::new(1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0);
+        let h = SMatrix::<f64, 2, 5>::new(1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 1.0, 0.0, 0.0, 0.0);
         let r = Matrix2::new(n.gnss_pos_h.powi(2), 0.0, 0.0, n.gnss_vel_h.powi(2));
         let p = dare(&phi, &q, &h, &r).unwrap();
         assert!(residual(&p, &phi, &q, &h, &r) < 1e-9, "{}", residual(&p, &phi, &q, &h, &r));
@@ -539,9 +595,9 @@ mod tests {
     fn expm_and_van_loan_of_a_double_integrator() {
         // A = [[0,1],[0,0]] embedded: e^{Ah} = I + A h; Q_d of white
         // acceleration q: [[q h³/3, q h²/2], [q h²/2, q h]]
-        let mut a = M4::zeros();
+        let mut a = M5::zeros();
         a[(0, 1)] = 1.0;
-        let mut qc = M4::zeros();
+        let mut qc = M5::zeros();
         qc[(1, 1)] = 2.0;
         let h = 0.1;
         let (phi, qd) = van_loan(&a, &qc, h);
@@ -559,17 +615,25 @@ mod tests {
     fn hover_limit_for_the_default_sensors() {
         let n = SensorNoise::gazebo_classic();
         let l = hover_position_limit(&n, &Rates::default(), 9.81);
-        // below the GNSS noise (filtered over fixes), above nothing
-        assert!(l.x_rms < n.gnss_pos_h && l.x_rms > 0.2 * n.gnss_pos_h, "{l:?}");
-        assert!(l.y_rms < n.gnss_pos_v && l.y_rms > 0.2 * n.gnss_pos_v, "{l:?}");
+        // below the GNSS error (filtered over fixes), above nothing
+        let (sh, sv) = (n.gnss_pos_h.hypot(n.gnss_gm_h), n.gnss_pos_v.hypot(n.gnss_gm_v));
+        assert!(l.x_rms < sh && l.x_rms > 0.2 * sh, "{l:?}");
+        assert!(l.y_rms < sv && l.y_rms > 0.2 * sv, "{l:?}");
         assert!(l.x_rms_now >= l.x_rms && l.y_rms_now >= l.y_rms);
         assert!(l.iterations < MAX_PERIODS, "converged");
         // pinned (docs/NAVIGATION.md), to 1 %
         let pin = |v: f64, want: f64| assert!((v / want - 1.0).abs() < 0.01, "{v} vs {want}");
         pin(l.x_rms, X_RMS_PINNED);
         pin(l.y_rms, Y_RMS_PINNED);
+        // the GNSS bias taken for white noise of its σ (the limit before
+        // session 12): optimistic, since a correlated error averages out
+        // more slowly over the fixes
+        let w = hover_position_limit(&n.white(), &Rates::default(), 9.81);
+        pin(w.x_rms, 1.6167e-3);
+        pin(w.y_rms, 2.9020e-3);
+        assert!(l.x_rms > 1.2 * w.x_rms && l.y_rms > 1.2 * w.y_rms, "{l:?} vs {w:?}");
         // worse sensors, larger limit; faster GNSS, smaller
-        let worse = SensorNoise { gnss_pos_h: 2.0 * n.gnss_pos_h, ..n };
+        let worse = SensorNoise { gnss_gm_h: 2.0 * n.gnss_gm_h, ..n };
         assert!(hover_position_limit(&worse, &Rates::default(), 9.81).x_rms > l.x_rms);
         let fast = Rates { gnss: 50.0, ..Rates::default() };
         assert!(hover_position_limit(&n, &fast, 9.81).x_rms < l.x_rms);
@@ -603,7 +667,7 @@ mod tests {
         }
     }
 
-    /// 1.6167 mm and 2.9020 mm (at now: 2.032 mm, 3.452 mm).
-    const X_RMS_PINNED: f64 = 1.6167e-3;
-    const Y_RMS_PINNED: f64 = 2.9020e-3;
+    /// 2.2477 mm and 4.2200 mm (at now: 2.631 mm, 4.782 mm).
+    const X_RMS_PINNED: f64 = 2.2477e-3;
+    const Y_RMS_PINNED: f64 = 4.2200e-3;
 }

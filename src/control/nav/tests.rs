@@ -245,7 +245,7 @@ fn run(sim: &mut Sim, f: &mut NavFilter, secs: f64, skip: f64) -> (Rms, Rms) {
 
 #[test]
 fn hover_rms_is_near_the_riccati_limit() {
-    let n = SensorNoise::gazebo_classic();
+    let n = SensorNoise::gazebo_classic().white();
     let delay = 120_000;
     let limit = hover_position_limit(&n, &Rates { gnss_delay: 0.12, ..Rates::default() }, G);
     let mut sim = Sim::new(1, n, hover);
@@ -279,7 +279,7 @@ fn hover_rms_is_near_the_riccati_limit() {
 /// within 1.5× the (regular-rate) limit.
 #[test]
 fn jittered_imu_times_are_handled() {
-    let n = SensorNoise::gazebo_classic();
+    let n = SensorNoise::gazebo_classic().white();
     let limit = hover_position_limit(&n, &Rates { gnss_delay: 0.12, ..Rates::default() }, G);
     let mut sim = Sim::new(11, n, hover);
     sim.jitter_us = 1_000;
@@ -299,7 +299,7 @@ fn jittered_imu_times_are_handled() {
 fn converges_from_a_wrong_start_and_learns_the_biases() {
     // constant IMU biases (the gazebo model's wander faster than EKF2's
     // bias noise follows); a baro 2 m off that drifts
-    let n = SensorNoise { accel_bias: 0.0, gyro_bias: 0.0, baro_drift: 0.05, ..SensorNoise::gazebo_classic() };
+    let n = SensorNoise { accel_bias: 0.0, gyro_bias: 0.0, baro_drift: 0.05, ..SensorNoise::gazebo_classic().white() };
     for (name, traj) in [("step", step as Traj), ("circle", circle as Traj)] {
         let mut sim = Sim::new(2, n, traj);
         sim.drift = 2.0;
@@ -329,7 +329,7 @@ fn converges_from_a_wrong_start_and_learns_the_biases() {
 /// spurious information along an unobservable direction; docs/NAVIGATION.md.)
 #[test]
 fn wandering_biases_with_matched_bias_noise_stay_bounded() {
-    let n = SensorNoise::gazebo_classic();
+    let n = SensorNoise::gazebo_classic().white();
     let mut sim = Sim::new(2, n, hover);
     let p =
         NavParams { acc_b_noise: n.accel_bias, gps_delay_us: sim.gnss_delay_us, gravity: G, ..NavParams::default() };
@@ -355,7 +355,7 @@ fn delay_compensation_matters() {
         gnss_pos_v: 0.05,
         gnss_vel_h: 0.05,
         gnss_vel_v: 0.05,
-        ..SensorNoise::gazebo_classic()
+        ..SensorNoise::gazebo_classic().white()
     };
     let mut rms = [0.0; 2];
     for (i, delay) in [200_000, 0].into_iter().enumerate() {
@@ -373,7 +373,7 @@ fn delay_compensation_matters() {
 
 #[test]
 fn a_gnss_jump_is_gated_then_reset_after_the_timeout() {
-    let n = SensorNoise::gazebo_classic();
+    let n = SensorNoise::gazebo_classic().white();
     let mut sim = Sim::new(4, n, hover);
     let jump_at = 1_000_000 + 30 * 1_000_000;
     sim.jump = (jump_at, 10.0);
@@ -412,7 +412,7 @@ fn a_gnss_jump_is_gated_then_reset_after_the_timeout() {
 
 #[test]
 fn a_gnss_outage_dead_reckons_and_recovers() {
-    let n = SensorNoise::gazebo_classic();
+    let n = SensorNoise::gazebo_classic().white();
     let mut sim = Sim::new(5, n, circle);
     let lost = 1_000_000 + 30_000_000;
     sim.outage = (lost, lost + 10_000_000);
@@ -500,7 +500,7 @@ fn estimator_status_flags_follow_their_rules() {
     for (ours, theirs) in pairs {
         assert_eq!(ours as u32, theirs.bits() as u32);
     }
-    let n = SensorNoise::gazebo_classic();
+    let n = SensorNoise::gazebo_classic().white();
     let mut sim = Sim::new(6, n, hover);
     sim.outage = (0, 1_000_000 + 3_000_000);
     let mut f = NavFilter::new(NavParams { gps_delay_us: sim.gnss_delay_us, gravity: G, ..NavParams::default() });
@@ -548,7 +548,7 @@ fn estimator_status_flags_follow_their_rules() {
 
 #[test]
 fn prearm_refuses_before_convergence_and_accepts_after() {
-    let n = SensorNoise::gazebo_classic();
+    let n = SensorNoise::gazebo_classic().white();
     let mut sim = Sim::new(7, n, hover);
     let mut f = NavFilter::new(NavParams { gps_delay_us: sim.gnss_delay_us, gravity: G, ..NavParams::default() });
     assert_eq!(f.prearm_check(), Err(PrearmError::NotStarted));
@@ -570,7 +570,7 @@ fn prearm_refuses_before_convergence_and_accepts_after() {
 /// without it the disturbance is a random walk that stays where it was.
 #[test]
 fn the_disturbance_is_learned_from_the_applied_thrust() {
-    let n = SensorNoise::gazebo_classic();
+    let n = SensorNoise::gazebo_classic().white();
     for applied in [true, false] {
         let mut sim = Sim::new(8, n, hover);
         sim.d = [1.0, -0.5];
@@ -595,7 +595,7 @@ fn the_disturbance_is_learned_from_the_applied_thrust() {
 /// 1.5 × the horizontal).
 #[test]
 fn gnss_noise_follows_the_receiver_floored_at_the_parameters() {
-    let n = SensorNoise::gazebo_classic();
+    let n = SensorNoise::gazebo_classic().white();
     let mut sim = Sim::new(9, n, hover);
     let mut f = NavFilter::new(NavParams { gps_delay_us: sim.gnss_delay_us, gravity: G, ..NavParams::default() });
     run(&mut sim, &mut f, 20.0, 0.0);
@@ -631,7 +631,7 @@ fn gnss_noise_follows_the_receiver_floored_at_the_parameters() {
 /// (5 s); a baro that jumps is gated, then its offset is learned again.
 #[test]
 fn height_and_baro_jumps_are_gated_then_reset() {
-    let n = SensorNoise::gazebo_classic();
+    let n = SensorNoise::gazebo_classic().white();
     let mut sim = Sim::new(10, n, hover);
     let mut f = NavFilter::new(NavParams { gps_delay_us: sim.gnss_delay_us, gravity: G, ..NavParams::default() });
     run(&mut sim, &mut f, 20.0, 0.0);
