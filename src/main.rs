@@ -257,6 +257,10 @@ struct ExperimentArgs {
     /// its rows (flights.parquet) and summary.json to --out, for `montecarlo merge`.
     #[arg(long, value_name = "K/N")]
     shard: Option<planar_offboard::analysis::shard::Shard>,
+    /// Monte Carlo: fly from sensors (PX4 gazebo-classic's IMU, GNSS and baro models and the
+    /// navigation filter) instead of a measured state.
+    #[arg(long)]
+    sensors: bool,
     #[command(flatten)]
     common: CommonArgs,
     /// Output directory.
@@ -330,6 +334,7 @@ fn real_main() -> Result<()> {
                 ExperimentName::Montecarlo => return montecarlo(&a),
             };
             anyhow::ensure!(a.shard.is_none(), "--shard is for `experiment montecarlo` only");
+            anyhow::ensure!(!a.sensors, "--sensors is for `experiment montecarlo` only");
             let opts = a.common.options()?;
             let bar = progress_bar(experiment::steps_for(scenario, &opts) as u64, a.json);
             let outcome = experiment::run(scenario, &opts, |done, total| {
@@ -543,7 +548,7 @@ fn montecarlo(a: &ExperimentArgs) -> Result<()> {
     let config = Config::load_or_default(c.config.as_deref()).context("loading the config")?;
     // before any flight: an --out that cannot be written fails at once
     shard::prepare_dir(&a.out).map_err(|e| anyhow::anyhow!("--out: {e}"))?;
-    let b = mc::CaseBox::default();
+    let b = mc::CaseBox { sensors: a.sensors, ..Default::default() };
     let range = part.range(a.n);
     let bar = progress_bar(range.len() as u64, a.json);
     bar.set_style(

@@ -51,6 +51,12 @@ pub struct CaseBox {
     pub motor_tau_max: f64,
     /// Wind force up to this, any direction (N).
     pub wind_max: f64,
+    /// Fly from sensors (PX4 gazebo-classic's models, the navigation
+    /// filter tuned to them, [`super::nav_bench::SensedNav`]) instead of a
+    /// measured state; the noise draw then scales the sensors' noise (on: 1,
+    /// off: exact sensors). Issue 23.
+    #[serde(default)]
+    pub sensors: bool,
 }
 
 impl Default for CaseBox {
@@ -64,6 +70,7 @@ impl Default for CaseBox {
             delay_max: 0.02,
             motor_tau_max: 0.03,
             wind_max: 1.0,
+            sensors: false,
         }
     }
 }
@@ -201,8 +208,17 @@ pub struct Flight {
 }
 
 /// Fly one case with `config` (the controller told the delay and the lag,
-/// never the mass and inertia).
+/// never the mass and inertia), from a measured state.
 pub fn fly(case: &Case, config: &Config, seed: u64) -> Flight {
+    fly_from(case, config, seed, false)
+}
+
+/// [`fly`], from sensors when `sensors` ([`CaseBox::sensors`]): the
+/// controller's state is the navigation filter's estimate, started at the
+/// case's start (a filter that had converged before the vehicle was thrown
+/// there; the sensors' biases it has to learn), EKF2 tuned to the sensors
+/// ([`super::nav_bench::tuned`]) and the fixes claiming their true accuracy.
+pub fn fly_from(case: &Case, config: &Config, seed: u64, sensors: bool) -> Flight {
     let std = if case.noise { NoiseStd::REFERENCE } else { NoiseStd::default() };
     let mut cfg = config.told_noise(&std);
     cfg.estimator.delay = case.delay;
@@ -216,11 +232,22 @@ pub fn fly(case: &Case, config: &Config, seed: u64) -> Flight {
     // The ground is a fence face the controller knows (as a vehicle's
     // floor, GF_FLOOR): its barrier brakes a fall as hard as the thrust allows.
     cl.controller.cascade.set_fence(Some(SafeBox { x: (f64::NEG_INFINITY, f64::INFINITY), y: (0.0, f64::INFINITY) }));
-    let mut noise = Noise::new(std, seed ^ (case.index as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15));
+    let case_seed = seed ^ (case.index as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15);
+    let mut noise = Noise::new(std, case_seed);
+    let mut sensed = sensors.then(|| {
+        let mut sc = planar_sim::sensors::SensorConfig::with_scale(if case.noise { 1.0 } else { 0.0 });
+        (sc.gps.eph, sc.gps.epv) = (0.0, 0.0);
+        let n = super::nav_bench::planar_sim_noise();
+        // exact sensors (scale 0) send their fixes undelayed (planar_sim::sensors)
+        let delay = if case.noise { super::nav_bench::tuned(&n).gps_delay } else { 0.0 };
+        let nav = crate::config::NavSettings { gps_delay: delay, ..super::nav_bench::tuned(&n) };
+        let p = crate::control::nav::NavParams::for_config(&cfg.model, &nav);
+        super::nav_bench::SensedNav::new(sc, p, &State::from_row_slice(&case.start), 0.01, case_seed)
+    });
     let params = cl.params;
     let steps = (DURATION / dt).round() as usize;
     let mut x = State::from_row_slice(&case.start);
-    let mut cs = Default::default();
+    let mut cs: super::sim::ControllerState = Default::default();
     let (mut settle, mut peak, mut lowest, mut fallbacks) = (f64::NAN, 0.0f64, f64::INFINITY, 0);
     let mut input_fault = false;
     let r = RefPoint::still(TARGET);
@@ -239,7 +266,13 @@ pub fn fly(case: &Case, config: &Config, seed: u64) -> Flight {
         if k == steps || !x.iter().all(|v| v.is_finite()) {
             break;
         }
-        let y = noise.measure(&x);
+        let y = match sensed.as_mut() {
+            Some(s) => {
+                let u = cs.applied;
+                s.measure(&x, (t * 1e6).round() as u64, (u.thrust, u.torque)).unwrap_or(x)
+            }
+            None => noise.measure(&x),
+        };
         let (xn, next, cmd) = cl.step(t, &x, &y, &cs);
         let u = next.applied;
         input_fault |=
@@ -279,7 +312,7 @@ pub fn run_range(
     range
         .into_par_iter()
         .map(|i| {
-            let f = fly(&Case::draw(seed, i, b), config, seed);
+            let f = fly_from(&Case::draw(seed, i, b), config, seed, b.sensors);
             progress();
             f
         })
@@ -411,6 +444,24 @@ mod tests {
             assert!((0.0..=0.02).contains(&c.delay) && (0.0..=0.03).contains(&c.motor_tau));
             assert!(c.wind[0].hypot(c.wind[1]) <= 1.0 + 1e-12);
         }
+    }
+
+    /// Flown from sensors (issue 23): the first 60 flights of the default
+    /// draw all get there (the 10⁴-flight run is docs/NAVIGATION.md's), and
+    /// the flights differ from those on a measured state (the sensors are flown).
+    #[test]
+    fn flights_from_sensors_get_there() {
+        let b = CaseBox { sensors: true, ..CaseBox::default() };
+        let config = Config::default();
+        let mut differ = 0;
+        for i in 0..60 {
+            let case = Case::draw(1, i, &b);
+            let f = fly_from(&case, &config, 1, true);
+            let possible = !case.ground_unavoidable(&config.model);
+            assert!(!possible || f.failure.is_none(), "flight {i}: {f:?}");
+            differ += (f.settle_time != fly(&case, &config, 1).settle_time) as usize;
+        }
+        assert!(differ > 30, "only {differ} of 60 flights changed with the sensors");
     }
 
     #[test]

@@ -278,3 +278,93 @@ pub fn planar_sim_limit() -> Limit {
     let rates = Rates { imu: 100.0, gnss: GNSS_HZ, baro: 100.0 / 3.0, gnss_delay: 0.11 };
     hover_position_limit(&planar_sim_noise(), &rates, 9.81)
 }
+
+/// A plant state measured by the sensors of PX4's simulators and
+/// estimated by the navigation filter, for in-process closed loops
+/// without a vehicle ([`super::montecarlo`] with sensors): planar-sim's
+/// sensor models (`planar_sim::sensors`) make HIL_SENSOR and HIL_GPS of
+/// the true state, decoded as the vehicle decodes them
+/// (`planar_sim::px4sim::{imu_of, gnss_of}`) and fused by a
+/// [`crate::control::nav::NavFilter`].
+pub struct SensedNav {
+    sensors: planar_sim::sensors::Sensors,
+    nav: crate::control::nav::NavFilter,
+    origin: planar_sim::px4sim::Origin,
+    gravity: f64,
+    last_v: Option<[f64; 2]>,
+    dt: f64,
+}
+
+impl SensedNav {
+    /// Sensors `cfg` at step `dt` (s) seeded `seed`, the filter with
+    /// `params`, started at `x0` (a vehicle whose filter had converged
+    /// before it was thrown into `x0`: position, velocity and pitch known,
+    /// the sensors' biases still to learn).
+    pub fn new(
+        cfg: planar_sim::sensors::SensorConfig,
+        params: crate::control::nav::NavParams,
+        x0: &planar_sim::State,
+        dt: f64,
+        seed: u64,
+    ) -> Self {
+        let mut nav = crate::control::nav::NavFilter::new(params);
+        nav.reset(crate::control::nav::NavInit {
+            x: x0[0],
+            y: x0[1],
+            theta: x0[2],
+            vx: x0[3],
+            vy: x0[4],
+            ..Default::default()
+        });
+        Self {
+            sensors: planar_sim::sensors::Sensors::new(cfg, dt, seed),
+            nav,
+            origin: Default::default(),
+            gravity: params.gravity,
+            last_v: None,
+            dt,
+        }
+    }
+
+    /// The sensors at plant time `t_usec` of true state `x` (its
+    /// acceleration over the last step from the velocity's change), with
+    /// the thrust and torque applied over it; the estimate flown (`None`
+    /// until the filter has one).
+    pub fn measure(&mut self, x: &planar_sim::State, t_usec: u64, applied: (f64, f64)) -> Option<planar_sim::State> {
+        let v = [x[3], x[4]];
+        let acc = self.last_v.map_or([0.0, 0.0], |p| [(v[0] - p[0]) / self.dt, (v[1] - p[1]) / self.dt]);
+        self.last_v = Some(v);
+        let m = self.sensors.hil_sensor(x, acc, self.gravity, &self.origin, t_usec);
+        if let Ok(imu) = planar_sim::px4sim::imu_of(&m) {
+            let sample = crate::control::nav::ImuSample {
+                t_usec: imu.time_usec,
+                fx: imu.specific_force[0],
+                fz: imu.specific_force[1],
+                q: imu.pitch_rate,
+            };
+            if self.nav.imu(&sample, Some(applied)).is_ok() {
+                if let (Some(alt), true) = (imu.baro_alt, imu.fields_updated & planar_sim::px4sim::BARO_FIELDS != 0) {
+                    let _ = self.nav.baro(imu.time_usec, alt - self.origin.alt);
+                }
+            }
+        }
+        if let Some(g) = self.sensors.hil_gps(x, &self.origin, t_usec) {
+            if let Ok(fix) = planar_sim::px4sim::gnss_of(&g, &self.origin) {
+                if let Some([vx, vy]) = fix.velocity {
+                    let _ = self.nav.gnss(&crate::control::nav::GnssFix {
+                        t_usec: t_usec.max(fix.time_usec),
+                        x: fix.x,
+                        alt: fix.altitude,
+                        vx,
+                        vy,
+                        eph: fix.eph,
+                        epv: fix.epv,
+                        sacc: f64::NAN,
+                    });
+                }
+            }
+        }
+        while self.nav.take_event().is_some() {}
+        self.nav.estimate().map(|e| e.state)
+    }
+}
