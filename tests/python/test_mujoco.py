@@ -289,11 +289,43 @@ def read_csv(path):
         return [{k: float(v) for k, v in row.items()} for row in csv.DictReader(f)]
 
 
-def fly_mission(procs, tmp_path, plant, mission, name, daemon_extra=(), timeout=50.0):
+def arm_when_allowed(m, within=30.0, every=0.2):
+    """Arm, again every `every` s while it is refused (flown from the
+    navigation filter, the daemon refuses until the filter has converged:
+    COMMAND_ACK DENIED and a "Preflight Fail: ..." STATUSTEXT), for up to
+    `within` s of wall time, as tests/daemon.rs's arm_when_allowed. Returns
+    the number of refusals and the STATUSTEXTs heard."""
+    refused, texts, next_hb = 0, [], 0.0
+    deadline = time.time() + within
+    while True:
+        assert time.time() < deadline, f"arming refused for {within:.0f} s ({refused} times): {texts[-5:]}"
+        if time.time() >= next_hb:
+            m.mav.heartbeat_send(A.MAV_TYPE_GCS, A.MAV_AUTOPILOT_INVALID, 0, 0, 0)
+            next_hb = time.time() + 1.0
+        sent = time.time()
+        m.mav.command_long_send(m.target_system, m.target_component, A.MAV_CMD_COMPONENT_ARM_DISARM, 0,
+                                1, 0, 0, 0, 0, 0, 0)
+        result = None
+        while result is None and time.time() < sent + every:
+            msg = m.recv_match(type=["COMMAND_ACK", "STATUSTEXT"], blocking=True, timeout=every)
+            if msg is None:
+                continue
+            if msg.get_type() == "STATUSTEXT":
+                texts.append(msg.text)
+            elif msg.command == A.MAV_CMD_COMPONENT_ARM_DISARM:
+                result = msg.result
+        if result == A.MAV_RESULT_ACCEPTED:
+            return refused, texts
+        refused += result is not None
+        time.sleep(max(0.0, sent + every - time.time()))
+
+
+def fly_mission(procs, tmp_path, plant, mission, name, daemon_extra=(), timeout=50.0, arm_within=None):
     """Start the plant (`plant(port)` -> argv) and the daemon with `mission`
     loaded, arm, AUTO.MISSION; the items reached, whether it disarmed, the
     plant's CSV rows and the wall time. The plant is stopped (its CSV
-    flushed) before returning."""
+    flushed) before returning. With `arm_within` (s) arming is retried
+    until it is allowed (arm_when_allowed), then AUTO.MISSION is set."""
     port, gcs_port = free_tcp_port(), free_udp_port()
     csv_path = str(tmp_path / f"{name}.csv")
     p = procs.start(plant(port) + ["--log-csv", csv_path], name)
@@ -307,7 +339,10 @@ def fly_mission(procs, tmp_path, plant, mission, name, daemon_extra=(), timeout=
         assert time.time() < deadline, "no position from the daemon"
     # arm and AUTO.MISSION in one burst: both land on the same plant step,
     # so that the takeoff starts with the first thrust in every run
-    acks = {}
+    acks, texts = {}, []
+    if arm_within is not None:
+        _, texts = arm_when_allowed(m, arm_within)
+        acks[A.MAV_CMD_COMPONENT_ARM_DISARM] = A.MAV_RESULT_ACCEPTED
     for _ in range(3):
         for cmd, params in ((A.MAV_CMD_COMPONENT_ARM_DISARM, (1,)), (A.MAV_CMD_DO_SET_MODE, (1, 4, 4))):
             if cmd not in acks:
@@ -316,13 +351,13 @@ def fly_mission(procs, tmp_path, plant, mission, name, daemon_extra=(), timeout=
         deadline = time.time() + 2.0
         while len(acks) < 2 and time.time() < deadline:
             ack = m.recv_match(type="COMMAND_ACK", blocking=True, timeout=0.5)
-            if ack is not None:
+            if ack is not None and ack.command not in acks:
                 acks[ack.command] = ack.result
         if len(acks) == 2:
             break
     ok = A.MAV_RESULT_ACCEPTED
     assert acks == {A.MAV_CMD_COMPONENT_ARM_DISARM: ok, A.MAV_CMD_DO_SET_MODE: ok}, acks
-    reached, disarmed, texts = [], False, []
+    reached, disarmed = [], False
     deadline, next_hb = time.time() + timeout, 0.0
     while time.time() < deadline:
         if time.time() >= next_hb:
@@ -370,24 +405,54 @@ def compare(a, b, start_a, start_b, rows=None):
     return worst
 
 
-@pytest.mark.parametrize("odometry", [True, False], ids=["odometry", "ground-truth"])
-def test_circle_mission_on_mujoco(procs, tmp_path, odometry):
+def circle_error(rows, centre=(0.0, 15.0), radius=10.0, above=5.5):
+    """Max and RMS of the true distance from the circle of
+    examples/circle.waypoints (centre (0, 15), radius 10 m), over the rows
+    above `above` m: the circle's part of the flight (the takeoff ends and
+    the landing starts at its bottom, 5 m). The waypoints' chords sag
+    10 (1 - cos 7.5 deg) = 8.6 cm inside it."""
+    d = [abs(math.hypot(r["x"] - centre[0], r["y"] - centre[1]) - radius) for r in rows if r["y"] > above]
+    return max(d), math.sqrt(sum(e * e for e in d) / len(d)), len(d)
+
+
+# what each case flies: the bridge's extra flags, the daemon's, whether
+# arming waits for the filter, and the bounds: the landing's |x| and |y|
+# from (0, 0) and the largest true distance from the circle (m)
+SOURCES = {
+    "odometry": ((), (), False, (0.05, 1e-3), 0.01),
     # without ODOMETRY: flown from HIL_STATE_QUATERNION (`--nav truth`; by
     # default the daemon would fly its navigation filter on the sensors)
-    extra = () if odometry else ("--no-odometry",)
-    nav = () if odometry else ("--nav", "truth")
-    reached, disarmed, rows, wall, texts = fly_mission(procs, tmp_path, mujoco_plant(*extra), CIRCLE, "mujoco", nav)
+    "ground-truth": (("--no-odometry",), ("--nav", "truth"), False, (0.05, 1e-3), 0.01),
+    # from MuJoCo's accelerometer and gyro, GNSS and baro through PX4
+    # gazebo-classic's sensor models: the daemon's default (`--nav auto`)
+    # flies its navigation filter, and refuses to arm until it has
+    # converged. Measured (21 runs): 37-110 mm off the circle at most, RMS
+    # 17-52 mm, landed within 78 mm of x = 0 (the GNSS's error); with the
+    # fixes 0.4 s late instead of 0.12 s (a filter fusing them at the wrong
+    # time) 4.6 m off the circle
+    "sensors": (("--no-odometry", "--sensor-noise", "1"), (), True, (0.15, 0.01), 0.25),
+}
+
+
+@pytest.mark.parametrize("source", list(SOURCES))
+def test_circle_mission_on_mujoco(procs, tmp_path, source):
+    extra, nav, wait_filter, (land_x, land_y), bound = SOURCES[source]
+    reached, disarmed, rows, wall, texts = fly_mission(procs, tmp_path, mujoco_plant(*extra), CIRCLE, "mujoco", nav,
+                                                       arm_within=30.0 if wait_filter else None)
     assert reached == list(range(26)), (reached, texts)
     assert disarmed, texts
     last = rows[-1]
     top = max(r["y"] for r in rows)
+    worst, rms, n = circle_error(rows)
     # landed where the circle closes (0, 0), at rest on the ground
-    assert abs(last["x"]) < 0.05 and abs(last["y"]) < 1e-3 and last["landed"] == 1.0, last
+    assert abs(last["x"]) < land_x and abs(last["y"]) < land_y and last["landed"] == 1.0, last
     assert 24.5 < top < 25.5, top
     log = open(os.path.join(procs.tmp, "mujoco.log")).read()
     assert "past the model" not in log, log
-    print(f"circle on MuJoCo ({'ODOMETRY' if odometry else 'HIL_STATE_QUATERNION'}): {len(reached)} items, "
-          f"landed at x = {last['x'] * 1000:.1f} mm, top {top:.3f} m, {wall:.1f} s wall, {rows[-1]['t']:.1f} s plant")
+    print(f"circle on MuJoCo ({source}): {len(reached)} items, landed at x = {last['x'] * 1000:.1f} mm, "
+          f"top {top:.3f} m, off the circle max {worst * 1000:.1f} mm, RMS {rms * 1000:.1f} mm ({n} rows), "
+          f"{wall:.1f} s wall, {rows[-1]['t']:.1f} s plant")
+    assert n > 1000 and worst < bound and rms < bound / 2, (worst, rms, n)
 
 
 def segments(rows):
