@@ -1236,3 +1236,349 @@ pub fn config_toml(data: &[u8]) {
     }
     w.fly(50);
 }
+
+// ───────────────────────────── 6. sensor path ─────────────────────────────
+
+use planar_offboard::control::nav::{
+    GnssFix as NavFix, ImuSample as NavImu, NavEstimate, NavFilter, NavParams, NavReject,
+};
+use planar_sim::px4sim::{self, Origin};
+
+/// Most IMU samples one [`sensor_path`] input may feed (30 s at 100 Hz).
+pub const SENSOR_BUDGET: usize = 3000;
+
+/// HIL_SENSOR `fields_updated` sets [`sensor_path`] picks from (else raw
+/// bits): planar-sim's and the MuJoCo bridge's full set, PX4 gazebo's IMU
+/// only, with the magnetometer, with the baro, the three planar fields alone.
+pub const SENSOR_FIELD_SETS: [u32; 6] = [px4sim::SENSOR_FIELDS, 0x1FFF, 0x3F, 0x3F | 0x1C0, 0x3F | 0x1A00, 0x15];
+
+/// HIL_GPS eph/epv (cm) [`sensor_path`] picks from (else raw): good,
+/// excellent, zero (unsaid), the last usable, too poor, unknown.
+pub const SENSOR_EPH: [u16; 6] = [100, 30, 0, 9998, 9999, u16::MAX];
+
+/// Headings of the plane (MIS_PLANE_HDG, deg) the origin is taken with.
+pub const SENSOR_HEADINGS: [f64; 4] = [0.0, 90.0, -33.3, 180.0];
+
+/// EKF2_GPS_DELAY (ms, `nav.gps_delay`) the filter is made with: the
+/// default, and its range's ends and middle.
+pub const SENSOR_GPS_DELAYS: [f64; 4] = [110.0, 0.0, 300.0, 50.0];
+
+/// HIL_SENSOR `fields_updated` bits of the barometer (abs_pressure,
+/// pressure_alt), as src/vehicle/nav.rs feeds it.
+const BARO_BITS: u32 = (1 << 9) | (1 << 11);
+
+/// A jump back in plant time larger than this restarts the filter, as
+/// src/vehicle/nav.rs does (`vehicle::control::RESTART_BACK_USEC`).
+const RESTART_BACK_USEC: u64 = 1_000_000;
+
+/// The vehicle's sensor path (src/vehicle/nav.rs `on_hil_sensor`,
+/// `on_hil_gps`) without the vehicle: the decoders, the origin from the
+/// first 3D fix, the filter.
+struct SensorPath {
+    nav: NavFilter,
+    params: NavParams,
+    origin: Origin,
+    origin_set: bool,
+    last_imu_usec: Option<u64>,
+    /// The input's clock (µs).
+    t: u64,
+    /// The thrust and torque the controller applied (None: on the ground).
+    applied: Option<(f64, f64)>,
+    /// What was fed to this filter (since its last restart).
+    fed_imu: u64,
+    fed_gnss: u64,
+    fed_baro: u64,
+    samples: usize,
+}
+
+fn check_estimate(e: Option<NavEstimate>, what: &str) {
+    let Some(e) = e else { return };
+    let finite = e.state.iter().all(|v| v.is_finite())
+        && e.disturbance.iter().all(|v| v.is_finite())
+        && e.accel_bias.iter().all(|v| v.is_finite())
+        && e.gyro_bias.is_finite()
+        && e.baro_bias.is_finite()
+        && e.pos_sd.iter().all(|v| v.is_finite())
+        && e.vel_sd.iter().all(|v| v.is_finite())
+        && e.theta_sd.is_finite();
+    assert!(finite, "the {what} estimate is not finite: {e:?}");
+}
+
+/// A sensor value: `nominal` (tag 0), a little off it (1: ± 1.27 in
+/// steps of 0.01), else any float [`Bytes::f32`] gives (NaN, ±inf, raw bits).
+fn sensor_f32(b: &mut Bytes, nominal: f32) -> f32 {
+    match b.u8() % 3 {
+        0 => nominal,
+        1 => nominal + b.u8() as i8 as f32 * 0.01,
+        _ => b.f32(),
+    }
+}
+
+impl SensorPath {
+    fn new(heading_deg: f64, gps_delay_ms: f64) -> Self {
+        let mut c = Config::default();
+        c.nav.gps_delay = gps_delay_ms;
+        let params = NavParams::for_config(&c.model, &c.nav);
+        SensorPath {
+            nav: NavFilter::new(params),
+            params,
+            origin: Origin { heading_deg, ..Origin::default() },
+            origin_set: false,
+            last_imu_usec: None,
+            t: 0,
+            applied: None,
+            fed_imu: 0,
+            fed_gnss: 0,
+            fed_baro: 0,
+            samples: 0,
+        }
+    }
+
+    /// The next message time: a usual step forward (tags 0–3, with up to
+    /// 255 µs of jitter), a long one, back a little or a lot, the same
+    /// again, or anywhere (u64 extremes included).
+    fn time(&mut self, b: &mut Bytes) -> u64 {
+        self.t = match b.u8() % 8 {
+            k @ 0..=3 => self.t.saturating_add([10_000, 4_000, 2_000, 20_000][k as usize] + b.u8() as u64),
+            4 => self.t.saturating_add(b.u32() as u64),
+            5 => self.t.saturating_sub(b.u16() as u64),
+            6 => self.t,
+            _ => {
+                let raw = b.u64();
+                b.pick(&[0, u64::MAX, u64::MAX - 1, self.t.saturating_sub(RESTART_BACK_USEC + 1), raw])
+            }
+        };
+        self.t
+    }
+
+    /// The filter's counters say that what was fed is all it was given,
+    /// and its estimates are finite.
+    fn check(&self) {
+        let s = self.nav.status();
+        assert_eq!(s.imu_accepted + s.imu_rejected + s.imu_gaps, self.fed_imu, "IMU samples counted: {s:?}");
+        assert_eq!(s.gnss_received + s.gnss_refused, self.fed_gnss, "GNSS fixes counted: {s:?}");
+        assert_eq!(s.baro_received + s.baro_refused, self.fed_baro, "baro samples counted: {s:?}");
+        check_estimate(self.nav.estimate(), "output");
+        check_estimate(self.nav.delayed(), "delayed");
+    }
+
+    /// HIL_SENSOR as `on_hil_sensor` takes it: decoded, and only what
+    /// `imu_of` accepts goes into the filter (the baro once the origin is set).
+    fn hil_sensor(&mut self, m: &HIL_SENSOR_DATA) {
+        let Ok(imu) = px4sim::imu_of(m) else { return };
+        let [fx, fz] = imu.specific_force;
+        let norm = (fx * fx + fz * fz).sqrt();
+        assert!(
+            norm.is_finite() && norm <= px4sim::MAX_SPECIFIC_FORCE && imu.pitch_rate.abs() <= px4sim::MAX_RATE,
+            "imu_of accepted {imu:?} from {m:?}"
+        );
+        assert!(imu.baro_alt.is_none_or(f64::is_finite), "imu_of accepted a baro altitude {imu:?}");
+        assert_eq!((imu.time_usec, imu.fields_updated), (m.time_usec, m.fields_updated.bits()));
+        self.samples += 1;
+        // (saturating: near u64::MAX the vehicle's `time_usec + RESTART_BACK_USEC` overflows)
+        if self.last_imu_usec.is_some_and(|prev| imu.time_usec.saturating_add(RESTART_BACK_USEC) < prev) {
+            self.nav = NavFilter::new(self.params);
+            self.last_imu_usec = None;
+            (self.fed_imu, self.fed_gnss, self.fed_baro) = (0, 0, 0);
+        }
+        let sample = NavImu { t_usec: imu.time_usec, fx, fz, q: imu.pitch_rate };
+        self.fed_imu += 1;
+        let r = self.nav.imu(&sample, self.applied);
+        assert!(
+            !matches!(r, Err(NavReject::NotFinite(_))),
+            "imu_of accepted what the filter finds not finite: {sample:?}"
+        );
+        let accepted = r.is_ok();
+        if accepted {
+            self.last_imu_usec = Some(imu.time_usec);
+        }
+        if let (true, true, Some(alt)) = (accepted, self.origin_set, imu.baro_alt) {
+            if imu.fields_updated & BARO_BITS != 0 {
+                self.fed_baro += 1;
+                let r = self.nav.baro(imu.time_usec, alt - self.origin.alt);
+                assert!(
+                    !matches!(r, Err(NavReject::NotFinite(_))),
+                    "a baro altitude {alt} the filter finds not finite"
+                );
+            }
+        }
+        while self.nav.take_event().is_some() {}
+        self.check();
+    }
+
+    /// HIL_GPS as `on_hil_gps` takes it: the first 3D fix sets the origin
+    /// (when its lat/lon are a place), only what `gnss_of` accepts and has a
+    /// velocity goes into the filter, stamped with the time it is received.
+    fn hil_gps(&mut self, m: &HIL_GPS_DATA) {
+        if !self.origin_set && m.fix_type >= 3 {
+            let (lat, lon, alt) = (m.lat as f64 * 1e-7, m.lon as f64 * 1e-7, m.alt as f64 * 1e-3);
+            if lat.abs() <= 90.0 && lon.abs() <= 180.0 {
+                self.origin = Origin { lat, lon, alt, ..self.origin };
+            }
+            self.origin_set = true;
+        }
+        let Ok(fix) = px4sim::gnss_of(m, &self.origin) else { return };
+        let fields = [fix.x, fix.altitude, fix.eph, fix.epv];
+        assert!(fields.iter().all(|v| v.is_finite()), "gnss_of accepted {fix:?} from {m:?}");
+        assert!(
+            fix.x.abs() <= px4sim::MAX_RANGE && fix.altitude.abs() <= px4sim::MAX_RANGE,
+            "gnss_of accepted a fix beyond its range: {fix:?}"
+        );
+        assert!(fix.fix_type >= 2 && fix.eph < 99.99 && fix.epv < 99.99, "gnss_of accepted {fix:?}");
+        let Some([vx, vy]) = fix.velocity else { return };
+        assert!(vx.is_finite() && vy.is_finite(), "gnss_of accepted a velocity {fix:?}");
+        let t_usec = self.last_imu_usec.unwrap_or(fix.time_usec).max(fix.time_usec);
+        let f = NavFix { t_usec, x: fix.x, alt: fix.altitude, vx, vy, eph: fix.eph, epv: fix.epv, sacc: f64::NAN };
+        self.fed_gnss += 1;
+        let r = self.nav.gnss(&f);
+        assert!(!matches!(r, Err(NavReject::NotFinite(_))), "gnss_of accepted what the filter finds not finite: {f:?}");
+        while self.nav.take_event().is_some() {}
+        self.check();
+    }
+
+    /// A HIL_SENSOR from the input: each field near hover or anything.
+    fn sensor_op(&mut self, b: &mut Bytes) {
+        let time_usec = self.time(b);
+        let fields = match b.u8() {
+            k @ 0..=127 => SENSOR_FIELD_SETS[k as usize % SENSOR_FIELD_SETS.len()],
+            _ => b.u32(),
+        };
+        let alt = 488.0 + b.u8() as i8 as f32;
+        let m = HIL_SENSOR_DATA {
+            time_usec,
+            xacc: sensor_f32(b, 0.0),
+            yacc: sensor_f32(b, 0.0),
+            zacc: sensor_f32(b, -9.81),
+            xgyro: sensor_f32(b, 0.0),
+            ygyro: sensor_f32(b, 0.0),
+            zgyro: sensor_f32(b, 0.0),
+            xmag: 0.2154,
+            ymag: 0.0068,
+            zmag: 0.4262,
+            abs_pressure: sensor_f32(b, px4sim::pressure_hpa(alt as f64) as f32),
+            diff_pressure: 0.0,
+            pressure_alt: sensor_f32(b, alt),
+            temperature: 15.0,
+            fields_updated: HilSensorUpdatedFlags::from_bits_retain(fields),
+            id: 0,
+        };
+        self.hil_sensor(&m);
+    }
+
+    /// A HIL_GPS from the input: near the origin or anywhere, any fix
+    /// type, accuracy, velocity and satellites.
+    fn gps_op(&mut self, b: &mut Bytes) {
+        let time_usec = self.time(b);
+        let (lat0, lon0) = ((self.origin.lat * 1e7).round() as i32, (self.origin.lon * 1e7).round() as i32);
+        let near = |b: &mut Bytes, v0: i32| match b.u8() % 3 {
+            0 => v0.wrapping_add(b.u8() as i8 as i32),
+            1 => v0.wrapping_add(b.u16() as i16 as i32 * 256),
+            _ => b.u32() as i32,
+        };
+        let lat = near(b, lat0);
+        let lon = near(b, lon0);
+        let alt = near(b, (self.origin.alt * 1e3).round() as i32);
+        let fix_type = match b.u8() % 4 {
+            0 | 1 => 3,
+            2 => b.pick(&[0, 1, 2, 4, 5, 6, 8]),
+            _ => b.u8(),
+        };
+        let acc = |b: &mut Bytes| match b.u8() {
+            k @ 0..=191 => SENSOR_EPH[k as usize % SENSOR_EPH.len()],
+            _ => b.u16(),
+        };
+        let (eph, epv) = (acc(b), acc(b));
+        let vel = match b.u8() % 4 {
+            0..=2 => 0,
+            _ => b.pick(&[u16::MAX, u16::MAX - 1, 100]),
+        };
+        let speed = |b: &mut Bytes| match b.u8() % 4 {
+            0 | 1 => b.u8() as i8 as i16,
+            2 => b.pick(&[i16::MAX, i16::MIN, i16::MAX - 1, i16::MIN + 1]),
+            _ => b.u16() as i16,
+        };
+        let (vn, ve, vd) = (speed(b), speed(b), speed(b));
+        let satellites_visible = b.pick(&[10, 0, u8::MAX, 4]);
+        let m = HIL_GPS_DATA {
+            time_usec,
+            lat,
+            lon,
+            alt,
+            eph,
+            epv,
+            vel,
+            vn,
+            ve,
+            vd,
+            cog: u16::MAX,
+            fix_type,
+            satellites_visible,
+            ..Default::default()
+        };
+        self.hil_gps(&m);
+    }
+
+    /// A stretch of plausible flight: `n` HIL_SENSORs of a hover at
+    /// (x, alt) every 4 or 10 ms (planar-sim's messages), with a HIL_GPS
+    /// of that position every 200 ms, measured 110 ms before it is sent
+    /// (PX4's gazebo): the filter starts, aligns and fuses, so that what
+    /// follows meets a converged filter.
+    fn hover_op(&mut self, b: &mut Bytes) {
+        let n = b.u8() as usize + 1;
+        let dt = b.pick(&[10_000u64, 4_000]);
+        let x = planar_sim::State::new(b.u8() as i8 as f64, b.u8() as f64 * 0.1, 0.0, 0.0, 0.0, 0.0);
+        let g = self.params.gravity;
+        for _ in 0..n {
+            if self.samples >= SENSOR_BUDGET {
+                return;
+            }
+            self.t = self.t.saturating_add(dt);
+            let m = px4sim::hil_sensor(&x, [0.0, 0.0], g, &self.origin, self.t);
+            self.hil_sensor(&m);
+            if self.t % 200_000 < dt {
+                let m = px4sim::hil_gps(&x, &self.origin, self.t.saturating_sub(110_000));
+                self.hil_gps(&m);
+            }
+        }
+    }
+}
+
+/// The sensor path of a vehicle flown from PX4's simulator API
+/// (src/vehicle/nav.rs): HIL_SENSOR and HIL_GPS with any field values (any
+/// f32 bits, NaN and ±inf included; any fields_updated, fix_type, eph/epv,
+/// velocity; times forward, repeated, back a little and a lot, and to the
+/// u64 extremes), between stretches of plausible hover, decoded by
+/// `px4sim::imu_of` / `gnss_of`, and what they accept fed to a
+/// `NavFilter` (made as the vehicle makes it, with the plane's heading and
+/// EKF2_GPS_DELAY from the input's first two bytes) as the vehicle feeds it
+/// (the baro once an origin is set, the fix stamped with the last IMU time,
+/// a new filter when time jumps back more than 1 s), with the thrust and
+/// torque applied in flight or none.
+/// Checked: no panic; what the decoders accept is finite and in their
+/// ranges; the filter never finds it not finite; its counters account for
+/// exactly what it was fed (nothing the decoders refused); every estimate
+/// (output and delayed) is finite.
+pub fn sensor_path(data: &[u8]) {
+    let mut b = Bytes::new(data);
+    let heading = b.pick(&SENSOR_HEADINGS);
+    let mut p = SensorPath::new(heading, b.pick(&SENSOR_GPS_DELAYS));
+    for _ in 0..MAX_OPS {
+        if b.is_empty() || p.samples >= SENSOR_BUDGET {
+            break;
+        }
+        match b.u8() % 8 {
+            0..=2 => p.sensor_op(&mut b),
+            3 | 4 => p.gps_op(&mut b),
+            5 | 6 => p.hover_op(&mut b),
+            _ => {
+                // the controller's output over what follows: on the ground
+                // (none), hover, or anything it can command (0 to 40 N, ±20 N·m)
+                p.applied = match b.u8() % 3 {
+                    0 => None,
+                    1 => Some((9.81, 0.0)),
+                    _ => Some((b.u8() as f64 / 255.0 * 40.0, b.u8() as i8 as f64 / 127.0 * 20.0)),
+                };
+            }
+        }
+    }
+}
