@@ -188,3 +188,55 @@ fn tcp_stream_harness_runs_on_frames_and_garbage() {
     data.extend([0u8; 300]);
     harness::tcp_stream(&data);
 }
+
+/// sensor_path (session 12, its first runs), three panics in the sensor
+/// path, fixed: the output predictor's `tau.clamp(dt, 10.0)` panicked in
+/// release builds too ("min > max") once a step was longer than 10 s (an
+/// IMU gap); the horizon's `t + lag` and the baro's and GNSS's
+/// `valid + LATE_TOLERANCE_US` overflowed near u64::MAX.
+#[test]
+fn sensor_path_gap_and_overflows() {
+    harness::sensor_path(&[0, 9, 5, 199, 0, 0, 0, 0, 156, 0, 255, 255]);
+    harness::sensor_path(&[0, 0, 5, 49, 0, 0, 0, 0, 7, 0, 0, 0, 0, 0, 0, 0, 0, 1]);
+    harness::sensor_path(&[
+        126, 204, 204, 255, 255, 255, 255, 255, 255, 255, 255, 255, 204, 204, 204, 204, 204, 0, 0, 0, 0, 0, 0, 182, 11,
+        0, 0, 0, 0, 0, 0,
+    ]);
+}
+
+/// vehicle_plant, found by sensor_path's run (session 12): a HIL_SENSOR at
+/// time 1 then one at u64::MAX overflowed the vehicle's restart check
+/// (`t + RESTART_BACK_USEC`); and a daemon flying from sensors panicked
+/// on the first sample after a 20 s jump of the IMU's time (the clamp above).
+#[test]
+fn vehicle_plant_sensor_times_at_the_extremes() {
+    let mut input = vec![0u8, 3, 6, 61];
+    input.extend(1u64.to_le_bytes());
+    input.extend([0u8; 52]);
+    input.extend([0x15, 3, 6, 61]);
+    input.extend([0xffu8; 8]);
+    input.extend([0u8; 52]);
+    input.push(0x15);
+    harness::vehicle_plant(&input);
+
+    use planar_offboard::vehicle::{NavSource, Vehicle, VehicleConfig};
+    let cfg = VehicleConfig { nav: NavSource::Sensors, ..Default::default() };
+    let mut v = Vehicle::new(Default::default(), cfg, planar_offboard::control::SolverKind::Exact);
+    let x = planar_sim::State::zeros();
+    let origin = planar_sim::px4sim::Origin::default();
+    let sensor = |t: u64| MavMessage::HIL_SENSOR(planar_sim::px4sim::hil_sensor(&x, [0.0, 0.0], 9.81, &origin, t));
+    let gps = |t: u64| MavMessage::HIL_GPS(planar_sim::px4sim::hil_gps(&x, &origin, t));
+    let mut t = 0;
+    for k in 0..400u64 {
+        t = k * 10_000;
+        v.on_plant(&sensor(t), t as f64 * 1e-6);
+        if k % 20 == 0 {
+            v.on_plant(&gps(t), t as f64 * 1e-6);
+        }
+    }
+    for k in 0..100u64 {
+        let t2 = t + 20_000_000 + k * 10_000;
+        let out = v.on_plant(&sensor(t2), t2 as f64 * 1e-6);
+        assert!(!out.is_empty(), "every sensor step is answered");
+    }
+}

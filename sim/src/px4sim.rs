@@ -271,8 +271,9 @@ pub fn from_hil_state_quaternion(m: &HIL_STATE_QUATERNION_DATA, origin: &Origin)
 
 /// The most an accelerometer is taken to read: 16 g (m/s²), a common IMU's range.
 pub const MAX_SPECIFIC_FORCE: f64 = 16.0 * G0;
-/// The most a gyro is taken to read: 35 rad/s (2000 °/s).
-pub const MAX_RATE: f64 = 35.0;
+/// The most a gyro is taken to read: 2000 °/s (34.9 rad/s), the
+/// navigation filter's gyro range (a sample at it is clipping).
+pub const MAX_RATE: f64 = 2000.0 * std::f64::consts::PI / 180.0;
 /// The pressures a barometer is taken to read (hPa).
 pub const PRESSURE_RANGE: (f64, f64) = (300.0, 1200.0);
 /// Fixes further than this from the origin are another vehicle's world (m).
@@ -291,7 +292,7 @@ pub enum SensorError {
     Missing(&'static str, u32),
     #[error("specific force {0:.1} m/s² is over 16 g")]
     Accel(f64),
-    #[error("rate {0:.1} rad/s is over 35 rad/s (2000 °/s)")]
+    #[error("rate {0:.1} rad/s is over 34.9 rad/s (2000 °/s)")]
     Gyro(f64),
     #[error("pressure {0} hPa is outside 300 to 1200 hPa")]
     Pressure(f64),
@@ -344,7 +345,7 @@ pub struct GnssFix {
 
 /// The planar IMU sample (and baro altitude) of a HIL_SENSOR; refuses a
 /// message without the accelerometer's x, z and the gyro's y, non-finite
-/// values, and values past what a sensor reads (16 g, 35 rad/s, 300 to
+/// values, and values past what a sensor reads (16 g, 2000 °/s, 300 to
 /// 1200 hPa).
 pub fn imu_of(m: &HIL_SENSOR_DATA) -> Result<ImuSample, SensorError> {
     let f = m.fields_updated.bits();

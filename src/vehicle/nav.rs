@@ -126,7 +126,11 @@ impl Vehicle {
         };
         self.state_source = StateSource::Sensors;
         // a simulator restarted (its time far back): a new filter, the origin kept
-        if self.nav_state.last_imu_usec.is_some_and(|prev| imu.time_usec + super::control::RESTART_BACK_USEC < prev) {
+        if self
+            .nav_state
+            .last_imu_usec
+            .is_some_and(|prev| imu.time_usec.saturating_add(super::control::RESTART_BACK_USEC) < prev)
+        {
             self.nav = NavFilter::new(*self.nav.params());
             self.nav_state.last_imu_usec = None;
             self.say(MavSeverity::MAV_SEVERITY_WARNING, "Simulator restarted: navigation filter reset");

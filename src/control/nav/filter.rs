@@ -768,7 +768,7 @@ impl NavFilter {
     fn advance_horizon(&mut self) {
         let lag = self.p.horizon_lag_us();
         while let Some(b) = self.imu_ring.oldest().copied() {
-            if b.s.t_usec + lag > self.status.now_usec {
+            if b.s.t_usec.saturating_add(lag) > self.status.now_usec {
                 break;
             }
             self.imu_ring.pop();
@@ -943,7 +943,7 @@ impl NavFilter {
             }
         }
         let valid = fix.t_usec.saturating_sub(self.p.gps_delay_us);
-        if valid + LATE_TOLERANCE_US < self.t_h {
+        if valid.saturating_add(LATE_TOLERANCE_US) < self.t_h {
             self.status.gnss_refused += 1;
             return self.refuse(NavReject::TooOld { sensor: Source::Gnss, late_us: self.t_h - valid });
         }
@@ -979,7 +979,7 @@ impl NavFilter {
             }
         }
         let valid = t_usec.saturating_sub(self.p.baro_delay_us);
-        if valid + LATE_TOLERANCE_US < self.t_h {
+        if valid.saturating_add(LATE_TOLERANCE_US) < self.t_h {
             self.status.baro_refused += 1;
             return self.refuse(NavReject::TooOld { sensor: Source::Baro, late_us: self.t_h - valid });
         }
@@ -1249,8 +1249,10 @@ impl NavFilter {
         let dt = self.h_dt.max(1e-6);
         let lag = (self.status.now_usec.saturating_sub(self.t_h) as f64 * 1e-6).max(dt);
         self.att_corr = wrap_angle(self.x[TH] - o.th) * 0.5 * dt / lag;
-        let vel_gain = dt / p.tau_vel.clamp(dt, 10.0);
-        let pos_gain = dt / p.tau_pos.clamp(dt, 10.0);
+        // at most the whole error in one step (a step longer than the time
+        // constant, after an IMU gap: `clamp(dt, 10)` would panic past 10 s)
+        let vel_gain = dt / p.tau_vel.max(dt);
+        let pos_gain = dt / p.tau_pos.max(dt);
         let ve = Vector2::new(self.x[VX], self.x[VY]) - o.v;
         let pe = Vector2::new(self.x[X], self.x[Y]) - o.p;
         self.vel_integ += ve;
