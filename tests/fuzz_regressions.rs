@@ -240,3 +240,20 @@ fn vehicle_plant_sensor_times_at_the_extremes() {
         assert!(!out.is_empty(), "every sensor step is answered");
     }
 }
+
+/// sensor_path (session 12): HIL_SENSORs years apart. The filter bridged
+/// the gap with the last sample held and its estimate ran to infinity
+/// (1e112 m); a gap over MAX_BRIDGE_US (1 s) now starts the filter again
+/// from its last estimate.
+#[test]
+fn sensor_path_imu_gap_of_years() {
+    const INPUT: &[u8] = &[
+        1, 3, 7, 187, 1, 5, 254, 1, 5, 30, 30, 5, 0, 1, 30, 5, 254, 1, 69, 30, 5, 254, 1, 5, 61, 151, 30, 0, 0, 0, 255,
+        255, 255, 255, 0, 0, 0, 0, 13, 0, 0, 0, 71, 46, 5, 0, 1, 30, 5, 254, 1, 69, 30, 5, 254, 1, 5, 61, 151, 30, 5,
+        254, 1, 251, 30, 5, 254, 65, 5, 30, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 59, 0, 0, 3, 4,
+        192, 198, 45, 42, 0, 0, 71, 30, 5, 0, 1, 30, 5, 254, 1, 69, 30, 5, 254, 1, 5, 61, 151, 30, 5, 254, 1, 251, 30,
+        5, 254, 65, 5, 30, 5, 151, 30, 5, 254, 1, 5, 30, 5, 254, 65, 5, 30, 199, 199, 199, 199, 199, 199, 199, 199,
+        199, 199, 199, 199, 199, 199, 199, 199, 199, 199, 199, 199, 199, 199, 5, 254, 1, 5, 30,
+    ];
+    harness::sensor_path(INPUT);
+}

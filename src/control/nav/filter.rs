@@ -66,6 +66,9 @@ pub const VERT_INNOV_TEST_LIM: f64 = 3.0;
 /// A measurement valid this much before the horizon is still fused there
 /// (µs); older ones are refused as too old.
 pub const LATE_TOLERANCE_US: u64 = 20_000;
+/// The longest IMU gap bridged with the last sample held (µs); a longer
+/// one starts the filter again from its last estimate.
+pub const MAX_BRIDGE_US: u64 = 1_000_000;
 /// Low-pass weight of the published test ratios (per measurement).
 pub const RATIO_FILTER: f64 = 0.1;
 
@@ -648,6 +651,29 @@ impl NavFilter {
             );
         }
         let gap = s.t_usec - last.t_usec;
+        if gap > MAX_BRIDGE_US {
+            // Too long to bridge (held over seconds, the last sample's small
+            // errors grow without bound): start again from this sample, at
+            // the last estimate with the initial uncertainties; GNSS and the
+            // baro correct it from there.
+            let init = self.estimate().map_or(NavInit::default(), |e| NavInit {
+                x: e.state[0],
+                y: e.state[1],
+                theta: e.state[2],
+                vx: e.state[3],
+                vy: e.state[4],
+                accel_bias: [e.accel_bias.x, e.accel_bias.y],
+                gyro_bias: e.gyro_bias,
+                disturbance: [e.disturbance.x, e.disturbance.y],
+            });
+            let r = NavReject::ImuGap { gap_us: gap };
+            self.reset(init);
+            self.start(s);
+            self.status.imu_gaps += 1;
+            self.status.last_reject = Some(r);
+            self.event(NavEvent::Input(r));
+            return Err(r);
+        }
         let (sample, result) = if gap > self.p.imu_gap_max_us {
             // A stall: the interval is bridged with the last good sample held
             // (its process noise covers the gap); this sample's values are
