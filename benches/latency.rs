@@ -142,6 +142,37 @@ fn thread_cpu_ms(pid: u32) -> Vec<(String, f64)> {
 
 struct Daemon(Child);
 
+impl Daemon {
+    /// `planar-offboard run` on a free ground-station port with its API
+    /// link off, its plant link pointed at `client` (logging a ULog from
+    /// its start into `log_dir` if given); its port and the address it
+    /// sends from, learnt from its first datagram (one not in `known`).
+    fn start(
+        client: &UdpSocket,
+        known: &[std::net::SocketAddr],
+        log_dir: Option<&std::path::Path>,
+    ) -> (Daemon, u16, std::net::SocketAddr) {
+        let gcs_port = UdpSocket::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
+        let plant = client.local_addr().unwrap();
+        let mut cmd = Command::new(env!("CARGO_BIN_EXE_planar-offboard"));
+        cmd.args(["run", "--gcs", &format!("udpin:127.0.0.1:{gcs_port}"), "--api", "off"])
+            .args(["--plant", &format!("udpout:{plant}")]);
+        if let Some(dir) = log_dir {
+            cmd.args(["--log-dir".as_ref(), dir.as_os_str(), "--log-from-start".as_ref()]);
+        }
+        let d = Daemon(cmd.env("RUST_LOG", "warn").stdout(Stdio::null()).spawn().expect("start planar-offboard"));
+        let mut buf = [0u8; 2048];
+        let addr = loop {
+            if let Ok((_, from)) = client.recv_from(&mut buf) {
+                if !known.contains(&from) {
+                    break from;
+                }
+            }
+        };
+        (d, gcs_port, addr)
+    }
+}
+
 impl Drop for Daemon {
     fn drop(&mut self) {
         let _ = self.0.kill();
@@ -248,35 +279,7 @@ fn main() {
     echo_stop.store(true, std::sync::atomic::Ordering::Relaxed);
 
     // 2. the daemon, as its own process, its plant link pointed at us
-    let plant = client.local_addr().unwrap();
-    let gcs_port = {
-        let s = UdpSocket::bind("127.0.0.1:0").unwrap();
-        s.local_addr().unwrap().port()
-    };
-    let bin = env!("CARGO_BIN_EXE_planar-offboard");
-    let daemon = Daemon(
-        Command::new(bin)
-            .args([
-                "run",
-                "--gcs",
-                &format!("udpin:127.0.0.1:{gcs_port}"),
-                "--api",
-                "off",
-                "--plant",
-                &format!("udpout:{plant}"),
-            ])
-            .env("RUST_LOG", "warn")
-            .stdout(Stdio::null())
-            .spawn()
-            .expect("start planar-offboard"),
-    );
-    // The daemon's plant link is a udpout: its address is learnt from its first datagram.
-    let mut buf = [0u8; 2048];
-    let daemon_addr = loop {
-        if let Ok((_, from)) = client.recv_from(&mut buf) {
-            break from;
-        }
-    };
+    let (daemon, gcs_port, daemon_addr) = Daemon::start(&client, &[], None);
 
     // 4. a second daemon logging a ULog from its start. Measured in blocks
     // alternating with the daemon of 2. (each idle, its link asleep, while
@@ -284,49 +287,10 @@ fn main() {
     // its share), so that the machine's drift from minute to minute falls
     // on both alike.
     let log_dir = std::env::temp_dir().join(format!("planar-latency-ulog-{}", std::process::id()));
-    let gcs_port2 = {
-        let s = UdpSocket::bind("127.0.0.1:0").unwrap();
-        s.local_addr().unwrap().port()
-    };
-    let logging_daemon = Daemon(
-        Command::new(bin)
-            .args(["run", "--gcs", &format!("udpin:127.0.0.1:{gcs_port2}"), "--api", "off"])
-            .args(["--plant", &format!("udpout:{plant}")])
-            .args(["--log-dir".as_ref(), log_dir.as_os_str(), "--log-from-start".as_ref()])
-            .env("RUST_LOG", "warn")
-            .stdout(Stdio::null())
-            .spawn()
-            .expect("start planar-offboard"),
-    );
-    let logging_addr = loop {
-        if let Ok((_, from)) = client.recv_from(&mut buf) {
-            if from != daemon_addr {
-                break from;
-            }
-        }
-    };
+    let (logging_daemon, _, logging_addr) = Daemon::start(&client, &[daemon_addr], Some(&log_dir));
     // and a third daemon as 2. (no log): the spread between two equal
     // daemons is the comparison's resolution
-    let gcs_port3 = {
-        let s = UdpSocket::bind("127.0.0.1:0").unwrap();
-        s.local_addr().unwrap().port()
-    };
-    let twin = Daemon(
-        Command::new(bin)
-            .args(["run", "--gcs", &format!("udpin:127.0.0.1:{gcs_port3}"), "--api", "off"])
-            .args(["--plant", &format!("udpout:{plant}")])
-            .env("RUST_LOG", "warn")
-            .stdout(Stdio::null())
-            .spawn()
-            .expect("start planar-offboard"),
-    );
-    let twin_addr = loop {
-        if let Ok((_, from)) = client.recv_from(&mut buf) {
-            if from != daemon_addr && from != logging_addr {
-                break from;
-            }
-        }
-    };
+    let (twin, _, twin_addr) = Daemon::start(&client, &[daemon_addr, logging_addr], None);
     let blocks = 20;
     let per_block = (samples / blocks).max(10);
     let span = (per_block + per_block / 10) as u64 * 10_000;

@@ -349,19 +349,9 @@ impl SensedNav {
             }
         }
         if let Some(g) = self.sensors.hil_gps(x, &self.origin, t_usec) {
-            if let Ok(fix) = planar_sim::px4sim::gnss_of(&g, &self.origin) {
-                if let Some([vx, vy]) = fix.velocity {
-                    let _ = self.nav.gnss(&crate::control::nav::GnssFix {
-                        t_usec: t_usec.max(fix.time_usec),
-                        x: fix.x,
-                        alt: fix.altitude,
-                        vx,
-                        vy,
-                        eph: fix.eph,
-                        epv: fix.epv,
-                        sacc: f64::NAN,
-                    });
-                }
+            let fix = planar_sim::px4sim::gnss_of(&g, &self.origin).ok();
+            if let Some(f) = fix.and_then(|f| crate::control::nav::GnssFix::of_hil(&f, t_usec.max(f.time_usec))) {
+                let _ = self.nav.gnss(&f);
             }
         }
         while self.nav.take_event().is_some() {}

@@ -193,21 +193,12 @@ impl Vehicle {
                 return self.drain_status();
             }
         };
-        let Some([vx, vy]) = fix.velocity else {
+        let t_usec = self.nav_state.last_imu_usec.unwrap_or(fix.time_usec).max(fix.time_usec);
+        let Some(f) = GnssFix::of_hil(&fix, t_usec) else {
             self.note(1, MavSeverity::MAV_SEVERITY_WARNING, "GNSS refused: no velocity".into());
             return self.drain_status();
         };
-        let t_usec = self.nav_state.last_imu_usec.unwrap_or(fix.time_usec).max(fix.time_usec);
-        let _ = self.nav.gnss(&GnssFix {
-            t_usec,
-            x: fix.x,
-            alt: fix.altitude,
-            vx,
-            vy,
-            eph: fix.eph,
-            epv: fix.epv,
-            sacc: f64::NAN,
-        });
+        let _ = self.nav.gnss(&f);
         self.nav_events();
         self.drain_status()
     }

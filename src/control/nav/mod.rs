@@ -66,6 +66,16 @@ pub struct GnssFix {
     pub sacc: f64,
 }
 
+impl GnssFix {
+    /// The filter's fix of a decoded HIL_GPS ([`planar_sim::px4sim::gnss_of`]),
+    /// received at `t_usec`; `None` when the receiver does not know its
+    /// velocity (the filter fuses position and velocity together).
+    pub fn of_hil(fix: &planar_sim::px4sim::GnssFix, t_usec: u64) -> Option<Self> {
+        let [vx, vy] = fix.velocity?;
+        Some(Self { t_usec, x: fix.x, alt: fix.altitude, vx, vy, eph: fix.eph, epv: fix.epv, sacc: f64::NAN })
+    }
+}
+
 /// ESTIMATOR_STATUS_FLAGS bits (MAVLink common.xml), as the filter sets
 /// them; the rules are at [`NavStatus::flags`].
 pub mod flags {
