@@ -1,12 +1,13 @@
 //! How good flying from sensors is, against flying from truth and against
 //! the physical limit (issue 23, item 4; docs/NAVIGATION.md):
 //! `cargo run --release --example nav_vs_limit`. The flights are
-//! `planar_offboard::analysis::nav_bench`'s; this prints them as a table,
+//! `planar_offboard::flights`; this prints them as a table,
 //! with the steady-state error of the optimal linear estimator on the
 //! linearised hover for these sensors (`control::nav::hover_position_limit`),
 //! the floor a position RMS is measured against.
 
-use planar_offboard::analysis::nav_bench::{fly, planar_sim_limit, planar_sim_noise, Flight, From};
+use planar_offboard::analysis::nav_bench::{planar_sim_limit, planar_sim_noise};
+use planar_offboard::flights::{fly, Flight, From};
 
 fn main() {
     let noise = planar_sim_noise();

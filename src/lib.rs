@@ -10,6 +10,7 @@ pub mod config;
 pub mod control;
 pub mod daemon;
 pub mod demo;
+pub mod flights;
 pub mod gcs;
 pub mod links;
 pub mod reference;

@@ -1,7 +1,8 @@
 //! The crate's layers run one way (docs/ARCHITECTURE.md):
 //! model (planar-sim) → config → reference → control → vehicle / analysis /
-//! gcs → ulog → ulog_writer → daemon → demo → main; and the pure core (config,
-//! reference, control, vehicle, analysis, ulog) has no sockets, no runtime and no clock.
+//! gcs → ulog / flights → ulog_writer → daemon → demo → main; and the pure core
+//! (config, reference, control, vehicle, analysis, ulog, flights) has no sockets,
+//! no runtime and no clock.
 //! Read from the sources, so an import that breaks either fails here.
 
 mod common;
@@ -18,12 +19,13 @@ const LAYERS: &[(&str, u32)] = &[
     ("analysis", 3),
     ("gcs", 3),
     ("ulog", 4),
+    ("flights", 4),
     ("ulog_writer", 5),
     ("daemon", 6),
     ("demo", 7),
 ];
 
-const PURE: &[&str] = &["config", "reference", "control", "vehicle", "analysis", "ulog"];
+const PURE: &[&str] = &["config", "reference", "control", "vehicle", "analysis", "ulog", "flights"];
 
 /// What runs between a plant state and its setpoint.
 const CONTROL_PATH: &[&str] = &["reference", "control", "vehicle"];

@@ -104,7 +104,8 @@ fn a_step_from_the_ground_flown_from_sensors_settles() {
 /// PX4's default tuning, worse than tuned (the tuning is what closes it).
 #[test]
 fn flown_from_sensors_against_the_limit() {
-    use planar_offboard::analysis::nav_bench::{fly, planar_sim_limit, planar_sim_noise, Flight, From};
+    use planar_offboard::analysis::nav_bench::{planar_sim_limit, planar_sim_noise};
+    use planar_offboard::flights::{fly, Flight, From};
     let noise = planar_sim_noise();
     let lim = planar_sim_limit();
     let limit = lim.x_rms_now.hypot(lim.y_rms_now);
