@@ -142,6 +142,13 @@ pub struct NavParams {
     pub abias_lim: f64,
     pub gbias_lim: f64,
     pub dist_max: f64,
+    /// Accelerometer bias learning is inhibited while the pitch rate or the
+    /// specific force, each low-passed over `abl_tau`, is past these:
+    /// EKF2_ABL_GYRLIM 3 rad/s, EKF2_ABL_ACCLIM 25 m/s², EKF2_ABL_TAU 0.5 s
+    /// (in violent motion the model's errors would be learned as bias).
+    pub abl_gyr_lim: f64,
+    pub abl_acc_lim: f64,
+    pub abl_tau: f64,
     /// Pre-arm limits on the published test ratios: COM_ARM_EKF_POS 0.5,
     /// COM_ARM_EKF_VEL 0.5, COM_ARM_EKF_HGT 1.0.
     pub arm_pos_ratio: f64,
@@ -220,6 +227,9 @@ impl NavParams {
             init_abias_sd: 0.2,
             init_gbias_sd: 0.1,
             init_dist_sd: 2.0,
+            abl_gyr_lim: 3.0,
+            abl_acc_lim: 25.0,
+            abl_tau: 0.5,
             abias_lim: 0.4,
             gbias_lim: 0.15,
             dist_max: 5.0,
@@ -512,6 +522,10 @@ pub struct NavFilter {
     h_prev: ImuSample,
     /// The last horizon step (s).
     h_dt: f64,
+    /// |pitch rate| and |specific force| at the horizon, low-passed over
+    /// `abl_tau` (the accelerometer bias learning's inhibition).
+    abl_rate: f64,
+    abl_acc: f64,
     imu_ring: Ring<Buffered, IMU_CAPACITY>,
     gnss_ring: Ring<GnssFix, GNSS_CAPACITY>,
     baro_ring: Ring<Baro, BARO_CAPACITY>,
@@ -551,6 +565,8 @@ impl NavFilter {
             init: None,
             t_h: 0,
             h_prev: ImuSample::default(),
+            abl_rate: 0.0,
+            abl_acc: 0.0,
             h_dt: 0.0,
             imu_ring: Ring::default(),
             gnss_ring: Ring::default(),
@@ -831,6 +847,9 @@ impl NavFilter {
         self.h_prev = *s;
         self.t_h = s.t_usec;
         self.h_dt = dt;
+        let a = dt / (p.abl_tau + dt);
+        self.abl_rate += a * (s.q.abs() - self.abl_rate);
+        self.abl_acc += a * (s.fx.hypot(s.fz) - self.abl_acc);
         // Jacobian of the step
         let (sn, cs) = mid.sin_cos();
         let dax_dth = -sn * f.x - cs * f.y;
@@ -903,6 +922,14 @@ impl NavFilter {
         let ikh = Mat::identity() - k * h.transpose();
         self.cov = ikh * self.cov * ikh.transpose() + k * k.transpose() * r;
         self.condition();
+    }
+
+    /// The states a GNSS or baro update may correct: all, or all but the
+    /// accelerometer biases while their learning is inhibited (EKF2_ABL_*).
+    fn aiding_mask(&self) -> Option<&'static [usize]> {
+        const NO_ACC_BIAS: [usize; N - 2] = [X, Y, TH, VX, VY, BQ, BB, DX, DY];
+        let p = &self.p;
+        (self.abl_rate > p.abl_gyr_lim || self.abl_acc > p.abl_acc_lim).then_some(&NO_ACC_BIAS[..])
     }
 
     fn innov_var(&self, h: &Col, r: f64) -> f64 {
@@ -1172,7 +1199,7 @@ impl NavFilter {
         for (k, &(i, z, sd, _)) in tests.iter().enumerate() {
             if pass[k] {
                 let innov = z - self.x[i];
-                self.update(&e(i), innov, sd * sd, None);
+                self.update(&e(i), innov, sd * sd, self.aiding_mask());
             }
         }
         if pass[0] {
@@ -1227,7 +1254,7 @@ impl NavFilter {
         let var = self.innov_var(&h, r);
         let ratio = test_ratio(innov, var, p.baro_gate);
         if self.status.baro.record(innov, var, ratio, t) {
-            self.update(&h, innov, r, None);
+            self.update(&h, innov, r, self.aiding_mask());
             self.t_vert = Some(t);
             if self.gnss_started_at.is_none() {
                 self.vert_pos_norm = innov / var.sqrt();
@@ -1443,5 +1470,44 @@ impl NavFilter {
     /// or POS_HORIZ_REL.
     pub fn position_valid(&self) -> bool {
         self.status.flags & (flags::POS_HORIZ_ABS | flags::POS_HORIZ_REL) != 0
+    }
+}
+
+#[cfg(test)]
+mod abl_tests {
+    use super::*;
+
+    /// EKF2_ABL_GYRLIM: past 3 rad/s (low-passed over 0.5 s) GNSS and the
+    /// baro correct everything but the accelerometer biases; at rest again
+    /// they learn them again.
+    #[test]
+    fn accelerometer_bias_learning_is_inhibited_in_violent_motion() {
+        let mut f = NavFilter::new(NavParams::default());
+        let sample = |t, q| ImuSample { t_usec: t, fx: 0.0, fz: -9.81, q };
+        let mut t = 0;
+        for _ in 0..100 {
+            t += 10_000;
+            let _ = f.imu(&sample(t, 0.0), None);
+        }
+        assert!(f.aiding_mask().is_none(), "learning at rest");
+        for _ in 0..200 {
+            t += 10_000;
+            let _ = f.imu(&sample(t, 5.0), None);
+        }
+        let m = f.aiding_mask().expect("inhibited at 5 rad/s");
+        assert!(!m.contains(&BAX) && !m.contains(&BAZ) && m.contains(&X) && m.contains(&TH));
+        let before = (f.x[BAX], f.x[BAZ], f.x[X]);
+        let mut h = Col::zeros();
+        h[X] = 1.0;
+        f.cov[(X, BAX)] = 0.01;
+        f.cov[(BAX, X)] = 0.01;
+        f.update(&h, 1.0, 0.01, f.aiding_mask());
+        assert_eq!((f.x[BAX], f.x[BAZ]), (before.0, before.1), "the biases were corrected");
+        assert!(f.x[X] != before.2, "the position was not");
+        for _ in 0..300 {
+            t += 10_000;
+            let _ = f.imu(&sample(t, 0.0), None);
+        }
+        assert!(f.aiding_mask().is_none(), "learning again at rest");
     }
 }
