@@ -10,7 +10,7 @@
 use mavlink::dialects::common::*;
 use mavlink::MavHeader;
 use planar_offboard::control::SolverKind;
-use planar_offboard::vehicle::{Dest, Vehicle, VehicleConfig};
+use planar_offboard::vehicle::{Vehicle, VehicleConfig};
 use planar_sim::emulator::{Emulator, EmulatorConfig, Px4Sim};
 
 fn cmd(v: &mut Vehicle, c: MavCmd, p: [f32; 7], now: f64) {
@@ -70,23 +70,17 @@ fn fly(odometry: bool, steps: u64) -> Vec<Row> {
     let mut rows = Vec::new();
     for k in 0..steps {
         let now = k as f64 * 0.01;
-        msgs.clear();
-        emu.px4_messages(&mut msgs);
-        for m in &msgs {
-            for o in v.on_plant(m, now) {
-                if o.dest == Dest::Plant {
-                    emu.apply(&o.msg);
-                }
-                if let MavMessage::STATUSTEXT(s) = &o.msg {
-                    println!(
-                        "[{}] {:.2} {}",
-                        odometry as u8,
-                        emu.time(),
-                        String::from_utf8_lossy(&s.text[..]).trim_end_matches('\0')
-                    );
-                }
+        let t = emu.time();
+        planar_offboard::flights::lockstep_step(&mut emu, &mut v, now, &mut msgs, |o| {
+            if let MavMessage::STATUSTEXT(s) = &o.msg {
+                println!(
+                    "[{}] {:.2} {}",
+                    odometry as u8,
+                    t,
+                    String::from_utf8_lossy(&s.text[..]).trim_end_matches('\0')
+                );
             }
-        }
+        });
         if !armed && k % 100 == 0 {
             cmd(&mut v, MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, [1.0, 0., 0., 0., 0., 0., 0.], now);
             armed = v.armed();

@@ -36,7 +36,6 @@ import json
 import math
 import os
 import signal
-import socket
 import subprocess
 import sys
 import tempfile
@@ -46,7 +45,7 @@ from importlib.metadata import version
 
 ROOT = os.path.abspath(os.path.join(os.path.dirname(__file__), ".."))
 sys.path.insert(0, os.path.join(ROOT, "scripts"))
-from mavcommon import free_udp_port  # noqa: E402
+from mavcommon import free_tcp_port, free_udp_port  # noqa: E402
 
 with warnings.catch_warnings():
     warnings.simplefilter("ignore")  # the 'mavsdk' name's rename notice
@@ -108,14 +107,6 @@ def error_name(e):
     if r is not None and hasattr(r, "result"):
         return f"{type(e).__name__} {getattr(r.result, 'name', r.result)}", getattr(r, "result_str", "")
     return None
-
-
-def free_tcp_port():
-    s = socket.socket()
-    s.bind(("127.0.0.1", 0))
-    port = s.getsockname()[1]
-    s.close()
-    return port
 
 
 class State:

@@ -84,6 +84,28 @@ pub enum From {
     Tuned,
 }
 
+/// One lockstep step in process: the emulator's PX4-API messages to the
+/// vehicle, its plant outputs applied; `seen` is shown every output
+/// (`msgs` a reused buffer).
+pub fn lockstep_step(
+    emu: &mut Emulator,
+    v: &mut Vehicle,
+    now: f64,
+    msgs: &mut Vec<MavMessage>,
+    mut seen: impl FnMut(&crate::vehicle::Out),
+) {
+    msgs.clear();
+    emu.px4_messages(msgs);
+    for m in msgs.iter() {
+        for o in v.on_plant(m, now) {
+            if o.dest == Dest::Plant {
+                emu.apply(&o.msg);
+            }
+            seen(&o);
+        }
+    }
+}
+
 /// Fly `flight` from `from` with sensor seed `seed`; `None` if it never
 /// got to fly (arming refused throughout).
 pub fn fly(from: From, flight: Flight, seed: u64, noise: &SensorNoise) -> Option<Score> {
@@ -111,15 +133,7 @@ pub fn fly(from: From, flight: Flight, seed: u64, noise: &SensorNoise) -> Option
         if t > end {
             break;
         }
-        msgs.clear();
-        emu.px4_messages(&mut msgs);
-        for m in &msgs {
-            for o in v.on_plant(m, now) {
-                if o.dest == Dest::Plant {
-                    emu.apply(&o.msg);
-                }
-            }
-        }
+        lockstep_step(&mut emu, &mut v, now, &mut msgs, |_| {});
         if armed_at.is_none() && k % 50 == 0 {
             cmd(&mut v, MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, [1.0, 0., 0., 0., 0., 0., 0.], now);
             if v.armed() {

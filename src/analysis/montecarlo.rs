@@ -238,9 +238,9 @@ pub fn fly_from(case: &Case, config: &Config, seed: u64, sensors: bool) -> Fligh
         let mut sc = planar_sim::sensors::SensorConfig::with_scale(if case.noise { 1.0 } else { 0.0 });
         (sc.gps.eph, sc.gps.epv) = (0.0, 0.0);
         let n = super::nav_bench::planar_sim_noise();
+        let tuned = super::nav_bench::tuned(&n);
         // exact sensors (scale 0) send their fixes undelayed (planar_sim::sensors)
-        let delay = if case.noise { super::nav_bench::tuned(&n).gps_delay } else { 0.0 };
-        let nav = crate::config::NavSettings { gps_delay: delay, ..super::nav_bench::tuned(&n) };
+        let nav = crate::config::NavSettings { gps_delay: if case.noise { tuned.gps_delay } else { 0.0 }, ..tuned };
         let p = crate::control::nav::NavParams::for_config(&cfg.model, &nav);
         super::nav_bench::SensedNav::new(sc, p, &State::from_row_slice(&case.start), 0.01, case_seed)
     });
