@@ -268,7 +268,8 @@ impl Vehicle {
     }
 
     /// After a reset of the filter's position: a hold holds where the
-    /// vehicle now is, a landing lands below it (other modes fly their own
+    /// vehicle now is, a landing lands below it, its descent planned from
+    /// the new estimate's position and velocity (other modes fly their own
     /// targets, which a ground station or the plan gives in the world frame).
     fn replan_after_reset(&mut self, x: &State, t: f64) {
         let p = nalgebra::Vector2::new(x[0], x[1]);
@@ -281,7 +282,14 @@ impl Vehicle {
         self.estimator = crate::control::estimator::FilterState::default();
         match self.mode {
             Mode::Hold => self.guidance.hold_at(p),
-            Mode::Land => self.land_at(p.x, t),
+            // from the new estimate's state: the descent goes on from
+            // where the vehicle now is, not from the reference of the old
+            // estimate (a 1.8 m step of error at 2 m up, after 10 s of
+            // dead reckoning, otherwise)
+            Mode::Land => {
+                self.guidance.follow(p, nalgebra::Vector2::new(x[3], x[4]), t);
+                self.land_at(p.x, t);
+            }
             _ => {}
         }
     }
