@@ -1,51 +1,120 @@
 //! How good flying from sensors is, against flying from truth and against
 //! the physical limit (issue 23, item 4; docs/NAVIGATION.md):
-//! `cargo run --release --example nav_vs_limit`. The flights are
-//! `planar_offboard::flights`; this prints them as a table,
-//! with the steady-state error of the optimal linear estimator on the
-//! linearised hover for these sensors (`control::nav::hover_position_limit`),
-//! the floor a position RMS is measured against.
+//! `cargo run --release --example nav_vs_limit [-- --seeds N] [--gains K E [A]]`.
+//! The flights are `planar_offboard::flights`; this prints them as a
+//! table, with the steady-state error of the optimal linear estimator on
+//! the linearised hover for these sensors
+//! (`control::nav::hover_position_limit`), the floor a position RMS is
+//! measured against, and per flight and tuning the spread over the seeds.
+//! `--seeds N` flies seeds 1..=N (default 3); `--gains K E` multiplies the
+//! position loop's rates (c and √k₁ by K), η₁ by E and the attitude
+//! loop's rates (√k₂ and η₂) by A on top of the vehicle's own (the gain
+//! margin to the limit cycle, docs/NAVIGATION.md).
 
 use planar_offboard::analysis::nav_bench::{planar_sim_limit, planar_sim_noise};
-use planar_offboard::flights::{fly, Flight, From};
+use planar_offboard::flights::{fly_with, Flight, From};
 
 fn main() {
+    let args: Vec<String> = std::env::args().skip(1).collect();
+    let mut seeds = 3u64;
+    let (mut gk, mut ge, mut ga) = (1.0f64, 1.0f64, 1.0f64);
+    let mut i = 0;
+    let num = |s: Option<&String>, what: &str| -> f64 {
+        s.and_then(|s| s.parse().ok()).unwrap_or_else(|| {
+            eprintln!("nav_vs_limit: {what} wants a number; usage: [--seeds N] [--gains K E [A]]");
+            std::process::exit(2)
+        })
+    };
+    while i < args.len() {
+        match args[i].as_str() {
+            "--seeds" => {
+                seeds = num(args.get(i + 1), "--seeds") as u64;
+                i += 2;
+            }
+            "--gains" => {
+                gk = num(args.get(i + 1), "--gains K");
+                ge = num(args.get(i + 2), "--gains E");
+                i += 3;
+                if let Some(a) = args.get(i).and_then(|s| s.parse::<f64>().ok()) {
+                    ga = a;
+                    i += 1;
+                }
+            }
+            a => {
+                eprintln!("nav_vs_limit: unknown argument {a:?}; usage: [--seeds N] [--gains K E [A]]");
+                std::process::exit(2)
+            }
+        }
+    }
     let noise = planar_sim_noise();
     let lim = planar_sim_limit();
     let limit = lim.x_rms_now.hypot(lim.y_rms_now);
     println!("the optimal linear estimator at hover, these sensors: x {:.2} mm, y {:.2} mm at now (|p| {:.2} mm); at the fused horizon x {:.2} mm, y {:.2} mm",
         lim.x_rms_now * 1e3, lim.y_rms_now * 1e3, limit * 1e3, lim.x_rms * 1e3, lim.y_rms * 1e3);
+    if (gk, ge, ga) != (1.0, 1.0, 1.0) {
+        println!("position loop rates × {gk}, η₁ × {ge}, attitude rates × {ga}");
+    }
     println!(
-        "{:<7} {:<8} {:>4} {:>14} {:>14} {:>13} {:>11} {:>10} {:>10}",
-        "flight", "from", "seed", "pos RMS (mm)", "est RMS (mm)", "est x/y (mm)", "× limit", "M std", "M p-p"
+        "{:<7} {:<8} {:>4} {:>14} {:>13} {:>14} {:>13} {:>9} {:>8} {:>8}",
+        "flight", "from", "seed", "pos RMS (mm)", "pos x/y (mm)", "est RMS (mm)", "est x/y (mm)", "× limit", "M std", "M p-p"
     );
+    let mut summary = Vec::new();
     for flight in [Flight::Hover, Flight::Step, Flight::Circle] {
         for from in [From::Truth, From::Sensors, From::Tuned] {
-            for seed in [1u64, 2, 3] {
-                let name = match flight {
-                    Flight::Hover => "hover",
-                    Flight::Step => "p2p",
-                    Flight::Circle => "circle",
-                };
-                let fly_from = from;
-                let from = match from {
-                    From::Truth => "truth",
-                    From::Sensors => "sensors",
-                    From::Tuned => "tuned",
-                };
-                match fly(fly_from, flight, seed, &noise) {
-                    Some(s) => println!(
-                        "{name:<7} {from:<8} {seed:>4} {:>14.1} {:>14.1} {:>13} {:>11.2} {:>10.3} {:>10.3}",
-                        s.pos_rms * 1e3,
-                        s.est_rms * 1e3,
-                        format!("{:.1}/{:.1}", s.est_xy.0 * 1e3, s.est_xy.1 * 1e3),
-                        s.pos_rms / limit,
-                        s.torque_std,
-                        s.torque_pp
-                    ),
-                    None => println!("{name:<7} {from:<8} {seed:>4} did not get to fly"),
+            let name = match flight {
+                Flight::Hover => "hover",
+                Flight::Step => "p2p",
+                Flight::Circle => "circle",
+            };
+            let label = match from {
+                From::Truth => "truth",
+                From::Sensors => "sensors",
+                From::Tuned => "tuned",
+            };
+            let (mut ratios, mut pp) = (Vec::new(), Vec::new());
+            for seed in 1..=seeds {
+                let s = fly_with(from, flight, seed, &noise, |c| {
+                    c.controller.k1 *= gk * gk;
+                    c.controller.c *= gk;
+                    c.controller.eta1 *= ge;
+                    c.controller.k2 *= ga * ga;
+                    c.controller.eta2 *= ga;
+                });
+                match s {
+                    Some(s) => {
+                        println!(
+                            "{name:<7} {label:<8} {seed:>4} {:>14.1} {:>13} {:>14.1} {:>13} {:>9.2} {:>8.3} {:>8.3}",
+                            s.pos_rms * 1e3,
+                            format!("{:.1}/{:.1}", s.pos_xy.0 * 1e3, s.pos_xy.1 * 1e3),
+                            s.est_rms * 1e3,
+                            format!("{:.1}/{:.1}", s.est_xy.0 * 1e3, s.est_xy.1 * 1e3),
+                            s.pos_rms / limit,
+                            s.torque_std,
+                            s.torque_pp
+                        );
+                        ratios.push(s.pos_rms / limit);
+                        pp.push(s.torque_pp);
+                    }
+                    None => println!("{name:<7} {label:<8} {seed:>4} did not get to fly"),
                 }
             }
+            summary.push((name, label, ratios, pp));
         }
+    }
+    println!("\n{:<7} {:<8} {:>8} {:>22} {:>10} {:>14}", "flight", "from", "flown", "× limit min/med/max", "mean", "M p-p max");
+    for (name, label, mut r, pp) in summary {
+        if r.is_empty() {
+            println!("{name:<7} {label:<8} {:>8}", "0");
+            continue;
+        }
+        r.sort_by(|a, b| a.total_cmp(b));
+        let med = if r.len() % 2 == 1 { r[r.len() / 2] } else { 0.5 * (r[r.len() / 2 - 1] + r[r.len() / 2]) };
+        println!(
+            "{name:<7} {label:<8} {:>8} {:>22} {:>10.3} {:>14.2}",
+            format!("{}/{}", r.len(), seeds),
+            format!("{:.2}/{:.2}/{:.2}", r[0], med, r[r.len() - 1]),
+            r.iter().sum::<f64>() / r.len() as f64,
+            pp.iter().fold(0.0f64, |a, &b| a.max(b))
+        );
     }
 }

@@ -48,6 +48,8 @@ pub const HOVER_FROM: f64 = 60.0;
 pub struct Score {
     /// The true position's RMS error against the reference followed (m).
     pub pos_rms: f64,
+    /// Its RMS along x and y (m).
+    pub pos_xy: (f64, f64),
     /// The flown estimate's RMS error against the truth (m), and along x, y.
     pub est_rms: f64,
     pub est_xy: (f64, f64),
@@ -109,6 +111,18 @@ pub fn lockstep_step(
 /// Fly `flight` from `from` with sensor seed `seed`; `None` if it never
 /// got to fly (arming refused throughout).
 pub fn fly(from: From, flight: Flight, seed: u64, noise: &SensorNoise) -> Option<Score> {
+    fly_with(from, flight, seed, noise, |_| {})
+}
+
+/// [`fly`] with the vehicle's configuration changed by `tweak` after
+/// `from` has set it (a gain or a tuning tried against the limit).
+pub fn fly_with(
+    from: From,
+    flight: Flight,
+    seed: u64,
+    noise: &SensorNoise,
+    tweak: impl FnOnce(&mut Config),
+) -> Option<Score> {
     let odometry = from == From::Truth;
     let mut sensors = planar_sim::sensors::SensorConfig::default();
     let mut config = Config::default();
@@ -119,6 +133,7 @@ pub fn fly(from: From, flight: Flight, seed: u64, noise: &SensorNoise) -> Option
         // from the filter that is the filter's job (docs/NAVIGATION.md)
         config.estimator.enabled = false;
     }
+    tweak(&mut config);
     let px4 = Px4Sim { odometry, sensor_seed: seed, sensors, ..Default::default() };
     let mut emu = Emulator::new(EmulatorConfig { px4: Some(px4), ..Default::default() });
     let mut v = Vehicle::new(config, VehicleConfig::default(), SolverKind::Exact);
@@ -149,7 +164,7 @@ pub fn fly(from: From, flight: Flight, seed: u64, noise: &SensorNoise) -> Option
         match (flight, hover_at) {
             (Flight::Hover, Some(h)) if t > h + HOVER_FROM && t <= h + HOVER_FROM + 60.0 => {
                 let r = v.log_snapshot().map(|s| s.reference.p).unwrap_or_default();
-                pos.push((x[0] - r.x).hypot(x[1] - r.y));
+                pos.push((x[0] - r.x, x[1] - r.y));
             }
             (Flight::Circle, Some(h)) if t > h + 5.0 => {
                 let s0 = *step_at.get_or_insert(t);
@@ -161,7 +176,7 @@ pub fn fly(from: From, flight: Flight, seed: u64, noise: &SensorNoise) -> Option
                 let crate::reference::Reference::Circle(cc) = c else { unreachable!() };
                 if t > cc.time_of_laps(CIRCLE_LAPS - 1.0) && t <= cc.time_of_laps(CIRCLE_LAPS) {
                     let r = v.log_snapshot().map(|s| s.reference.p).unwrap_or_default();
-                    pos.push((x[0] - r.x).hypot(x[1] - r.y));
+                    pos.push((x[0] - r.x, x[1] - r.y));
                 }
             }
             (Flight::Step, Some(h)) if t > h + 5.0 => {
@@ -176,7 +191,7 @@ pub fn fly(from: From, flight: Flight, seed: u64, noise: &SensorNoise) -> Option
                 if let Some(s) = step_at {
                     if t > s + 0.2 && t <= s + 30.0 {
                         let r = v.log_snapshot().map(|s| s.reference.p).unwrap_or_default();
-                        pos.push((x[0] - r.x).hypot(x[1] - r.y));
+                        pos.push((x[0] - r.x, x[1] - r.y));
                     }
                 }
             }
@@ -219,10 +234,14 @@ pub fn fly(from: From, flight: Flight, seed: u64, noise: &SensorNoise) -> Option
     let mean = torque.iter().sum::<f64>() / torque.len() as f64;
     let std = (torque.iter().map(|m| (m - mean).powi(2)).sum::<f64>() / torque.len() as f64).sqrt();
     let (lo, hi) = torque.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &m| (a.min(m), b.max(m)));
+    let px: Vec<f64> = pos.iter().map(|e| e.0).collect();
+    let py: Vec<f64> = pos.iter().map(|e| e.1).collect();
+    let pn: Vec<f64> = pos.iter().map(|e| e.0.hypot(e.1)).collect();
     let ex: Vec<f64> = est_xy.iter().map(|e| e.0).collect();
     let ey: Vec<f64> = est_xy.iter().map(|e| e.1).collect();
     Some(Score {
-        pos_rms: rms(&pos),
+        pos_rms: rms(&pn),
+        pos_xy: (rms(&px), rms(&py)),
         est_rms: rms(&est),
         est_xy: (rms(&ex), rms(&ey)),
         torque_std: std,

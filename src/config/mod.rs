@@ -390,17 +390,25 @@ impl Config {
     /// the rotors cannot give at hover and rings between the polygon's
     /// corners).
     ///
-    /// The position loop is slowed to match (time-scale separation of the
-    /// cascade): the thrust vector turns with the pitch, whose angular
-    /// acceleration is now `r = M_MAX / torque_max` times the one the gains
-    /// were set for, so the time it takes to turn it grows as `1/√r`; the
-    /// position loop's rates `c` and `η₁` are scaled by `√r` and its
+    /// Both levels are slowed to match. The position loop (time-scale
+    /// separation of the cascade): the thrust vector turns with the pitch,
+    /// whose angular acceleration is now `r = M_MAX / torque_max` times the
+    /// one the gains were set for, so the time it takes to turn it grows as
+    /// `1/√r`; the position loop's rate `c` is scaled by `√r` and its
     /// stiffness `k₁` by `r` (the same law on a time scale `1/√r` longer).
     /// Left as set, the position loop (√k₁ = 4 /s, η₁ = 10 /s) is faster than
     /// the torque-limited attitude can turn the thrust (about 1 s for a
     /// reversal at 2.45 N·m): a small tracking error at a braking grows
     /// through the torque limit into a sustained limit cycle, θ swinging
-    /// ±1 rad between the tilt limits (tests/nav_closed_loop.rs).
+    /// ±1 rad between the tilt limits (tests/nav_closed_loop.rs). The
+    /// decrease rate `η₁` is scaled by `r^⅙` and the attitude level's rates
+    /// by `∛r` (`k₂·∛r²`, `η₂·∛r`), exponents set by measurement flying
+    /// from sensors (docs/NAVIGATION.md, "How good"): left at the model's
+    /// gains the attitude law saturates on sensor noise (torque p-p 2.6 of
+    /// 4.9 N·m at hover) and the position loop at `η₁·√r` lets the
+    /// estimate's corrections through as position error (hover 1.66× the
+    /// limit over 12 seeds; 1.50× so), with a gain margin of 2 on the
+    /// position rates and 2.5 on `η₁` before the limit cycle.
     pub fn with_motors(&self) -> Config {
         let mut c = *self;
         if let Ok(m) = self.motors.model(&self.model) {
@@ -411,9 +419,12 @@ impl Config {
             c.controller.rotor_limits = true;
             let r = c.model.torque_max / self.model.torque_max;
             if r > 0.0 && r < 1.0 {
+                let s = r.cbrt();
                 c.controller.k1 *= r;
                 c.controller.c *= r.sqrt();
-                c.controller.eta1 *= r.sqrt();
+                c.controller.eta1 *= s.sqrt();
+                c.controller.k2 *= s * s;
+                c.controller.eta2 *= s;
             }
         }
         c
@@ -605,22 +616,27 @@ mod tests {
     }
 
     #[test]
-    fn on_the_motors_the_position_loop_is_slowed_to_the_torque_there_is() {
+    fn on_the_motors_both_loops_are_slowed_to_the_torque_there_is() {
         let c = Config::default();
         let m = c.with_motors();
         let r = m.model.torque_max / c.model.torque_max;
         // the default layout: 2.45 N·m at hover against the model's 20
         assert!((m.model.torque_max - 2.4525).abs() < 1e-3, "{}", m.model.torque_max);
+        // the position loop's rates by √r, η₁ by r^⅙, the attitude
+        // level's rates by ∛r
+        let s = r.cbrt();
         assert!((m.controller.k1 - c.controller.k1 * r).abs() < 1e-12);
         assert!((m.controller.c - c.controller.c * r.sqrt()).abs() < 1e-12);
-        assert!((m.controller.eta1 - c.controller.eta1 * r.sqrt()).abs() < 1e-12);
-        // the attitude level keeps its gains; the result is a valid config
-        assert_eq!((m.controller.k2, m.controller.eta2), (c.controller.k2, c.controller.eta2));
+        assert!((m.controller.eta1 - c.controller.eta1 * s.sqrt()).abs() < 1e-12);
+        assert!((m.controller.k2 - c.controller.k2 * s * s).abs() < 1e-12);
+        assert!((m.controller.eta2 - c.controller.eta2 * s).abs() < 1e-12);
+        // the result is a valid config
+
         m.validate().unwrap();
         // a model whose torque box the rotors exceed is not sped up
         let mut small = c;
         small.model.torque_max = 1.0;
         let s = small.with_motors();
-        assert_eq!((s.controller.k1, s.controller.eta1), (c.controller.k1, c.controller.eta1));
+        assert_eq!((s.controller.k1, s.controller.k2), (c.controller.k1, c.controller.k2));
     }
 }

@@ -215,7 +215,7 @@ pub static SETTINGS: &[Setting] = &[
         Some("CLF_ETA1"),
         "1/s",
         pos_to(1000.0),
-        "position CLF rate: V̂̇ ≤ −η₁ V̂ (on PX4's simulator API times √(M_MAX at hover / torque_max))",
+        "position CLF rate: V̂̇ ≤ −η₁ V̂ (on PX4's simulator API times (M_MAX at hover / torque_max)^⅙)",
         "",
         |c| c.controller.eta1
     ),
@@ -234,7 +234,7 @@ pub static SETTINGS: &[Setting] = &[
         Some("CLF_K2"),
         "N·m/rad",
         pos_to(1e5),
-        "orientation CLF weight k₂ on θ − θ_c",
+        "orientation CLF weight k₂ on θ − θ_c (on PX4's simulator API times (M_MAX at hover / torque_max)^⅔)",
         PD,
         |c| c.controller.k2
     ),
@@ -243,7 +243,7 @@ pub static SETTINGS: &[Setting] = &[
         Some("CLF_ETA2"),
         "1/s",
         pos_to(1000.0),
-        "orientation CLF rate: V̇_θ + η₂V_θ ≤ δ",
+        "orientation CLF rate: V̇_θ + η₂V_θ ≤ δ (on PX4's simulator API times ∛(M_MAX at hover / torque_max))",
         "",
         |c| c.controller.eta2
     ),
