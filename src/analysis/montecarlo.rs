@@ -464,6 +464,23 @@ mod tests {
         assert!(differ > 30, "only {differ} of 60 flights changed with the sensors");
     }
 
+    /// The ten possible flights of seed 1's 10⁴ that session 12 lost from
+    /// sensors (three lost the state, one hit the ground, six kept
+    /// swinging on the hardest plants), all from the filter integrating
+    /// the accelerometer as instantaneous samples half a step late
+    /// (docs/MONTECARLO.md): each gets there, as on a measured state.
+    #[test]
+    fn the_ten_starts_lost_from_sensors_in_session_12_settle() {
+        let b = CaseBox { sensors: true, ..CaseBox::default() };
+        let config = Config::default();
+        for i in [9175, 1015, 5480, 3016, 1778, 5432, 4807, 4421, 7968, 4360] {
+            let case = Case::draw(1, i, &b);
+            assert!(!case.ground_unavoidable(&config.model), "flight {i} is possible");
+            let f = fly_from(&case, &config, 1, true);
+            assert!(f.failure.is_none(), "flight {i}: {f:?}");
+        }
+    }
+
     #[test]
     fn a_start_at_the_target_on_the_ideal_plant_succeeds_at_once() {
         let case = Case {

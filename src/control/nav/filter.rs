@@ -759,9 +759,15 @@ impl NavFilter {
         self.status.horizon_usec = s.t_usec;
     }
 
-    /// The INS step from `a` to `b` (trapezoidal rates and specific forces),
-    /// with biases `ba`, `bq` and an extra angle `corr`: new (θ, v, p) and
-    /// the rotation angle and bias-corrected specific force used.
+    /// The INS step from `a` to `b`, as EKF2's `predictState`: the angle
+    /// from the trapezoid of the two rates (instantaneous samples, as
+    /// PX4's IMU integrator takes the gyro's), the velocity from `b`'s
+    /// specific force (the mean over the interval ending at `b`: what a
+    /// simulator's physics step gives, and PX4's delta velocity over
+    /// `dt`) rotated into the world at the *updated* angle, the position
+    /// from the trapezoid of the velocities; with biases `ba`, `bq` and an
+    /// extra angle `corr`: new (θ, v, p) and the rotation angle and
+    /// bias-corrected specific force used.
     #[allow(clippy::too_many_arguments)]
     fn mech(
         g: f64,
@@ -776,14 +782,13 @@ impl NavFilter {
     ) -> (f64, Vector2<f64>, Vector2<f64>, f64, Vector2<f64>, f64) {
         let dt = (b.t_usec - a.t_usec) as f64 * 1e-6;
         let q = 0.5 * (a.q + b.q);
-        let f = Vector2::new(0.5 * (a.fx + b.fx), 0.5 * (a.fz + b.fz)) - ba;
+        let f = Vector2::new(b.fx, b.fz) - ba;
         let th1 = th - (q - bq) * dt + corr;
-        let mid = th + 0.5 * (th1 - th);
-        let (s, c) = mid.sin_cos();
+        let (s, c) = th1.sin_cos();
         let acc = Vector2::new(c * f.x - s * f.y, -(s * f.x + c * f.y) - g);
         let v1 = v + acc * dt;
         let p1 = p + (v + v1) * (0.5 * dt);
-        (wrap_angle(th1), v1, p1, mid, f, dt)
+        (wrap_angle(th1), v1, p1, th1, f, dt)
     }
 
     fn output_step(&mut self, s: &ImuSample) {
@@ -828,7 +833,7 @@ impl NavFilter {
         let p = self.p;
         let x0 = self.x;
         let ba = Vector2::new(x0[BAX], x0[BAZ]);
-        let (th, v, pos, mid, f, dt) = Self::mech(
+        let (th, v, pos, rot, f, dt) = Self::mech(
             p.gravity,
             &self.h_prev,
             s,
@@ -851,7 +856,7 @@ impl NavFilter {
         self.abl_rate += a * (s.q.abs() - self.abl_rate);
         self.abl_acc += a * (s.fx.hypot(s.fz) - self.abl_acc);
         // Jacobian of the step
-        let (sn, cs) = mid.sin_cos();
+        let (sn, cs) = rot.sin_cos();
         let dax_dth = -sn * f.x - cs * f.y;
         let day_dth = -(cs * f.x - sn * f.y);
         let mut fm = Mat::identity();
@@ -859,7 +864,8 @@ impl NavFilter {
         let acc_rows = [(VX, dax_dth, -cs, sn), (VY, day_dth, sn, cs)];
         for (k, (row, dth, dbx, dbz)) in acc_rows.into_iter().enumerate() {
             let prow = X + k;
-            for (col, da) in [(TH, dth), (BAX, dbx), (BAZ, dbz), (BQ, dth * 0.5 * dt)] {
+            // the rotation angle is the updated one: ∂/∂b_q = dt ∂/∂θ
+            for (col, da) in [(TH, dth), (BAX, dbx), (BAZ, dbz), (BQ, dth * dt)] {
                 fm[(row, col)] = da * dt;
                 fm[(prow, col)] = 0.5 * da * dt * dt;
             }

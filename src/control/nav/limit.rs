@@ -30,8 +30,8 @@ type M10 = SMatrix<f64, 10, 10>;
 type V5 = SVector<f64, 5>;
 
 /// Sensor noise of the plant (white noise densities per √Hz; per-sample σ
-/// for GNSS and baro).
-#[derive(Debug, Clone, Copy, PartialEq)]
+/// for GNSS and baro); `Default`: none (exact sensors).
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct SensorNoise {
     /// Accelerometer noise density (m/s²/√Hz).
     pub accel: f64,

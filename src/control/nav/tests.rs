@@ -4,7 +4,10 @@
 //! position and its derivatives up to jerk give the thrust vector
 //! `T = m(a + [0, g]) − d`, the pitch `θ = atan2(T_x, T_y)`, the thrust
 //! `F = |T|` and the pitch rate from `Ṫ = m j`; the IMU reads
-//! `px4sim::specific_force` and `q = −θ̇` plus noise and random-walk biases.
+//! `px4sim::specific_force` of the mean acceleration over the interval
+//! ending at its time (the velocity's change over it, as a simulator's
+//! physics step gives it and PX4's delta velocity is) at the pitch then,
+//! and `q = −θ̇` then, plus noise and random-walk biases.
 //! GNSS is the truth one delay ago plus white noise, stamped when it
 //! arrives; the baro is the height plus a drift plus noise.
 
@@ -85,6 +88,8 @@ struct Sim {
     outage: (u64, u64),
     jump: (u64, f64),
     jitter_us: u64,
+    /// The previous IMU time (µs), for the interval's mean acceleration.
+    prev_us: Option<u64>,
 }
 
 impl Sim {
@@ -105,6 +110,7 @@ impl Sim {
             outage: (u64::MAX, u64::MAX),
             jump: (u64::MAX, 0.0),
             jitter_us: 0,
+            prev_us: None,
         }
     }
 
@@ -133,6 +139,14 @@ impl Sim {
         let t_us = self.t_usec();
         let t = t_us as f64 * 1e-6;
         let (x, acc, thrust) = truth(self.traj, t, self.d);
+        let acc = match self.prev_us.replace(t_us) {
+            Some(p) => {
+                let (xp, _, _) = truth(self.traj, p as f64 * 1e-6, self.d);
+                let h = (t_us - p) as f64 * 1e-6;
+                [(x[3] - xp[3]) / h, (x[4] - xp[4]) / h]
+            }
+            None => acc,
+        };
         let (fx, fz) = specific_force(x[2], acc, G);
         let s = ImuSample {
             t_usec: t_us,
@@ -241,6 +255,46 @@ fn run(sim: &mut Sim, f: &mut NavFilter, secs: f64, skip: f64) -> (Rms, Rms) {
         }
     }
     (delayed, now)
+}
+
+/// Swinging ±0.6 rad at 1 Hz (the Monte Carlo's hardest plants settle
+/// so), exact sensors at 250 Hz, as planar-sim sends them (the
+/// accelerometer the mean over the step ending at the sample, at the pitch
+/// then): the estimate follows to 3e-5 rad and 5e-5 m/s. Until session 13
+/// the filter took the samples for instantaneous (trapezoid of two
+/// samples, rotated at the mid angle): half a step late, 1.4 mrad and
+/// 13 mm/s off here (at planar-sim's 100 Hz in the Monte Carlo 10–16 mrad
+/// and ±45 mm/s, enough to keep a marginal closed loop swinging,
+/// docs/MONTECARLO.md).
+#[test]
+fn a_fast_pitch_swing_is_followed_exactly_from_exact_sensors() {
+    fn swing(t: f64) -> [[f64; 2]; 4] {
+        let (a, w) = (0.15, 2.0 * std::f64::consts::PI);
+        let (s, c) = (w * t).sin_cos();
+        [[a * s, 10.0], [a * w * c, 0.0], [-a * w * w * s, 0.0], [-a * w.powi(3) * c, 0.0]]
+    }
+    let n = SensorNoise::default();
+    let mut sim = Sim::new(5, n, swing);
+    (sim.ba, sim.bq) = ([0.0; 2], 0.0);
+    sim.gnss_delay_us = 0;
+    let (th, _, _) = truth(swing, 1.25, [0.0; 2]);
+    assert!(th[2].abs() > 0.5, "the swing reaches {:.2} rad", th[2]);
+    let floor = NavParams { gps_p_noise: 0.01, gps_v_noise: 0.01, baro_noise: 0.01, ..NavParams::default() };
+    let mut f = NavFilter::new(NavParams { gravity: G, gps_delay_us: 0, tau_pos: 0.1, tau_vel: 0.1, ..floor });
+    let x0 = truth(swing, 1.0, [0.0; 2]).0;
+    f.reset(NavInit { x: x0[0], y: x0[1], theta: x0[2], vx: x0[3], vy: x0[4], ..Default::default() });
+    let (mut worst_th, mut worst_v) = (0.0f64, 0.0f64);
+    for _ in 0..(20 * 250) {
+        let x = sim.tick(&mut f);
+        let e = f.estimate().unwrap().state;
+        if sim.k > 5 * 250 {
+            worst_th = worst_th.max(wrap_angle(e[2] - x[2]).abs());
+            worst_v = worst_v.max((e[3] - x[3]).hypot(e[4] - x[4]));
+        }
+    }
+    eprintln!("swing: pitch off by up to {worst_th:.2e} rad, velocity by up to {worst_v:.2e} m/s");
+    assert!(worst_th < 2e-4, "pitch off by up to {worst_th:.2e} rad");
+    assert!(worst_v < 1e-3, "velocity off by up to {worst_v:.2e} m/s");
 }
 
 #[test]
