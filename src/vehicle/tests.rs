@@ -263,7 +263,7 @@ fn landing_from_speed_brakes_smoothly() {
         now += 0.01;
     }
     assert!(max_tilt_after_land < 0.7, "braking tilt {max_tilt_after_land}");
-    assert!(!v.armed() && emu.landed);
+    assert!(!v.armed() && emu.landed, "x {:?} input {:?} stage {:?}", emu.x, v.last_input(), v.land_detector.stage());
 }
 
 #[test]
