@@ -5,8 +5,8 @@
 //! estimate, reference) apart from solver caches: all memory lives in the
 //! estimator ([`super::estimator`]). Allocation-free with the exact solvers.
 //!
-//! About 530 lines of code (720 with their comments) and 190 of unit
-//! tests: the cascade is one computation (its levels share the thrust
+//! About 640 lines of code (725 with their comments and blank lines) and
+//! 225 of unit tests: the cascade is one computation (its levels share the thrust
 //! vector, the pieces and the fallbacks), so it stays in one file; the
 //! floor recovery it hands the rotors to is its own ([`super::recovery`]).
 
