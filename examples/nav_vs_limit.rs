@@ -56,7 +56,16 @@ fn main() {
     }
     println!(
         "{:<7} {:<8} {:>4} {:>14} {:>13} {:>14} {:>13} {:>9} {:>8} {:>8}",
-        "flight", "from", "seed", "pos RMS (mm)", "pos x/y (mm)", "est RMS (mm)", "est x/y (mm)", "× limit", "M std", "M p-p"
+        "flight",
+        "from",
+        "seed",
+        "pos RMS (mm)",
+        "pos x/y (mm)",
+        "est RMS (mm)",
+        "est x/y (mm)",
+        "× limit",
+        "M std",
+        "M p-p"
     );
     let mut summary = Vec::new();
     for flight in [Flight::Hover, Flight::Step, Flight::Circle] {
@@ -101,7 +110,10 @@ fn main() {
             summary.push((name, label, ratios, pp));
         }
     }
-    println!("\n{:<7} {:<8} {:>8} {:>22} {:>10} {:>14}", "flight", "from", "flown", "× limit min/med/max", "mean", "M p-p max");
+    println!(
+        "\n{:<7} {:<8} {:>8} {:>22} {:>10} {:>14}",
+        "flight", "from", "flown", "× limit min/med/max", "mean", "M p-p max"
+    );
     for (name, label, mut r, pp) in summary {
         if r.is_empty() {
             println!("{name:<7} {label:<8} {:>8}", "0");

@@ -200,8 +200,8 @@ impl Vehicle {
                 // maybe landed; here the controller's estimator would
                 // otherwise learn the ground's push as a disturbance and
                 // hold the thrust up)
-                let ground_idle = ground_idle
-                    || (self.mode == Mode::Land && self.land_detector.stage() >= LandStage::GroundContact);
+                let ground_idle =
+                    ground_idle || (self.mode == Mode::Land && self.land_detector.stage() >= LandStage::GroundContact);
                 // leaving the ground idle the estimator starts afresh, as at
                 // arming (its model flew zero thrust against the ground)
                 if std::mem::replace(&mut self.ground_idle, ground_idle) && !ground_idle {

@@ -228,7 +228,12 @@ fn a_landing_ends_on_the_ground_whatever_the_measured_height_says() {
         }
         if k > 1200 && v.armed() {
             let state = v.landed_state();
-            assert_ne!(state, MavLandedState::MAV_LANDED_STATE_ON_GROUND, "on the ground while armed at {}", emu.time());
+            assert_ne!(
+                state,
+                MavLandedState::MAV_LANDED_STATE_ON_GROUND,
+                "on the ground while armed at {}",
+                emu.time()
+            );
             landing_said |= state == MavLandedState::MAV_LANDED_STATE_LANDING;
         }
         if k > 1200 && !v.armed() && disarmed_at.is_none() {
