@@ -661,6 +661,19 @@ async fn from_sensors_taking_off(faults: planar_sim::sensors::Faults) -> (Rig, G
     (rig, gcs)
 }
 
+/// The plant's records until `done` says so or 60 s of wall time pass.
+async fn records_until(rig: &mut Rig, gcs: &mut GcsClient, done: impl Fn(&[Record]) -> bool) -> Vec<Record> {
+    let mut seen: Vec<Record> = Vec::new();
+    let wall = tokio::time::Instant::now() + Duration::from_secs(60);
+    while !done(&seen) && tokio::time::Instant::now() < wall {
+        while let Ok(r) = rig.records.try_recv() {
+            seen.push(r);
+        }
+        gcs.wait_for(Duration::from_millis(50), |_| false).await;
+    }
+    seen
+}
+
 /// PX4's position-loss failsafe, flown from sensors: GNSS lost for 10 s
 /// while holding 5 m up. The filter dead-reckons, the position turns
 /// invalid after EKF2_NOAID_TOUT (5 s), COM_POS_FS_DELAY (1 s) later the
@@ -671,18 +684,7 @@ async fn gnss_lost_at_5_m_dead_reckons_then_lands() {
     let t0 = 30.0;
     let faults = planar_sim::sensors::Faults { gps_loss: Some((t0, 10.0)), ..Default::default() };
     let (mut rig, mut gcs) = from_sensors_taking_off(faults).await;
-    let mut seen: Vec<Record> = Vec::new();
-    let wall = tokio::time::Instant::now() + Duration::from_secs(60);
-    loop {
-        while let Ok(r) = rig.records.try_recv() {
-            seen.push(r);
-        }
-        let done = seen.last().is_some_and(|r| r.t > t0 + 6.0 && r.landed);
-        if done || tokio::time::Instant::now() > wall {
-            break;
-        }
-        gcs.wait_for(Duration::from_millis(50), |_| false).await;
-    }
+    let seen = records_until(&mut rig, &mut gcs, |s| s.last().is_some_and(|r| r.t > t0 + 6.0 && r.landed)).await;
     let texts = gcs.snapshot().statustext;
     let before = seen.iter().filter(|r| r.t > t0 - 1.0 && r.t < t0).collect::<Vec<_>>();
     assert!(!before.is_empty() && before.iter().all(|r| (r.x[1] - 5.0).abs() < 0.5), "holding 5 m before the loss");
@@ -707,14 +709,7 @@ async fn a_stuck_gyro_in_the_air_terminates_as_px4_does() {
     let t0 = 30.0;
     let faults = planar_sim::sensors::Faults { gyro_stuck: Some(t0), ..Default::default() };
     let (mut rig, mut gcs) = from_sensors_taking_off(faults).await;
-    let mut seen: Vec<Record> = Vec::new();
-    let wall = tokio::time::Instant::now() + Duration::from_secs(60);
-    while seen.last().is_none_or(|r| r.t < t0 + 3.0) && tokio::time::Instant::now() < wall {
-        while let Ok(r) = rig.records.try_recv() {
-            seen.push(r);
-        }
-        gcs.wait_for(Duration::from_millis(50), |_| false).await;
-    }
+    let seen = records_until(&mut rig, &mut gcs, |s| s.last().is_some_and(|r| r.t >= t0 + 3.0)).await;
     let texts = gcs.snapshot().statustext;
     let before = seen.iter().rev().find(|r| r.t < t0).map(|r| r.x).expect("records before the fault");
     assert!((before[1] - 5.0).abs() < 0.5, "holding 5 m up before the fault: {before:?}");
@@ -741,14 +736,7 @@ async fn a_gnss_jump_is_rejected_and_the_hold_does_not_move() {
     let t0 = 30.0;
     let faults = planar_sim::sensors::Faults { gps_jump: Some((t0, 10.0)), ..Default::default() };
     let (mut rig, mut gcs) = from_sensors_taking_off(faults).await;
-    let mut seen: Vec<Record> = Vec::new();
-    let wall = tokio::time::Instant::now() + Duration::from_secs(60);
-    while seen.last().is_none_or(|r| r.t < t0 + 25.0) && tokio::time::Instant::now() < wall {
-        while let Ok(r) = rig.records.try_recv() {
-            seen.push(r);
-        }
-        gcs.wait_for(Duration::from_millis(50), |_| false).await;
-    }
+    let seen = records_until(&mut rig, &mut gcs, |s| s.last().is_some_and(|r| r.t >= t0 + 25.0)).await;
     let texts = gcs.snapshot().statustext;
     let at = |t: f64| seen.iter().find(|r| r.t >= t).map(|r| r.x).unwrap_or_else(|| panic!("no record at {t}"));
     let before = at(t0);
