@@ -11,41 +11,25 @@
 //! loop's rates (√k₂ and η₂) by A on top of the vehicle's own (the gain
 //! margin to the limit cycle, docs/NAVIGATION.md).
 
+use clap::Parser;
 use planar_offboard::analysis::nav_bench::{planar_sim_limit, planar_sim_noise};
 use planar_offboard::flights::{fly_with, Flight, From};
 
+#[derive(Parser)]
+struct Args {
+    /// Fly seeds 1..=N.
+    #[arg(long, default_value_t = 3)]
+    seeds: u64,
+    /// K E [A]: the position rates × K, η₁ × E, the attitude rates × A.
+    #[arg(long, num_args = 2..=3, value_names = ["K", "E", "A"])]
+    gains: Vec<f64>,
+}
+
 fn main() {
-    let args: Vec<String> = std::env::args().skip(1).collect();
-    let mut seeds = 3u64;
-    let (mut gk, mut ge, mut ga) = (1.0f64, 1.0f64, 1.0f64);
-    let mut i = 0;
-    let num = |s: Option<&String>, what: &str| -> f64 {
-        s.and_then(|s| s.parse().ok()).unwrap_or_else(|| {
-            eprintln!("nav_vs_limit: {what} wants a number; usage: [--seeds N] [--gains K E [A]]");
-            std::process::exit(2)
-        })
-    };
-    while i < args.len() {
-        match args[i].as_str() {
-            "--seeds" => {
-                seeds = num(args.get(i + 1), "--seeds") as u64;
-                i += 2;
-            }
-            "--gains" => {
-                gk = num(args.get(i + 1), "--gains K");
-                ge = num(args.get(i + 2), "--gains E");
-                i += 3;
-                if let Some(a) = args.get(i).and_then(|s| s.parse::<f64>().ok()) {
-                    ga = a;
-                    i += 1;
-                }
-            }
-            a => {
-                eprintln!("nav_vs_limit: unknown argument {a:?}; usage: [--seeds N] [--gains K E [A]]");
-                std::process::exit(2)
-            }
-        }
-    }
+    let args = Args::parse();
+    let seeds = args.seeds;
+    let g = |i: usize| args.gains.get(i).copied().unwrap_or(1.0);
+    let (gk, ge, ga) = (g(0), g(1), g(2));
     let noise = planar_sim_noise();
     let lim = planar_sim_limit();
     let limit = lim.x_rms_now.hypot(lim.y_rms_now);
