@@ -6,7 +6,8 @@
 //! the linearised hover for these sensors
 //! (`control::nav::hover_position_limit`), the floor a position RMS is
 //! measured against, and per flight and tuning the spread over the seeds.
-//! `--seeds N` flies seeds 1..=N (default 3); `--gains K E` multiplies the
+//! `--seeds N` flies seeds 1..=N (default 3); `--flights hover,p2p,circle`
+//! and `--from truth,sensors,tuned` pick what is flown (all by default); `--gains K E` multiplies the
 //! position loop's rates (c and √k₁ by K), η₁ by E and the attitude
 //! loop's rates (√k₂ and η₂) by A on top of the vehicle's own (the gain
 //! margin to the limit cycle, docs/NAVIGATION.md).
@@ -23,6 +24,12 @@ struct Args {
     /// K E [A]: the position rates × K, η₁ × E, the attitude rates × A.
     #[arg(long, num_args = 2..=3, value_names = ["K", "E", "A"])]
     gains: Vec<f64>,
+    /// Only these flights (hover, p2p, circle); all when absent.
+    #[arg(long, value_delimiter = ',')]
+    flights: Vec<String>,
+    /// Only these ways to fly (truth, sensors, tuned); all when absent.
+    #[arg(long, value_delimiter = ',')]
+    from: Vec<String>,
 }
 
 fn main() {
@@ -39,7 +46,7 @@ fn main() {
         println!("position loop rates × {gk}, η₁ × {ge}, attitude rates × {ga}");
     }
     println!(
-        "{:<7} {:<8} {:>4} {:>14} {:>13} {:>14} {:>13} {:>9} {:>8} {:>8}",
+        "{:<7} {:<8} {:>4} {:>14} {:>13} {:>14} {:>13} {:>13} {:>9} {:>8} {:>8}",
         "flight",
         "from",
         "seed",
@@ -47,6 +54,7 @@ fn main() {
         "pos x/y (mm)",
         "est RMS (mm)",
         "est x/y (mm)",
+        "p̂−r x/y (mm)",
         "× limit",
         "M std",
         "M p-p"
@@ -64,6 +72,10 @@ fn main() {
                 From::Sensors => "sensors",
                 From::Tuned => "tuned",
             };
+            let wanted = |list: &[String], x: &str| list.is_empty() || list.iter().any(|w| w == x);
+            if !wanted(&args.flights, name) || !wanted(&args.from, label) {
+                continue;
+            }
             let (mut ratios, mut pp) = (Vec::new(), Vec::new());
             for seed in 1..=seeds {
                 let s = fly_with(from, flight, seed, &noise, |c| {
@@ -76,11 +88,12 @@ fn main() {
                 match s {
                     Some(s) => {
                         println!(
-                            "{name:<7} {label:<8} {seed:>4} {:>14.1} {:>13} {:>14.1} {:>13} {:>9.2} {:>8.3} {:>8.3}",
+                            "{name:<7} {label:<8} {seed:>4} {:>14.1} {:>13} {:>14.1} {:>13} {:>13} {:>9.2} {:>8.3} {:>8.3}",
                             s.pos_rms * 1e3,
                             format!("{:.1}/{:.1}", s.pos_xy.0 * 1e3, s.pos_xy.1 * 1e3),
                             s.est_rms * 1e3,
                             format!("{:.1}/{:.1}", s.est_xy.0 * 1e3, s.est_xy.1 * 1e3),
+                            format!("{:.1}/{:.1}", s.ctl_xy.0 * 1e3, s.ctl_xy.1 * 1e3),
                             s.pos_rms / limit,
                             s.torque_std,
                             s.torque_pp

@@ -53,6 +53,9 @@ pub struct Score {
     /// The flown estimate's RMS error against the truth (m), and along x, y.
     pub est_rms: f64,
     pub est_xy: (f64, f64),
+    /// The flown estimate's RMS against the reference followed (m) along x
+    /// and y: the controller's error on its own estimate.
+    pub ctl_xy: (f64, f64),
     /// The torque's standard deviation and peak-to-peak (N·m).
     pub torque_std: f64,
     pub torque_pp: f64,
@@ -239,11 +242,15 @@ pub fn fly_with(
     let pn: Vec<f64> = pos.iter().map(|e| e.0.hypot(e.1)).collect();
     let ex: Vec<f64> = est_xy.iter().map(|e| e.0).collect();
     let ey: Vec<f64> = est_xy.iter().map(|e| e.1).collect();
+    // p̂ − r = (p − r) − (p − p̂), sample by sample
+    let cx: Vec<f64> = pos.iter().zip(&est_xy).map(|(p, e)| p.0 - e.0).collect();
+    let cy: Vec<f64> = pos.iter().zip(&est_xy).map(|(p, e)| p.1 - e.1).collect();
     Some(Score {
         pos_rms: rms(&pn),
         pos_xy: (rms(&px), rms(&py)),
         est_rms: rms(&est),
         est_xy: (rms(&ex), rms(&ey)),
+        ctl_xy: (rms(&cx), rms(&cy)),
         torque_std: std,
         torque_pp: hi - lo,
     })
