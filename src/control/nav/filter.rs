@@ -477,6 +477,40 @@ pub enum PrearmError {
     AccelError,
 }
 
+/// `F P Fᵀ` for a step Jacobian `F = I + E` with `E` sparse (the INS
+/// couplings, a dozen entries of 121): `P + E P`, then that `+ (·) Eᵀ`,
+/// each a row or column operation per entry of `E`.
+fn sparse_congruence(f: &Mat, p: &Mat) -> Mat {
+    let mut e = [(0usize, 0usize, 0.0f64); 4 * N];
+    let mut n = 0;
+    for r in 0..N {
+        for c in 0..N {
+            let v = f[(r, c)] - if r == c { 1.0 } else { 0.0 };
+            if v != 0.0 {
+                if n == e.len() {
+                    // denser than the INS's: the plain product
+                    return f * p * f.transpose();
+                }
+                e[n] = (r, c, v);
+                n += 1;
+            }
+        }
+    }
+    let mut a = *p;
+    for &(r, c, v) in &e[..n] {
+        for j in 0..N {
+            a[(r, j)] += v * p[(c, j)];
+        }
+    }
+    let mut b = a;
+    for &(r, c, v) in &e[..n] {
+        for i in 0..N {
+            b[(i, r)] += v * a[(i, c)];
+        }
+    }
+    b
+}
+
 /// EKF2's innovation test ratio `ν² / (gate² S)`, the gate at least 1σ
 /// (`math::max(gate, 1.f)` in EKF2); NaN counts as a failure.
 fn test_ratio(innov: f64, var: f64, gate: f64) -> f64 {
@@ -886,7 +920,7 @@ impl NavFilter {
         q[(BB, BB)] = p.baro_b_noise * p.baro_b_noise * dt;
         q[(DX, DX)] = p.dist_noise * p.dist_noise * dt;
         q[(DY, DY)] = p.dist_noise * p.dist_noise * dt;
-        self.cov = fm * self.cov * fm.transpose() + q;
+        self.cov = sparse_congruence(&fm, &self.cov) + q;
         self.condition();
     }
 
@@ -925,8 +959,12 @@ impl NavFilter {
             }
         }
         self.x += k * innov;
-        let ikh = Mat::identity() - k * h.transpose();
-        self.cov = ikh * self.cov * ikh.transpose() + k * k.transpose() * r;
+        // Joseph form, (I − k hᵀ) P (I − k hᵀ)ᵀ + k r kᵀ, expanded to outer
+        // products (O(N²), not O(N³)): P − k (Ph)ᵀ − (Ph) kᵀ + s k kᵀ; exact
+        // for any k, so a masked (consider) gain keeps P consistent too
+        let kph = k * ph.transpose();
+        self.cov -= kph + kph.transpose();
+        self.cov += (k * k.transpose()) * s;
         self.condition();
     }
 
@@ -1515,5 +1553,27 @@ mod abl_tests {
             let _ = f.imu(&sample(t, 0.0), None);
         }
         assert!(f.aiding_mask().is_none(), "learning again at rest");
+    }
+
+    /// The sparse `F P Fᵀ` is the dense product, for the INS's Jacobian
+    /// and for one too dense for the sparse path.
+    #[test]
+    fn the_sparse_congruence_is_the_product() {
+        let mut p = Mat::zeros();
+        for i in 0..N {
+            for j in 0..N {
+                p[(i, j)] = ((i * 7 + j * 3) % 11) as f64 * 0.1 + if i == j { 2.0 } else { 0.0 };
+            }
+        }
+        let p = p * p.transpose();
+        let mut f = Mat::identity();
+        for (r, c, v) in [(TH, BQ, 0.01), (VX, TH, 0.098), (X, VX, 0.01), (VY, BAZ, -0.01), (X, TH, 4e-4)] {
+            f[(r, c)] = v;
+        }
+        let dense = f * p * f.transpose();
+        assert!((sparse_congruence(&f, &p) - dense).norm() <= 1e-12 * dense.norm());
+        let g = Mat::from_fn(|i, j| 0.01 * ((i + 2 * j) % 5) as f64) + Mat::identity();
+        let dense = g * p * g.transpose();
+        assert!((sparse_congruence(&g, &p) - dense).norm() <= 1e-12 * dense.norm());
     }
 }
