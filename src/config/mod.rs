@@ -343,6 +343,13 @@ pub struct NavSettings {
     /// The baro offset's random walk (m/s/√Hz); PX4's is a constant
     /// (`baro_bias_nsd`, 0.13), this filter's default 0.05.
     pub baro_b_noise: f64,
+    /// The GNSS position's correlated error, modelled as a Gauss–Markov
+    /// state (ours; EKF2 takes GNSS for white): its stationary 1σ
+    /// horizontally and in height (m) and its correlation time (s); 0 s
+    /// (the default): off, EKF2's white GNSS.
+    pub gps_gm_h: f64,
+    pub gps_gm_v: f64,
+    pub gps_gm_tau: f64,
 }
 
 impl Default for NavSettings {
@@ -359,6 +366,9 @@ impl Default for NavSettings {
             tau_vel: 0.25,
             tau_pos: 0.25,
             baro_b_noise: 0.05,
+            gps_gm_h: 0.0,
+            gps_gm_v: 0.0,
+            gps_gm_tau: 0.0,
         }
     }
 }

@@ -844,6 +844,33 @@ pub static SETTINGS: &[Setting] = &[
         "",
         |c| c.nav.baro_b_noise
     ),
+    row!(
+        "nav.gps_gm_h",
+        None,
+        "m",
+        closed(0.0, 10.0),
+        "flown from sensors: the GNSS position's correlated error, 1σ horizontally (a Gauss–Markov state; EKF2 takes GNSS for white)",
+        "",
+        |c| c.nav.gps_gm_h
+    ),
+    row!(
+        "nav.gps_gm_v",
+        None,
+        "m",
+        closed(0.0, 10.0),
+        "flown from sensors: the same in height",
+        "",
+        |c| c.nav.gps_gm_v
+    ),
+    row!(
+        "nav.gps_gm_tau",
+        None,
+        "s",
+        closed(0.0, 3600.0),
+        "flown from sensors: its correlation time; 0: not modelled (EKF2's white GNSS)",
+        "",
+        |c| c.nav.gps_gm_tau
+    ),
     row!("model.mass", None, "kg", POSITIVE, "m", "", |c| c.model.mass),
     row!("model.inertia", None, "kg·m²", POSITIVE, "J, pitch inertia", "", |c| c.model.inertia),
     row!("model.gravity", None, "m/s²", POSITIVE, "g", "", |c| c.model.gravity),

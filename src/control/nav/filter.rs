@@ -2,10 +2,12 @@
 //! predictor, after PX4's EKF2 (pure; fixed-size matrices; no allocation).
 //!
 //! State (total state, [`idx`]): `[x, y, θ, ẋ, ẏ, b_ax, b_az, b_q, b_baro,
-//! d_x, d_y]` — planar position and velocity (y up), pitch, the
+//! d_x, d_y, g_x, g_y]` — planar position and velocity (y up), pitch, the
 //! accelerometer bias on body x and z (FRD, m/s²), the gyro bias (FRD pitch
-//! rate, rad/s), the barometer's offset from the GNSS height (m), and the
-//! external force (N, planar) the controller adapts to.
+//! rate, rad/s), the barometer's offset from the GNSS height (m), the
+//! external force (N, planar) the controller adapts to, and the GNSS
+//! position's correlated error (m, x and height; a first-order Gauss–Markov
+//! process when `gps_gm_tau` > 0, otherwise held at zero: EKF2's white GNSS).
 //!
 //! - **Prediction** on each IMU sample (INS mechanisation, trapezoidal over
 //!   the sample pair): `θ̇ = −(q − b_q)`, `[ẍ, ÿ] = R(θ)(f − b_a) − [0, g]`
@@ -30,7 +32,7 @@ use std::fmt;
 use thiserror::Error;
 
 /// Number of filter states.
-pub const N: usize = 11;
+pub const N: usize = 13;
 type Mat = SMatrix<f64, N, N>;
 type Col = SVector<f64, N>;
 
@@ -47,6 +49,8 @@ pub mod idx {
     pub const BB: usize = 8;
     pub const DX: usize = 9;
     pub const DY: usize = 10;
+    pub const GX: usize = 11;
+    pub const GY: usize = 12;
 }
 use idx::*;
 
@@ -101,6 +105,15 @@ pub struct NavParams {
     pub gps_p_noise: f64,
     /// GNSS velocity noise floor (m/s): EKF2_GPS_V_NOISE 0.3.
     pub gps_v_noise: f64,
+    /// The GNSS position's correlated error (ours; EKF2 takes it for
+    /// white): stationary 1σ horizontally and in height (m) and correlation
+    /// time (s) of a first-order Gauss–Markov error (`ġ = −g/τ + w`, as
+    /// gazebo's GPS plugin makes it), estimated as states `g_x`, `g_y`; a
+    /// fix's white noise is then what of its eph/epv that error does not
+    /// explain, floored at `gps_p_noise`. `gps_gm_tau` 0: off (white).
+    pub gps_gm_h: f64,
+    pub gps_gm_v: f64,
+    pub gps_gm_tau: f64,
     /// Gates (σ): EKF2_GPS_P_GATE 5, EKF2_GPS_V_GATE 5, EKF2_BARO_GATE 5;
     /// the disturbance observation's is ours (5).
     pub gps_p_gate: f64,
@@ -176,12 +189,36 @@ impl NavParams {
             gyr_b_noise: nav.gyr_b_noise * k,
             gps_p_noise: nav.gps_p_noise,
             gps_v_noise: nav.gps_v_noise,
+            gps_gm_h: nav.gps_gm_h,
+            gps_gm_v: nav.gps_gm_v,
+            gps_gm_tau: nav.gps_gm_tau,
             baro_noise: nav.baro_noise,
             gps_delay_us: (nav.gps_delay * 1e3).round() as u64,
             tau_vel: nav.tau_vel,
             tau_pos: nav.tau_pos,
             baro_b_noise: nav.baro_b_noise,
             ..Self::for_vehicle(model)
+        }
+    }
+}
+
+impl NavParams {
+    /// The GNSS correlated error's stationary 1σ (horizontal, height) when
+    /// it is modelled; `None`: white GNSS (EKF2).
+    pub fn gnss_gm(&self) -> Option<(f64, f64)> {
+        let ok = |v: f64| v.is_finite() && v >= 0.0;
+        (self.gps_gm_tau > 0.0 && self.gps_gm_tau.is_finite() && ok(self.gps_gm_h) && ok(self.gps_gm_v))
+            .then_some((self.gps_gm_h, self.gps_gm_v))
+    }
+
+    /// A fix's white position noise (m) for its claimed accuracy `acc` (eph
+    /// or epv; not finite or ≤ 0: unknown), the modelled correlated part
+    /// `gm` of it taken out, floored at `floor`.
+    pub fn gnss_white(acc: f64, gm: f64, floor: f64) -> f64 {
+        if acc.is_finite() && acc > 0.0 {
+            (acc * acc - gm * gm).max(0.0).sqrt().max(floor)
+        } else {
+            floor
         }
     }
 }
@@ -206,6 +243,9 @@ impl NavParams {
             dist_noise: 0.2,
             gps_p_noise: 0.5,
             gps_v_noise: 0.3,
+            gps_gm_h: 0.0,
+            gps_gm_v: 0.0,
+            gps_gm_tau: 0.0,
             gps_p_gate: 5.0,
             gps_v_gate: 5.0,
             baro_gate: 5.0,
@@ -763,6 +803,10 @@ impl NavFilter {
         d[BB] = p.baro_noise.max(1.0);
         d[DX] = p.init_dist_sd;
         d[DY] = p.init_dist_sd;
+        if let Some((gh, gv)) = p.gnss_gm() {
+            d[GX] = gh;
+            d[GY] = gv;
+        }
         match self.init {
             Some(i) => {
                 x[X] = i.x;
@@ -920,6 +964,15 @@ impl NavFilter {
         q[(BB, BB)] = p.baro_b_noise * p.baro_b_noise * dt;
         q[(DX, DX)] = p.dist_noise * p.dist_noise * dt;
         q[(DY, DY)] = p.dist_noise * p.dist_noise * dt;
+        if let Some((gh, gv)) = p.gnss_gm() {
+            let phi = (-dt / p.gps_gm_tau).exp();
+            self.x[GX] *= phi;
+            self.x[GY] *= phi;
+            fm[(GX, GX)] = phi;
+            fm[(GY, GY)] = phi;
+            q[(GX, GX)] = gh * gh * (1.0 - phi * phi);
+            q[(GY, GY)] = gv * gv * (1.0 - phi * phi);
+        }
         self.cov = sparse_congruence(&fm, &self.cov) + q;
         self.condition();
     }
@@ -971,7 +1024,7 @@ impl NavFilter {
     /// The states a GNSS or baro update may correct: all, or all but the
     /// accelerometer biases while their learning is inhibited (EKF2_ABL_*).
     fn aiding_mask(&self) -> Option<&'static [usize]> {
-        const NO_ACC_BIAS: [usize; N - 2] = [X, Y, TH, VX, VY, BQ, BB, DX, DY];
+        const NO_ACC_BIAS: [usize; N - 2] = [X, Y, TH, VX, VY, BQ, BB, DX, DY, GX, GY];
         let p = &self.p;
         (self.abl_rate > p.abl_gyr_lim || self.abl_acc > p.abl_acc_lim).then_some(&NO_ACC_BIAS[..])
     }
@@ -1148,8 +1201,21 @@ impl NavFilter {
         self.vel_integ = Vector2::zeros();
     }
 
+    /// After position state `i` was reset to a fix: the fix's correlated
+    /// error `g` back to its prior (zero, σ `gm`), and the position's error
+    /// (the fix's, −g − w) correlated with it.
+    fn reset_gnss_error(&mut self, i: usize, g: usize, gm: f64) {
+        self.reset_state(g, 0.0, gm * gm);
+        self.cov[(i, i)] += gm * gm;
+        self.cov[(i, g)] = -gm * gm;
+        self.cov[(g, i)] = -gm * gm;
+    }
+
     fn reset_horizontal(&mut self, f: &GnssFix, sp: f64, sv: f64, why: &'static str) {
         let dp = self.reset_state(X, f.x, sp * sp);
+        if let Some((gh, _)) = self.p.gnss_gm() {
+            self.reset_gnss_error(X, GX, gh);
+        }
         let dv = self.reset_state(VX, f.vx, sv * sv);
         self.shift_output(Vector2::new(dp, 0.0), Vector2::new(dv, 0.0));
         self.t_hpos = Some(self.t_h);
@@ -1164,6 +1230,9 @@ impl NavFilter {
     fn reset_vertical(&mut self, f: &GnssFix, sh: f64, svz: f64, why: &'static str) {
         let old_y = self.x[Y];
         let dp = self.reset_state(Y, f.alt, sh * sh);
+        if let Some((_, gv)) = self.p.gnss_gm() {
+            self.reset_gnss_error(Y, GY, gv);
+        }
         let dv = self.reset_state(VY, f.vy, svz * svz);
         // the baro reads the same: its offset takes the jump
         if self.baro_initialised {
@@ -1180,10 +1249,12 @@ impl NavFilter {
     fn fuse_gnss(&mut self, f: &GnssFix) {
         let p = self.p;
         let ok = |v: f64| v.is_finite() && v > 0.0;
-        let sp = if ok(f.eph) { f.eph.max(p.gps_p_noise) } else { p.gps_p_noise };
         // EKF2: GNSS height noise max(vacc, 1.5 EKF2_GPS_P_NOISE), vertical
-        // velocity variance 1.5² that of the horizontal
-        let sh = if ok(f.epv) { f.epv.max(1.5 * p.gps_p_noise) } else { 1.5 * p.gps_p_noise };
+        // velocity variance 1.5² that of the horizontal; with the
+        // correlated error modelled, what of eph/epv it does not explain
+        let (gh, gv) = p.gnss_gm().unwrap_or((0.0, 0.0));
+        let sp = NavParams::gnss_white(f.eph, gh, p.gps_p_noise);
+        let sh = NavParams::gnss_white(f.epv, gv, 1.5 * p.gps_p_noise);
         let sv = if ok(f.sacc) { f.sacc.max(p.gps_v_noise) } else { p.gps_v_noise };
         let svz = 1.5 * sv;
         let t = self.t_h;
@@ -1211,16 +1282,28 @@ impl NavFilter {
             h[i] = 1.0;
             h
         };
+        // GNSS position measures the position plus its correlated error
+        // (zero and unknown to the filter when that is not modelled)
+        let modelled = p.gnss_gm().is_some();
+        let pos = |i: usize, g: usize| {
+            let mut h = e(i);
+            if modelled {
+                h[g] = 1.0;
+            }
+            h
+        };
         let tests = [
-            (X, f.x, sp, p.gps_p_gate),
-            (Y, f.alt, sh, p.baro_gate),
-            (VX, f.vx, sv, p.gps_v_gate),
-            (VY, f.vy, svz, p.gps_v_gate),
+            (pos(X, GX), f.x, sp, p.gps_p_gate),
+            (pos(Y, GY), f.alt, sh, p.baro_gate),
+            (e(VX), f.vx, sv, p.gps_v_gate),
+            (e(VY), f.vy, svz, p.gps_v_gate),
         ];
         let mut pass = [false; 4];
-        for (k, &(i, z, sd, gate)) in tests.iter().enumerate() {
-            let innov = z - self.x[i];
-            let var = self.cov[(i, i)] + sd * sd;
+        for (k, (h, z, sd, gate)) in tests.iter().enumerate() {
+            let (z, sd, gate) = (*z, *sd, *gate);
+            let i = [X, Y, VX, VY][k];
+            let innov = z - h.dot(&self.x);
+            let var = self.innov_var(h, sd * sd);
             let ratio = test_ratio(innov, var, gate);
             let st = match i {
                 X => &mut self.status.gnss_x,
@@ -1240,10 +1323,10 @@ impl NavFilter {
                 self.event(NavEvent::Rejected { what, test_ratio: ratio });
             }
         }
-        for (k, &(i, z, sd, _)) in tests.iter().enumerate() {
+        for (k, (h, z, sd, _)) in tests.iter().enumerate() {
             if pass[k] {
-                let innov = z - self.x[i];
-                self.update(&e(i), innov, sd * sd, self.aiding_mask());
+                let innov = z - h.dot(&self.x);
+                self.update(h, innov, sd * sd, self.aiding_mask());
             }
         }
         if pass[0] {

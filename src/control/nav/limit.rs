@@ -476,21 +476,22 @@ impl SensorNoise {
     pub fn as_tuned(p: &super::NavParams, eph: f64, epv: f64, sacc: f64) -> Self {
         let v = |a: f64, floor: f64| if a.is_finite() && a > 0.0 { a.max(floor) } else { floor };
         let sv = v(sacc, p.gps_v_noise);
+        // white GNSS (EKF2's) unless the filter models the correlated error
+        let (gh, gv) = p.gnss_gm().unwrap_or((0.0, 0.0));
         Self {
             accel: p.acc_noise,
             gyro: p.gyr_noise,
             accel_bias: p.acc_b_noise,
             gyro_bias: p.gyr_b_noise,
-            gnss_pos_h: v(eph, p.gps_p_noise),
-            gnss_pos_v: v(epv, 1.5 * p.gps_p_noise),
+            gnss_pos_h: super::NavParams::gnss_white(eph, gh, p.gps_p_noise),
+            gnss_pos_v: super::NavParams::gnss_white(epv, gv, 1.5 * p.gps_p_noise),
             gnss_vel_h: sv,
             gnss_vel_v: 1.5 * sv,
             baro: p.baro_noise,
             baro_drift: p.baro_b_noise,
-            // the filter (as EKF2) takes the GNSS error for white
-            gnss_gm_h: 0.0,
-            gnss_gm_v: 0.0,
-            gnss_gm_tau: 0.0,
+            gnss_gm_h: gh,
+            gnss_gm_v: gv,
+            gnss_gm_tau: if p.gnss_gm().is_some() { p.gps_gm_tau } else { 0.0 },
         }
     }
 }

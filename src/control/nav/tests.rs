@@ -90,6 +90,9 @@ struct Sim {
     jitter_us: u64,
     /// The previous IMU time (µs), for the interval's mean acceleration.
     prev_us: Option<u64>,
+    /// The GNSS position's Gauss–Markov error (x, height; m), when the
+    /// noise has one.
+    gm: [f64; 2],
 }
 
 impl Sim {
@@ -111,6 +114,7 @@ impl Sim {
             jump: (u64::MAX, 0.0),
             jitter_us: 0,
             prev_us: None,
+            gm: [0.0; 2],
         }
     }
 
@@ -136,6 +140,12 @@ impl Sim {
         self.ba[1] += n.accel_bias * dt.sqrt() * self.n();
         self.bq += n.gyro_bias * dt.sqrt() * self.n();
         self.drift += n.baro_drift * dt.sqrt() * self.n();
+        if n.gnss_gm_tau > 0.0 {
+            let phi = (-dt / n.gnss_gm_tau).exp();
+            let w = (1.0 - phi * phi).sqrt();
+            self.gm[0] = phi * self.gm[0] + n.gnss_gm_h * w * self.n();
+            self.gm[1] = phi * self.gm[1] + n.gnss_gm_v * w * self.n();
+        }
         let t_us = self.t_usec();
         let t = t_us as f64 * 1e-6;
         let (x, acc, thrust) = truth(self.traj, t, self.d);
@@ -164,12 +174,13 @@ impl Sim {
             let jump = if t_us >= self.jump.0 { self.jump.1 } else { 0.0 };
             let fix = GnssFix {
                 t_usec: t_us,
-                x: y[0] + n.gnss_pos_h * self.n() + jump,
-                alt: y[1] + n.gnss_pos_v * self.n(),
+                x: y[0] + n.gnss_pos_h * self.n() + jump + self.gm[0],
+                alt: y[1] + n.gnss_pos_v * self.n() + self.gm[1],
                 vx: y[3] + n.gnss_vel_h * self.n(),
                 vy: y[4] + n.gnss_vel_v * self.n(),
-                eph: n.gnss_pos_h,
-                epv: n.gnss_pos_v,
+                // the receiver's claim: its whole error
+                eph: n.gnss_pos_h.hypot(n.gnss_gm_h),
+                epv: n.gnss_pos_v.hypot(n.gnss_gm_v),
                 sacc: n.gnss_vel_h,
             };
             f.gnss(&fix).expect("a good fix");
@@ -198,6 +209,9 @@ fn matched(n: &SensorNoise, delay_us: u64) -> NavParams {
         baro_b_noise: n.baro_drift.max(1e-5),
         gps_p_noise: n.gnss_pos_h,
         gps_v_noise: n.gnss_vel_h,
+        gps_gm_h: n.gnss_gm_h,
+        gps_gm_v: n.gnss_gm_v,
+        gps_gm_tau: n.gnss_gm_tau,
         baro_noise: n.baro,
         gps_delay_us: delay_us,
         ..NavParams::default()
@@ -326,6 +340,36 @@ fn hover_rms_is_near_the_riccati_limit() {
     assert!(rx > 0.7 && ry > 0.7, "horizon RMS / limit: x {rx:.2}, y {ry:.2}");
     let (nx, ny) = (now.get(0) / limit.x_rms_now, now.get(1) / limit.y_rms_now);
     assert!(nx < 1.5 && ny < 1.5, "now RMS / limit: x {nx:.2}, y {ny:.2}");
+}
+
+/// gazebo's GNSS error as it is, a Gauss–Markov bias correlated over
+/// 0.24 s, and the filter modelling it (`gps_gm_*`): at the horizon the
+/// estimate is at the limit for these sensors (which knows the bias for
+/// what it is), as the white-matched filter is at the white limit above;
+/// the same filter taking the error for white (EKF2's model, its σ the
+/// bias's whole spread) is worse on the same sensors and seed.
+#[test]
+fn hover_with_the_gnss_error_modelled_is_at_the_limit() {
+    let n = SensorNoise::gazebo_classic();
+    let limit = hover_position_limit(&n, &Rates { gnss_delay: 0.12, ..Rates::default() }, G);
+    let rms = |params: NavParams| {
+        let mut sim = Sim::new(1, n, hover);
+        let mut f = NavFilter::new(NavParams { gravity: G, tau_pos: 0.1, tau_vel: 0.1, ..params });
+        wrong_init(&mut f, hover);
+        let (d, _) = run(&mut sim, &mut f, 90.0, 40.0);
+        (d.get(0), d.get(1))
+    };
+    let (gx, gy) = rms(matched(&n, 120_000));
+    let white = NavParams { gps_gm_tau: 0.0, ..matched(&n.white(), 120_000) };
+    let (wx, wy) = rms(white);
+    let (rx, ry) = (gx / limit.x_rms, gy / limit.y_rms);
+    eprintln!(
+        "modelled: x {rx:.3}, y {ry:.3} of the limit; white: x {:.3}, y {:.3}",
+        wx / limit.x_rms,
+        wy / limit.y_rms
+    );
+    assert!((0.8..1.15).contains(&rx) && (0.8..1.15).contains(&ry), "horizon RMS / limit: x {rx:.2}, y {ry:.2}");
+    assert!(gx.hypot(gy) < wx.hypot(wy), "modelled {:.3e} against white {:.3e}", gx.hypot(gy), wx.hypot(wy));
 }
 
 /// IMU samples 4 ms ± 1 ms apart (a HIL link's jitter): the horizon and
