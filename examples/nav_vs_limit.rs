@@ -108,8 +108,8 @@ fn main() {
         }
     }
     println!(
-        "\n{:<7} {:<8} {:>8} {:>22} {:>10} {:>14}",
-        "flight", "from", "flown", "× limit min/med/max", "mean", "M p-p max"
+        "\n{:<7} {:<8} {:>8} {:>22} {:>10} {:>20} {:>14}",
+        "flight", "from", "flown", "× limit min/med/max", "mean", "pooled (≈95 %)", "M p-p max"
     );
     for (name, label, mut r, pp) in summary {
         if r.is_empty() {
@@ -118,11 +118,18 @@ fn main() {
         }
         r.sort_by(|a, b| a.total_cmp(b));
         let med = if r.len() % 2 == 1 { r[r.len() / 2] } else { 0.5 * (r[r.len() / 2 - 1] + r[r.len() / 2]) };
+        // the RMS over all the seeds' scored spans (equal lengths), and an
+        // interval from the spread of the seeds' mean squares
+        let n = r.len() as f64;
+        let ms = r.iter().map(|x| x * x).sum::<f64>() / n;
+        let sd = (r.iter().map(|x| (x * x - ms).powi(2)).sum::<f64>() / (n - 1.0).max(1.0)).sqrt();
+        let half = 2.0 * sd / n.sqrt();
         println!(
-            "{name:<7} {label:<8} {:>8} {:>22} {:>10.3} {:>14.2}",
+            "{name:<7} {label:<8} {:>8} {:>22} {:>10.3} {:>20} {:>14.2}",
             format!("{}/{}", r.len(), seeds),
             format!("{:.2}/{:.2}/{:.2}", r[0], med, r[r.len() - 1]),
-            r.iter().sum::<f64>() / r.len() as f64,
+            r.iter().sum::<f64>() / n,
+            format!("{:.3} ({:.2}–{:.2})", ms.sqrt(), (ms - half).max(0.0).sqrt(), (ms + half).sqrt()),
             pp.iter().fold(0.0f64, |a, &b| a.max(b))
         );
     }

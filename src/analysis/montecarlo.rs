@@ -240,7 +240,12 @@ pub fn fly_from(case: &Case, config: &Config, seed: u64, sensors: bool) -> Fligh
         let n = super::nav_bench::planar_sim_noise();
         let tuned = super::nav_bench::tuned(&n);
         // exact sensors (scale 0) send their fixes undelayed (planar_sim::sensors)
-        let nav = crate::config::NavSettings { gps_delay: if case.noise { tuned.gps_delay } else { 0.0 }, ..tuned };
+        // (and have no error to model)
+        let nav = crate::config::NavSettings {
+            gps_delay: if case.noise { tuned.gps_delay } else { 0.0 },
+            gps_gm_tau: if case.noise { tuned.gps_gm_tau } else { 0.0 },
+            ..tuned
+        };
         let p = crate::control::nav::NavParams::for_config(&cfg.model, &nav);
         super::nav_bench::SensedNav::new(sc, p, &State::from_row_slice(&case.start), 0.01, case_seed)
     });

@@ -9,30 +9,44 @@
 use crate::config::NavSettings;
 use crate::control::nav::{hover_position_limit, Limit, Rates, SensorNoise};
 
-/// EKF2's parameters for the sensors planar-sim flies at 100 Hz (the
-/// densities below as EKF2's per-10-ms values: × 10).
+/// The filter's parameters for the sensors planar-sim flies at 100 Hz:
+/// EKF2's noises set to the sensors' (the densities as EKF2's per-10-ms
+/// values: × 10), the GNSS position's Gauss–Markov error modelled as it is
+/// (`gps_gm_*`; the fixes' white noise is below EKF2_GPS_P_NOISE's 1 cm
+/// floor), and the GNSS velocity floor [`GNSS_VEL_FACTOR`] times the
+/// sensor's.
 pub fn tuned(n: &SensorNoise) -> NavSettings {
-    // The filter takes the GNSS error for white: a Gauss–Markov error
-    // correlated ρ from fix to fix averages down like white noise
-    // √((1 + ρ)/(1 − ρ)) times larger (2.4 at 5 Hz with planar-sim's 0.6 s).
-    let rho = if n.gnss_gm_tau > 0.0 { (-1.0 / (GNSS_HZ * n.gnss_gm_tau)).exp() } else { 0.0 };
-    let correlated = ((1.0 + rho) / (1.0 - rho)).sqrt();
-    let n = &n.white();
     NavSettings {
         acc_noise: n.accel * 10.0,
         gyr_noise: n.gyro * 10.0,
-        gps_p_noise: (n.gnss_pos_h * correlated).max(0.01),
-        gps_v_noise: n.gnss_vel_h.max(0.01),
+        gps_p_noise: n.gnss_pos_h.max(0.01),
+        gps_v_noise: (n.gnss_vel_h * GNSS_VEL_FACTOR).max(0.01),
         baro_noise: n.baro.max(0.01),
         gps_delay: 110.0,
+        gps_gm_h: n.gnss_gm_h,
+        gps_gm_v: n.gnss_gm_v,
+        gps_gm_tau: n.gnss_gm_tau,
         // the baro does not drift in planar-sim, and the fixes are good:
-        // the predictor may follow the filter faster than EKF2's 0.25 s
+        // the predictor may follow the filter faster than EKF2's 0.25 s, at
+        // EKF2_TAU_POS's minimum, and the velocity without smoothing
+        // (EKF2_TAU_VEL has no minimum): its error is what the position
+        // loop answers most (docs/NAVIGATION.md)
         baro_b_noise: 0.001,
         tau_pos: 0.1,
-        tau_vel: 0.1,
+        tau_vel: 0.0,
         ..Default::default()
     }
 }
+
+/// EKF2 fuses the vertical GNSS velocity with 1.5 times the horizontal's
+/// σ; gazebo's (and planar-sim's) vertical velocity noise is twice the
+/// horizontal. Between trusting the horizontal as it is (the vertical
+/// then over-trusted) and the vertical as it is (the horizontal
+/// under-trusted) the hover's steady-state error
+/// ([`crate::control::nav::hover_filter_rms`]) is least with the floor at
+/// 1.3 times the horizontal σ (`the_velocity_floor_is_the_best_compromise`:
+/// 1.027× the limit, against 1.050× at 1.0 and 1.033× at 1.5).
+pub const GNSS_VEL_FACTOR: f64 = 1.3;
 
 /// planar-sim's GNSS rate (Hz): its gazebo GPS model's.
 pub const GNSS_HZ: f64 = 5.0;
@@ -151,5 +165,36 @@ impl SensedNav {
         }
         while self.nav.take_event().is_some() {}
         self.nav.estimate().map(|e| e.state)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::control::nav::{hover_filter_rms, NavParams};
+
+    /// The hover's steady-state error (|p| now, m) of the filter tuned with
+    /// the velocity floor `k` times the sensor's, on planar-sim's sensors
+    /// (its fixes claim 1 cm and 2 cm: their whole error, in cm).
+    fn cost(k: f64) -> f64 {
+        let n = planar_sim_noise();
+        let nav = NavSettings { gps_v_noise: n.gnss_vel_h * k, ..tuned(&n) };
+        let p = NavParams::for_config(&crate::config::Config::default().model, &nav);
+        let rates = Rates { imu: 100.0, gnss: GNSS_HZ, baro: 100.0 / 3.0, gnss_delay: 0.11 };
+        let r = hover_filter_rms(&SensorNoise::as_tuned(&p, 0.01, 0.02, 0.0), &n, &rates, 9.81);
+        r.x_rms_now.hypot(r.y_rms_now)
+    }
+
+    #[test]
+    fn the_velocity_floor_is_the_best_compromise() {
+        let best = cost(GNSS_VEL_FACTOR);
+        for k in [1.2, 1.4] {
+            assert!(best <= cost(k), "factor {k}: {:.4e} against {best:.4e} at {GNSS_VEL_FACTOR}", cost(k));
+        }
+        // and the tuning is within 4 % of the limit (the price of EKF2's
+        // vertical ratio and its 1 cm floor on the fixes' white noise)
+        let lim = planar_sim_limit();
+        let ratio = best / lim.x_rms_now.hypot(lim.y_rms_now);
+        assert!((1.0..1.04).contains(&ratio), "tuned at {ratio:.4}× the limit");
     }
 }

@@ -820,8 +820,8 @@ pub static SETTINGS: &[Setting] = &[
         "nav.tau_vel",
         Some("EKF2_TAU_VEL"),
         "s",
-        closed(0.1, 1.0),
-        "flown from sensors: the output predictor's velocity time constant",
+        closed(0.0, 1.0),
+        "flown from sensors: the output predictor's velocity time constant (PX4 sets no minimum; below the IMU step it is the step: no smoothing)",
         "",
         |c| c.nav.tau_vel
     ),
