@@ -98,10 +98,12 @@ fn a_step_from_the_ground_flown_from_sensors_settles() {
 
 /// Issue 23's "how good, against the limit", with looser bounds than the
 /// benchmark's targets (`examples/nav_vs_limit.rs` prints the table): flown
-/// from sensors with EKF2 tuned to them, the hover's position RMS within
-/// 2× the optimal estimator's steady-state error, the estimate's within
-/// 1.5×, the circle's last lap within 2.5× with torque p-p ≤ 4 N·m; with
-/// PX4's default tuning, worse than tuned (the tuning is what closes it).
+/// from sensors with the filter tuned to them, the hover's position RMS
+/// over four seeds' minutes within 1.6× the optimal estimator's
+/// steady-state error (the target is 1.5×; 24 seeds give 1.39×) and the
+/// estimate's within 1.25×, the circle's last lap within 2.5× with torque
+/// p-p ≤ 4 N·m; with PX4's default tuning, worse than tuned (the tuning is
+/// what closes it).
 #[test]
 fn flown_from_sensors_against_the_limit() {
     use planar_offboard::analysis::nav_bench::{planar_sim_limit, planar_sim_noise};
@@ -110,23 +112,28 @@ fn flown_from_sensors_against_the_limit() {
     let lim = planar_sim_limit();
     let limit = lim.x_rms_now.hypot(lim.y_rms_now);
     assert!((limit - 0.0149).abs() < 0.001, "the limit moved: {lim:?}");
-    let hover = fly(From::Tuned, Flight::Hover, 1, &noise).expect("the tuned hover flew");
+    let hovers: Vec<_> =
+        (1..=4).map(|seed| fly(From::Tuned, Flight::Hover, seed, &noise).expect("the tuned hover flew")).collect();
+    let pooled = |f: fn(&planar_offboard::flights::Score) -> f64| {
+        (hovers.iter().map(|s| f(s).powi(2)).sum::<f64>() / hovers.len() as f64).sqrt()
+    };
+    let (hover, hover_est) = (pooled(|s| s.pos_rms), pooled(|s| s.est_rms));
     let circle = fly(From::Tuned, Flight::Circle, 1, &noise).expect("the tuned circle flew");
     let default = fly(From::Sensors, Flight::Hover, 1, &noise).expect("the default hover flew");
-    eprintln!("limit {:.1} mm; tuned hover {hover:?}; circle {circle:?}; PX4 defaults {default:?}", limit * 1e3);
-    assert!(
-        hover.pos_rms < 2.0 * limit,
-        "hover {:.1} mm: {:.2}× the limit",
-        hover.pos_rms * 1e3,
-        hover.pos_rms / limit
+    eprintln!(
+        "limit {:.1} mm; tuned hover {:.3}× (estimate {:.3}×) over 4 seeds; circle {circle:?}; PX4 defaults {default:?}",
+        limit * 1e3,
+        hover / limit,
+        hover_est / limit
     );
-    assert!(hover.est_rms < 1.5 * limit, "hover estimate {:.2}× the limit", hover.est_rms / limit);
+    assert!(hover < 1.6 * limit, "hover {:.1} mm: {:.2}× the limit", hover * 1e3, hover / limit);
+    assert!(hover_est < 1.25 * limit, "hover estimate {:.2}× the limit", hover_est / limit);
     assert!(circle.pos_rms < 2.5 * limit, "circle {:.2}× the limit", circle.pos_rms / limit);
     assert!(circle.torque_pp <= 4.0, "circle's last lap torque p-p {:.2} N·m", circle.torque_pp);
     assert!(
-        default.pos_rms > hover.pos_rms,
+        default.pos_rms > hovers[0].pos_rms,
         "PX4's defaults {:.1} mm vs tuned {:.1} mm",
         default.pos_rms * 1e3,
-        hover.pos_rms * 1e3
+        hovers[0].pos_rms * 1e3
     );
 }
