@@ -1315,9 +1315,12 @@ fn sensor_f32(b: &mut Bytes, nominal: f32) -> f32 {
 }
 
 impl SensorPath {
-    fn new(heading_deg: f64, gps_delay_ms: f64) -> Self {
+    fn new(heading_deg: f64, gps_delay_ms: f64, gnss_error_modelled: bool) -> Self {
         let mut c = Config::default();
         c.nav.gps_delay = gps_delay_ms;
+        if gnss_error_modelled {
+            (c.nav.gps_gm_h, c.nav.gps_gm_v, c.nav.gps_gm_tau) = (0.011, 0.022, 0.6);
+        }
         let params = NavParams::for_config(&c.model, &c.nav);
         SensorPath {
             nav: NavFilter::new(params),
@@ -1561,7 +1564,14 @@ impl SensorPath {
 pub fn sensor_path(data: &[u8]) {
     let mut b = Bytes::new(data);
     let heading = b.pick(&SENSOR_HEADINGS);
-    let mut p = SensorPath::new(heading, b.pick(&SENSOR_GPS_DELAYS));
+    // EKF2_GPS_DELAY from the byte's value, and from its top bit the GNSS
+    // error taken for white (EKF2's) or modelled as its Gauss–Markov states
+    // (planar-sim's tuning, analysis::nav_bench::tuned): inputs written
+    // before the second choice keep their meaning
+    let k = b.u8();
+    let delay = SENSOR_GPS_DELAYS[k as usize % SENSOR_GPS_DELAYS.len()];
+    let gm = k >= 128;
+    let mut p = SensorPath::new(heading, delay, gm);
     for _ in 0..MAX_OPS {
         if b.is_empty() || p.samples >= SENSOR_BUDGET {
             break;
