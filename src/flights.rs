@@ -186,10 +186,12 @@ pub fn fly_with(
                 if k % 5 == 0 {
                     target(&mut v, 10.0, 5.0, now);
                 }
-                if step_at.is_none() {
-                    step_at = Some(t);
-                } else if (t - step_at.unwrap() - 0.2).abs() < 0.005 {
-                    cmd(&mut v, MavCmd::MAV_CMD_DO_SET_MODE, [1.0, 6.0, 0., 0., 0., 0., 0.], now);
+                match step_at {
+                    None => step_at = Some(t),
+                    Some(s) if (t - s - 0.2).abs() < 0.005 => {
+                        cmd(&mut v, MavCmd::MAV_CMD_DO_SET_MODE, [1.0, 6.0, 0., 0., 0., 0., 0.], now)
+                    }
+                    Some(_) => {}
                 }
                 if let Some(s) = step_at {
                     if t > s + 0.2 && t <= s + 30.0 {
