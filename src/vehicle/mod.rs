@@ -23,6 +23,7 @@ mod control;
 pub mod fence;
 pub mod geofence;
 pub mod guidance;
+pub mod land_detector;
 pub mod links;
 pub mod mission;
 pub mod mission_exec;
@@ -167,7 +168,8 @@ pub struct Vehicle {
     target_times: VecDeque<f64>,
     offboard_target: Option<offboard::Setpoint>,
     home: Vector2<f64>,
-    landed_since: Option<f64>,
+    /// PX4's land detector, for the end of a landing.
+    land_detector: land_detector::LandDetector,
     /// Each ground-station link's streams and budget, by the shell's
     /// index; and the link each peer is on.
     links: Vec<links::LinkTelemetry>,
@@ -271,7 +273,7 @@ impl Vehicle {
             target_times: VecDeque::new(),
             offboard_target: None,
             home: Vector2::zeros(),
-            landed_since: None,
+            land_detector: Default::default(),
             links: vec![links::LinkTelemetry::new(links::LinkMode::Onboard, links::UDP_DATARATE)],
             peer_links: Vec::new(),
             last_radio_note: None,
