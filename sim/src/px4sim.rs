@@ -380,9 +380,7 @@ pub fn imu_of(m: &HIL_SENSOR_DATA) -> Result<ImuSample, SensorError> {
     if a > CLIP_FACTOR * MAX_SPECIFIC_FORCE {
         return Err(SensorError::Accel(a));
     }
-    // (a hair inside the range, so that the clipped vector's norm, rounded,
-    // is never past it)
-    let clip = if a > MAX_SPECIFIC_FORCE { MAX_SPECIFIC_FORCE / a * (1.0 - 1e-12) } else { 1.0 };
+    let clip = if a > MAX_SPECIFIC_FORCE { MAX_SPECIFIC_FORCE / a } else { 1.0 };
     if w > MAX_RATE {
         return Err(SensorError::Gyro(w));
     }
