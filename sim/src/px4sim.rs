@@ -271,11 +271,6 @@ pub fn from_hil_state_quaternion(m: &HIL_STATE_QUATERNION_DATA, origin: &Origin)
 
 /// The most an accelerometer is taken to read: 16 g (m/s²), a common IMU's range.
 pub const MAX_SPECIFIC_FORCE: f64 = 16.0 * G0;
-/// A specific force up to this many times [`MAX_SPECIFIC_FORCE`] is a
-/// reading past the range, clipped to it as the sensor's own would be
-/// (a touchdown's contact spikes reach 16–27 g in MuJoCo); past it, absurd:
-/// refused.
-pub const CLIP_FACTOR: f64 = 4.0;
 /// The most a gyro is taken to read: 2000 °/s (34.9 rad/s), the
 /// navigation filter's gyro range (a sample at it is clipping).
 pub const MAX_RATE: f64 = 2000.0 * std::f64::consts::PI / 180.0;
@@ -295,7 +290,7 @@ pub enum SensorError {
     NonFinite(&'static str),
     #[error("HIL_SENSOR has no {0} (fields_updated {1:#x})")]
     Missing(&'static str, u32),
-    #[error("specific force {0:.1} m/s² is over 64 g")]
+    #[error("specific force {0:.1} m/s² is over 16 g")]
     Accel(f64),
     #[error("rate {0:.1} rad/s is over 34.9 rad/s (2000 °/s)")]
     Gyro(f64),
@@ -350,11 +345,8 @@ pub struct GnssFix {
 
 /// The planar IMU sample (and baro altitude) of a HIL_SENSOR; refuses a
 /// message without the accelerometer's x, z and the gyro's y, non-finite
-/// values, and values past what a sensor reads (2000 °/s, 300 to 1200
-/// hPa) or could be clipped from (64 g). A specific force past 16 g is
-/// clipped to it (the vector scaled to the range), as the accelerometer
-/// itself would read it: the filter takes a sample at the range for
-/// clipping (docs/NAVIGATION.md).
+/// values, and values past what a sensor reads (16 g, 2000 °/s, 300 to
+/// 1200 hPa).
 pub fn imu_of(m: &HIL_SENSOR_DATA) -> Result<ImuSample, SensorError> {
     let f = m.fields_updated.bits();
     let has = |bit: u32| f & bit != 0;
@@ -377,10 +369,9 @@ pub fn imu_of(m: &HIL_SENSOR_DATA) -> Result<ImuSample, SensorError> {
         }
     }
     let (a, w) = (norm[0].sqrt(), norm[1].sqrt());
-    if a > CLIP_FACTOR * MAX_SPECIFIC_FORCE {
+    if a > MAX_SPECIFIC_FORCE {
         return Err(SensorError::Accel(a));
     }
-    let clip = if a > MAX_SPECIFIC_FORCE { MAX_SPECIFIC_FORCE / a } else { 1.0 };
     if w > MAX_RATE {
         return Err(SensorError::Gyro(w));
     }
@@ -408,7 +399,7 @@ pub fn imu_of(m: &HIL_SENSOR_DATA) -> Result<ImuSample, SensorError> {
     }
     Ok(ImuSample {
         time_usec: m.time_usec,
-        specific_force: [m.xacc as f64 * clip, m.zacc as f64 * clip],
+        specific_force: [m.xacc as f64, m.zacc as f64],
         pitch_rate: m.ygyro as f64,
         baro_alt,
         fields_updated: f,
@@ -581,11 +572,8 @@ mod tests {
         };
         assert_eq!(with(&|m| m.zacc = f32::NAN), Err(SensorError::NonFinite("zacc")));
         assert_eq!(with(&|m| m.xgyro = f32::INFINITY), Err(SensorError::NonFinite("xgyro")));
-        assert!(matches!(with(&|m| m.xacc = 630.0), Err(SensorError::Accel(_))));
+        assert!(matches!(with(&|m| m.xacc = 160.0), Err(SensorError::Accel(_))));
         assert!(with(&|m| m.xacc = 150.0).is_ok(), "15.8 g is a reading");
-        // past 16 g: clipped to it, the direction kept
-        let clipped = with(&|m| (m.xacc, m.zacc) = (0.0, -300.0)).unwrap().specific_force;
-        assert!((clipped[0]).abs() < 1e-9 && (clipped[1] + MAX_SPECIFIC_FORCE).abs() < 1e-6, "{clipped:?}");
         assert!(matches!(with(&|m| m.ygyro = -35.5), Err(SensorError::Gyro(_))));
         assert!(with(&|m| m.ygyro = -34.0).is_ok());
         assert_eq!(with(&|m| m.abs_pressure = 250.0), Err(SensorError::Pressure(250.0)));

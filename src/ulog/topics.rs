@@ -271,15 +271,9 @@ pub static TOPICS: &[Topic] = &[
         ],
         interval_us: ON_CHANGE,
         encode: |s, p| {
-            use crate::vehicle::land_detector::LandStage;
             let landed = s.landed == MavLandedState::MAV_LANDED_STATE_ON_GROUND;
-            // a landing's stages are the land detector's; else the estimate
-            // at home's altitude
-            let landing = s.landed == MavLandedState::MAV_LANDED_STATE_LANDING;
             let near = s.state[1] <= s.home_y + 0.05;
-            let contact = if landing { s.land_stage >= LandStage::GroundContact } else { near || landed };
-            let maybe = landed || s.land_stage >= LandStage::MaybeLanded;
-            p.u64(s.time_usec).bool(false).bool(contact).bool(maybe).bool(landed).bool(false);
+            p.u64(s.time_usec).bool(false).bool(near).bool(landed).bool(landed).bool(false);
             p.bool(s.state[4] < -0.1).bool(landed && s.state[3].hypot(s.state[4]) < 0.1);
         },
     },

@@ -536,7 +536,7 @@ impl Vehicle {
             self.ground_idle = false;
             self.armed = true;
             self.mode = Mode::Hold;
-            self.land_detector.reset();
+            self.landed_since = None;
             self.armed_at = Some(self.plant_time());
             self.took_off_at = None;
             self.flights += 1;

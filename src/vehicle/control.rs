@@ -2,17 +2,12 @@
 //! out; then what depends on where the vehicle is (takeoff complete,
 //! mission progress, landing detection), all on plant time.
 
-use super::land_detector::{LandInputs, LandStage};
 use super::{mission_exec, Dest, Mode, NavSource, Out, PlantSample, StateSource, Vehicle};
 use crate::control::estimator::FilterState;
 use mavlink::dialects::common::*;
 use nalgebra::Vector2;
 use planar_sim::ned;
 use planar_sim::State;
-
-/// How far below home a landing's descent is planned (m): far enough that
-/// the land detector, not the reference's end, ends it.
-const LAND_DESCENT_BELOW_HOME: f64 = 50.0;
 
 /// Plant time going back by more than this (µs) is a restart of the plant;
 /// less is a reordered, stale state.
@@ -196,11 +191,6 @@ impl Vehicle {
                     && self.landed_state() == MavLandedState::MAV_LANDED_STATE_ON_GROUND
                     && r.p.y <= self.home.y + 0.05
                     && r.v.y <= 0.0;
-                // a landing idles from ground contact on (PX4 idles at
-                // maybe landed; here the controller's estimator would
-                // otherwise learn the ground's push as a disturbance and
-                // hold the thrust up)
-                let ground_idle = ground_idle || (self.mode == Mode::Land && self.land_detector.touched_down());
                 // leaving the ground idle the estimator starts afresh, as at
                 // arming (its model flew zero thrust against the ground)
                 if std::mem::replace(&mut self.ground_idle, ground_idle) && !ground_idle {
@@ -298,14 +288,7 @@ impl Vehicle {
         // no floor while landing
         self.apply_fence(Mode::Land);
         self.guidance.at(t);
-        // As PX4's Land: a descent at the land speed that goes on until the
-        // land detector has the vehicle landed, not a stop at where the
-        // estimate puts the ground (flown from sensors it can be tens of
-        // centimetres off there, and a vehicle stopping above the ground
-        // hovered).
-        let below = Vector2::new(x, self.home.y - LAND_DESCENT_BELOW_HOME);
-        self.guidance.go_to_with_speed(below, t, self.config.vehicle.land_speed);
-        self.land_detector.reset();
+        self.guidance.go_to_with_speed(Vector2::new(x, self.home.y - 0.3), t, self.config.vehicle.land_speed);
     }
 
     /// Takeoff completion, mission progress and landing detection (plant time).
@@ -410,30 +393,17 @@ impl Vehicle {
                 }
             }
             Mode::Land if self.armed => {
-                let inputs = LandInputs {
-                    t,
-                    thrust: self.last_input.thrust,
-                    min_thrust: self.config.controller.thrust_y_min,
-                    hover_thrust: self.config.model.hover_thrust(),
-                    vx: x[3],
-                    vy: x[4],
-                    omega: x[5],
-                    descending: true,
-                    descent_asked: self.guidance.last().v.y <= -0.9 * self.config.vehicle.land_speed,
-                };
-                let was_down = self.land_detector.touched_down();
-                let stage = self.land_detector.update(&inputs);
-                if !was_down && self.land_detector.touched_down() {
-                    // the rotors idle from here; the reference stops at the
-                    // vehicle, so that flying again (a new command) starts
-                    // from where it is, not from a descent gone on below
-                    self.guidance.follow(Vector2::new(x[0], x[1]), Vector2::zeros(), t);
-                }
-                if stage == LandStage::Landed {
-                    self.say(MavSeverity::MAV_SEVERITY_INFO, "Landed");
-                    self.armed = false;
-                    self.say(MavSeverity::MAV_SEVERITY_INFO, "Disarmed");
-                    self.land_detector.reset();
+                let on_ground = x[1] <= self.home.y + 0.05 && x[4].abs() < 0.1;
+                match (on_ground, self.landed_since) {
+                    (true, None) => self.landed_since = Some(t),
+                    (true, Some(t0)) if t - t0 > 1.0 => {
+                        self.say(MavSeverity::MAV_SEVERITY_INFO, "Landed");
+                        self.armed = false;
+                        self.say(MavSeverity::MAV_SEVERITY_INFO, "Disarmed");
+                        self.landed_since = None;
+                    }
+                    (false, _) => self.landed_since = None,
+                    _ => {}
                 }
             }
             _ => {}

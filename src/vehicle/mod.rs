@@ -23,7 +23,6 @@ mod control;
 pub mod fence;
 pub mod geofence;
 pub mod guidance;
-pub mod land_detector;
 pub mod links;
 pub mod mission;
 pub mod mission_exec;
@@ -168,8 +167,7 @@ pub struct Vehicle {
     target_times: VecDeque<f64>,
     offboard_target: Option<offboard::Setpoint>,
     home: Vector2<f64>,
-    /// PX4's land detector, for the end of a landing.
-    land_detector: land_detector::LandDetector,
+    landed_since: Option<f64>,
     /// Each ground-station link's streams and budget, by the shell's
     /// index; and the link each peer is on.
     links: Vec<links::LinkTelemetry>,
@@ -273,7 +271,7 @@ impl Vehicle {
             target_times: VecDeque::new(),
             offboard_target: None,
             home: Vector2::zeros(),
-            land_detector: Default::default(),
+            landed_since: None,
             links: vec![links::LinkTelemetry::new(links::LinkMode::Onboard, links::UDP_DATARATE)],
             peer_links: Vec::new(),
             last_radio_note: None,

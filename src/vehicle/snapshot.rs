@@ -66,8 +66,6 @@ pub struct LogSnapshot {
     pub armed: bool,
     pub mode: Mode,
     pub landed: MavLandedState,
-    /// PX4's land detector's stage (a landing's; `Flying` otherwise).
-    pub land_stage: super::land_detector::LandStage,
     /// A fence is in force, the vehicle is in a breach episode, GF_ACTION.
     pub fence_on: bool,
     pub fence_breached: bool,
@@ -136,7 +134,6 @@ impl Vehicle {
             armed: self.armed,
             mode: self.mode,
             landed: self.landed_state(),
-            land_stage: self.land_detector.stage(),
             fence_on: !self.fence.is_empty(),
             fence_breached: self.fence_state.breached,
             fence_action: cfg.vehicle.fence_action,

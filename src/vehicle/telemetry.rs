@@ -391,16 +391,8 @@ impl Vehicle {
 
     /// Landed state from the plant state: on the ground when at or below
     /// home's altitude and not moving vertically; taking off and landing
-    /// while those modes fly. An armed landing is on the ground only when
-    /// PX4's land detector says landed (`super::land_detector`), wherever
-    /// the estimate puts the vehicle.
+    /// while those modes fly.
     pub(super) fn landed_state(&self) -> MavLandedState {
-        if self.armed && self.mode == Mode::Land {
-            return match self.land_detector.stage() {
-                super::land_detector::LandStage::Landed => MavLandedState::MAV_LANDED_STATE_ON_GROUND,
-                _ => MavLandedState::MAV_LANDED_STATE_LANDING,
-            };
-        }
         let on_ground = self.plant.is_none_or(|p| p.x[1] <= self.home.y + 0.05 && p.x[4].abs() < 0.1);
         match (on_ground, self.armed, self.mode) {
             (true, _, _) => MavLandedState::MAV_LANDED_STATE_ON_GROUND,

@@ -193,61 +193,6 @@ fn takeoff_then_hold_then_land_and_disarm() {
     assert!(!v.armed(), "disarmed after landing");
 }
 
-/// A measured height drifting 0.5 m low in flight (a barometer's drift,
-/// a dead-reckoned GNSS height's error): the landing descends until the
-/// land detector has the vehicle on the ground, and says LANDING till
-/// then; it is never disarmed in the air. (Until session 13 a landing
-/// stopped 0.3 m below home by the measured height and ended when that was
-/// within 5 cm of home: here it hovers 0.2 m up and disarms there.)
-#[test]
-fn a_landing_ends_on_the_ground_whatever_the_measured_height_says() {
-    let mut v = vehicle();
-    let mut emu = planar_sim::emulator::Emulator::new(Default::default());
-    let mut now = 0.0;
-    let mut landing_said = false;
-    let mut disarmed_at = None;
-    for k in 0..3000 {
-        // the drift: 0 until 5 s, then 0.1 m/s down to −0.5 m at 10 s
-        let drift = (0.1 * (emu.time() - 5.0)).clamp(0.0, 0.5);
-        let mut x = emu.x;
-        x[1] -= drift;
-        let out = v.on_plant(&MavMessage::ODOMETRY(ned::odometry(&x, (emu.time() * 1e6).round() as u64)), now);
-        for o in &out {
-            if o.dest == Dest::Plant {
-                emu.apply(&o.msg);
-            }
-        }
-        if k == 1 {
-            assert_eq!(cmd(&mut v, MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, ARM, now).0, MavResult::MAV_RESULT_ACCEPTED);
-            let takeoff = [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 488.0 + 3.0];
-            assert_eq!(cmd(&mut v, MavCmd::MAV_CMD_NAV_TAKEOFF, takeoff, now).0, MavResult::MAV_RESULT_ACCEPTED);
-        }
-        if k == 1200 {
-            assert!((emu.x[1] - 3.5).abs() < 0.05, "holding 3 m by the drifted height: {}", emu.x[1]);
-            assert_eq!(cmd(&mut v, MavCmd::MAV_CMD_NAV_LAND, [0.0; 7], now).0, MavResult::MAV_RESULT_ACCEPTED);
-        }
-        if k > 1200 && v.armed() {
-            let state = v.landed_state();
-            assert_ne!(
-                state,
-                MavLandedState::MAV_LANDED_STATE_ON_GROUND,
-                "on the ground while armed at {}",
-                emu.time()
-            );
-            landing_said |= state == MavLandedState::MAV_LANDED_STATE_LANDING;
-        }
-        if k > 1200 && !v.armed() && disarmed_at.is_none() {
-            disarmed_at = Some((emu.time(), emu.x[1], emu.landed));
-        }
-        v.tick(now);
-        emu.step();
-        now += 0.01;
-    }
-    assert!(landing_said);
-    let (t, y, landed) = disarmed_at.expect("landed and disarmed");
-    assert!(landed && y.abs() < 1e-6, "disarmed at {t} s, {y} m up");
-}
-
 #[test]
 fn landing_from_speed_brakes_smoothly() {
     let mut v = vehicle();
@@ -318,7 +263,7 @@ fn landing_from_speed_brakes_smoothly() {
         now += 0.01;
     }
     assert!(max_tilt_after_land < 0.7, "braking tilt {max_tilt_after_land}");
-    assert!(!v.armed() && emu.landed, "x {:?} input {:?} stage {:?}", emu.x, v.last_input(), v.land_detector.stage());
+    assert!(!v.armed() && emu.landed);
 }
 
 #[test]

@@ -64,13 +64,6 @@ pub const BARO_CAPACITY: usize = 32;
 pub const EVENT_CAPACITY: usize = 16;
 /// EKF2's BADACC_PROBATION: how long ACCEL_ERROR is held (µs).
 pub const BADACC_PROBATION_US: u64 = 10_000_000;
-/// A specific force's norm at this fraction of the accelerometer's range
-/// (`px4sim::MAX_SPECIFIC_FORCE`) or more is a clipped sample.
-pub const CLIPPING: f64 = 0.999;
-/// EKF2's BADACC_BIAS_PNOISE (4.9 m/s² per 10 ms prediction, as a density
-/// here): the accelerometer noise of a clipped sample, and of every sample
-/// while ACCEL_ERROR holds (EKF2's bad_acc_vertical, BADACC_PROBATION).
-pub const BADACC_NOISE: f64 = 4.9 * 0.1;
 /// EKF2's `vert_innov_test_lim`: the normalised vertical innovations beyond
 /// which the INS is taken as falling (σ).
 pub const VERT_INNOV_TEST_LIM: f64 = 3.0;
@@ -574,7 +567,6 @@ fn test_ratio(innov: f64, var: f64, gate: f64) -> f64 {
 struct Buffered {
     s: ImuSample,
     applied: Option<(f64, f64)>,
-    clipped: bool,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
@@ -735,15 +727,7 @@ impl NavFilter {
             self.t_bad_acc = Some(self.status.now_usec);
             return bad(NavReject::OutOfRange, self);
         }
-        // at the accelerometer's range: clipping (px4sim::imu_of clips a
-        // larger reading to it). EKF2 fuses a clipped sample with its
-        // noise raised (below), sets bad_acc_vertical (here ACCEL_ERROR)
-        // and learns no disturbance from it
-        let clipped = s.fx.hypot(s.fz) >= CLIPPING * planar_sim::px4sim::MAX_SPECIFIC_FORCE;
-        if clipped {
-            self.t_bad_acc = Some(self.status.now_usec);
-        }
-        let applied = applied.filter(|(f, m)| f.is_finite() && m.is_finite() && !clipped);
+        let applied = applied.filter(|(f, m)| f.is_finite() && m.is_finite());
         if !self.started {
             self.start(s);
             self.status.imu_accepted += 1;
@@ -794,7 +778,7 @@ impl NavFilter {
             (*s, Ok(()))
         };
         self.output_step(&sample);
-        if self.imu_ring.push(Buffered { s: sample, applied: applied.filter(|_| result.is_ok()), clipped }).is_some() {
+        if self.imu_ring.push(Buffered { s: sample, applied: applied.filter(|_| result.is_ok()) }).is_some() {
             self.status.dropped += 1;
             self.event(NavEvent::Dropped(Source::Imu));
         }
@@ -913,7 +897,7 @@ impl NavFilter {
                 break;
             }
             self.imu_ring.pop();
-            self.predict(&b.s, b.clipped);
+            self.predict(&b.s);
             if let Some((f, _m)) = b.applied {
                 self.fuse_applied(&b.s, f);
             }
@@ -923,7 +907,7 @@ impl NavFilter {
         self.status.horizon_usec = self.t_h;
     }
 
-    fn predict(&mut self, s: &ImuSample, clipped: bool) {
+    fn predict(&mut self, s: &ImuSample) {
         let p = self.p;
         let x0 = self.x;
         let ba = Vector2::new(x0[BAX], x0[BAZ]);
@@ -966,12 +950,7 @@ impl NavFilter {
             fm[(prow, row)] = dt;
         }
         let mut q = Mat::zeros();
-        // EKF2: a clipped axis's noise is BADACC_BIAS_PNOISE (4.9 m/s² per
-        // 10 ms prediction)
-        // and so is every axis's while the vertical acceleration is bad
-        // (bad_acc_vertical, held BADACC_PROBATION: here ACCEL_ERROR)
-        let bad = self.t_bad_acc.is_some_and(|t0| s.t_usec.saturating_sub(t0) <= BADACC_PROBATION_US);
-        let qa = if clipped || bad { BADACC_NOISE * BADACC_NOISE } else { p.acc_noise * p.acc_noise };
+        let qa = p.acc_noise * p.acc_noise;
         for (pi, vi) in [(X, VX), (Y, VY)] {
             q[(vi, vi)] = qa * dt;
             q[(pi, pi)] = qa * dt * dt * dt / 3.0;

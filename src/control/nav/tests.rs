@@ -768,32 +768,3 @@ fn height_and_baro_jumps_are_gated_then_reset() {
     assert!((5.0..5.5).contains(&after), "reset {after} s after the jump");
     assert!((f.estimate().unwrap().state[1] - 30.0).abs() < 0.5);
 }
-
-/// A touchdown's spike past the accelerometer's range reaches the filter
-/// clipped to it (px4sim::imu_of): fused, not refused; ACCEL_ERROR for
-/// BADACC_PROBATION, and while it holds the accelerometer noise is EKF2's
-/// BADACC_BIAS_PNOISE, so GNSS and the baro pull the velocity back
-/// (flown on MuJoCo, an estimate that had lost the impulse climbed at
-/// 0.5 m/s on the ground for seconds).
-#[test]
-fn a_clipped_sample_is_fused_with_the_noise_raised() {
-    let range = planar_sim::px4sim::MAX_SPECIFIC_FORCE;
-    let run = |clip: bool| {
-        // a filter sure of its start, so that the growth shows
-        let sure = NavParams { init_vel_sd: 0.01, init_abias_sd: 0.01, ..NavParams::default() };
-        let mut f = NavFilter::new(sure);
-        let s = ImuSample { t_usec: 1_000, fx: 0.0, fz: -G, q: 0.0 };
-        for k in 0..500u64 {
-            let fz = if clip && k == 250 { -range } else { -G };
-            assert_eq!(f.imu(&ImuSample { t_usec: 1_000 + 4_000 * k, fz, ..s }, None), Ok(()), "sample {k}");
-        }
-        f
-    };
-    let (clipped, plain) = (run(true), run(false));
-    assert_ne!(clipped.status().flags & flags::ACCEL_ERROR, 0, "ACCEL_ERROR after clipping");
-    assert_eq!(plain.status().flags & flags::ACCEL_ERROR, 0);
-    assert_eq!(clipped.status().imu_rejected, 0, "fused, not refused");
-    let var = |f: &NavFilter| f.covariance()[(super::filter::idx::VY, super::filter::idx::VY)];
-    // 1 s of predictions at BADACC_NOISE against the sensor's
-    assert!(var(&clipped) > 10.0 * var(&plain), "{:.3e} against {:.3e}", var(&clipped), var(&plain));
-}
