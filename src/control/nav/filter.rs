@@ -1252,7 +1252,8 @@ impl NavFilter {
         // EKF2: GNSS height noise max(vacc, 1.5 EKF2_GPS_P_NOISE), vertical
         // velocity variance 1.5² that of the horizontal; with the
         // correlated error modelled, what of eph/epv it does not explain
-        let (gh, gv) = p.gnss_gm().unwrap_or((0.0, 0.0));
+        let gm = p.gnss_gm();
+        let (gh, gv) = gm.unwrap_or((0.0, 0.0));
         let sp = NavParams::gnss_white(f.eph, gh, p.gps_p_noise);
         let sh = NavParams::gnss_white(f.epv, gv, 1.5 * p.gps_p_noise);
         let sv = if ok(f.sacc) { f.sacc.max(p.gps_v_noise) } else { p.gps_v_noise };
@@ -1284,26 +1285,23 @@ impl NavFilter {
         };
         // GNSS position measures the position plus its correlated error
         // (zero and unknown to the filter when that is not modelled)
-        let modelled = p.gnss_gm().is_some();
         let pos = |i: usize, g: usize| {
             let mut h = e(i);
-            if modelled {
+            if gm.is_some() {
                 h[g] = 1.0;
             }
             h
         };
         let tests = [
-            (pos(X, GX), f.x, sp, p.gps_p_gate),
-            (pos(Y, GY), f.alt, sh, p.baro_gate),
-            (e(VX), f.vx, sv, p.gps_v_gate),
-            (e(VY), f.vy, svz, p.gps_v_gate),
+            (X, pos(X, GX), f.x, sp, p.gps_p_gate),
+            (Y, pos(Y, GY), f.alt, sh, p.baro_gate),
+            (VX, e(VX), f.vx, sv, p.gps_v_gate),
+            (VY, e(VY), f.vy, svz, p.gps_v_gate),
         ];
         let mut pass = [false; 4];
-        for (k, (h, z, sd, gate)) in tests.iter().enumerate() {
-            let (z, sd, gate) = (*z, *sd, *gate);
-            let i = [X, Y, VX, VY][k];
+        for (k, &(i, h, z, sd, gate)) in tests.iter().enumerate() {
             let innov = z - h.dot(&self.x);
-            let var = self.innov_var(h, sd * sd);
+            let var = self.innov_var(&h, sd * sd);
             let ratio = test_ratio(innov, var, gate);
             let st = match i {
                 X => &mut self.status.gnss_x,
@@ -1323,10 +1321,10 @@ impl NavFilter {
                 self.event(NavEvent::Rejected { what, test_ratio: ratio });
             }
         }
-        for (k, (h, z, sd, _)) in tests.iter().enumerate() {
+        for (k, &(_, h, z, sd, _)) in tests.iter().enumerate() {
             if pass[k] {
                 let innov = z - h.dot(&self.x);
-                self.update(h, innov, sd * sd, self.aiding_mask());
+                self.update(&h, innov, sd * sd, self.aiding_mask());
             }
         }
         if pass[0] {
